@@ -1,0 +1,37 @@
+"""Command line: ``python -m magic_mirror_addon COMMAND ...``.
+
+Each stage owns its sub-command in its own module, which exposes ``add_parser(subparsers)``; the
+parser it adds sets ``func`` (called with the parsed args, returns an exit code).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# command modules, in the order `--help` lists them
+COMMAND_MODULES = [
+    "magic_mirror_addon.face.cli",  # landmarks
+    "magic_mirror_addon.bench",  # bench STAGE
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m magic_mirror_addon",
+        description="Magic Mirror: photos and footage of a person to an animated 3D caricature.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("cancelled", file=sys.stderr)
+        return 130

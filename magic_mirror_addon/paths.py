@@ -1,0 +1,54 @@
+"""Where the bundled and downloaded model files live.
+
+``models/`` sits beside this package both in the repository and inside the installed Blender
+extension, so the same relative lookup works in both places.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+ROOT_DIR = PACKAGE_DIR.parent
+MODELS_DIR = ROOT_DIR / "models"
+CACHE_DIR = MODELS_DIR / "cache"  # git-ignored: files the setup step downloads from registries
+
+SETUP_HINT = "run `./mm setup` (or `python -m magic_mirror_addon.setup_models`) from the project root"
+
+# The two MediaPipe files inside the mediapipe==0.10.14 wheel (Apache-2.0), with their md5 (BRIEF section 4).
+MEDIAPIPE_VERSION = "0.10.14"
+MEDIAPIPE_MODELS = {
+    "face_detection_short_range.tflite": (
+        "mediapipe/modules/face_detection/face_detection_short_range.tflite",
+        "c21001d6003fe98ed674c5f6c13ca652",
+    ),
+    "face_landmark.tflite": (
+        "mediapipe/modules/face_landmark/face_landmark.tflite",
+        "a2f063148e9ea5ac92e01c4734181a5e",
+    ),
+}
+
+
+class ModelFileError(RuntimeError):
+    """A model file is missing or corrupt; the message says how to fix it."""
+
+
+def md5_of(path: Path) -> str:
+    return hashlib.md5(path.read_bytes()).hexdigest()
+
+
+def mediapipe_model(name: str) -> Path:
+    """Path of a verified MediaPipe model file; raises ModelFileError naming the fix."""
+    if name not in MEDIAPIPE_MODELS:
+        raise KeyError(name)
+    path = CACHE_DIR / "mediapipe" / name
+    if not path.is_file():
+        raise ModelFileError(f"model file {path} is missing: {SETUP_HINT}")
+    digest = md5_of(path)
+    expected = MEDIAPIPE_MODELS[name][1]
+    if digest != expected:
+        raise ModelFileError(
+            f"model file {path} is corrupt (md5 {digest}, expected {expected}): delete it and {SETUP_HINT}"
+        )
+    return path
