@@ -1,0 +1,125 @@
+"""Video tracking mode: follow one face from frame to frame without running the detector.
+
+As in MediaPipe's video mode, the landmark crop of a frame is the ROI computed from the previous
+frame's landmarks, which halves the cost per frame. Unlike MediaPipe we also re-detect
+periodically and after a scene cut: on real footage the tracker was seen to keep following a
+non-face region after a cut while the presence score stayed above threshold
+(notes/landmarks.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from . import mediapipe_graph as mg
+from .landmarker import Face, FaceLandmarker
+from .media import to_rgb8
+
+THUMB_SIZE = (64, 48)  # scene-cut thumbnail (w, h): cheap to make, robust to noise and motion
+HIST_BINS = [8, 8, 8]
+
+
+def scene_signature(rgb: np.ndarray) -> np.ndarray:
+    """A tiny colour histogram of the frame (normalized, float32), for cut detection.
+
+    A histogram of a downscaled frame barely changes when the camera pans or the face moves, but
+    changes a lot at a cut, so it does not need per-video tuning."""
+    thumb = cv2.resize(rgb, THUMB_SIZE, interpolation=cv2.INTER_AREA)
+    hist = cv2.calcHist([thumb], [0, 1, 2], None, HIST_BINS, [0, 256, 0, 256, 0, 256])
+    return cv2.normalize(hist, None, alpha=1.0, norm_type=cv2.NORM_L1).flatten()
+
+
+def scene_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Bhattacharyya distance of two signatures: 0 = same colours, 1 = disjoint."""
+    return float(cv2.compareHist(a, b, cv2.HISTCMP_BHATTACHARYYA))
+
+
+@dataclass
+class TrackerStats:
+    """What the tracker did so far (for benchmarks and diagnostics)."""
+
+    frames: int = 0
+    detections: int = 0  # frames on which the detector ran
+    scene_cuts: int = 0
+    lost: int = 0  # frames returned without a face
+
+
+class FaceTracker:
+    """Follows one face through a video: ``update(rgb) -> Face | None`` once per frame, in order.
+
+    The detector runs on the first frame, whenever the face is lost (presence below threshold),
+    every ``redetect_every`` frames, and after a scene cut. After a loss or a periodic re-detect
+    the tracker keeps the face nearest to the one it followed; after a cut (or at the start) it
+    takes the largest face."""
+
+    def __init__(
+        self,
+        landmarker: FaceLandmarker,
+        redetect_every: int = 30,
+        scene_cut: float = 0.5,
+        refine: bool = False,
+    ):
+        self.landmarker = landmarker
+        self.redetect_every = max(int(redetect_every), 1)
+        self.scene_cut = scene_cut
+        self.refine = refine
+        self.stats = TrackerStats()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the followed face (call between unrelated videos)."""
+        self._face: Face | None = None
+        self._last_seen: Face | None = None  # survives a loss, to re-acquire the same person
+        self._signature: np.ndarray | None = None
+        self._since_detect = 0
+
+    def update(self, rgb: np.ndarray) -> Face | None:
+        """The followed face on this frame, or None when there is no face."""
+        rgb = to_rgb8(rgb)
+        self.stats.frames += 1
+        cut = self._is_scene_cut(rgb)
+        if cut:
+            self.stats.scene_cuts += 1
+            self._face = self._last_seen = None
+        face = None
+        if self._face is not None and self._since_detect < self.redetect_every:
+            face = self._track(rgb, self._face)
+        if face is None:
+            face = self._redetect(rgb)
+        else:
+            self._since_detect += 1
+        self._face = face
+        if face is None:
+            self.stats.lost += 1
+        else:
+            self._last_seen = face
+        return face
+
+    def _is_scene_cut(self, rgb: np.ndarray) -> bool:
+        signature = scene_signature(rgb)
+        previous, self._signature = self._signature, signature
+        return previous is not None and scene_distance(previous, signature) > self.scene_cut
+
+    def _track(self, rgb: np.ndarray, previous: Face) -> Face | None:
+        """One landmark pass in the ROI of the previous frame's landmarks (no detector)."""
+        return self.landmarker.face_in(rgb, mg.roi_from_landmarks(previous.landmarks), previous.score, self.refine)
+
+    def _redetect(self, rgb: np.ndarray) -> Face | None:
+        self.stats.detections += 1
+        self._since_detect = 1
+        faces = self.landmarker.detect(rgb, refine=self.refine)
+        if not faces:
+            return None
+        if self._last_seen is None:
+            return faces[0]  # largest
+        return min(faces, key=lambda f: _distance(f, self._last_seen))
+
+
+def _distance(a: Face, b: Face) -> float:
+    """Centre distance in units of the reference face's size: picks the same person after a
+    loss even when another, larger face is in the frame."""
+    size = max(np.sqrt(b.area), 1.0)
+    return float(np.linalg.norm(a.center - b.center) / size)
