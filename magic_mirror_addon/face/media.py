@@ -9,6 +9,8 @@ the file and saying what is expected.
 
 from __future__ import annotations
 
+import contextlib
+import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Literal
@@ -24,6 +26,25 @@ MediaKind = Literal["image", "video"]
 # IMREAD_ANYDEPTH keeps 16-bit / float data for our own conversion; ANYCOLOR keeps grayscale as is.
 # Both leave EXIF orientation on (only IMREAD_UNCHANGED / IMREAD_IGNORE_ORIENTATION turn it off).
 _IMREAD_FLAGS = cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR
+
+
+# Probing a non-video with FFmpeg makes libav print decoder noise that reads like a crash; keep it
+# quiet unless the user asks for it (the variable is read when OpenCV first loads FFmpeg).
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+
+
+_LOG_LEVEL_ERROR = 2  # cv::utils::logging::LOG_LEVEL_ERROR (the Python binding has no constant)
+
+
+@contextlib.contextmanager
+def _quiet_opencv() -> Iterator[None]:
+    """Silence OpenCV's own warnings while we probe files: failures become our MediaError."""
+    level = cv2.getLogLevel()
+    cv2.setLogLevel(_LOG_LEVEL_ERROR)
+    try:
+        yield
+    finally:
+        cv2.setLogLevel(level)
 
 
 class MediaError(ValueError):
@@ -52,7 +73,8 @@ def to_rgb8(image: np.ndarray, *, bgr: bool = False) -> np.ndarray:
 
 
 def _decode_with_opencv(data: np.ndarray) -> np.ndarray | None:
-    image = cv2.imdecode(data, _IMREAD_FLAGS)
+    with _quiet_opencv():
+        image = cv2.imdecode(data, _IMREAD_FLAGS)
     return None if image is None or image.size == 0 else to_rgb8(image, bgr=True)
 
 
@@ -92,7 +114,8 @@ def _try_image(path: Path) -> np.ndarray | None:
 def _open_video(path: Path) -> cv2.VideoCapture | None:
     """An opened capture positioned at frame 0, or None. FFmpeg only: OpenCV's image-sequence
     backend would otherwise 'open' a single still as a one-frame video."""
-    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    with _quiet_opencv():
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
     if not cap.isOpened():
         cap.release()
         return None
