@@ -1,0 +1,27 @@
+"""Sparse triangle-mesh helpers shared by the enrollment stages (refinement, blendshapes, texture).
+
+``geometry``: normals, areas, edges, adjacency, connected components.
+``laplacian``: cotangent Laplacian / gradient operator and Laplacian surface editing.
+"""
+
+from .geometry import (
+    connected_components,
+    edges,
+    face_normals,
+    triangle_areas,
+    vertex_adjacency,
+    vertex_normals,
+)
+from .laplacian import LaplacianDeformer, cotangent_laplacian, gradient_operator
+
+__all__ = [
+    "LaplacianDeformer",
+    "connected_components",
+    "cotangent_laplacian",
+    "edges",
+    "face_normals",
+    "gradient_operator",
+    "triangle_areas",
+    "vertex_adjacency",
+    "vertex_normals",
+]
