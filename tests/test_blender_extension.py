@@ -1,0 +1,206 @@
+"""The Blender extension: manifest, build, install into the real bpy, the sidebar workflow,
+``magic_mirror.detect_face`` and a clean disable. Fixtures: tests/conftest.py."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import os
+import re
+import subprocess
+import sys
+import tomllib
+import zipfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import skimage.data
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))
+import build_extension  # noqa: E402
+
+WORKFLOW_IDNAMES = ["magic_mirror.enroll", "magic_mirror.track", "magic_mirror.bake_caricature"]
+
+
+def op_class(bpy, idname: str):
+    """The registered operator class behind ``bpy.ops.<idname>`` (None when not registered)."""
+    module, _, name = idname.partition(".")
+    return getattr(bpy.types, f"{module.upper()}_OT_{name}", None)
+
+
+@pytest.fixture(scope="module")
+def astronaut_png(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("img") / "astronaut.png"
+    cv2.imwrite(str(path), cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2BGR))
+    return path
+
+
+# --- manifest and build ----------------------------------------------------------------------
+
+def test_manifest_passes_blenders_validator():
+    out = build_extension.run_blender_ext(
+        "validate", "--valid-tags", str(build_extension.blender_valid_tags()), str(ROOT))
+    assert "success" in out.lower()
+    manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+    assert manifest["id"] == "magic_mirror"
+    assert manifest["blender_version_min"] == "4.2.0"
+    assert "wheels" not in manifest  # filled in only in the build's staged copy
+
+
+def test_manifest_validator_rejects_a_bad_manifest(tmp_path):
+    # The validator really checks: the same manifest with a non-semver version fails.
+    (tmp_path / "__init__.py").write_text("")
+    text = (ROOT / "blender_manifest.toml").read_text()
+    (tmp_path / "blender_manifest.toml").write_text(re.sub(r'(?m)^version = .*$', 'version = "0.1"', text))
+    with pytest.raises(build_extension.BuildError, match="version"):
+        build_extension.run_blender_ext("validate", str(tmp_path))
+
+
+def test_bundled_wheels_are_the_tested_versions():
+    for name, version in build_extension.WHEELS.items():
+        assert importlib.metadata.version(name) == version, f"{name}: build bundles {version}"
+
+
+def test_zip_contents(extension_zip):
+    with zipfile.ZipFile(extension_zip) as zf:
+        names = zf.namelist()
+        manifest = tomllib.loads(zf.read("blender_manifest.toml").decode())
+    assert "__init__.py" in names and "operators/detect_face.py" in names
+    assert "magic_mirror_addon/face/landmarker.py" in names
+    for model in ("face_detection_short_range.tflite", "face_landmark.tflite"):
+        assert f"models/cache/mediapipe/{model}" in names
+    wheels = [n for n in names if n.endswith(".whl")]
+    assert len(wheels) == len(build_extension.WHEELS)
+    for name, version in build_extension.WHEELS.items():
+        assert any(build_extension._wheel_matches(Path(w).name, name, version) for w in wheels), name
+    assert all(w.startswith("wheels/") and ("linux" in w) for w in wheels)
+    assert sorted(f"./{w}" for w in wheels) == sorted(manifest["wheels"])
+    assert manifest["platforms"] == ["linux-x64"]
+    forbidden = ("tests/", "tools/", ".venv/", "dist/", "build/", "docs/", ".git", "__pycache__", "models/cache/wheels")
+    assert not [n for n in names if n.startswith(forbidden) or "/__pycache__/" in n or n.endswith(".pyc")]
+
+
+# --- installed in Blender --------------------------------------------------------------------
+
+def test_install_enables_the_addon(magic_mirror, installed_extension):
+    bpy = magic_mirror
+    assert installed_extension == "bl_ext.user_default.magic_mirror"
+    assert installed_extension in bpy.context.preferences.addons
+    package = importlib.import_module(installed_extension)
+    assert Path(package.__file__).parent.name == "magic_mirror"
+    assert "extensions" in Path(package.__file__).parts
+    assert np.__version__.startswith("1.26.")  # the bundled wheels must not bring another numpy
+
+
+def test_bundled_wheels_import_on_their_own(installed_extension, bpy_module):
+    """The installed wheels work with only numpy beside them, as in Blender's own Python."""
+    site = Path(bpy_module.utils.user_resource("EXTENSIONS")) / ".local/lib/python3.11/site-packages"
+    assert (site / "cv2").is_dir(), f"bundled wheels not installed in {site}"
+    numpy_only = Path(os.environ["BLENDER_USER_RESOURCES"]) / "numpy-only"
+    numpy_only.mkdir(exist_ok=True)
+    if not (numpy_only / "numpy").exists():
+        (numpy_only / "numpy").symlink_to(Path(np.__file__).parent)
+    code = (
+        "import sys; sys.path[:0] = sys.argv[1:]\n"
+        "import cv2, scipy.sparse, scipy.optimize, xatlas, maxflow, numpy\n"
+        "assert cv2.__file__.startswith(sys.argv[1]), cv2.__file__\n"
+        "assert scipy.__file__.startswith(sys.argv[1]), scipy.__file__\n"
+        "print(cv2.__version__, scipy.__version__, numpy.__version__, hasattr(cv2, 'dnn'))\n"
+    )
+    proc = subprocess.run([sys.executable, "-I", "-S", "-c", code, str(site), str(numpy_only)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["4.11.0", "1.17.1", np.__version__, "True"]
+
+
+def test_sidebar_tab_holds_the_workflow(magic_mirror):
+    bpy = magic_mirror
+    panels = [c for c in bpy.types.Panel.__subclasses__() if getattr(c, "bl_category", None) == "Magic Mirror"]
+    assert {p.bl_idname for p in panels} >= {"MAGIC_MIRROR_PT_workflow", "MAGIC_MIRROR_PT_face_check"}
+    for panel in panels:
+        assert (panel.bl_space_type, panel.bl_region_type) == ("VIEW_3D", "UI")
+        assert getattr(bpy.types, panel.bl_idname) is panel  # registered
+    panels_module = importlib.import_module(panels[0].__module__)
+    assert [s.idname for s in panels_module.WORKFLOW] == WORKFLOW_IDNAMES
+    # every icon the panels draw exists in this Blender (draw() itself needs a window)
+    icons = bpy.types.UILayout.bl_rna.functions["operator"].parameters["icon"].enum_items.keys()
+    assert panels_module.ICONS <= set(icons)
+
+
+@pytest.mark.parametrize("idname", WORKFLOW_IDNAMES)
+def test_workflow_steps_disabled_with_tooltip_until_they_land(magic_mirror, idname):
+    bpy = magic_mirror
+    cls = op_class(bpy, idname)
+    assert cls is not None and cls.bl_idname == idname
+    assert cls.bl_description  # the tooltip's first line
+    operator = getattr(bpy.ops.magic_mirror, idname.partition(".")[2])
+    if not getattr(cls, "is_placeholder", False):
+        pytest.skip(f"{idname} has landed: its own tests cover it")
+    assert operator.poll() is False
+    with pytest.raises(RuntimeError, match="lands in a later release"):
+        operator()
+
+
+def test_all_operator_idnames_start_with_magic_mirror(magic_mirror, installed_extension):
+    bpy = magic_mirror
+    ours = [c for c in bpy.types.Operator.__subclasses__() if c.__module__.startswith(installed_extension)]
+    assert len(ours) >= 4
+    assert all(c.bl_idname.startswith("magic_mirror.") for c in ours), [c.bl_idname for c in ours]
+    assert all(c.bl_label for c in ours)
+
+
+def test_detect_face_reports_the_astronaut(magic_mirror, astronaut_png, capfd):
+    bpy = magic_mirror
+    assert bpy.ops.magic_mirror.detect_face(filepath=str(astronaut_png)) == {"FINISHED"}
+    assert re.search(r"Info: Found 1 face in astronaut\.png \(512 x 512 px\), detection score 0\.\d\d", capfd.readouterr().out)
+    check = bpy.context.scene.magic_mirror.face_check
+    assert check.filepath == str(astronaut_png) and tuple(check.image_size) == (512, 512) and not check.error
+    assert len(check.faces) == 1
+    face = check.faces[0]
+    assert face.score > 0.5 and face.presence > 0.5 and face.landmark_count == 468
+    x0, y0, x1, y1 = face.bbox
+    assert 150 < x0 < x1 < 300 and 40 < y0 < y1 < 200  # her face, top centre of the photo
+
+
+def test_detect_face_two_faces_and_none(magic_mirror, tmp_path, capfd):
+    bpy = magic_mirror
+    head = skimage.data.astronaut()[20:276, 96:352]  # 256 x 256 around her face
+    two = tmp_path / "two.jpg"
+    cv2.imwrite(str(two), cv2.cvtColor(np.hstack([head, head[:, ::-1]]), cv2.COLOR_RGB2BGR))
+    bpy.ops.magic_mirror.detect_face(filepath=str(two))
+    assert "Found 2 faces" in capfd.readouterr().out
+    assert len(bpy.context.scene.magic_mirror.face_check.faces) == 2
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((240, 320, 3), 128, np.uint8))
+    assert bpy.ops.magic_mirror.detect_face(filepath=str(blank)) == {"FINISHED"}
+    assert "Warning: No face found in blank.png" in capfd.readouterr().out
+    assert len(bpy.context.scene.magic_mirror.face_check.faces) == 0
+
+
+def test_detect_face_on_a_non_image_raises_a_clear_error(magic_mirror, tmp_path):
+    bpy = magic_mirror
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not a photo\n" * 20)
+    with pytest.raises(RuntimeError, match=r"notes\.txt.*expected a picture"):
+        bpy.ops.magic_mirror.detect_face(filepath=str(notes))
+    assert "notes.txt" in bpy.context.scene.magic_mirror.face_check.error
+    with pytest.raises(RuntimeError, match="No photo chosen"):
+        bpy.ops.magic_mirror.detect_face(filepath="")
+
+
+def test_disable_and_enable_cleanly(magic_mirror, installed_extension, astronaut_png):
+    bpy = magic_mirror
+    assert bpy.ops.preferences.addon_disable(module=installed_extension) == {"FINISHED"}
+    try:
+        assert installed_extension not in bpy.context.preferences.addons
+        assert not [n for n in dir(bpy.types) if n.startswith("MAGIC_MIRROR_")]
+        assert not hasattr(bpy.types.Scene, "magic_mirror")
+        with pytest.raises((AttributeError, RuntimeError, KeyError)):
+            bpy.ops.magic_mirror.detect_face(filepath=str(astronaut_png))
+    finally:
+        assert bpy.ops.preferences.addon_enable(module=installed_extension) == {"FINISHED"}
+    assert bpy.ops.magic_mirror.detect_face(filepath=str(astronaut_png)) == {"FINISHED"}
+    assert len(bpy.context.scene.magic_mirror.face_check.faces) == 1
