@@ -15,7 +15,11 @@ It
    (static_image_mode=True, refine_landmarks=False, max_num_faces=4);
 3. writes ``tests/fixtures/face/astronaut_mediapipe.json``: per face 468 landmarks in pixels with
    z = normalized z * image width (our convention), plus the versions and the image's md5 so a
-   test can tell when scikit-image ships a different photo.
+   test can tell when scikit-image ships a different photo;
+4. does the same for the scenes of ``magic_mirror_addon.face.samples`` (two faces of different
+   sizes, a 4096 x 3072 picture, the photo rotated by 90 degrees) and, in MediaPipe's video mode
+   (static_image_mode=False, max_num_faces=1), for the first frames of the synthetic 640 x 480
+   clip: ``tests/fixtures/face/scenes_mediapipe.json``.
 
 The fixture is committed; rerun this only when MediaPipe's version or the convention changes.
 """
@@ -36,7 +40,10 @@ sys.path.insert(0, str(ROOT))
 from magic_mirror_addon.face import oracle  # noqa: E402
 
 MEDIAPIPE_REQUIREMENT = "mediapipe==0.10.14"
-FIXTURE = ROOT / "tests" / "fixtures" / "face" / "astronaut_mediapipe.json"
+FIXTURE_DIR = ROOT / "tests" / "fixtures" / "face"
+FIXTURE = FIXTURE_DIR / "astronaut_mediapipe.json"
+SCENES_FIXTURE = FIXTURE_DIR / "scenes_mediapipe.json"
+CLIP_FRAMES, CLIP_LENGTH = 10, 60  # the first 10 frames of the 60-frame synthetic clip
 
 
 def ensure_side_venv(python: str) -> None:
@@ -54,12 +61,17 @@ def ensure_side_venv(python: str) -> None:
         sys.exit(f"error: mediapipe does not import in {oracle.SIDE_VENV}")
 
 
+def _rounded(faces: list, decimals: int) -> list:
+    return [[[round(v, decimals) for v in p] for p in face] for face in faces]
+
+
 def make_fixture(out: Path) -> dict:
     """Run MediaPipe on the astronaut and write the fixture JSON; returns it."""
     import numpy as np
-    from skimage import data
 
-    rgb = np.ascontiguousarray(data.astronaut())
+    from magic_mirror_addon.face import samples
+
+    rgb = samples.astronaut()
     result = oracle.run_face_mesh([rgb], static=True, max_faces=4)
     faces = result["frames"][0]
     if not faces:
@@ -69,11 +81,41 @@ def make_fixture(out: Path) -> dict:
         "mediapipe": result["mediapipe"],
         "settings": {"static_image_mode": True, "refine_landmarks": False, "max_num_faces": 4},
         "image": {"source": "skimage.data.astronaut()", "shape": list(rgb.shape),
-                  "md5": hashlib.md5(rgb.tobytes()).hexdigest()},
+                  "md5": hashlib.md5(np.ascontiguousarray(rgb).tobytes()).hexdigest()},
         "convention": "pixels; x right, y down; z = normalized z * image width",
-        "faces": [[[round(v, 5) for v in p] for p in face] for face in faces],
+        "faces": _rounded(faces, 5),
     }
     out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(fixture) + "\n")
+    return fixture
+
+
+def make_scenes_fixture(out: Path) -> dict:
+    """MediaPipe on the samples scenes (static mode) and on the synthetic clip (video mode)."""
+    import numpy as np
+
+    from magic_mirror_addon.face import samples
+
+    photo = samples.astronaut()
+    scenes = {
+        "two_faces": samples.two_faces(photo),
+        "large_picture": samples.large_picture(photo),
+        "rotated_90": np.ascontiguousarray(np.rot90(photo)),
+    }
+    static = {}
+    for name, image in scenes.items():
+        faces = oracle.run_face_mesh([image], static=True, max_faces=4)["frames"][0]
+        static[name] = {"shape": list(image.shape), "faces": _rounded(faces, 3)}
+    clip = list(samples.synthetic_clip(photo, CLIP_LENGTH))[:CLIP_FRAMES]
+    video = oracle.run_face_mesh(clip, static=False, max_faces=1)
+    fixture = {
+        "about": "MediaPipe solutions.face_mesh on magic_mirror_addon.face.samples scenes; made by tools/make_mediapipe_fixture.py",
+        "mediapipe": video["mediapipe"],
+        "convention": "pixels; x right, y down; z = normalized z * image width",
+        "static": static,
+        "clip": {"length": CLIP_LENGTH, "frames": CLIP_FRAMES, "settings": {"static_image_mode": False, "max_num_faces": 1},
+                 "faces": [_rounded(f, 3) for f in video["frames"]]},
+    }
     out.write_text(json.dumps(fixture) + "\n")
     return fixture
 
@@ -86,6 +128,9 @@ def main() -> int:
     ensure_side_venv(args.python)
     fixture = make_fixture(args.out)
     print(f"[fixture] wrote {args.out}: {len(fixture['faces'])} face(s), mediapipe {fixture['mediapipe']}")
+    scenes = make_scenes_fixture(args.out.parent / SCENES_FIXTURE.name)
+    counts = {k: len(v["faces"]) for k, v in scenes["static"].items()}
+    print(f"[fixture] wrote {SCENES_FIXTURE.name}: static faces {counts}, clip {scenes['clip']['frames']} frames")
     return 0
 
 
