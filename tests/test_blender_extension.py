@@ -21,6 +21,7 @@ import skimage.data
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 import build_extension  # noqa: E402
+from magic_mirror_addon.face import samples  # noqa: E402
 
 WORKFLOW_IDNAMES = ["magic_mirror.enroll", "magic_mirror.track", "magic_mirror.bake_caricature"]
 
@@ -164,15 +165,37 @@ def test_detect_face_reports_the_astronaut(magic_mirror, astronaut_png, capfd):
     x0, y0, x1, y1 = face.bbox
     assert 150 < x0 < x1 < 300 and 40 < y0 < y1 < 200  # her face, top centre of the photo
 
+    # the overlay: one image empty, upright, showing the photo with the landmarks drawn in green
+    overlay = bpy.data.objects["Face Check"]
+    assert overlay.type == "EMPTY" and overlay.empty_display_type == "IMAGE"
+    assert bpy.context.scene in overlay.users_scene
+    image = overlay.data
+    assert tuple(image.size) == (512, 512) and image.packed_file is not None
+    pixels = np.empty(512 * 512 * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    shown = np.round(pixels.reshape(512, 512, 4)[::-1, :, :3] * 255).astype(int)
+    photo = skimage.data.astronaut().astype(int)
+    changed = np.abs(shown - photo).sum(-1) > 30
+    ys, xs = np.nonzero(changed)
+    assert changed.sum() > 400  # 468 dots and a box
+    assert np.median(xs) == pytest.approx((x0 + x1) / 2, abs=30) and np.median(ys) == pytest.approx((y0 + y1) / 2, abs=30)
+
+    # a second check reuses the same object and image
+    bpy.ops.magic_mirror.detect_face(filepath=str(astronaut_png))
+    assert [o.name for o in bpy.data.objects] == ["Face Check"] and len(bpy.data.images) == 1
+    bpy.ops.magic_mirror.detect_face(filepath=str(astronaut_png), show_overlay=False)
+
 
 def test_detect_face_two_faces_and_none(magic_mirror, tmp_path, capfd):
     bpy = magic_mirror
-    head = skimage.data.astronaut()[20:276, 96:352]  # 256 x 256 around her face
     two = tmp_path / "two.jpg"
-    cv2.imwrite(str(two), cv2.cvtColor(np.hstack([head, head[:, ::-1]]), cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(two), cv2.cvtColor(samples.two_faces(samples.astronaut()), cv2.COLOR_RGB2BGR))
     bpy.ops.magic_mirror.detect_face(filepath=str(two))
-    assert "Found 2 faces" in capfd.readouterr().out
-    assert len(bpy.context.scene.magic_mirror.face_check.faces) == 2
+    assert "Found 2 faces (largest first)" in capfd.readouterr().out
+    faces = bpy.context.scene.magic_mirror.face_check.faces
+    assert len(faces) == 2
+    widths = [f.bbox[2] - f.bbox[0] for f in faces]
+    assert widths[0] > widths[1]
     blank = tmp_path / "blank.png"
     cv2.imwrite(str(blank), np.full((240, 320, 3), 128, np.uint8))
     assert bpy.ops.magic_mirror.detect_face(filepath=str(blank)) == {"FINISHED"}
