@@ -11,6 +11,9 @@ Workflow steps (``panels.WORKFLOW``: ``magic_mirror.enroll``, ``magic_mirror.tra
 ``magic_mirror.bake_caricature``) that no submodule provides yet are registered as disabled
 placeholders whose tooltip says the step lands in a later release. A module that defines an
 operator with one of those idnames replaces the placeholder: add the module to SUBMODULES, done.
+
+Modules that declare bpy properties as class annotations must not use
+``from __future__ import annotations``: Blender reads those annotations as objects at registration.
 """
 
 from __future__ import annotations

@@ -7,8 +7,6 @@ shown in the scene as an image empty, "Face Check", upright and facing the Front
 object and one image are reused by every check, so checking many photos does not clutter the file.
 """
 
-from __future__ import annotations
-
 import math
 import os
 import time

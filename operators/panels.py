@@ -6,8 +6,6 @@ says why (the poll message). Tools may add their own panels to the tab with
 ``bl_category = CATEGORY`` (or ``bl_parent_id = "MAGIC_MIRROR_PT_workflow"`` for a sub-panel).
 """
 
-from __future__ import annotations
-
 import os
 from dataclasses import dataclass
 

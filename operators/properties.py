@@ -5,8 +5,6 @@ module's ``classes`` and its ``register()`` hook adds
 ``bpy.types.Scene.magic_mirror_<tool> = PointerProperty(type=...)`` (``unregister()`` deletes it).
 """
 
-from __future__ import annotations
-
 import bpy
 from bpy.props import (
     CollectionProperty,

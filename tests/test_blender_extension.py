@@ -145,6 +145,14 @@ def test_workflow_steps_disabled_with_tooltip_until_they_land(magic_mirror, idna
         operator()
 
 
+def test_a_landed_step_replaces_its_placeholder(magic_mirror, installed_extension):
+    panels = importlib.import_module(f"{installed_extension}.operators.panels")
+    made = panels.placeholder_operators(exclude={"magic_mirror.enroll", "magic_mirror.detect_face"})
+    assert [c.bl_idname for c in made] == ["magic_mirror.track", "magic_mirror.bake_caricature"]
+    assert all(c.is_placeholder for c in made)
+    assert panels.placeholder_operators(exclude=set(WORKFLOW_IDNAMES)) == []
+
+
 def test_all_operator_idnames_start_with_magic_mirror(magic_mirror, installed_extension):
     bpy = magic_mirror
     ours = [c for c in bpy.types.Operator.__subclasses__() if c.__module__.startswith(installed_extension)]
