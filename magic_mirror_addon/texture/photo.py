@@ -1,0 +1,329 @@
+"""Photo texture: every view projected into the head's UV atlas (issue 4, item 5).
+
+For each texel of the atlas we know (from a cached UV rasterization) its triangle and barycentrics,
+hence its 3D point and normal on the person's mesh. Each view contributes where the point is
+visible (z-buffer rendered from that camera by ``raster.rasterize``) and faces the camera, with the
+weight ``view_weight * cos(normal, view ray)^power * feather``, the feather going to 0 near the
+view's silhouettes and occlusion edges so that view changes do not show as seams. Colours are the
+weighted mean (the "most parallel view ray" selection of Ichim et al. 2015, softened). Texels no
+view sees, and the gutter between UV charts, are filled smoothly by a push-pull pyramid
+(Gortler et al. 1996) pulled toward the median skin colour far from any observation.
+
+Texel convention: texel (row i, column j) of an S x S texture is UV ((j + 0.5) / S, 1 - (i + 0.5) / S),
+i.e. row 0 is the top of the image (v = 1), as a PNG loaded into Blender.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from ..camera import Camera
+from ..mesh.geometry import vertex_normals
+from .raster import rasterize
+
+
+@dataclass
+class PhotoTexture:
+    texture: np.ndarray  # (S, S, 3) uint8 RGB
+    coverage: np.ndarray  # (S, S) float32 in [0, 1]: best view's cos * feather (0: filled, unseen)
+    per_view_weight: np.ndarray | None  # (N, S, S) float16, normalised weights of each view (sum 1 where seen)
+
+
+@dataclass
+class UVRaster:
+    """Which triangle covers each texel and where (texels with a triangle only, flattened)."""
+    size: int
+    texels: np.ndarray  # (M,) int64 flat texel indices (row * S + col) covered by a triangle
+    triangle: np.ndarray  # (M,) int32
+    barycentric: np.ndarray  # (M, 3) float32
+
+
+_UV_CACHE: "OrderedDict[tuple, UVRaster]" = OrderedDict()
+
+
+def uv_raster(uv: np.ndarray, triangle_uv: np.ndarray, size: int) -> UVRaster:
+    """Rasterize the UV atlas at ``size`` (cached per (uv, triangle_uv, size))."""
+    uv = np.ascontiguousarray(uv, np.float32)
+    triangle_uv = np.ascontiguousarray(triangle_uv, np.int32)
+    key = (hashlib.blake2b(uv.tobytes() + triangle_uv.tobytes(), digest_size=16).hexdigest(), int(size))
+    hit = _UV_CACHE.get(key)
+    if hit is not None:
+        _UV_CACHE.move_to_end(key)
+        return hit
+    corners = uv[triangle_uv].astype(np.float64)  # (T, 3, 2)
+    px = np.stack([corners[..., 0] * size - 0.5, (1.0 - corners[..., 1]) * size - 0.5], axis=-1)
+    r = rasterize(px, size, size, depth=None, barycentrics=True)
+    flat = r.triangle.ravel()
+    texels = np.flatnonzero(flat >= 0)
+    out = UVRaster(size=int(size), texels=texels, triangle=flat[texels].copy(),
+                   barycentric=r.barycentric.reshape(-1, 3)[texels].copy())
+    _UV_CACHE[key] = out
+    while len(_UV_CACHE) > 4:
+        _UV_CACHE.popitem(last=False)
+    return out
+
+
+def surface_samples(raster: UVRaster, vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 3) float32 3D points and unit normals (interpolated vertex normals) of the covered texels."""
+    v = np.asarray(vertices, np.float32)
+    tri = np.asarray(triangles)[raster.triangle]
+    b = raster.barycentric
+    vn = vertex_normals(v, triangles)
+    points = b[:, 0:1] * v[tri[:, 0]] + b[:, 1:2] * v[tri[:, 1]] + b[:, 2:3] * v[tri[:, 2]]
+    normals = b[:, 0:1] * vn[tri[:, 0]] + b[:, 1:2] * vn[tri[:, 1]] + b[:, 2:3] * vn[tri[:, 2]]
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)
+    return points, normals
+
+
+@dataclass
+class ViewSamples:
+    """One view seen from the texels: the texels it sees, where they land, how much to trust them."""
+    index: np.ndarray  # (K,) int64 indices into the covered texels (UVRaster.texels) this view sees
+    x: np.ndarray  # (K,) float32 pixel x
+    y: np.ndarray  # (K,) float32 pixel y
+    weight: np.ndarray  # (K,) float32 > 0: cos^power * feather
+    quality: np.ndarray  # (K,) float32 cos * feather in (0, 1]
+
+
+def depth_buffer(vertices: np.ndarray, triangles: np.ndarray, camera: Camera, scale: float = 1.0,
+                 cull_back_faces: bool = True) -> np.ndarray:
+    """(h, w) float32 camera depth of the nearest surface (inf: background) at ``scale`` x the
+    camera's resolution. Back faces are culled by default (the mesh's front faces hide them on a
+    closed surface; for our open head, only the inside of the neck / mouth would be seen)."""
+    v = np.asarray(vertices, np.float64)
+    pc = camera.to_camera(v)
+    z = pc[:, 2]
+    pix = (pc @ np.asarray(camera.K, np.float64).T)
+    pix = pix[:, :2] / np.where(np.abs(z) > 1e-12, z, 1e-12)[:, None]
+    w, h = max(1, int(round(camera.width * scale))), max(1, int(round(camera.height * scale)))
+    pix = (pix + 0.5) * scale - 0.5
+    tri = np.asarray(triangles)
+    r = rasterize(pix[tri], w, h, depth=z[tri], barycentrics=False, ids=False, cull_back_faces=cull_back_faces)
+    return r.depth
+
+
+def view_samples(points: np.ndarray, normals: np.ndarray, vertices: np.ndarray, triangles: np.ndarray,
+                 camera: Camera, *, power: float = 3.0, depth_tolerance: float | None = None,
+                 feather_fraction: float = 0.04, zbuffer_size: int = 512) -> ViewSamples:
+    """Visibility (z-buffer), view-angle weight and edge feather of every texel point for one camera.
+
+    depth_tolerance: metres a point may lie behind the z-buffer and still count as visible
+    (default 1% of the mesh's bounding-box diagonal, plus the depth change across 2 pixels at the
+    point's slope). feather_fraction: width of the feather at silhouettes / occlusion edges as a
+    fraction of the projected mesh's bounding-box diagonal. zbuffer_size: longest side of the
+    depth buffer (the camera's resolution if smaller); visibility needs no more than the texture's
+    detail, and a 512 buffer costs a quarter of a 1024 one.
+    """
+    zbuffer_scale = min(1.0, float(zbuffer_size) / max(camera.width, camera.height))
+    v = np.asarray(vertices, np.float64)
+    diag = float(np.linalg.norm(v.max(0) - v.min(0)))
+    tol0 = 0.01 * diag if depth_tolerance is None else float(depth_tolerance)
+    K = np.asarray(camera.K, np.float32)
+    R = np.asarray(camera.R, np.float32)
+    center = camera.center.astype(np.float32)
+    # Cheap rejections first, on all texels: facing the camera (cos > 0).
+    ray = center[None, :] - points
+    facing = np.einsum("md,md->m", normals, ray) > 0
+    idx = np.flatnonzero(facing)
+    pts = points[idx]
+    pc = (pts - center) @ R.T  # = R p + t
+    z = pc[:, 2]
+    front = z > 1e-9
+    zs = np.where(front, z, 1.0)
+    x = (K[0, 0] * pc[:, 0] + K[0, 1] * pc[:, 1]) / zs + K[0, 2]
+    y = K[1, 1] * pc[:, 1] / zs + K[1, 2]
+    ok = front & (x >= -0.5) & (x <= camera.width - 0.5) & (y >= -0.5) & (y <= camera.height - 0.5)
+    idx, x, y, z, pts = idx[ok], x[ok], y[ok], z[ok], pts[ok]
+    r = center[None, :] - pts
+    cos = np.einsum("md,md->m", normals[idx], r) / np.maximum(np.linalg.norm(r, axis=1), 1e-30)
+
+    zb = depth_buffer(v, triangles, camera, zbuffer_scale)
+    h, w = zb.shape
+    finite = np.isfinite(zb)
+    far = float(zb[finite].max() * 2.0 + 1.0) if finite.any() else 1.0
+    zf = np.where(finite, zb, far).astype(np.float32)
+    # Conservative depth: the nearest surface within a 3x3 neighbourhood, so a point next to an
+    # occluding edge counts as hidden (never take the nose's colour onto the cheek).
+    z_near = cv2.erode(zf, np.ones((3, 3), np.uint8))
+    # Feather: distance (pixels) to silhouettes and depth discontinuities.
+    jump = (cv2.dilate(zf, np.ones((3, 3), np.uint8)) - z_near) > 2.0 * tol0
+    edge_free = np.where(jump | ~finite, 0, 255).astype(np.uint8)
+    dist = cv2.distanceTransform(edge_free, cv2.DIST_L2, 3)
+    if finite.any():
+        rows = np.flatnonzero(finite.any(1))
+        cols = np.flatnonzero(finite.any(0))
+        extent = float(np.hypot(cols[-1] - cols[0], rows[-1] - rows[0])) + 1.0
+    else:
+        extent = float(np.hypot(w, h))
+    feather_px = max(1.0, feather_fraction * extent)
+
+    ix = np.clip(np.rint((x + 0.5) * zbuffer_scale - 0.5), 0, w - 1).astype(np.int64)
+    iy = np.clip(np.rint((y + 0.5) * zbuffer_scale - 0.5), 0, h - 1).astype(np.int64)
+    pixel_m = z / (float(K[0, 0]) * zbuffer_scale)  # metres per z-buffer pixel at the point's depth
+    tol = tol0 + 2.0 * pixel_m / np.maximum(cos, 0.1)
+    feather = np.clip(dist[iy, ix] / feather_px, 0.0, 1.0)
+    cos = np.clip(cos, 0.0, 1.0)
+    keep = (z <= z_near[iy, ix] + tol) & (feather > 0) & (cos > 0)
+    cos, feather = cos[keep], feather[keep]
+    return ViewSamples(index=idx[keep], x=x[keep].astype(np.float32), y=y[keep].astype(np.float32),
+                       weight=(cos ** power * feather).astype(np.float32),
+                       quality=(cos * feather).astype(np.float32))
+
+
+def _sample_image(image: np.ndarray, x: np.ndarray, y: np.ndarray, texel_to_pixel: float) -> np.ndarray:
+    """Bilinear colours at (x, y), from a pyramid level that matches the texel footprint
+    (a texel covering several pixels would alias otherwise)."""
+    img = np.asarray(image)
+    scale = 1.0
+    while texel_to_pixel / scale > 2.0 and min(img.shape[:2]) > 16:
+        img = cv2.pyrDown(img)
+        scale *= 2.0
+    n = len(x)
+    side = int(np.ceil(np.sqrt(max(n, 1))))  # remap wants a 2D map under 32767 per side
+    pad = side * side - n
+    mx = np.concatenate([(x + 0.5) / scale - 0.5, np.full(pad, -10, np.float32)]).astype(np.float32).reshape(side, side)
+    my = np.concatenate([(y + 0.5) / scale - 0.5, np.full(pad, -10, np.float32)]).astype(np.float32).reshape(side, side)
+    out = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(-1, img.shape[2] if img.ndim == 3 else 1)[:n].astype(np.float32)
+
+
+def _footprint(raster: UVRaster, samples: ViewSamples) -> float:
+    """Median photo pixels per texel step among the well-seen texels of one view."""
+    good = samples.quality > 0.3
+    if good.sum() < 16:
+        return 1.0
+    key = raster.texels[samples.index[good]]  # increasing: texels and index are sorted
+    x, y = samples.x[good], samples.y[good]
+    nxt = (key[1:] - key[:-1]) == 1  # right-hand neighbour in the same row (rows wrap rarely)
+    if not nxt.any():
+        return 1.0
+    return float(np.median(np.hypot(x[1:][nxt] - x[:-1][nxt], y[1:][nxt] - y[:-1][nxt])))
+
+
+def push_pull_fill(color: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Smooth fill of (H, W, C) float32 ``color`` where ``weight`` (H, W) in [0, 1] is low
+    (Gortler et al. 1996 pull-push): pull weighted averages down a pyramid, then push the coarse
+    result up, keeping each level's own data in proportion to its weight."""
+    c = np.asarray(color, np.float32)
+    w = np.clip(np.asarray(weight, np.float32), 0.0, 1.0)
+    levels = [(c * w[..., None], w)]
+    while min(levels[-1][1].shape) > 1:
+        pc, pw = levels[-1]
+        h, wd = pw.shape
+        nh, nw = (h + 1) // 2, (wd + 1) // 2
+        # Box sums over 2x2 blocks (pad odd sizes by edge replication).
+        pc_p = np.pad(pc, ((0, 2 * nh - h), (0, 2 * nw - wd), (0, 0)), mode="edge")
+        pw_p = np.pad(pw, ((0, 2 * nh - h), (0, 2 * nw - wd)), mode="edge")
+        sc = pc_p.reshape(nh, 2, nw, 2, -1).sum((1, 3))
+        sw = pw_p.reshape(nh, 2, nw, 2).sum((1, 3))
+        nw_ = np.minimum(sw, 1.0)
+        col = sc / np.maximum(sw, 1e-12)[..., None]
+        levels.append((col * nw_[..., None], nw_))
+    # Push: coarsest level's colour, then blend downwards.
+    pc, pw = levels[-1]
+    filled = pc / np.maximum(pw, 1e-12)[..., None]
+    for pc, pw in reversed(levels[:-1]):
+        h, wd = pw.shape
+        up = cv2.resize(filled, (wd, h), interpolation=cv2.INTER_LINEAR)
+        if up.ndim == 2:
+            up = up[..., None]
+        own = pc / np.maximum(pw, 1e-12)[..., None]
+        filled = pw[..., None] * own + (1.0 - pw[..., None]) * up
+    return filled
+
+
+def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
+                       views: Sequence[tuple[np.ndarray, Camera]], size: int = 1024,
+                       weights: Sequence[float] | None = None, *, power: float = 3.0,
+                       keep_view_weights: bool = True, skin_color: np.ndarray | None = None,
+                       fill_falloff: float = 1.0 / 16.0) -> PhotoTexture:
+    """Bake the views' photos into one S x S RGB texture of the mesh's UV atlas.
+
+    vertices (V, 3) metres; triangles (T, 3); uv (U, 2); triangle_uv (T, 3) indices into uv;
+    views: (rgb (H, W, 3) uint8, Camera) per view, any sizes; weights: optional per-view trust
+    (e.g. lower for a blurry or expressive view). Returns PhotoTexture: texture (S, S, 3) uint8,
+    coverage (S, S) float32 (best view's cos * feather; 0 where filled), per_view_weight
+    (N, S, S) float16 normalised blend weights (None with keep_view_weights=False).
+    skin_color: RGB the unseen far regions tend to (default: median of well-seen texels);
+    fill_falloff: distance, as a fraction of S, over which the fill goes to skin_color.
+    """
+    tri = np.asarray(triangles)
+    if len(views) == 0:
+        raise ValueError("bake_photo_texture needs at least one view")
+    if np.asarray(triangle_uv).shape != tri.shape:
+        raise ValueError(f"triangle_uv {np.asarray(triangle_uv).shape} must match triangles {tri.shape}")
+    vw = np.ones(len(views)) if weights is None else np.asarray(weights, np.float64)
+    if vw.shape != (len(views),):
+        raise ValueError(f"weights must have one entry per view ({len(views)}); got {vw.shape}")
+    raster = uv_raster(uv, triangle_uv, size)
+    points, normals = surface_samples(raster, vertices, tri)
+    m = len(raster.texels)
+
+    acc = np.zeros((m, 3), np.float64)
+    wsum = np.zeros(m, np.float64)
+    best = np.zeros(m, np.float32)
+    per_view = []
+    for (image, camera), view_weight in zip(views, vw):
+        img = np.asarray(image)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"views must be RGB uint8 (H, W, 3) images; got {img.dtype} {img.shape}")
+        if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
+            raise ValueError(f"image size {img.shape[1]}x{img.shape[0]} differs from its camera's {camera.width}x{camera.height}")
+        if view_weight <= 0:
+            per_view.append(None)
+            continue
+        s = view_samples(points, normals, vertices, tri, camera, power=power)
+        if s.index.size:
+            wk = s.weight * float(view_weight)
+            colors = _sample_image(img, s.x, s.y, _footprint(raster, s))
+            acc[s.index] += wk[:, None] * colors
+            wsum[s.index] += wk
+            best[s.index] = np.maximum(best[s.index], s.quality)
+        per_view.append((s.index, s.weight * float(view_weight)) if keep_view_weights else None)
+
+    seen = wsum > 0
+    color = np.zeros((m, 3), np.float32)
+    color[seen] = (acc[seen] / wsum[seen, None]).astype(np.float32)
+    s2 = size * size
+    img_color = np.zeros((s2, 3), np.float32)
+    img_color[raster.texels] = color
+    cov = np.zeros(s2, np.float32)
+    cov[raster.texels] = np.where(seen, best, 0.0)
+    img_color = img_color.reshape(size, size, 3)
+    cov = cov.reshape(size, size)
+
+    # Trust in the observation: ramps from 0 (unseen / grazing) to 1 (cos * feather >= 0.25).
+    alpha = np.clip(cov / 0.25, 0.0, 1.0)
+    alpha = alpha * alpha * (3.0 - 2.0 * alpha)  # smoothstep
+    if skin_color is None:
+        good = cov > 0.5
+        if not good.any():
+            good = cov > 0
+        skin = np.median(img_color[good], axis=0) if good.any() else np.array([180.0, 140.0, 120.0], np.float32)
+    else:
+        skin = np.asarray(skin_color, np.float32)
+    filled = push_pull_fill(img_color, alpha)
+    # Far from every observation the fill tends to the skin colour (exp falloff with distance).
+    unseen = np.where(cov > 0, 0, 255).astype(np.uint8)
+    dist = cv2.distanceTransform(unseen, cv2.DIST_L2, 3)
+    beta = 1.0 - np.exp(-dist / max(1.0, fill_falloff * size))
+    filled = (1.0 - beta[..., None]) * filled + beta[..., None] * skin[None, None, :]
+    out = alpha[..., None] * img_color + (1.0 - alpha[..., None]) * filled
+    texture = np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+    pvw = None
+    if keep_view_weights:
+        pvw = np.zeros((len(views), s2), np.float16)
+        norm = np.where(seen, wsum, 1.0)
+        for k, entry in enumerate(per_view):
+            if entry is not None:
+                index, wk = entry
+                pvw[k, raster.texels[index]] = (wk / norm[index]).astype(np.float16)
+        pvw = pvw.reshape(len(views), size, size)
+    return PhotoTexture(texture=texture, coverage=cov, per_view_weight=pvw)
