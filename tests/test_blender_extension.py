@@ -65,6 +65,13 @@ def test_bundled_wheels_are_the_tested_versions():
         assert importlib.metadata.version(name) == version, f"{name}: build bundles {version}"
 
 
+def test_a_platform_without_wheels_is_skipped_with_a_warning(tmp_path, capsys):
+    # OpenCV 4.11 has no Windows-on-ARM wheel: that platform is left out, loudly, not shipped broken.
+    assert build_extension.collect_wheels(["windows-arm64"], cache=tmp_path) == {}
+    assert "WARNING: skipping windows-arm64" in capsys.readouterr().err
+    assert not list(tmp_path.rglob("*.whl"))
+
+
 def test_zip_contents(extension_zip):
     with zipfile.ZipFile(extension_zip) as zf:
         names = zf.namelist()

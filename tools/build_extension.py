@@ -51,6 +51,9 @@ PLATFORM_TAGS = {
     "windows-x64": ["win_amd64"],
     "macos-x64": ["macosx_13_0_x86_64"],
     "macos-arm64": ["macosx_13_0_arm64"],
+    # Blender 4.4+ runs on Windows on ARM, but OpenCV 4.11 has no win_arm64 wheel: the build tries
+    # it and skips it with a warning, so the day a wheel exists only the pin needs to move.
+    "windows-arm64": ["win_arm64"],
 }
 
 # What the extension ships, relative to the repository root (directories are copied whole, minus
@@ -105,7 +108,6 @@ def fetch_wheel(name: str, version: str, platform: str, cache: Path = WHEEL_CACH
     when PyPI has no CPython 3.11 wheel for it."""
     folder = cache / platform
     folder.mkdir(parents=True, exist_ok=True)
-    missing_marker = folder / f"{name}-{version}.missing"
 
     def cached() -> Path | None:
         hits = sorted(p for p in folder.glob("*.whl") if _wheel_matches(p.name, name, version))
@@ -113,8 +115,6 @@ def fetch_wheel(name: str, version: str, platform: str, cache: Path = WHEEL_CACH
 
     if (hit := cached()) is not None:
         return hit
-    if missing_marker.exists():
-        return None
     cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--disable-pip-version-check",
            "--no-deps", "--only-binary", ":all:", "--python-version", "3.11", "--implementation", "cp",
            "--dest", str(folder)]
@@ -124,8 +124,8 @@ def fetch_wheel(name: str, version: str, platform: str, cache: Path = WHEEL_CACH
     log(f"downloading {name}=={version} for {platform}")
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
+        # Not cached as "missing": pip says the same when the index cannot be reached.
         if "No matching distribution" in proc.stderr or "Could not find a version" in proc.stderr:
-            missing_marker.write_text("pip found no wheel\n")
             return None
         raise BuildError(f"pip download {name}=={version} ({platform}) failed:\n{proc.stderr[-2000:]}")
     if (hit := cached()) is None:
@@ -140,9 +140,14 @@ def collect_wheels(platforms: list[str], cache: Path = WHEEL_CACHE) -> dict[str,
         wheels, missing = [], []
         for name, version in WHEELS.items():
             wheel = fetch_wheel(name, version, platform, cache)
-            (wheels.append(wheel) if wheel else missing.append(f"{name}=={version}"))
+            if wheel is None:
+                missing.append(f"{name}=={version}")
+                break  # the platform is skipped: no need to download the rest
+            else:
+                wheels.append(wheel)
         if missing:
-            log(f"WARNING: skipping {platform}: PyPI has no CPython 3.11 wheel of {', '.join(missing)}")
+            log(f"WARNING: skipping {platform}: pip found no CPython 3.11 wheel of {', '.join(missing)} "
+                "for it (or the package index cannot be reached)")
             continue
         result[platform] = wheels
     return result
