@@ -13,6 +13,7 @@ import sys
 # command modules, in the order `--help` lists them
 COMMAND_MODULES = [
     "magic_mirror_addon.face.cli",  # landmarks
+    "magic_mirror_addon.enroll.cli",  # enroll PHOTO... -o SUBJECT_DIR
     "magic_mirror_addon.bench",  # bench STAGE
     "magic_mirror_addon.demo",  # demo
 ]

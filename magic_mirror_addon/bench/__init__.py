@@ -14,7 +14,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-STAGES = ["landmarks"]
+STAGES = ["landmarks", "enroll"]
 
 
 @dataclass

@@ -1,0 +1,214 @@
+"""``bench enroll``: reconstruction error and speed of the enrollment on synthetic subjects.
+
+Subjects: identity weights sampled from the head's identity space (sigma 0.3 x the model's prior
+sigma), plus a smooth free-form perturbation along the normals that the identity space cannot
+express (1.6 mm RMS over the face region), textured with the scikit-image astronaut mapped onto the
+face through the 468 landmarks (notes/embedding.md), rendered by Blender (tools/blender_render.py,
+Cycles on the CPU) from 5 views at 1024x1024; the 3-view and 1-view variants use subsets of them.
+Renders are cached under models/cache/enroll_bench/ (keyed by everything that changes them).
+
+Surface error (BRIEF section 5): mean distance from the ground-truth face-region vertices to the
+reconstructed surface after a similarity alignment (Umeyama on the corresponding face vertices,
+same topology). The mean head and the coarse (identity-space) fit are printed beside it.
+Also enrolls ../shared/media/mvfnet_{left,front,right}.jpg when present (development media, read
+only, never committed) and prints the per-view reprojection NME.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..camera import orbit_camera
+from ..paths import CACHE_DIR, ROOT_DIR
+from . import Row
+
+VIEWS_5 = [(0.0, 0.0), (-30.0, 0.0), (30.0, 0.0), (-15.0, 10.0), (15.0, -8.0)]  # (yaw, pitch) deg
+VIEWS_3 = [0, 1, 2]
+VIEWS_1 = [0]
+SIGMA = 0.3
+PERTURB_RMS = 0.0016
+LENS_MM, SENSOR_MM, DISTANCE = 50.0, 36.0, 0.60
+RENDER_VERSION = 1
+
+
+# ----------------------------------------------------------------------------------- subjects ----
+
+def face_pivot(head) -> np.ndarray:
+    """Orbit pivot: 9 cm behind and 2 cm below the eyes (notes/embedding.md)."""
+    lm = head.landmarks(head.vertices)
+    eyes = lm[[33, 133, 263, 362]].mean(0)
+    return eyes + np.array([0.0, 0.09, -0.02])
+
+
+def smooth_perturbation(head, vertices: np.ndarray, rng: np.random.Generator, rms: float = PERTURB_RMS,
+                        n_bumps: int = 14) -> np.ndarray:
+    """Displacement (V, 3) along the normals: a sum of Gaussian bumps (width 1.5-3 cm) centred on
+    face vertices, scaled to ``rms`` over the face region."""
+    from ..enroll.fit import vertex_normals
+
+    face = np.flatnonzero(head.groups["face"])
+    normals = vertex_normals(vertices.astype(np.float64), head.triangles)
+    centres = vertices[rng.choice(face, n_bumps, replace=False)].astype(np.float64)
+    widths = rng.uniform(0.015, 0.03, n_bumps)
+    amps = rng.normal(size=n_bumps)
+    d2 = ((vertices[:, None, :] - centres[None]) ** 2).sum(-1)
+    h = (amps[None] * np.exp(-d2 / (2 * widths[None] ** 2))).sum(1)
+    h *= rms / np.sqrt(np.mean(h[face] ** 2))
+    return (h[:, None] * normals).astype(np.float32)
+
+
+def subject_shape(head, seed: int, sigma: float = SIGMA, perturb_rms: float = PERTURB_RMS) -> tuple[np.ndarray, np.ndarray]:
+    """(identity (K,), ground-truth vertices (V, 3)) of synthetic subject ``seed``."""
+    rng = np.random.default_rng(1000 + seed)
+    alpha = rng.normal(size=len(head.identity_sigma)) * sigma * head.identity_sigma
+    v = head.shape(identity=alpha).astype(np.float32)
+    if perturb_rms > 0:
+        v = v + smooth_perturbation(head, v, rng, perturb_rms)
+    return alpha, v
+
+
+def astronaut_texture(head, size: int = 1024, landmarker=None) -> np.ndarray:
+    """The scikit-image astronaut mapped into the head's UV atlas through the 468 landmarks
+    (piecewise affine between the landmarks' UVs and the landmarks detected on the photo); the
+    rest of the atlas is her median skin colour."""
+    from skimage import data
+    from skimage.transform import PiecewiseAffineTransform, warp
+
+    from ..face import FaceLandmarker
+
+    photo = data.astronaut()
+    lm = (landmarker or FaceLandmarker()).detect(photo, refine=True)[0].landmarks[:, :2].astype(np.float64)
+    tri_uv = head.triangle_uv[head.landmark_triangles]
+    uv = np.einsum("lk,lkc->lc", head.landmark_barycentrics, head.uv[tri_uv])
+    tex_px = np.stack([uv[:, 0] * size - 0.5, (1 - uv[:, 1]) * size - 0.5], 1)
+    t = PiecewiseAffineTransform()
+    t.estimate(tex_px, lm)
+    out = warp(photo, t, output_shape=(size, size), order=1, cval=-1.0, preserve_range=True)
+    x0, y0 = lm.min(0).astype(int)
+    x1, y1 = lm.max(0).astype(int)
+    skin = np.median(photo[(y0 + y1) // 2 - 20:(y0 + y1) // 2 + 20, x0 + 10:x0 + 40].reshape(-1, 3), axis=0)
+    hole = out[..., 0] < 0
+    out[hole] = skin
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def bench_cameras(head, size: int, views=VIEWS_5):
+    f = LENS_MM / SENSOR_MM * size
+    pivot = face_pivot(head)
+    return [orbit_camera(y, p, DISTANCE, pivot, f, size, size) for y, p in views]
+
+
+def render_subject(head, seed: int, size: int = 1024, samples: int = 16, views=VIEWS_5,
+                   cache_dir: Path | None = None, sigma: float = SIGMA, perturb_rms: float = PERTURB_RMS,
+                   texture_size: int = 1024, landmarker=None) -> tuple[np.ndarray, list[Path], list]:
+    """Render (or fetch from the cache) subject ``seed``; returns (gt vertices, png paths, cameras)."""
+    sys.path.insert(0, str(ROOT_DIR / "tools"))
+    from blender_render import render_views  # HEAD agent's Blender subprocess renderer
+
+    alpha, verts = subject_shape(head, seed, sigma, perturb_rms)
+    cams = bench_cameras(head, size, views)
+    key = hashlib.sha1(json.dumps([RENDER_VERSION, seed, size, samples, views, sigma, perturb_rms, texture_size]).encode()
+                       + np.ascontiguousarray(verts).tobytes()).hexdigest()[:16]
+    out = (cache_dir or CACHE_DIR / "enroll_bench") / f"subject{seed}_{size}_{key}"
+    names = [f"view{i}_yaw{int(y):+d}_pitch{int(p):+d}.png" for i, (y, p) in enumerate(views)]
+    paths = [out / n for n in names]
+    if not all(p.is_file() for p in paths):
+        tmp = Path(tempfile.mkdtemp(prefix=out.name + ".tmp", dir=out.parent if out.parent.exists() else None))
+        try:
+            tex = astronaut_texture(head, texture_size, landmarker)
+            render_views(verts, head.triangles, cams, tmp, uv=head.uv, triangle_uv=head.triangle_uv, texture=tex,
+                         samples=samples, threads=2, names=names, read=False)
+            np.savez(tmp / "subject.npz", vertices=verts, identity=alpha)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            if out.exists():
+                shutil.rmtree(out)
+            shutil.move(str(tmp), str(out))
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return verts, paths, cams
+
+
+# ------------------------------------------------------------------------------------- metric ----
+
+def surface_error_mm(head, recon: np.ndarray, gt: np.ndarray) -> float:
+    """Mean distance (mm) from the ground-truth face vertices to the reconstructed surface after a
+    similarity alignment (Umeyama on the face vertices)."""
+    from scipy.spatial import cKDTree
+
+    from ..enroll.fit import umeyama
+
+    face = head.groups["face"]
+    s, R, t = umeyama(recon[face].astype(np.float64), gt[face].astype(np.float64))
+    aligned = s * recon.astype(np.float64) @ R.T + t
+    # dense samples of the reconstruction's face triangles (point-to-surface within ~0.1 mm)
+    tri = head.triangles[face[head.triangles].any(1)]
+    b = np.array([[i, j, 6 - i - j] for i in range(7) for j in range(7 - i)], float) / 6.0
+    pts = np.einsum("sk,tkc->tsc", b, aligned[tri]).reshape(-1, 3)
+    d, _ = cKDTree(pts).query(gt[face].astype(np.float64))
+    return float(1000.0 * d.mean())
+
+
+# --------------------------------------------------------------------------------------- run ----
+
+def run(args) -> list[Row]:
+    from ..enroll import run_enrollment
+    from ..face import FaceLandmarker
+    from ..head import load_head
+
+    head = load_head()
+    lm = FaceLandmarker()
+    n_subjects = 2
+    res = {k: [] for k in ("mean", "coarse5", "ref5", "ref3", "ref1", "sec5")}
+    work = Path(tempfile.mkdtemp(prefix="mm_bench_enroll_"))
+    nme_rows = []
+    try:
+        for seed in range(n_subjects):
+            print(f"[bench enroll] subject {seed}: rendering / cache", file=sys.stderr, flush=True)
+            gt, paths, _ = render_subject(head, seed, landmarker=lm)
+            res["mean"].append(surface_error_mm(head, head.vertices, gt))
+            for n_views, sel in ((5, list(range(5))), (3, VIEWS_3), (1, VIEWS_1)):
+                t = time.perf_counter()
+                e = run_enrollment([paths[i] for i in sel], work / f"s{seed}_{n_views}", head=head, landmarker=lm)
+                dt = time.perf_counter() - t
+                err = surface_error_mm(head, e.neutral, gt)
+                print(f"[bench enroll] subject {seed} {n_views} views: {err:.3f} mm (coarse "
+                      f"{surface_error_mm(head, e.coarse_neutral, gt):.3f}, mean head {res['mean'][-1]:.3f}) "
+                      f"in {dt:.1f} s; {e.report['timings_s']}", file=sys.stderr, flush=True)
+                if n_views == 5:
+                    res["coarse5"].append(surface_error_mm(head, e.coarse_neutral, gt))
+                    res["sec5"].append(dt)
+                    res["ref5"].append(err)
+                elif n_views == 3:
+                    res["ref3"].append(err)
+                else:
+                    res["ref1"].append(err)
+        media = ROOT_DIR.parent / "shared" / "media"
+        mv = [media / f"mvfnet_{n}.jpg" for n in ("left", "front", "right")]
+        if all(p.is_file() for p in mv):
+            print(f"[bench enroll] reading development media from {media} (not part of the project)", file=sys.stderr)
+            e = run_enrollment(mv, work / "mvfnet", head=head, landmarker=lm)
+            for v in e.report["views"]:
+                nme_rows.append(Row(f"mvfnet_{v['source'].split('_')[-1].split('.')[0]}_nme_percent",
+                                    v["reprojection_nme_percent"], "%",
+                                    f"{v['status']}; shared/media (read only); coarse {v['coarse_reprojection_nme_percent']}"))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    m = lambda k: float(np.mean(res[k]))
+    base = f"mean head {m('mean'):.2f} mm (same {n_subjects} subjects)"
+    rows = [
+        Row("surface_error_mm_5views", m("ref5"), "mm", f"target <= 1.5; {base}; coarse {m('coarse5'):.2f}"),
+        Row("surface_error_mm_3views", m("ref3"), "mm", base),
+        Row("surface_error_mm_1view", m("ref1"), "mm", base),
+        Row("coarse_surface_error_mm_5views", m("coarse5"), "mm", base),
+        Row("mean_head_surface_error_mm", m("mean"), "mm", "baseline: the template's mean head"),
+        Row("enroll_seconds_5views", m("sec5"), "s", "target <= 30 s; paper ~180 s (GTX 1070)"),
+    ]
+    return rows + nme_rows

@@ -1,0 +1,368 @@
+"""Enrollment: photos (or a video) of one person -> a folder with the person's head.
+
+    detect -> choose views -> coarse fit (fit.py) -> different-person check -> refinement
+    (refine.py) -> 46 expressions by deformation transfer -> photo + albedo textures -> folder
+
+The folder is written atomically (a hidden temporary sibling renamed into place at the end), so a
+run that fails or is cancelled leaves nothing behind, and an existing non-empty folder is only
+replaced with ``overwrite=True``.
+
+Folder: enrollment.npz (neutral (V,3), expression_deltas (46,V,3), expression_names, identity (K,),
+camera_K (N,3,3), camera_R (N,3,3), camera_t (N,3), image_sizes (N,2), sh (N,9,3); extensions:
+coarse_neutral (V,3), view_files (N,)), photo_texture.png, albedo_texture.png, report.json.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..camera import Camera
+from .fit import (CoarseFit, ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme,
+                  vertex_normals)
+from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
+from .views import View, choose_video_views, load_photo_views, observations
+
+# a view whose landmarks, under the identity fitted to the other views, are this much (NME points)
+# worse than under its own best identity is a different person (calibrated on synthetic renders:
+# the same person stays below ~0.35, different people of identity sigma >= 0.8 reach 0.8+)
+DIFFERENT_PERSON_NME = 0.6
+DIFFERENT_PERSON_RATIO = 3.0
+
+
+class EnrollmentError(RuntimeError):
+    """Enrollment cannot go on; the message names the input and what to do."""
+
+
+class EnrollmentCancelled(EnrollmentError):
+    """``should_cancel`` returned True; nothing was written."""
+
+
+@dataclass
+class Enrollment:
+    path: Path
+    neutral: np.ndarray               # (V, 3) float32
+    expression_deltas: np.ndarray     # (46, V, 3) float32
+    expression_names: list[str]
+    identity: np.ndarray              # (K,)
+    cameras: list[Camera]
+    sh: np.ndarray                    # (N, 9, 3)
+    photo_texture_path: Path
+    albedo_texture_path: Path
+    report: dict
+    coarse_neutral: np.ndarray | None = None
+
+
+def load_enrollment(path: Path | str) -> Enrollment:
+    """Read an enrollment folder written by :func:`run_enrollment`."""
+    path = Path(path)
+    npz = path / "enrollment.npz"
+    if not npz.is_file():
+        raise EnrollmentError(f"{path} is not an enrollment folder (no enrollment.npz): run `enroll` first")
+    d = np.load(npz, allow_pickle=False)
+    sizes = d["image_sizes"]
+    cams = [Camera(d["camera_K"][i], d["camera_R"][i], d["camera_t"][i], int(sizes[i][0]), int(sizes[i][1]))
+            for i in range(len(sizes))]
+    report_path = path / "report.json"
+    report = json.loads(report_path.read_text()) if report_path.is_file() else {}
+    return Enrollment(path=path, neutral=d["neutral"], expression_deltas=d["expression_deltas"],
+                      expression_names=[str(n) for n in d["expression_names"]], identity=d["identity"],
+                      cameras=cams, sh=d["sh"], photo_texture_path=path / "photo_texture.png",
+                      albedo_texture_path=path / "albedo_texture.png", report=report,
+                      coarse_neutral=d["coarse_neutral"] if "coarse_neutral" in d.files else None)
+
+
+def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
+    if out_dir.exists():
+        if not out_dir.is_dir():
+            raise EnrollmentError(f"{out_dir} exists and is not a folder: choose another output folder")
+        if any(out_dir.iterdir()) and not overwrite:
+            raise EnrollmentError(f"{out_dir} already exists and is not empty: choose another folder or pass overwrite=True (--overwrite)")
+
+
+def _commit(tmp: Path, out_dir: Path, overwrite: bool) -> None:
+    """Move the finished temporary folder into place (rename; the old folder only goes at the end)."""
+    _check_out_dir(out_dir, overwrite)
+    trash = None
+    if out_dir.exists():
+        trash = out_dir.parent / f".{out_dir.name}.old-{uuid.uuid4().hex[:8]}"
+        os.replace(out_dir, trash)
+    os.replace(tmp, out_dir)
+    if trash is not None:
+        shutil.rmtree(trash, ignore_errors=True)
+
+
+def identity_check(head, views: list[View], obs: list[ViewObservation], joint: CoarseFit) -> list[dict]:
+    """Different-person test (needs >= 3 views): for each view j, the landmark NME under the
+    identity fitted to the other views (its pose refitted) minus the NME under its own identity
+    (fitted to view j alone). Returns one dict per view with the numbers and the verdict."""
+    n = len(obs)
+    out = []
+    if n < 3:
+        return [{"identity_residual_percent": None, "different_person": False} for _ in range(n)]
+    resid = np.zeros(n)
+    for j in range(n):
+        others = [o for k, o in enumerate(obs) if k != j]
+        sub = _regroup(others)
+        loo = fit_coarse(head, sub, photo_weight=0.0, outer_iterations=2,
+                         init=_sub_init(joint, [k for k in range(n) if k != j], sub))
+        single = _regroup([obs[j]])
+        fixed = fit_coarse(head, single, photo_weight=0.0, outer_iterations=2, fixed_identity=loo.identity)
+        own = fit_coarse(head, single, photo_weight=0.0, outer_iterations=2)
+        resid[j] = fixed.nme[0] - own.nme[0]
+    med = np.median(resid)
+    for j in range(n):
+        others = np.delete(resid, j)
+        thr = max(DIFFERENT_PERSON_NME, DIFFERENT_PERSON_RATIO * max(np.median(others), 0.0))
+        out.append({"identity_residual_percent": round(float(resid[j]), 3),
+                    "different_person": bool(resid[j] > thr and resid[j] == resid.max()),
+                    "threshold": round(float(thr), 3)})
+    del med
+    return out
+
+
+def _regroup(obs: list[ViewObservation]) -> list[ViewObservation]:
+    """Renumber focal groups 0..G-1 for a subset of views."""
+    keys = {}
+    out = []
+    for o in obs:
+        g = keys.setdefault(o.focal_group, len(keys))
+        out.append(ViewObservation(o.landmarks, o.width, o.height, o.image, g, o.phi0, o.phi_known))
+    return out
+
+
+def _sub_init(fit: CoarseFit, keep: list[int], sub_obs: list[ViewObservation]) -> CoarseFit:
+    G = max(o.focal_group for o in sub_obs) + 1
+    phi = np.full(G, float(np.median(fit.phi)))
+    return CoarseFit(fit.identity, fit.vertices, [fit.cameras[k] for k in keep], phi, fit.nme[keep],
+                     fit.landmark_error_px[keep], fit.sh[keep], fit.albedo)
+
+
+def albedo_texture(photo, vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
+                   sh: np.ndarray) -> np.ndarray:
+    """Albedo = photo texture / SH shading (eq:rendering divided out), in linear RGB. Per texel the
+    shading of each view (its SH at the texel's normal) is blended with the bake's per-view weights."""
+    from ..texture.photo import surface_samples, uv_raster
+    from ..texture.sh import shade
+
+    size = photo.texture.shape[0]
+    r = uv_raster(uv, triangle_uv, size)
+    _, normals = surface_samples(r, vertices, triangles)
+    m = len(r.texels)
+    n_views = len(sh)
+    shading = np.zeros((m, 3))
+    if photo.per_view_weight is not None:
+        w = photo.per_view_weight.reshape(n_views, -1)[:, r.texels].astype(np.float64)
+    else:
+        w = np.zeros((n_views, m))
+    wsum = w.sum(0)
+    w[:, wsum < 1e-3] = 1.0 / n_views
+    w /= w.sum(0, keepdims=True)
+    for k in range(n_views):
+        shading += w[k][:, None] * shade(1.0, normals, sh[k])
+    lin = (photo.texture.reshape(-1, 3)[r.texels].astype(np.float64) / 255.0)
+    lin = np.where(lin <= 0.04045, lin / 12.92, ((lin + 0.055) / 1.055) ** 2.4)
+    ref = np.median(shading[wsum >= 1e-3], axis=0) if (wsum >= 1e-3).any() else np.ones(3)
+    alb = lin / np.maximum(shading, 0.05 * ref) * ref.mean()   # keep the mean brightness of the photo
+    alb = np.clip(alb, 0, 1)
+    srgb = np.where(alb <= 0.0031308, 12.92 * alb, 1.055 * alb ** (1 / 2.4) - 0.055)
+    out = photo.texture.copy().reshape(-1, 3)
+    out[r.texels] = np.clip(np.rint(srgb * 255), 0, 255).astype(np.uint8)
+    return out.reshape(photo.texture.shape)
+
+
+def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None, views: int = 5,
+                   on_progress: Callable[[float, str], None] | None = None,
+                   should_cancel: Callable[[], bool] | None = None, *, overwrite: bool = False,
+                   refine: bool = True, texture_size: int = 1024, head=None, landmarker=None,
+                   photo_weight: float = 0.3) -> Enrollment:
+    """Enroll one person from N >= 1 photos and/or one video (``views`` frames picked from it).
+
+    Raises EnrollmentError (message says what to do) when no usable view remains or out_dir is in
+    the way; EnrollmentCancelled when ``should_cancel()`` turns True (checked between steps)."""
+    out_dir = Path(out_dir)
+    photos = [Path(p) for p in (photos or [])]
+    if not photos and video is None:
+        raise EnrollmentError("nothing to enroll: give one or more photos of the person, or a video")
+    _check_out_dir(out_dir, overwrite)
+    timer = Timer()
+    warnings: list[str] = []
+
+    def progress(frac: float, msg: str) -> None:
+        if on_progress is not None:
+            on_progress(float(min(max(frac, 0.0), 1.0)), msg)
+
+    def check() -> None:
+        if should_cancel is not None and should_cancel():
+            raise EnrollmentCancelled("enrollment cancelled; nothing was written")
+
+    if head is None:
+        from ..head import load_head
+        head = load_head()
+    if landmarker is None:
+        from ..face import FaceLandmarker
+        landmarker = FaceLandmarker()
+
+    # 1. detect
+    progress(0.0, "detecting faces")
+    all_views: list[View] = []
+    with timer.step("detect"):
+        if photos:
+            all_views += load_photo_views(photos, landmarker,
+                                          on_step=lambda i, n: progress(0.12 * i / n, f"detected {i}/{n} photos"))
+    check()
+    if video is not None:
+        progress(0.12, f"choosing {views} views from {Path(video).name}")
+        with timer.step("choose_views"):
+            try:
+                vv = choose_video_views(Path(video), head, landmarker, views, should_cancel=should_cancel)
+            except EnrollmentCancelled:
+                raise
+            except Exception as e:  # MediaError and decoder failures
+                vv = []
+                rej = View(source=Path(video).name, path=Path(video))
+                rej.reject(f"unreadable video: {e}")
+                all_views.append(rej)
+            if video is not None and not vv and not any(v.path == Path(video) for v in all_views):
+                rej = View(source=Path(video).name, path=Path(video))
+                rej.reject("no face found in the video")
+                all_views.append(rej)
+            all_views += vv
+        check()
+    for v in all_views:
+        warnings += [f"{v.source}: {w}" for w in v.warnings]
+    used = [v for v in all_views if v.used]
+    if not used:
+        named = "; ".join(f"{v.source}: {v.reason}" for v in all_views)
+        raise EnrollmentError(f"no usable face in any input ({named}). Use sharp, well-lit photos of one "
+                              "person with a neutral face, the whole face visible")
+
+    # 2. coarse fit (landmarks), then the different-person check, then with the photo term
+    progress(0.15, f"fitting the head to {len(used)} view(s)")
+    with timer.step("coarse_fit"):
+        obs = observations(all_views)
+        lm_fit = fit_coarse(head, obs, photo_weight=0.0, outer_iterations=3)
+    check()
+    id_info = [{} for _ in used]
+    if len(used) >= 3:
+        progress(0.3, "checking that every view shows the same person")
+        with timer.step("identity_check"):
+            id_info = identity_check(head, used, obs, lm_fit)
+        for v, info in zip(used, id_info):
+            v.extra.update({k: info[k] for k in ("identity_residual_percent",) if k in info})
+            if info.get("different_person"):
+                v.reject(f"looks like a different person (identity residual {info['identity_residual_percent']:.2f} "
+                         f"NME points > {info['threshold']:.2f})")
+                v.warnings.append("left out: a different person than the other views")
+                warnings.append(f"{v.source}: left out, it does not look like the same person as the other views")
+        check()
+    used = [v for v in all_views if v.used]
+    obs = observations(all_views)
+    with timer.step("coarse_fit"):
+        coarse = fit_coarse(head, obs, photo_weight=photo_weight, outer_iterations=3,
+                            init=lm_fit if len(used) == len(lm_fit.cameras) else None)
+    check()
+
+    # 3. refinement
+    neutral, cameras = coarse.vertices, coarse.cameras
+    refine_stats = None
+    if len(used) == 1:
+        warnings.append("only one view: the depth of the face is guessed from the head model; "
+                        "add photos from the side (about 30 degrees left and right) for a faithful shape")
+    elif refine:
+        progress(0.45, "refining the shape from all views")
+        with timer.step("refine"):
+            from .refine import refine as refine_fn
+            ref = refine_fn(head, coarse.vertices, coarse.cameras, obs, [o.image for o in obs], coarse.phi)
+            neutral, cameras = ref.vertices, ref.cameras
+            refine_stats = ref.stats
+        check()
+    nme = reprojection_nme(head, neutral, cameras, obs)
+
+    # 4. blendshapes (deformation transfer)
+    progress(0.65, "moving the 46 expressions onto the face")
+    with timer.step("blendshapes"):
+        from .blendshapes import transfer_expressions
+        deltas = transfer_expressions(head.vertices, head.expression_deltas, neutral, head.triangles)
+    check()
+
+    # 5. textures
+    progress(0.8, "baking the photo texture")
+    with timer.step("texture"):
+        from ..texture.photo import bake_photo_texture
+        images = [o.image for o in obs]
+        normals = vertex_normals(neutral.astype(np.float64), head.triangles)
+        _, sh = estimate_albedo_sh(neutral.astype(np.float64), normals, cameras, images, head)
+        photo = bake_photo_texture(neutral, head.triangles, head.uv, head.triangle_uv,
+                                   list(zip(images, cameras)), size=texture_size)
+        albedo = albedo_texture(photo, neutral, head.triangles, head.uv, head.triangle_uv, sh)
+    check()
+
+    # 6. write atomically
+    progress(0.95, f"writing {out_dir}")
+    entries = []
+    k = 0
+    for v in all_views:
+        if v.used:
+            entries.append(view_entry(v, nme[k], coarse.nme[k], cameras[k]))
+            k += 1
+        else:
+            entries.append(view_entry(v))
+    parent = out_dir.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
+    try:
+        with timer.step("write"):
+            from PIL import Image
+            np.savez_compressed(
+                tmp / "enrollment.npz",
+                neutral=np.asarray(neutral, np.float32),
+                expression_deltas=np.asarray(deltas, np.float32),
+                expression_names=np.array(head.expression_names),
+                identity=np.asarray(coarse.identity, np.float32),
+                camera_K=np.stack([c.K for c in cameras]), camera_R=np.stack([c.R for c in cameras]),
+                camera_t=np.stack([c.t for c in cameras]),
+                image_sizes=np.array([[c.width, c.height] for c in cameras], np.int32),
+                sh=np.asarray(sh, np.float32),
+                coarse_neutral=np.asarray(coarse.vertices, np.float32),
+                view_files=np.array([v.source for v in used]),
+            )
+            Image.fromarray(photo.texture).save(tmp / "photo_texture.png")
+            Image.fromarray(albedo).save(tmp / "albedo_texture.png")
+        timings = dict(timer.steps)
+        timings["total"] = timer.total()
+        report = {
+            "version": REPORT_VERSION,
+            "views": entries,
+            "views_used": len(used),
+            "warnings": warnings,
+            "refined": refine_stats is not None,
+            "refinement": refine_stats,
+            "coarse_reprojection_nme_percent": round(float(np.mean(coarse.nme)), 3),
+            "reprojection_nme_percent": round(float(np.mean(nme)), 3),
+            "focal_px": [round(float(c.K[0, 0]), 2) for c in cameras],
+            "timings_s": timings,
+        }
+        write_report(tmp / "report.json", report)
+        check()
+        _commit(tmp, out_dir, overwrite)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    progress(1.0, "done")
+    return Enrollment(path=out_dir, neutral=np.asarray(neutral, np.float32), expression_deltas=np.asarray(deltas, np.float32),
+                      expression_names=list(head.expression_names), identity=np.asarray(coarse.identity),
+                      cameras=cameras, sh=np.asarray(sh), photo_texture_path=out_dir / "photo_texture.png",
+                      albedo_texture_path=out_dir / "albedo_texture.png", report=report,
+                      coarse_neutral=np.asarray(coarse.vertices, np.float32))
+
+
+__all__ = ["Enrollment", "EnrollmentError", "EnrollmentCancelled", "run_enrollment", "load_enrollment", "summary"]

@@ -1,0 +1,362 @@
+"""Multi-view refinement of the coarse mesh (paper, "Blendshape Construction", second stage).
+
+1. :func:`dense_correspondences` -- eq:correspondence. For every face vertex visible in >= 2 views,
+   the view whose ray is closest to the vertex normal is its reference; in each other view j a 2D
+   displacement du_i^j of the vertex's projection is found by Gauss-Newton such that a small patch
+   around the projection matches the reference patch::
+
+       E_dis(du_i) = sum_j lambda_i^j ( || N(I_j(u_i^j + du_i^j + p)) - N(I_ref(u_i + p)) ||^2
+                                       + lambda_reg || du_i^j ||^2 )
+
+   Patches are sampled on the vertex's tangent plane (a 7x7 grid projected into both views, so
+   foreshortening between views is modelled), grey levels are normalised per patch (zero mean, unit
+   variance: views differ in shading), coarse to fine (blur 2 px then 1 px). Unit conversion: the
+   paper's lambda_reg is per squared pixel of its images; ours is LAMBDA_REG per patch sample per
+   squared *patch step* (a step is 2.5 / 1.25 px at 1024 px and scales with the image), so the
+   prior means the same at any resolution. The field is then regularised to be smooth: displacements
+   far from the mean of their mesh neighbours (> MAX_DEV steps) are dropped and the rest averaged
+   with their neighbours once.
+2. :func:`triangulate` (linear DLT per vertex) and :func:`bundle_adjust` -- eq:bundle: points,
+   poses and focal group(s) minimising sum_ij || Pi(R_j v_i + t_j) - (u_i^j + du_i^j) ||^2, with a
+   weak prior tying each point to its coarse vertex (sigma 3 mm: it fixes the similarity gauge and
+   keeps points seen at grazing angles from drifting) and a focal prior around the coarse estimate.
+   ``scipy.optimize.least_squares`` with a Jacobian sparsity pattern (each residual touches one
+   point, one pose, one focal), soft-L1 loss.
+3. :func:`deform_to_points` -- the coarse mesh is deformed to the points with a Laplacian
+   deformation (Botsch & Sorkine 2008; ENROLL-ASSETS' ``LaplacianDeformer``, prefactorized once):
+   each handle vertex is pulled to its own point (same index: the correspondence is exact).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import least_squares
+
+from ..camera import Camera
+from .fit import ViewObservation, make_camera, vertex_normals, visible_vertices
+
+PATCH = 7
+LEVELS = ((2.0, 2.5), (1.0, 1.25))  # (blur sigma px, patch step px) at 1024 px, coarse to fine
+LAMBDA_REG = 0.01                   # per patch sample per squared step
+GN_ITERS = 8
+MIN_NCC = 0.8
+MAX_DEV = 1.5                       # steps from the neighbours' mean
+MAX_DISP = 10.0                     # steps
+SIGMA_POINT = 0.003                 # m, point prior in eq:bundle
+SIGMA_OBS = 0.004                   # of the eye-corner distance, observation noise in eq:bundle
+
+
+@dataclass
+class Refinement:
+    vertices: np.ndarray              # (V, 3) float32 refined neutral
+    cameras: list[Camera]
+    phi: np.ndarray
+    point_ids: np.ndarray             # (M,) vertex ids that got a point
+    points: np.ndarray                # (M, 3) bundle-adjusted points
+    stats: dict = field(default_factory=dict)
+
+
+def adjacency(triangles: np.ndarray, n: int) -> sp.csr_matrix:
+    i = np.r_[triangles[:, 0], triangles[:, 1], triangles[:, 2]]
+    j = np.r_[triangles[:, 1], triangles[:, 2], triangles[:, 0]]
+    A = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
+    A = ((A + A.T) > 0).astype(np.float64)
+    return A
+
+
+def _grey(rgb: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+
+
+def _remap(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a single-channel image at uv (..., 2) -> (...)."""
+    shp = uv.shape[:-1]
+    flat = uv.reshape(-1, 2).astype(np.float32)
+    rows = int(np.ceil(len(flat) / 1024))
+    pad = rows * 1024 - len(flat)
+    mx = np.r_[flat[:, 0], np.zeros(pad, np.float32)].reshape(rows, 1024)
+    my = np.r_[flat[:, 1], np.zeros(pad, np.float32)].reshape(rows, 1024)
+    out = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.ravel()[: len(flat)].reshape(shp)
+
+
+def _normalise(s: np.ndarray):
+    m = s.mean(-1, keepdims=True)
+    sd = np.sqrt(((s - m) ** 2).mean(-1, keepdims=True)) + 1e-4
+    return (s - m) / sd, m, sd
+
+
+def _tangent_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    up = np.tile([0.0, 0.0, 1.0], (len(n), 1))
+    bad = np.abs(n[:, 2]) > 0.9
+    up[bad] = [1.0, 0.0, 0.0]
+    t1 = np.cross(up, n)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return t1, np.cross(n, t1)
+
+
+def dense_correspondences(vertices: np.ndarray, normals: np.ndarray, cameras: list[Camera],
+                          images: list[np.ndarray], ids: np.ndarray, A: sp.csr_matrix) -> dict:
+    """eq:correspondence. Returns dict(ids (M,), ref (M,), obs (N, M, 2) pixels or NaN, ncc (N, M))."""
+    N, M = len(cameras), len(ids)
+    vis = np.zeros((N, M), bool)
+    cos = np.zeros((N, M))
+    for j, cam in enumerate(cameras):
+        v, c = visible_vertices(vertices, normals, cam)
+        vis[j], cos[j] = v[ids], c[ids]
+    score = np.where(vis, cos, -np.inf)
+    ref = np.argmax(score, 0)
+    keep = vis.sum(0) >= 2
+    obs = np.full((N, M, 2), np.nan)
+    ncc_out = np.zeros((N, M))
+    P = vertices[ids].astype(np.float64)
+    t1, t2 = _tangent_frame(normals[ids].astype(np.float64))
+    g = (np.arange(PATCH) - (PATCH - 1) / 2.0)
+    ga, gb = [a.ravel() for a in np.meshgrid(g, g)]
+    # patch centres (projections of the vertex) in every view
+    centres = np.stack([cam.project(P) for cam in cameras])                    # (N, M, 2)
+    for m_ref in range(N):
+        obs[m_ref, (ref == m_ref) & keep] = centres[m_ref, (ref == m_ref) & keep]
+    pairs_i, pairs_j = np.nonzero((vis & keep[None]).T & (np.arange(N)[None, :] != ref[:, None]))
+    if len(pairs_i) == 0:
+        return {"ids": ids, "ref": ref, "obs": obs, "ncc": ncc_out, "n_pairs": 0, "n_matched": 0}
+    greys = [_grey(im) for im in images]
+    delta = np.zeros((len(pairs_i), 2))
+    res_scale = np.array([max(c.width, c.height) / 1024.0 for c in cameras])
+    ok = np.ones(len(pairs_i), bool)
+    ncc = np.zeros(len(pairs_i))
+    for blur, step in LEVELS:
+        ims = [cv2.GaussianBlur(gr, (0, 0), blur * res_scale[j]) for j, gr in enumerate(greys)]
+        gxs = [cv2.Sobel(im, cv2.CV_32F, 1, 0, ksize=3) / 8.0 for im in ims]
+        gys = [cv2.Sobel(im, cv2.CV_32F, 0, 1, ksize=3) / 8.0 for im in ims]
+        # patch in 3D: step px in the reference view
+        cam_ref = [cameras[r] for r in ref]
+        z_ref = np.array([cameras[r].to_camera(P[k:k + 1])[0, 2] for k, r in enumerate(ref)])
+        f_ref = np.array([cameras[r].K[0, 0] for r in ref])
+        h = step * res_scale[ref] * z_ref / f_ref
+        X = P[:, None] + h[:, None, None] * (ga[None, :, None] * t1[:, None] + gb[None, :, None] * t2[:, None])
+        ref_s = np.zeros((M, PATCH * PATCH))
+        for r in range(N):
+            sel = np.flatnonzero((ref == r) & keep)
+            if len(sel):
+                uv = cameras[r].project(X[sel].reshape(-1, 3)).reshape(len(sel), -1, 2)
+                ref_s[sel] = _remap(ims[r], uv)
+        ref_n, _, ref_sd = _normalise(ref_s)
+        q = np.zeros((len(pairs_i), PATCH * PATCH, 2))
+        for j in range(N):
+            sel = np.flatnonzero(pairs_j == j)
+            if len(sel):
+                q[sel] = cameras[j].project(X[pairs_i[sel]].reshape(-1, 3)).reshape(len(sel), -1, 2)
+        stp = step * res_scale[pairs_j]
+        lam = LAMBDA_REG * PATCH * PATCH / stp ** 2
+        for _ in range(GN_ITERS):
+            s = np.zeros(q.shape[:2])
+            gx = np.zeros_like(s)
+            gy = np.zeros_like(s)
+            for j in range(N):
+                sel = np.flatnonzero(pairs_j == j)
+                if len(sel):
+                    uv = q[sel] + delta[sel, None]
+                    s[sel], gx[sel], gy[sel] = _remap(ims[j], uv), _remap(gxs[j], uv), _remap(gys[j], uv)
+            sn, _, sd = _normalise(s)
+            Jx = (gx - gx.mean(1, keepdims=True)) / sd
+            Jy = (gy - gy.mean(1, keepdims=True)) / sd
+            r = sn - ref_n[pairs_i]
+            ncc = 1.0 - 0.5 * (r ** 2).mean(1)
+            Hxx = (Jx * Jx).sum(1) + lam
+            Hxy = (Jx * Jy).sum(1)
+            Hyy = (Jy * Jy).sum(1) + lam
+            bx = (Jx * r).sum(1) + lam * delta[:, 0]
+            by = (Jy * r).sum(1) + lam * delta[:, 1]
+            det = Hxx * Hyy - Hxy ** 2
+            dx = -(Hyy * bx - Hxy * by) / det
+            dy = -(-Hxy * bx + Hxx * by) / det
+            d = np.stack([dx, dy], 1)
+            nrm = np.linalg.norm(d, axis=1, keepdims=True)
+            d *= np.minimum(1.0, stp[:, None] / np.maximum(nrm, 1e-12))   # trust region: one step
+            delta += d
+        ok = (ncc > MIN_NCC) & (np.linalg.norm(delta, axis=1) < MAX_DISP * stp) & \
+             (ref_sd[pairs_i, 0] > 0.004)
+    # smoothness: compare each displacement with its neighbours' mean (same target view)
+    stp = LEVELS[-1][1] * res_scale[pairs_j]
+    for j in range(N):
+        sel = np.flatnonzero((pairs_j == j) & ok)
+        if len(sel) < 4:
+            ok[pairs_j == j] = False
+            continue
+        field_ = np.zeros((M, 2))
+        wts = np.zeros(M)
+        field_[pairs_i[sel]] = delta[sel]
+        wts[pairs_i[sel]] = 1.0
+        sub = A[ids][:, ids]
+        nb_sum = sub @ field_
+        nb_w = sub @ wts
+        has = nb_w[pairs_i[sel]] > 0
+        mean_nb = np.where(has[:, None], nb_sum[pairs_i[sel]] / np.maximum(nb_w[pairs_i[sel]], 1e-9)[:, None],
+                           delta[sel])
+        dev = np.linalg.norm(delta[sel] - mean_nb, axis=1)
+        bad = dev > MAX_DEV * stp[sel]
+        ok[sel[bad]] = False
+        good = sel[~bad]
+        field_[:] = 0
+        wts[:] = 0
+        field_[pairs_i[good]] = delta[good]
+        wts[pairs_i[good]] = 1.0
+        nb_sum = sub @ field_ + field_
+        nb_w = sub @ wts + wts
+        delta[good] = nb_sum[pairs_i[good]] / nb_w[pairs_i[good], None]
+    obs[pairs_j[ok], pairs_i[ok]] = q[ok, (PATCH * PATCH) // 2] + delta[ok]
+    ncc_out[pairs_j, pairs_i] = ncc
+    # a vertex needs its reference and >= 1 matched view
+    n_obs = (~np.isnan(obs[:, :, 0])).sum(0)
+    obs[:, n_obs < 2] = np.nan
+    return {"ids": ids, "ref": ref, "obs": obs, "ncc": ncc_out, "n_pairs": int(len(pairs_i)),
+            "n_matched": int(ok.sum())}
+
+
+def triangulate(cameras: list[Camera], obs: np.ndarray) -> np.ndarray:
+    """Linear (DLT) triangulation in normalised image coordinates; obs (N, M, 2) with NaN = unseen."""
+    N, M = obs.shape[:2]
+    A = np.zeros((M, 2 * N, 4))
+    for j, cam in enumerate(cameras):
+        seen = ~np.isnan(obs[j, :, 0])
+        xh = np.c_[obs[j], np.ones(M)] @ np.linalg.inv(cam.K).T
+        Pm = np.c_[cam.R, cam.t]
+        rows = np.zeros((M, 2, 4))
+        rows[:, 0] = xh[:, 0:1] * Pm[2] - Pm[0]
+        rows[:, 1] = xh[:, 1:2] * Pm[2] - Pm[1]
+        rows[~seen] = 0
+        A[:, 2 * j: 2 * j + 2] = np.nan_to_num(rows)
+    _, _, Vt = np.linalg.svd(A)
+    X = Vt[:, -1]
+    return X[:, :3] / X[:, 3:4]
+
+
+def bundle_adjust(points: np.ndarray, prior: np.ndarray, obs: np.ndarray, cameras: list[Camera],
+                  views: list[ViewObservation], phi: np.ndarray, *, max_nfev: int = 30):
+    """eq:bundle over points (M,3), per-view poses and focal groups. Returns (points, cameras, phi,
+    per-observation residual px (N, M) NaN where unseen)."""
+    N, M = obs.shape[:2]
+    G = len(phi)
+    seen = ~np.isnan(obs[:, :, 0])
+    jj, ii = np.nonzero(seen)
+    n_obs = len(jj)
+    sig = np.array([SIGMA_OBS * v.scale for v in views])[jj]
+    target = obs[jj, ii]
+    poses0 = np.array([np.r_[cv2.Rodrigues(c.R)[0].ravel(), c.t] for c in cameras])
+    logphi0 = np.log(phi)
+    x0 = np.r_[points.ravel(), poses0.ravel(), logphi0]
+    o_pose, o_f = 3 * M, 3 * M + 6 * N
+    groups = np.array([v.focal_group for v in views])
+    cx = np.array([(v.width - 1) / 2.0 for v in views])
+    cy = np.array([(v.height - 1) / 2.0 for v in views])
+    diag = np.array([v.diagonal for v in views])
+
+    def fun(x):
+        X = x[:o_pose].reshape(M, 3)
+        poses = x[o_pose:o_f].reshape(N, 6)
+        lf = x[o_f:]
+        res = np.empty(2 * n_obs + 3 * M + G)
+        u = np.empty((n_obs, 2))
+        for j in range(N):
+            s = jj == j
+            R = cv2.Rodrigues(poses[j, :3])[0]
+            Xc = X[ii[s]] @ R.T + poses[j, 3:]
+            f = np.exp(lf[groups[j]]) * diag[j]
+            u[s, 0] = f * Xc[:, 0] / Xc[:, 2] + cx[j]
+            u[s, 1] = f * Xc[:, 1] / Xc[:, 2] + cy[j]
+        res[: 2 * n_obs] = ((u - target) / sig[:, None]).ravel()
+        res[2 * n_obs: 2 * n_obs + 3 * M] = ((X - prior) / SIGMA_POINT).ravel()
+        res[2 * n_obs + 3 * M:] = (lf - logphi0) / 0.1
+        return res
+
+    # sparsity: observation rows -> its point (3), its pose (6), its focal group (1)
+    rows, cols = [], []
+    r_obs = np.repeat(np.arange(n_obs), 2) * 2 + np.tile([0, 1], n_obs)
+    o = np.repeat(np.arange(n_obs), 2)
+    for k in range(3):
+        rows.append(r_obs)
+        cols.append(3 * ii[o] + k)
+    for k in range(6):
+        rows.append(r_obs)
+        cols.append(o_pose + 6 * jj[o] + k)
+    rows.append(r_obs)
+    cols.append(o_f + groups[jj[o]])
+    rows.append(2 * n_obs + np.arange(3 * M))
+    cols.append(np.arange(3 * M))
+    rows.append(2 * n_obs + 3 * M + np.arange(G))
+    cols.append(o_f + np.arange(G))
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    S = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(2 * n_obs + 3 * M + G, len(x0))).tocsr()
+    r = least_squares(fun, x0, jac_sparsity=S, method="trf", loss="soft_l1", f_scale=2.0, x_scale="jac",
+                      max_nfev=max_nfev, tr_solver="lsmr", ftol=1e-6, xtol=1e-8)
+    x = r.x
+    X = x[:o_pose].reshape(M, 3)
+    poses = x[o_pose:o_f].reshape(N, 6)
+    phi_new = np.exp(x[o_f:])
+    cams = [make_camera(poses[j, :3], poses[j, 3:], phi_new[groups[j]] * views[j].diagonal, views[j])
+            for j in range(N)]
+    err = np.full((N, M), np.nan)
+    for j in range(N):
+        s = jj == j
+        err[j, ii[s]] = np.linalg.norm(cams[j].project(X[ii[s]]) - target[s], axis=1)
+    return X, cams, phi_new, err
+
+
+def deform_to_points(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray, points: np.ndarray,
+                     A: sp.csr_matrix, *, handle_weight: float = 1.0, smooth_iters: int = 2) -> np.ndarray:
+    """Laplacian deformation of the coarse mesh so that vertex ids[k] moves to points[k]. The point
+    offsets are first averaged over mesh neighbours (among handles) ``smooth_iters`` times."""
+    from ..mesh.laplacian import LaplacianDeformer  # ENROLL-ASSETS
+
+    V = len(vertices)
+    off = np.zeros((V, 3))
+    w = np.zeros(V)
+    off[ids] = points - vertices[ids]
+    w[ids] = 1.0
+    for _ in range(smooth_iters):
+        s = A @ (off * w[:, None]) + off * w[:, None]
+        n = A @ w + w
+        new = s / np.maximum(n, 1e-9)[:, None]
+        off[ids] = new[ids]
+    deformer = LaplacianDeformer(vertices.astype(np.float64), triangles, ids, handle_weight=handle_weight)
+    return np.asarray(deformer.solve(vertices[ids] + off[ids]), np.float32)
+
+
+def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
+           images: list[np.ndarray], phi: np.ndarray) -> Refinement:
+    """eq:correspondence -> triangulation -> eq:bundle -> Laplacian deformation."""
+    V = len(vertices)
+    A = adjacency(head.triangles, V)
+    normals = vertex_normals(vertices.astype(np.float64), head.triangles)
+    region = head.groups["face"].copy()
+    for g in ("eyes",):
+        if g in head.groups:
+            region &= ~head.groups[g]
+    ids = np.flatnonzero(region)
+    corr = dense_correspondences(vertices.astype(np.float64), normals, cameras, images, ids, A)
+    obs = corr["obs"]
+    has = (~np.isnan(obs[:, :, 0])).sum(0) >= 2
+    stats = {"candidates": int(len(ids)), "pairs": corr["n_pairs"], "matched_pairs": corr["n_matched"]}
+    if has.sum() < 20:
+        stats["points"] = int(has.sum())
+        return Refinement(vertices.astype(np.float32), cameras, phi, np.zeros(0, int), np.zeros((0, 3)), stats)
+    ids_p, obs_p = ids[has], obs[:, has]
+    X0 = triangulate(cameras, obs_p)
+    prior = vertices[ids_p].astype(np.float64)
+    # a linear triangulation far off the coarse surface is a bad match: start those at the prior
+    far = np.linalg.norm(X0 - prior, axis=1) > 0.01
+    X0[far] = prior[far]
+    X, cams, phi_new, err = bundle_adjust(X0, prior, obs_p, cameras, views, phi)
+    # drop observations with large residuals; keep points still seen twice
+    thr = np.array([3.0 * SIGMA_OBS * v.scale for v in views])[:, None]
+    good = ~np.isnan(err) & (err < thr)
+    keep = (good.sum(0) >= 2) & (np.linalg.norm(X - prior, axis=1) < 0.008)
+    stats.update(points=int(keep.sum()), ba_rms_px=float(np.sqrt(np.nanmean(err ** 2))),
+                 mean_offset_mm=float(1000 * np.linalg.norm(X[keep] - prior[keep], axis=1).mean()) if keep.any() else 0.0)
+    refined = deform_to_points(vertices, head.triangles, ids_p[keep], X[keep], A)
+    return Refinement(refined, cams, phi_new, ids_p[keep], X[keep], stats)
