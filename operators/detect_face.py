@@ -110,13 +110,13 @@ class MAGIC_MIRROR_OT_detect_face(Operator, ImportHelper):
         try:
             from ..magic_mirror_addon.face import MediaError, read_image
             from ..magic_mirror_addon.paths import ModelFileError
-
+        except ImportError as exc:  # a bundled wheel failed to install or load
+            return self._fail(check, f"Magic Mirror's engine cannot load ({exc}): reinstall the extension")
+        try:
             start = time.perf_counter()
             rgb = read_image(path)
             faces = _get_landmarker().detect(rgb, refine=self.refine)
             check.elapsed_ms = (time.perf_counter() - start) * 1000.0
-        except ImportError as exc:  # a bundled wheel failed to install or load
-            return self._fail(check, f"Magic Mirror's engine cannot load ({exc}): reinstall the extension")
         except (MediaError, ModelFileError) as exc:
             return self._fail(check, str(exc))
 

@@ -101,6 +101,10 @@ def test_install_enables_the_addon(magic_mirror, installed_extension):
     assert Path(package.__file__).parent.name == "magic_mirror"
     assert "extensions" in Path(package.__file__).parts
     assert np.__version__.startswith("1.26.")  # the bundled wheels must not bring another numpy
+    # the installed engine finds the model files the zip carries, inside the extension
+    engine_paths = importlib.import_module(f"{installed_extension}.magic_mirror_addon.paths")
+    model = engine_paths.mediapipe_model("face_landmark.tflite")
+    assert model.is_relative_to(Path(package.__file__).parent)
 
 
 def test_bundled_wheels_import_on_their_own(installed_extension, bpy_module):
@@ -227,6 +231,19 @@ def test_detect_face_on_a_non_image_raises_a_clear_error(magic_mirror, tmp_path)
     assert "notes.txt" in bpy.context.scene.magic_mirror.face_check.error
     with pytest.raises(RuntimeError, match="No photo chosen"):
         bpy.ops.magic_mirror.detect_face(filepath="")
+
+
+def test_detect_face_errors_stay_clear_without_pillow(magic_mirror, tmp_path, monkeypatch):
+    """Blender's own Python has no Pillow (the venv has it for the tests): a bad file must still
+    get the clear "expected a picture" message, not an import error."""
+    bpy = magic_mirror
+    for name in [m for m in sys.modules if m == "PIL" or m.startswith("PIL.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "PIL", None)  # `import PIL` now fails, as in Blender
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not a photo\n" * 20)
+    with pytest.raises(RuntimeError, match=r"notes\.txt.*expected a picture"):
+        bpy.ops.magic_mirror.detect_face(filepath=str(notes))
 
 
 def test_disable_and_enable_cleanly(magic_mirror, installed_extension, astronaut_png):
