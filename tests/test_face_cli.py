@@ -69,8 +69,21 @@ def test_bad_inputs_are_named_and_the_rest_still_processed(tmp_path):
     corrupt.write_bytes(b"\xff\xd8\xff\xe0" + bytes(500))
     out = tmp_path / "landmarks.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "magic_mirror_addon", "landmarks", str(text), str(corrupt), str(image), "--json", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "magic_mirror_addon",
+            "landmarks",
+            str(text),
+            str(corrupt),
+            str(image),
+            "--json",
+            str(out),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 1
     assert str(text) in proc.stderr and str(corrupt) in proc.stderr and "expected a picture" in proc.stderr

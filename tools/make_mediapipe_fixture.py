@@ -80,8 +80,11 @@ def make_fixture(out: Path) -> dict:
         "about": "MediaPipe solutions.face_mesh on skimage.data.astronaut(); made by tools/make_mediapipe_fixture.py",
         "mediapipe": result["mediapipe"],
         "settings": {"static_image_mode": True, "refine_landmarks": False, "max_num_faces": 4},
-        "image": {"source": "skimage.data.astronaut()", "shape": list(rgb.shape),
-                  "md5": hashlib.md5(np.ascontiguousarray(rgb).tobytes()).hexdigest()},
+        "image": {
+            "source": "skimage.data.astronaut()",
+            "shape": list(rgb.shape),
+            "md5": hashlib.md5(np.ascontiguousarray(rgb).tobytes()).hexdigest(),
+        },
         "convention": "pixels; x right, y down; z = normalized z * image width",
         "faces": _rounded(faces, 5),
     }
@@ -109,12 +112,17 @@ def make_scenes_fixture(out: Path) -> dict:
     clip = list(samples.synthetic_clip(photo, CLIP_LENGTH))[:CLIP_FRAMES]
     video = oracle.run_face_mesh(clip, static=False, max_faces=1)
     fixture = {
-        "about": "MediaPipe solutions.face_mesh on magic_mirror_addon.face.samples scenes; made by tools/make_mediapipe_fixture.py",
+        "about": "MediaPipe solutions.face_mesh on magic_mirror_addon.face.samples scenes; "
+        "made by tools/make_mediapipe_fixture.py",
         "mediapipe": video["mediapipe"],
         "convention": "pixels; x right, y down; z = normalized z * image width",
         "static": static,
-        "clip": {"length": CLIP_LENGTH, "frames": CLIP_FRAMES, "settings": {"static_image_mode": False, "max_num_faces": 1},
-                 "faces": [_rounded(f, 3) for f in video["frames"]]},
+        "clip": {
+            "length": CLIP_LENGTH,
+            "frames": CLIP_FRAMES,
+            "settings": {"static_image_mode": False, "max_num_faces": 1},
+            "faces": [_rounded(f, 3) for f in video["frames"]],
+        },
     }
     out.write_text(json.dumps(fixture) + "\n")
     return fixture

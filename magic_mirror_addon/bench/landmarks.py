@@ -99,8 +99,10 @@ def shared_clip_rows(path: Path, frames_wanted: int) -> list[Row]:
         if len(frames) >= frames_wanted:
             break
     h, w = frames[0].shape[:2]
-    print(f"[bench] read shared media {path} ({len(frames)} frames, {w}x{h}; development footage, not in the repo)",
-          file=sys.stderr)
+    print(
+        f"[bench] read shared media {path} ({len(frames)} frames, {w}x{h}; development footage, not in the repo)",
+        file=sys.stderr,
+    )
     times = time_modes(frames, threads=1)
     source = f"shared media {path.name}, {w}x{h}, {len(frames)} frames"
     rows = [

@@ -1,10 +1,10 @@
 """Face front-end: detection and MediaPipe FaceMesh's 468 landmarks on the CPU through cv2.dnn.
 
-    lm = FaceLandmarker()                      # loads the two MediaPipe .tflite models
-    faces = lm.detect(read_image("me.jpg"))    # static mode: all faces, largest first
-    tr = FaceTracker(lm)
-    for rgb in iter_video_frames("me.mp4"):
-        face = tr.update(rgb)                  # tracking mode: one face or None per frame
+lm = FaceLandmarker()                      # loads the two MediaPipe .tflite models
+faces = lm.detect(read_image("me.jpg"))    # static mode: all faces, largest first
+tr = FaceTracker(lm)
+for rgb in iter_video_frames("me.mp4"):
+    face = tr.update(rgb)                  # tracking mode: one face or None per frame
 """
 
 from .landmarker import Face, FaceLandmarker

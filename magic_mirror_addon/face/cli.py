@@ -34,9 +34,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("inputs", nargs="+", type=Path, metavar="IMAGE_OR_VIDEO")
     p.add_argument("--json", type=Path, required=True, metavar="OUT.json", help="where to write the landmarks")
-    p.add_argument("--overlay", type=Path, metavar="DIR",
-                   help="also write PNGs with the landmarks drawn: DIR/<name>_landmarks.png for a picture, "
-                   "DIR/<name>_landmarks/frame_000000.png ... for a video")
+    p.add_argument(
+        "--overlay",
+        type=Path,
+        metavar="DIR",
+        help="also write PNGs with the landmarks drawn: DIR/<name>_landmarks.png for a picture, "
+        "DIR/<name>_landmarks/frame_000000.png ... for a video",
+    )
     p.add_argument("--refine", action="store_true", help="one extra landmark pass per face (steadier; slower)")
     p.add_argument("--threads", type=int, default=None, help="OpenCV threads (default: OpenCV's choice)")
     p.set_defaults(func=run)
@@ -104,8 +108,9 @@ class OverlayNamer:
         return folder
 
 
-def process_image(path: Path, landmarker: FaceLandmarker, out: JsonStream, overlays: OverlayNamer | None,
-                  refine: bool) -> str:
+def process_image(
+    path: Path, landmarker: FaceLandmarker, out: JsonStream, overlays: OverlayNamer | None, refine: bool
+) -> str:
     rgb = read_image(path)
     faces = landmarker.detect(rgb, refine=refine)
     out.begin_input(str(path))
@@ -117,8 +122,9 @@ def process_image(path: Path, landmarker: FaceLandmarker, out: JsonStream, overl
     return f"picture {w}x{h}, {len(faces)} face(s)"
 
 
-def process_video(path: Path, landmarker: FaceLandmarker, out: JsonStream, overlays: OverlayNamer | None,
-                  refine: bool) -> str:
+def process_video(
+    path: Path, landmarker: FaceLandmarker, out: JsonStream, overlays: OverlayNamer | None, refine: bool
+) -> str:
     frames = iter_video_frames(path)
     first = next(frames)  # raises MediaError before anything is written for this input
     tracker = FaceTracker(landmarker, refine=refine)
@@ -135,11 +141,13 @@ def process_video(path: Path, landmarker: FaceLandmarker, out: JsonStream, overl
         rgb = next(frames, None)
     out.end_input()
     s = tracker.stats
-    return f"video, {s.frames} frames, face on {s.frames - s.lost} (detector on {s.detections}, {s.scene_cuts} scene cut(s))"
+    found = s.frames - s.lost
+    return f"video, {s.frames} frames, face on {found} (detector on {s.detections}, {s.scene_cuts} scene cut(s))"
 
 
-def process(path: Path, landmarker: FaceLandmarker, out: JsonStream, overlays: OverlayNamer | None,
-            refine: bool) -> str:
+def process(
+    path: Path, landmarker: FaceLandmarker, out: JsonStream, overlays: OverlayNamer | None, refine: bool
+) -> str:
     """One input, image or video by content; returns a one-line summary."""
     if media_kind(path) == "video":
         return process_video(path, landmarker, out, overlays, refine)

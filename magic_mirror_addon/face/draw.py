@@ -27,8 +27,16 @@ def draw_faces(rgb: np.ndarray, faces: list[Face]) -> np.ndarray:
         x0, y0, x1, y1 = (int(round(v)) for v in face.bbox)
         cv2.rectangle(out, (x0, y0), (x1, y1), BOX_COLOUR, unit, cv2.LINE_AA)
         label = f"{face.score:.2f}/{face.presence:.2f}"
-        cv2.putText(out, label, (x0, max(y0 - 4 * unit, 10 * unit)), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.4 * unit, BOX_COLOUR, unit, cv2.LINE_AA)
+        cv2.putText(
+            out,
+            label,
+            (x0, max(y0 - 4 * unit, 10 * unit)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4 * unit,
+            BOX_COLOUR,
+            unit,
+            cv2.LINE_AA,
+        )
     return out
 
 

@@ -18,9 +18,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
-EXPECTED = (
-    "expected a picture (JPEG, PNG, TIFF, BMP, WebP, ...) or a video (MP4, MOV, AVI, MKV, WebM, ...)"
-)
+EXPECTED = "expected a picture (JPEG, PNG, TIFF, BMP, WebP, ...) or a video (MP4, MOV, AVI, MKV, WebM, ...)"
 MediaKind = Literal["image", "video"]
 
 # IMREAD_ANYDEPTH keeps 16-bit / float data for our own conversion; ANYCOLOR keeps grayscale as is.
@@ -159,7 +157,9 @@ def _pillow_can_open(path: Path) -> bool:
 def _neither_message(path: Path, size: int) -> str:
     if size == 0:
         return f"{path}: the file is empty; {EXPECTED}"
-    return f"{path}: not a picture or video that can be decoded (corrupt, truncated or another kind of file); {EXPECTED}"
+    return (
+        f"{path}: not a picture or video that can be decoded (corrupt, truncated or another kind of file); {EXPECTED}"
+    )
 
 
 def read_image(path: str | Path) -> np.ndarray:

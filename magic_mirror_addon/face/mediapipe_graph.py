@@ -119,7 +119,13 @@ def weighted_nms(
             cluster = order[:1]
         w = scores[cluster][:, None]
         total = w.sum()
-        out.append((float(scores[top]), (boxes[cluster] * w).sum(0) / total, (keypoints[cluster] * w[:, :, None]).sum(0) / total))
+        out.append(
+            (
+                float(scores[top]),
+                (boxes[cluster] * w).sum(0) / total,
+                (keypoints[cluster] * w[:, :, None]).sum(0) / total,
+            )
+        )
         order = order[overlaps <= iou]
         order = order[order != top]
     return out

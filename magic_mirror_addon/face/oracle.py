@@ -22,7 +22,7 @@ SIDE_PYTHON = SIDE_VENV / "bin" / "python"
 
 # Runs inside the side venv. argv: frames.npy out.json mode(static|video) max_faces [time]
 # Landmarks in pixels, z = normalized z * image width (our convention).
-_RUNNER = r'''
+_RUNNER = r"""
 import json, sys, time
 import numpy as np
 from mediapipe.python.solutions import face_mesh
@@ -48,7 +48,7 @@ with face_mesh.FaceMesh(static_image_mode=static, max_num_faces=max_faces, refin
 import mediapipe
 out["mediapipe"] = mediapipe.__version__
 json.dump(out, open(sys.argv[2], "w"))
-'''
+"""
 
 
 def available() -> bool:
@@ -59,8 +59,13 @@ def available() -> bool:
     return probe.returncode == 0
 
 
-def run_face_mesh(frames: np.ndarray | list[np.ndarray], static: bool = True, max_faces: int = 1,
-                  timing: bool = False, timeout: float = 600.0) -> dict:
+def run_face_mesh(
+    frames: np.ndarray | list[np.ndarray],
+    static: bool = True,
+    max_faces: int = 1,
+    timing: bool = False,
+    timeout: float = 600.0,
+) -> dict:
     """Run mediapipe.solutions.face_mesh on RGB uint8 frames (all the same size).
 
     Returns {"frames": [[(468, 3) list per face] per frame], "ms": [per-frame ms], "mediapipe":
@@ -71,8 +76,14 @@ def run_face_mesh(frames: np.ndarray | list[np.ndarray], static: bool = True, ma
         frames_path, out_path, runner = Path(tmp, "frames.npy"), Path(tmp, "out.json"), Path(tmp, "runner.py")
         np.save(frames_path, np.ascontiguousarray(np.stack(list(frames)), dtype=np.uint8))
         runner.write_text(_RUNNER)
-        cmd = [str(SIDE_PYTHON), str(runner), str(frames_path), str(out_path),
-               "static" if static else "video", str(max_faces)] + (["time"] if timing else [])
+        cmd = [
+            str(SIDE_PYTHON),
+            str(runner),
+            str(frames_path),
+            str(out_path),
+            "static" if static else "video",
+            str(max_faces),
+        ] + (["time"] if timing else [])
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
         if proc.returncode != 0:
             raise RuntimeError(f"mediapipe in {SIDE_VENV} failed:\n{proc.stderr[-2000:]}")

@@ -44,8 +44,9 @@ def two_faces(image: np.ndarray, small_scale: float = 0.7) -> np.ndarray:
     return canvas
 
 
-def large_picture(image: np.ndarray, scale: int = 5, size: tuple[int, int] = (4096, 3072),
-                  at: tuple[int, int] = (600, 0)) -> np.ndarray:
+def large_picture(
+    image: np.ndarray, scale: int = 5, size: tuple[int, int] = (4096, 3072), at: tuple[int, int] = (600, 0)
+) -> np.ndarray:
     """A very large (default 4096 x 3072) black picture holding the photo upscaled ``scale`` x."""
     big = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
     w, h = size
