@@ -61,8 +61,10 @@ def test_manifest_validator_rejects_a_bad_manifest(tmp_path):
 
 
 def test_bundled_wheels_are_the_tested_versions():
-    for name, version in build_extension.WHEELS.items():
-        assert importlib.metadata.version(name) == version, f"{name}: build bundles {version}"
+    pins = build_extension.wheel_pins()
+    assert set(pins) == {"opencv-contrib-python-headless", "scipy", "xatlas", "PyMaxflow", "Pillow"}
+    for name, version in pins.items():
+        assert importlib.metadata.version(name) == version, name
 
 
 def test_a_platform_without_wheels_is_skipped_with_a_warning(tmp_path, capsys):
@@ -82,7 +84,7 @@ def test_zip_contents(extension_zip):
         assert f"models/cache/mediapipe/{model}" in names
     wheels = [n for n in names if n.endswith(".whl")]
     assert len(wheels) == len(build_extension.WHEELS)
-    for name, version in build_extension.WHEELS.items():
+    for name, version in build_extension.wheel_pins().items():
         assert any(build_extension._wheel_matches(Path(w).name, name, version) for w in wheels), name
     assert all(w.startswith("wheels/") and ("linux" in w) for w in wheels)
     assert sorted(f"./{w}" for w in wheels) == sorted(manifest["wheels"])
@@ -117,15 +119,18 @@ def test_bundled_wheels_import_on_their_own(installed_extension, bpy_module):
         (numpy_only / "numpy").symlink_to(Path(np.__file__).parent)
     code = (
         "import sys; sys.path[:0] = sys.argv[1:]\n"
-        "import cv2, scipy.sparse, scipy.optimize, xatlas, maxflow, numpy\n"
+        "import cv2, scipy.sparse, scipy.optimize, xatlas, maxflow, numpy, PIL.Image\n"
         "assert cv2.__file__.startswith(sys.argv[1]), cv2.__file__\n"
         "assert scipy.__file__.startswith(sys.argv[1]), scipy.__file__\n"
+        "assert PIL.__file__.startswith(sys.argv[1]), PIL.__file__\n"
         "print(cv2.__version__, scipy.__version__, numpy.__version__, hasattr(cv2, 'dnn'))\n"
     )
     proc = subprocess.run([sys.executable, "-I", "-S", "-c", code, str(site), str(numpy_only)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == ["4.11.0", "1.17.1", np.__version__, "True"]
+    pins = build_extension.wheel_pins()
+    assert proc.stdout.split() == [".".join(pins["opencv-contrib-python-headless"].split(".")[:3]),
+                                   pins["scipy"], np.__version__, "True"]
 
 
 def test_sidebar_tab_holds_the_workflow(magic_mirror):
@@ -231,19 +236,6 @@ def test_detect_face_on_a_non_image_raises_a_clear_error(magic_mirror, tmp_path)
     assert "notes.txt" in bpy.context.scene.magic_mirror.face_check.error
     with pytest.raises(RuntimeError, match="No photo chosen"):
         bpy.ops.magic_mirror.detect_face(filepath="")
-
-
-def test_detect_face_errors_stay_clear_without_pillow(magic_mirror, tmp_path, monkeypatch):
-    """Blender's own Python has no Pillow (the venv has it for the tests): a bad file must still
-    get the clear "expected a picture" message, not an import error."""
-    bpy = magic_mirror
-    for name in [m for m in sys.modules if m == "PIL" or m.startswith("PIL.")]:
-        monkeypatch.delitem(sys.modules, name)
-    monkeypatch.setitem(sys.modules, "PIL", None)  # `import PIL` now fails, as in Blender
-    notes = tmp_path / "notes.txt"
-    notes.write_text("not a photo\n" * 20)
-    with pytest.raises(RuntimeError, match=r"notes\.txt.*expected a picture"):
-        bpy.ops.magic_mirror.detect_face(filepath=str(notes))
 
 
 def test_disable_and_enable_cleanly(magic_mirror, installed_extension, astronaut_png):

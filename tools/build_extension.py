@@ -15,6 +15,7 @@ Install a zip in Blender with Edit > Preferences > Get Extensions > Install from
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import importlib.util
 import json
 import os
@@ -33,15 +34,29 @@ DIST_DIR = ROOT / "dist"
 WHEEL_CACHE = ROOT / "build" / "wheels"
 STAGE_DIR = ROOT / "build" / "stage" / EXTENSION_ID
 
-# The wheels Blender's own Python lacks (it ships numpy 1.26, which these are built against).
-# Keep in step with requirements.txt: tests/test_blender_extension.py checks these are the very
-# versions installed in .venv, so what ships is what the tests ran.
+# The wheels Blender's own Python lacks (it ships numpy 1.26 and little else). Pillow is bundled
+# because the engine reads EXIF and writes enrollment images with it. What ships is exactly what
+# the tests ran: the versions installed in the building Python (.venv, resolved under numpy<2, so
+# they work with Blender's numpy 1.26); the pins below are used only where a package is missing.
 WHEELS = {
     "opencv-contrib-python-headless": "4.11.0.86",
     "scipy": "1.17.1",
     "xatlas": "0.0.11",
     "PyMaxflow": "1.3.2",
+    "Pillow": "13.0.0",
 }
+
+
+def wheel_pins() -> dict[str, str]:
+    """Package -> version to bundle (the installed version, else the fallback pin)."""
+    pins = {}
+    for name, fallback in WHEELS.items():
+        try:
+            pins[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            pins[name] = fallback
+    return pins
+
 
 # Blender platform -> pip --platform tags, most preferred first. Blender 4.2+ needs glibc 2.28 on
 # Linux; on macOS OpenCV 4.11's wheels need macOS 13, so that is this extension's minimum there.
@@ -138,7 +153,7 @@ def collect_wheels(platforms: list[str], cache: Path = WHEEL_CACHE) -> dict[str,
     result = {}
     for platform in platforms:
         wheels, missing = [], []
-        for name, version in WHEELS.items():
+        for name, version in wheel_pins().items():
             wheel = fetch_wheel(name, version, platform, cache)
             if wheel is None:
                 missing.append(f"{name}=={version}")
