@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .geometry import triangle_areas
+from .geometry import connected_components
 
 
 def cotangent_laplacian(vertices: np.ndarray, triangles: np.ndarray) -> sp.csr_matrix:
@@ -86,8 +86,9 @@ class LaplacianDeformer:
 
     Minimises ``||L x - L x0||^2 + sum_h w_h ||x_h - p_h||^2 + eps ||x - x0||^2`` over x, with L the
     cotangent Laplacian of the rest mesh ``x0 = vertices`` (Botsch & Sorkine 2008, eq. for
-    "Laplacian surface editing" with soft constraints). The tiny ``eps`` term (relative 1e-9) only
-    fixes parts of the mesh that no handle reaches (separate components stay where they are).
+    "Laplacian surface editing" with soft constraints). The tiny ``eps`` term (relative 1e-9) is
+    applied only to connected components without any handle, which then stay where they are; the
+    rest is solved exactly.
     Written in the displacement ``d = x - x0`` the normal equations are
     ``(L^T L + W + eps I) d = W (p - x0_h)``; the matrix is factorized in the constructor.
 
@@ -113,8 +114,11 @@ class LaplacianDeformer:
         ltl = (lap.T @ lap).tocsr()
         diag_w = np.zeros(n)
         np.add.at(diag_w, self.handle_indices, w)
+        _, labels = connected_components(triangles, n)
+        anchored = np.zeros(labels.max() + 1, bool)
+        anchored[labels[self.handle_indices[w > 0]]] = True
         eps = 1e-9 * max(float(ltl.diagonal().mean()), 1e-12)
-        self._lu = _factorize(ltl + sp.diags(diag_w + eps))
+        self._lu = _factorize(ltl + sp.diags(diag_w + np.where(anchored[labels], 0.0, eps)))
         self._x0 = x0
 
     def solve(self, handle_positions: np.ndarray) -> np.ndarray:

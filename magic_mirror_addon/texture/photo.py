@@ -194,16 +194,25 @@ def _sample_image(image: np.ndarray, x: np.ndarray, y: np.ndarray, texel_to_pixe
 
 
 def _footprint(raster: UVRaster, samples: ViewSamples) -> float:
-    """Median photo pixels per texel step among the well-seen texels of one view."""
+    """Photo pixels per texel step among the well-seen texels of one view: the geometric mean of
+    the median steps along texel rows and columns (the UV map may stretch one way more)."""
     good = samples.quality > 0.3
     if good.sum() < 16:
         return 1.0
+    size = raster.size
     key = raster.texels[samples.index[good]]  # increasing: texels and index are sorted
     x, y = samples.x[good], samples.y[good]
-    nxt = (key[1:] - key[:-1]) == 1  # right-hand neighbour in the same row (rows wrap rarely)
-    if not nxt.any():
-        return 1.0
-    return float(np.median(np.hypot(x[1:][nxt] - x[:-1][nxt], y[1:][nxt] - y[:-1][nxt])))
+    steps = []
+    for offset in (1, size):  # right-hand neighbour, neighbour below
+        j = np.searchsorted(key, key + offset)
+        j = np.minimum(j, len(key) - 1)
+        hit = key[j] == key + offset
+        if offset == 1:
+            hit &= (key % size) != size - 1
+        if hit.sum() < 8:
+            return 1.0
+        steps.append(np.median(np.hypot(x[j[hit]] - x[hit], y[j[hit]] - y[hit])))
+    return float(np.sqrt(steps[0] * steps[1]))
 
 
 def push_pull_fill(color: np.ndarray, weight: np.ndarray) -> np.ndarray:
