@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from magic_mirror_addon.face import FaceLandmarker, FaceTracker, iter_video_frames, samples
-from magic_mirror_addon.face.tracker import scene_distance, scene_signature
+from magic_mirror_addon.face.tracker import SCENE_CUT, scene_distance, scene_signature
 
 SCENES = Path(__file__).parent / "fixtures" / "face" / "scenes_mediapipe.json"  # tools/make_mediapipe_fixture.py
 
@@ -92,18 +92,27 @@ def test_tracker_follows_a_video_file_through_gaps_and_cuts(tmp_path, landmarker
     assert s.detections <= 12  # most frames were tracked without the detector
 
 
+def sliding_in(two: np.ndarray, shown: int) -> np.ndarray:
+    """The two-face canvas with only the right-most ``shown`` columns of the large head visible
+    at the left edge, as if it were walking into the picture."""
+    frame = two.copy()
+    frame[:, :300] = 128
+    if shown:
+        frame[:, :shown] = two[:, 300 - shown : 300]
+    return frame
+
+
 def test_tracker_keeps_the_same_face_when_a_larger_one_appears(landmarker, photo):
-    """The small face is followed from the start; a larger one enters and stays. Periodic
+    """The small face is followed from the start; a larger one walks in and stays. Periodic
     re-detection (every 3 frames here) must pick the face nearest to the followed one."""
     two = samples.two_faces(photo)
-    only_small = two.copy()
-    only_small[:, :300] = 128
-    frames = [only_small] * 4 + [np.roll(two, s, axis=1) for s in (0, 2, 4, 6, 8, 10, 12, 14)]
+    frames = [sliding_in(two, 0)] * 3 + [sliding_in(two, shown) for shown in range(0, 301, 25)] + [two] * 6
     tracker = FaceTracker(landmarker, redetect_every=3)
     for i, rgb in enumerate(frames):
         face = tracker.update(rgb)
         assert face is not None, i
         assert face.center[0] > 330, i  # the small head sits right of x = 300
+    assert tracker.stats.scene_cuts == 0
     assert tracker.stats.detections >= 4  # re-detections happened while both faces were there
     assert len(landmarker.detect(frames[-1])) == 2
 
@@ -112,7 +121,7 @@ def test_scene_signature_separates_cuts_from_motion(photo):
     from skimage import data
 
     a = scene_signature(samples.clip_frame(photo, 0.0))
-    moved = scene_signature(samples.clip_frame(photo, 0.1))
+    moved = scene_signature(samples.clip_frame(photo, 1 / 59))  # the next frame of a 60-frame clip
     cut = scene_signature(cv2.resize(data.coffee(), (640, 480)))
-    assert scene_distance(a, moved) < 0.2
-    assert scene_distance(a, cut) > 0.5
+    assert scene_distance(a, moved) < SCENE_CUT / 2
+    assert scene_distance(a, cut) > 2 * SCENE_CUT

@@ -70,10 +70,18 @@ def to_rgb8(image: np.ndarray, *, bgr: bool = False) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB) if bgr else image
 
 
+def _owned_bgr_to_rgb8(image: np.ndarray) -> np.ndarray:
+    """to_rgb8 for arrays we decoded ourselves: 8-bit BGR is swapped in place, so a very large
+    picture or a long video never holds two full-size copies."""
+    if image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB, dst=image)
+    return to_rgb8(image, bgr=True)
+
+
 def _decode_with_opencv(data: np.ndarray) -> np.ndarray | None:
     with _quiet_opencv():
         image = cv2.imdecode(data, _IMREAD_FLAGS)
-    return None if image is None or image.size == 0 else to_rgb8(image, bgr=True)
+    return None if image is None or image.size == 0 else _owned_bgr_to_rgb8(image)
 
 
 def _decode_with_pillow(path: Path) -> np.ndarray | None:
@@ -86,6 +94,11 @@ def _decode_with_pillow(path: Path) -> np.ndarray | None:
             if im.mode in ("I;16", "I;16B", "I;16L"):
                 return to_rgb8(np.asarray(im, dtype=np.uint16))
             return np.asarray(im.convert("RGB"))
+    except Image.DecompressionBombError as exc:  # OpenCV refused it too: over its pixel limit
+        raise MediaError(
+            f"{path}: the picture is too large to decode safely ({exc}); downscale it, or raise "
+            "OpenCV's limit with the environment variable OPENCV_IO_MAX_IMAGE_PIXELS"
+        ) from exc
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
         return None
 
@@ -150,6 +163,8 @@ def _pillow_can_open(path: Path) -> bool:
     try:
         with Image.open(path):
             return True
+    except Image.DecompressionBombError:  # a picture, too large: read_image says so
+        return True
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
         return False
 
@@ -208,6 +223,6 @@ def iter_video_frames(path: str | Path) -> Iterator[np.ndarray]:
                     raise MediaError(f"{path}: no video frame could be decoded; {EXPECTED}")
                 return
             first = False
-            yield to_rgb8(frame, bgr=True)
+            yield _owned_bgr_to_rgb8(frame)
     finally:
         cap.release()

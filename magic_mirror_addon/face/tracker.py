@@ -20,6 +20,10 @@ from .media import to_rgb8
 
 SIGNATURE_SAMPLES = 80  # pixels sampled along the long side for the scene-cut histogram
 HIST_BINS = [8, 8, 8]
+# Bhattacharyya distance between consecutive frames above which a frame starts a new shot.
+# Measured on the development footage: consecutive frames of one shot 0.01-0.13 (p99), the three
+# cuts of the Hamilton clip 0.26-0.30; a cut to an unrelated picture is above 0.5.
+SCENE_CUT = 0.2
 
 
 def scene_signature(rgb: np.ndarray) -> np.ndarray:
@@ -56,13 +60,14 @@ class FaceTracker:
     The detector runs on the first frame, whenever the face is lost (presence below threshold),
     every ``redetect_every`` frames, and after a scene cut. After a loss or a periodic re-detect
     the tracker keeps the face nearest to the one it followed; after a cut (or at the start) it
-    takes the largest face."""
+    takes the largest face. The detector is the authority: when a periodic re-detection finds no
+    face, the frame has none (this is what ends a track stuck on a non-face region)."""
 
     def __init__(
         self,
         landmarker: FaceLandmarker,
         redetect_every: int = 30,
-        scene_cut: float = 0.5,
+        scene_cut: float = SCENE_CUT,
         refine: bool = False,
     ):
         self.landmarker = landmarker
