@@ -31,7 +31,7 @@ SUBMODULES = [
     "panels",
 ]
 
-_registered: list[type] = []   # classes registered by register(), for unregister()
+_registered: list[type] = []  # classes registered by register(), for unregister()
 _hooked: list[ModuleType] = []  # submodules whose register() hook ran
 
 

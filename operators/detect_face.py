@@ -35,8 +35,10 @@ def _get_landmarker():
 
 def _summary(name: str, width: int, height: int, faces) -> str:
     if not faces:
-        return (f"No face found in {name} ({width} x {height} px): try a sharper, well-lit photo "
-                "where the face is large and seen from the front")
+        return (
+            f"No face found in {name} ({width} x {height} px): try a sharper, well-lit photo "
+            "where the face is large and seen from the front"
+        )
     scores = ", ".join(f"{f.score:.2f}" for f in faces)
     noun = "face" if len(faces) == 1 else "faces (largest first)"
     return f"Found {len(faces)} {noun} in {name} ({width} x {height} px), detection score {scores}"
@@ -63,14 +65,14 @@ def _show_overlay(context, rgb):
     image.pack()  # saved inside the .blend, like any generated image
 
     obj = bpy.data.objects.get(OVERLAY_NAME)
-    if obj is None or obj.type != 'EMPTY':
+    if obj is None or obj.type != "EMPTY":
         obj = bpy.data.objects.new(OVERLAY_NAME, None)
         obj.location = context.scene.cursor.location
         obj.rotation_euler = (math.pi / 2, 0.0, 0.0)  # upright, facing -Y: see it in the Front view
         obj.empty_display_size = 1.0  # the picture's longer side, in metres
     if context.scene not in obj.users_scene:
         (context.collection or context.scene.collection).objects.link(obj)
-    obj.empty_display_type = 'IMAGE'
+    obj.empty_display_type = "IMAGE"
     obj.data = image
     return obj
 
@@ -80,21 +82,21 @@ class MAGIC_MIRROR_OT_detect_face(Operator, ImportHelper):
 
     bl_idname = "magic_mirror.detect_face"
     bl_label = "Detect Face"
-    bl_options = {'REGISTER', 'UNDO'}
+    bl_options = {"REGISTER", "UNDO"}
 
-    filter_glob: StringProperty(default=IMAGE_GLOB, options={'HIDDEN'})
-    filter_image: BoolProperty(default=True, options={'HIDDEN'})
-    filter_folder: BoolProperty(default=True, options={'HIDDEN'})
+    filter_glob: StringProperty(default=IMAGE_GLOB, options={"HIDDEN"})
+    filter_image: BoolProperty(default=True, options={"HIDDEN"})
+    filter_folder: BoolProperty(default=True, options={"HIDDEN"})
     refine: BoolProperty(
         name="Refine Landmarks",
         description="Run a second landmark pass on a crop re-centred on the first pass's landmarks "
-                    "(steadier, as used for enrollment photos)",
+        "(steadier, as used for enrollment photos)",
         default=True,
     )
     show_overlay: BoolProperty(
         name="Show in Scene",
         description=f'Show the photo with the found landmarks drawn on it as the "{OVERLAY_NAME}" '
-                    "image empty (reused by every check), facing the Front view",
+        "image empty (reused by every check), facing the Front view",
         default=True,
     )
 
@@ -132,13 +134,13 @@ class MAGIC_MIRROR_OT_detect_face(Operator, ImportHelper):
             from ..magic_mirror_addon.face.draw import draw_faces
 
             _show_overlay(context, draw_faces(rgb, faces))
-        self.report({'INFO'} if faces else {'WARNING'}, _summary(os.path.basename(path), width, height, faces))
-        return {'FINISHED'}
+        self.report({"INFO"} if faces else {"WARNING"}, _summary(os.path.basename(path), width, height, faces))
+        return {"FINISHED"}
 
     def _fail(self, check, message: str) -> set[str]:
         check.error = message
-        self.report({'ERROR'}, message)
-        return {'CANCELLED'}
+        self.report({"ERROR"}, message)
+        return {"CANCELLED"}
 
 
 classes = (MAGIC_MIRROR_OT_detect_face,)

@@ -9,7 +9,6 @@ says why (the poll message). Tools may add their own panels to the tab with
 import os
 from dataclasses import dataclass
 
-import bpy
 from bpy.types import Operator, Panel
 
 CATEGORY = "Magic Mirror"
@@ -25,16 +24,22 @@ class Step:
 
 WORKFLOW = (
     Step(
-        "magic_mirror.enroll", "Enroll", "USER",
+        "magic_mirror.enroll",
+        "Enroll",
+        "USER",
         "Build the person's head from a few neutral photos or a head-turn video: "
         "47 shape keys, UVs, photo and caricature textures",
     ),
     Step(
-        "magic_mirror.track", "Track", "TRACKING",
+        "magic_mirror.track",
+        "Track",
+        "TRACKING",
         "Track a video of the person: keyframes on the 46 expression shape keys and the head transform",
     ),
     Step(
-        "magic_mirror.bake_caricature", "Bake Caricature", "SHAPEKEY_DATA",
+        "magic_mirror.bake_caricature",
+        "Bake Caricature",
+        "SHAPEKEY_DATA",
         "Bake the tracked performance to an animated caricature object you can edit and render",
     ),
 )
@@ -46,7 +51,7 @@ def _placeholder_poll(cls, context):
 
 
 def _placeholder_execute(self, context):
-    return {'CANCELLED'}
+    return {"CANCELLED"}
 
 
 def placeholder_operators(exclude: set[str]) -> list[type]:
@@ -55,27 +60,29 @@ def placeholder_operators(exclude: set[str]) -> list[type]:
     for step in WORKFLOW:
         if step.idname in exclude:
             continue
-        result.append(type(
-            "MAGIC_MIRROR_OT_" + step.idname.partition(".")[2],
-            (Operator,),
-            {
-                "bl_idname": step.idname,
-                "bl_label": step.label,
-                "bl_description": step.description,
-                "poll": classmethod(_placeholder_poll),
-                "execute": _placeholder_execute,
-                "is_placeholder": True,
-                "unavailable_message": f"{step.label} lands in a later release of Magic Mirror",
-            },
-        ))
+        result.append(
+            type(
+                "MAGIC_MIRROR_OT_" + step.idname.partition(".")[2],
+                (Operator,),
+                {
+                    "bl_idname": step.idname,
+                    "bl_label": step.label,
+                    "bl_description": step.description,
+                    "poll": classmethod(_placeholder_poll),
+                    "execute": _placeholder_execute,
+                    "is_placeholder": True,
+                    "unavailable_message": f"{step.label} lands in a later release of Magic Mirror",
+                },
+            )
+        )
     return result
 
 
 class MAGIC_MIRROR_PT_workflow(Panel):
     bl_idname = "MAGIC_MIRROR_PT_workflow"
-    bl_label = "Magic Mirror"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
+    bl_label = "Workflow"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
     bl_category = CATEGORY
 
     def draw(self, context):
@@ -88,34 +95,34 @@ class MAGIC_MIRROR_PT_workflow(Panel):
 class MAGIC_MIRROR_PT_face_check(Panel):
     bl_idname = "MAGIC_MIRROR_PT_face_check"
     bl_label = "Face Check"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
     bl_category = CATEGORY
 
     def draw(self, context):
         layout = self.layout
-        layout.operator("magic_mirror.detect_face", text="Check Photo...", icon='FILE_IMAGE')
+        layout.operator("magic_mirror.detect_face", text="Check Photo...", icon="FILE_IMAGE")
         check = context.scene.magic_mirror.face_check
         if not check.filepath:
             return
         box = layout.box()
         col = box.column(align=True)
         width, height = check.image_size
-        col.label(text=os.path.basename(check.filepath), icon='IMAGE_DATA')
+        col.label(text=os.path.basename(check.filepath), icon="IMAGE_DATA")
         if check.error:
-            col.label(text=check.error, icon='ERROR')
+            col.label(text=check.error, icon="ERROR")
             return
         col.label(text=f"{width} x {height} px, {check.elapsed_ms:.0f} ms")
         if not len(check.faces):
-            col.label(text="No face found", icon='ERROR')
+            col.label(text="No face found", icon="ERROR")
             return
         for i, face in enumerate(check.faces, 1):
             row = col.row()
-            row.label(text=f"Face {i}", icon='USER')
+            row.label(text=f"Face {i}", icon="USER")
             row.label(text=f"score {face.score:.2f}")
             row.label(text=f"presence {face.presence:.2f}")
 
 
 classes = (MAGIC_MIRROR_PT_workflow, MAGIC_MIRROR_PT_face_check)
 
-ICONS = {step.icon for step in WORKFLOW} | {'FILE_IMAGE', 'IMAGE_DATA', 'ERROR', 'USER'}
+ICONS = {step.icon for step in WORKFLOW} | {"FILE_IMAGE", "IMAGE_DATA", "ERROR", "USER"}

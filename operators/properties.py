@@ -23,11 +23,15 @@ class MagicMirrorFaceCheckFace(PropertyGroup):
 
     score: FloatProperty(name="Detection Score", min=0.0, max=1.0, description="Face detector confidence")
     presence: FloatProperty(
-        name="Landmark Presence", min=0.0, max=1.0,
+        name="Landmark Presence",
+        min=0.0,
+        max=1.0,
         description="Landmark model's confidence that a face fills its crop",
     )
     bbox: FloatVectorProperty(
-        name="Bounding Box", size=4, description="x0, y0, x1, y1 in image pixels (origin top left)",
+        name="Bounding Box",
+        size=4,
+        description="x0, y0, x1, y1 in image pixels (origin top left)",
     )
     landmark_count: IntProperty(name="Landmarks", min=0)
 
@@ -35,11 +39,11 @@ class MagicMirrorFaceCheckFace(PropertyGroup):
 class MagicMirrorFaceCheck(PropertyGroup):
     """What ``magic_mirror.detect_face`` found in the last image it checked."""
 
-    filepath: StringProperty(name="Image", subtype='FILE_PATH', description="Last image checked")
+    filepath: StringProperty(name="Image", subtype="FILE_PATH", description="Last image checked")
     image_size: IntVectorProperty(name="Image Size", size=2, min=0, description="Width, height in pixels")
     faces: CollectionProperty(type=MagicMirrorFaceCheckFace)
     error: StringProperty(name="Error", description="Why the last check failed, empty if it ran")
-    elapsed_ms: FloatProperty(name="Time", min=0.0, subtype='TIME_ABSOLUTE', unit='TIME_ABSOLUTE')
+    elapsed_ms: FloatProperty(name="Time", min=0.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE")
 
 
 class MagicMirrorSettings(PropertyGroup):

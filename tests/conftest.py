@@ -72,7 +72,9 @@ def extension_zip(tmp_path_factory) -> Path:
         sys.path.remove(str(ROOT / "tools"))
     out = tmp_path_factory.mktemp("dist")
     (zip_path,) = build_extension.build(
-        ["linux-x64"], output_dir=out, stage_dir=tmp_path_factory.mktemp("stage") / "magic_mirror",
+        ["linux-x64"],
+        output_dir=out,
+        stage_dir=tmp_path_factory.mktemp("stage") / "magic_mirror",
     )
     return zip_path
 
@@ -82,7 +84,9 @@ def installed_extension(bpy_module, extension_zip) -> str:
     """Install + enable the built zip in Blender; returns "bl_ext.user_default.magic_mirror"."""
     bpy = bpy_module
     result = bpy.ops.extensions.package_install_files(
-        filepath=str(extension_zip), repo="user_default", enable_on_install=True,
+        filepath=str(extension_zip),
+        repo="user_default",
+        enable_on_install=True,
     )
     assert result == {"FINISHED"}, result
     assert EXTENSION_MODULE in bpy.context.preferences.addons, "installed but not enabled"

@@ -20,8 +20,9 @@ import skimage.data
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
-import build_extension  # noqa: E402
-from magic_mirror_addon.face import samples  # noqa: E402
+import build_extension
+
+from magic_mirror_addon.face import samples
 
 WORKFLOW_IDNAMES = ["magic_mirror.enroll", "magic_mirror.track", "magic_mirror.bake_caricature"]
 
@@ -41,9 +42,11 @@ def astronaut_png(tmp_path_factory) -> Path:
 
 # --- manifest and build ----------------------------------------------------------------------
 
+
 def test_manifest_passes_blenders_validator():
     out = build_extension.run_blender_ext(
-        "validate", "--valid-tags", str(build_extension.blender_valid_tags()), str(ROOT))
+        "validate", "--valid-tags", str(build_extension.blender_valid_tags()), str(ROOT)
+    )
     assert "success" in out.lower()
     manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
     assert manifest["id"] == "magic_mirror"
@@ -55,7 +58,7 @@ def test_manifest_validator_rejects_a_bad_manifest(tmp_path):
     # The validator really checks: the same manifest with a non-semver version fails.
     (tmp_path / "__init__.py").write_text("")
     text = (ROOT / "blender_manifest.toml").read_text()
-    (tmp_path / "blender_manifest.toml").write_text(re.sub(r'(?m)^version = .*$', 'version = "0.1"', text))
+    (tmp_path / "blender_manifest.toml").write_text(re.sub(r"(?m)^version = .*$", 'version = "0.1"', text))
     with pytest.raises(build_extension.BuildError, match="version"):
         build_extension.run_blender_ext("validate", str(tmp_path))
 
@@ -95,6 +98,7 @@ def test_zip_contents(extension_zip):
 
 # --- installed in Blender --------------------------------------------------------------------
 
+
 def test_install_enables_the_addon(magic_mirror, installed_extension):
     bpy = magic_mirror
     assert installed_extension == "bl_ext.user_default.magic_mirror"
@@ -125,12 +129,21 @@ def test_bundled_wheels_import_on_their_own(installed_extension, bpy_module):
         "assert PIL.__file__.startswith(sys.argv[1]), PIL.__file__\n"
         "print(cv2.__version__, scipy.__version__, numpy.__version__, hasattr(cv2, 'dnn'))\n"
     )
-    proc = subprocess.run([sys.executable, "-I", "-S", "-c", code, str(site), str(numpy_only)],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-I", "-S", "-c", code, str(site), str(numpy_only)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     pins = build_extension.wheel_pins()
-    assert proc.stdout.split() == [".".join(pins["opencv-contrib-python-headless"].split(".")[:3]),
-                                   pins["scipy"], np.__version__, "True"]
+    assert proc.stdout.split() == [
+        ".".join(pins["opencv-contrib-python-headless"].split(".")[:3]),
+        pins["scipy"],
+        np.__version__,
+        "True",
+    ]
 
 
 def test_sidebar_tab_holds_the_workflow(magic_mirror):
@@ -180,7 +193,9 @@ def test_all_operator_idnames_start_with_magic_mirror(magic_mirror, installed_ex
 def test_detect_face_reports_the_astronaut(magic_mirror, astronaut_png, capfd):
     bpy = magic_mirror
     assert bpy.ops.magic_mirror.detect_face(filepath=str(astronaut_png)) == {"FINISHED"}
-    assert re.search(r"Info: Found 1 face in astronaut\.png \(512 x 512 px\), detection score 0\.\d\d", capfd.readouterr().out)
+    assert re.search(
+        r"Info: Found 1 face in astronaut\.png \(512 x 512 px\), detection score 0\.\d\d", capfd.readouterr().out
+    )
     check = bpy.context.scene.magic_mirror.face_check
     assert check.filepath == str(astronaut_png) and tuple(check.image_size) == (512, 512) and not check.error
     assert len(check.faces) == 1
@@ -202,7 +217,9 @@ def test_detect_face_reports_the_astronaut(magic_mirror, astronaut_png, capfd):
     changed = np.abs(shown - photo).sum(-1) > 30
     ys, xs = np.nonzero(changed)
     assert changed.sum() > 400  # 468 dots and a box
-    assert np.median(xs) == pytest.approx((x0 + x1) / 2, abs=30) and np.median(ys) == pytest.approx((y0 + y1) / 2, abs=30)
+    assert np.median(xs) == pytest.approx((x0 + x1) / 2, abs=30) and np.median(ys) == pytest.approx(
+        (y0 + y1) / 2, abs=30
+    )
 
     # a second check reuses the same object and image
     bpy.ops.magic_mirror.detect_face(filepath=str(astronaut_png))

@@ -27,7 +27,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-from magic_mirror_addon import paths  # noqa: E402  (the engine never imports bpy: safe here)
+from magic_mirror_addon import paths
 
 EXTENSION_ID = "magic_mirror"
 DIST_DIR = ROOT / "dist"
@@ -61,8 +61,7 @@ def wheel_pins() -> dict[str, str]:
 # Blender platform -> pip --platform tags, most preferred first. Blender 4.2+ needs glibc 2.28 on
 # Linux; on macOS OpenCV 4.11's wheels need macOS 13, so that is this extension's minimum there.
 PLATFORM_TAGS = {
-    "linux-x64": ["manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_17_x86_64",
-                  "manylinux2014_x86_64"],
+    "linux-x64": ["manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64"],
     "windows-x64": ["win_amd64"],
     "macos-x64": ["macosx_13_0_x86_64"],
     "macos-arm64": ["macosx_13_0_arm64"],
@@ -106,7 +105,7 @@ def blender_valid_tags() -> Path:
 
 def run_blender_ext(*args: str) -> str:
     cmd = [sys.executable, str(blender_ext_script()), *args]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise BuildError(f"blender_ext.py {args[0]} failed:\n{proc.stdout}{proc.stderr}")
     return proc.stdout
@@ -130,14 +129,28 @@ def fetch_wheel(name: str, version: str, platform: str, cache: Path = WHEEL_CACH
 
     if (hit := cached()) is not None:
         return hit
-    cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--disable-pip-version-check",
-           "--no-deps", "--only-binary", ":all:", "--python-version", "3.11", "--implementation", "cp",
-           "--dest", str(folder)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pip",
+        "download",
+        "--quiet",
+        "--disable-pip-version-check",
+        "--no-deps",
+        "--only-binary",
+        ":all:",
+        "--python-version",
+        "3.11",
+        "--implementation",
+        "cp",
+        "--dest",
+        str(folder),
+    ]
     for tag in PLATFORM_TAGS[platform]:
         cmd += ["--platform", tag]
     cmd.append(f"{name}=={version}")
     log(f"downloading {name}=={version} for {platform}")
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         # Not cached as "missing": pip says the same when the index cannot be reached.
         if "No matching distribution" in proc.stderr or "Could not find a version" in proc.stderr:
@@ -161,8 +174,10 @@ def collect_wheels(platforms: list[str], cache: Path = WHEEL_CACHE) -> dict[str,
             else:
                 wheels.append(wheel)
         if missing:
-            log(f"WARNING: skipping {platform}: pip found no CPython 3.11 wheel of {', '.join(missing)} "
-                "for it (or the package index cannot be reached)")
+            log(
+                f"WARNING: skipping {platform}: pip found no CPython 3.11 wheel of {', '.join(missing)} "
+                "for it (or the package index cannot be reached)"
+            )
             continue
         result[platform] = wheels
     return result
@@ -226,8 +241,12 @@ def stage(wheels_by_platform: dict[str, list[Path]], stage_dir: Path = STAGE_DIR
     return stage_dir
 
 
-def build(platforms: list[str] | None = None, output_dir: Path = DIST_DIR,
-          cache: Path = WHEEL_CACHE, stage_dir: Path = STAGE_DIR) -> list[Path]:
+def build(
+    platforms: list[str] | None = None,
+    output_dir: Path = DIST_DIR,
+    cache: Path = WHEEL_CACHE,
+    stage_dir: Path = STAGE_DIR,
+) -> list[Path]:
     """Build one zip per platform into ``output_dir``; returns their paths."""
     platforms = platforms or list(PLATFORM_TAGS)
     unknown = [p for p in platforms if p not in PLATFORM_TAGS]
@@ -244,8 +263,9 @@ def build(platforms: list[str] | None = None, output_dir: Path = DIST_DIR,
     zips = [output_dir / f"{EXTENSION_ID}-{version}-{p.replace('-', '_')}.zip" for p in wheels]
     for z in zips:
         z.unlink(missing_ok=True)
-    run_blender_ext("build", "--source-dir", str(staged), "--output-dir", str(output_dir),
-                    "--split-platforms", "--valid-tags", tags)
+    run_blender_ext(
+        "build", "--source-dir", str(staged), "--output-dir", str(output_dir), "--split-platforms", "--valid-tags", tags
+    )
     for z in zips:
         if not z.is_file():
             raise BuildError(f"Blender's build tool did not write {z}")
@@ -256,8 +276,11 @@ def build(platforms: list[str] | None = None, output_dir: Path = DIST_DIR,
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="./mm build", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--platforms", default=",".join(PLATFORM_TAGS),
-                        help=f"comma-separated Blender platforms (default: all: {','.join(PLATFORM_TAGS)})")
+    parser.add_argument(
+        "--platforms",
+        default=",".join(PLATFORM_TAGS),
+        help=f"comma-separated Blender platforms (default: all: {','.join(PLATFORM_TAGS)})",
+    )
     parser.add_argument("--output-dir", type=Path, default=DIST_DIR, help="where the zips go (default dist/)")
     args = parser.parse_args(argv)
     try:
