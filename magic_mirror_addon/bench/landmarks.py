@@ -4,7 +4,7 @@ Frames: a synthetic clip of the public-domain astronaut swaying and zooming in a
 (``face.samples``), so the figures need no external media. Static mode = detector + one landmark
 pass per frame; tracking mode = ``FaceTracker.update`` (landmark pass in the previous frame's
 ROI, with its periodic re-detections included). Each figure is the median over all frames of the
-clip, with 1 and with 2 OpenCV threads.
+clip (best of 3 passes: the 2 cores are shared), with 1 and with 2 OpenCV threads.
 
 References printed beside ours, measured in the same run: the targets, and where the side venv
 ``.side-venv-mediapipe/`` exists, MediaPipe's own ``solutions.face_mesh`` on the same frames
@@ -36,16 +36,32 @@ TARGET_STATIC_MS, TARGET_TRACKING_MS = 6.0, 3.5
 SHARED_CLIP = ROOT_DIR.parent / "shared" / "media" / "lp_d0.mp4"
 
 
-def time_per_frame(frames: list[np.ndarray], step: Callable[[np.ndarray], object], warmup: int = 3) -> float:
-    """Median wall-clock ms of ``step(frame)`` over the frames (after a few warm-up calls)."""
-    for rgb in frames[:warmup]:
-        step(rgb)
-    times = []
-    for rgb in frames:
-        t0 = time.perf_counter()
-        step(rgb)
-        times.append((time.perf_counter() - t0) * 1000.0)
-    return statistics.median(times)
+PASSES = 3  # the machine is shared: the best of a few passes is the least disturbed one
+
+
+def best_median(passes: list[list[float]]) -> float:
+    """The lowest per-pass median: other processes on the 2 shared cores only ever add time."""
+    return min(statistics.median(p) for p in passes)
+
+
+def time_per_frame(
+    frames: list[np.ndarray], step: Callable[[np.ndarray], object], reset: Callable[[], object] | None = None
+) -> float:
+    """Wall-clock ms of ``step(frame)``: median over the frames, best of PASSES passes, each pass
+    after a few warm-up calls (and ``reset()``, so that a tracker starts each pass afresh)."""
+    passes = []
+    for _ in range(PASSES):
+        for rgb in frames[:3]:
+            step(rgb)
+        if reset is not None:
+            reset()
+        times = []
+        for rgb in frames:
+            t0 = time.perf_counter()
+            step(rgb)
+            times.append((time.perf_counter() - t0) * 1000.0)
+        passes.append(times)
+    return best_median(passes)
 
 
 def time_modes(frames: list[np.ndarray], threads: int) -> dict[str, float]:
@@ -53,8 +69,7 @@ def time_modes(frames: list[np.ndarray], threads: int) -> dict[str, float]:
     landmarker = FaceLandmarker(threads=threads)
     tracker = FaceTracker(landmarker)
     static = time_per_frame(frames, landmarker.detect)
-    tracker.reset()
-    tracking = time_per_frame(frames, tracker.update)
+    tracking = time_per_frame(frames, tracker.update, reset=tracker.reset)
     detector = time_per_frame(frames, landmarker.detections)
     landmark_pass = float("nan")
     faces = landmarker.detect(frames[0])
@@ -74,8 +89,8 @@ def mediapipe_reference(frames: list[np.ndarray]) -> dict[str, float] | None:
     """MediaPipe's own speed (static and video mode) and our static-mode agreement with it."""
     if not oracle.available():
         return None
-    static = oracle.run_face_mesh(frames, static=True, max_faces=1, timing=True)
-    video = oracle.run_face_mesh(frames, static=False, max_faces=1, timing=True)
+    static = oracle.run_face_mesh(frames, static=True, max_faces=1, timing_passes=PASSES)
+    video = oracle.run_face_mesh(frames, static=False, max_faces=1, timing_passes=PASSES)
     landmarker = FaceLandmarker()
     errors = []
     for rgb, reference in zip(frames, static["frames"]):
@@ -83,8 +98,8 @@ def mediapipe_reference(frames: list[np.ndarray]) -> dict[str, float] | None:
         if ours and reference:
             errors.append(nme(ours[0].landmarks, np.array(reference[0])))
     return {
-        "static": statistics.median(static["ms"]),
-        "video": statistics.median(video["ms"]),
+        "static": best_median(static["ms_passes"]),
+        "video": best_median(video["ms_passes"]),
         "nme_mean": float(np.mean(errors)) if errors else float("nan"),
         "nme_max": float(np.max(errors)) if errors else float("nan"),
         "compared": len(errors),
@@ -110,8 +125,8 @@ def shared_clip_rows(path: Path, frames_wanted: int) -> list[Row]:
         Row("lp_d0_tracking_ms_1t", times["tracking"], "ms", source),
     ]
     if oracle.available():
-        video = oracle.run_face_mesh(frames, static=False, max_faces=1, timing=True)
-        rows.append(Row("lp_d0_mediapipe_video_ms", statistics.median(video["ms"]), "ms", f"mediapipe {source}"))
+        video = oracle.run_face_mesh(frames, static=False, max_faces=1, timing_passes=PASSES)
+        rows.append(Row("lp_d0_mediapipe_video_ms", best_median(video["ms_passes"]), "ms", f"mediapipe, {source}"))
     return rows
 
 
