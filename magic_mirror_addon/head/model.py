@@ -1,0 +1,125 @@
+"""The head template (``models/head/head.npz``) as a ``HeadModel``; see models/head/README.md."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from ..paths import MODELS_DIR
+from .embedding import embedded_landmarks
+from .identity import sample_identity as _sample_identity
+
+HEAD_DIR = MODELS_DIR / "head"
+HEAD_FILE = HEAD_DIR / "head.npz"
+REBUILD_HINT = "run `python tools/rebuild_head.py` (or `./mm cli rebuild-head`) from the project root"
+
+
+class HeadModelError(RuntimeError):
+    """The head model file is missing or malformed; the message says how to fix it."""
+
+
+@dataclass
+class HeadModel:
+    vertices: np.ndarray  # (V, 3) float32 neutral mean head, metres, Blender axes
+    triangles: np.ndarray  # (T, 3) int32, outward winding
+    polygons: np.ndarray  # (P, 4) int32, -1 padded (hm08 quads, for Blender)
+    uv: np.ndarray  # (U, 2) float32 in [0, 1]
+    triangle_uv: np.ndarray  # (T, 3) int32 into uv
+    polygon_uv: np.ndarray  # (P, 4) int32 into uv, -1 padded
+    mirror: np.ndarray  # (V,) int32: left/right mirror vertex
+    groups: dict[str, np.ndarray]  # name -> (V,) bool
+    identity_basis: np.ndarray  # (K, V, 3) float32, orthonormal
+    identity_sigma: np.ndarray  # (K,) float32 prior std per coefficient
+    identity_names: list[str]
+    expression_names: list[str]  # 46
+    expression_deltas: np.ndarray  # (46, V, 3) float32
+    arkit_names: list[str]  # 52
+    arkit_deltas: np.ndarray  # (52, V, 3) float32
+    expression_to_arkit: np.ndarray  # (46, 52) float32
+    landmark_triangles: np.ndarray  # (468,) int32
+    landmark_barycentrics: np.ndarray  # (468, 3) float32
+    landmark_weights: np.ndarray  # (468,) float32, 1 = stable
+    triangle_polygon: np.ndarray = field(default=None)  # (T,) int32: polygon each triangle splits
+    base_index: np.ndarray = field(default=None)  # (V,) int32: hm08 base.obj vertex of each vertex
+    extras: dict[str, np.ndarray] = field(default_factory=dict)  # everything else in the file
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.vertices)
+
+    def shape(self, identity: np.ndarray | None = None, expression: np.ndarray | None = None) -> np.ndarray:
+        """(V, 3) float32: vertices + basis^T identity + deltas^T expression (weights may be None)."""
+        v = self.vertices.astype(np.float32, copy=True)
+        if identity is not None:
+            v += np.tensordot(np.asarray(identity, np.float32), self.identity_basis, 1)
+        if expression is not None:
+            v += np.tensordot(np.asarray(expression, np.float32), self.expression_deltas, 1)
+        return v
+
+    def landmarks(self, vertices: np.ndarray | None = None) -> np.ndarray:
+        """(468, 3) embedded landmark positions on any mesh of this topology (default: the neutral)."""
+        v = self.vertices if vertices is None else vertices
+        return embedded_landmarks(v, self.triangles, self.landmark_triangles, self.landmark_barycentrics)
+
+    def sample_identity(self, rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
+        """(K,) identity coefficients of a plausible face from the prior (scale multiplies sigma)."""
+        return _sample_identity(rng, self.identity_sigma, scale)
+
+    def expression_weights_to_arkit(self, weights: np.ndarray) -> np.ndarray:
+        """(..., 46) expression weights -> (..., 52) weights in ARKit naming."""
+        return np.asarray(weights, np.float32) @ self.expression_to_arkit
+
+
+CORE_KEYS = (
+    "vertices", "triangles", "polygons", "uv", "triangle_uv", "polygon_uv", "mirror", "identity_basis",
+    "identity_sigma", "identity_names", "expression_names", "expression_deltas", "arkit_names",
+    "arkit_deltas", "expression_to_arkit", "landmark_triangles", "landmark_barycentrics", "landmark_weights",
+    "group_names", "groups",
+)
+NAME_KEYS = ("identity_names", "expression_names", "arkit_names")
+
+
+def head_from_arrays(data: dict[str, np.ndarray], source: str = "head model") -> HeadModel:
+    missing = [k for k in CORE_KEYS if k not in data]
+    if missing:
+        raise HeadModelError(f"{source} lacks {', '.join(missing)}: {REBUILD_HINT}")
+    kw = {}
+    for k in CORE_KEYS:
+        if k in ("group_names", "groups"):
+            continue
+        a = data[k]
+        if k in NAME_KEYS:
+            kw[k] = [str(x) for x in a]
+        elif a.dtype == np.float16:
+            kw[k] = a.astype(np.float32)
+        else:
+            kw[k] = a
+    kw["groups"] = {str(n): np.asarray(g, bool) for n, g in zip(data["group_names"], data["groups"])}
+    extras = {k: data[k] for k in data if k not in CORE_KEYS and k not in ("triangle_polygon", "base_index")}
+    return HeadModel(**kw, triangle_polygon=data.get("triangle_polygon"), base_index=data.get("base_index"),
+                     extras=extras)
+
+
+def read_head(path: Path | str = HEAD_FILE) -> HeadModel:
+    path = Path(path)
+    if not path.is_file():
+        raise HeadModelError(f"head model {path} is missing: {REBUILD_HINT}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except Exception as exc:  # zip/npy errors: say which file and what to do
+        raise HeadModelError(f"head model {path} cannot be read ({exc}): {REBUILD_HINT}") from exc
+    return head_from_arrays(data, str(path))
+
+
+@lru_cache(maxsize=4)
+def _cached(path: str) -> HeadModel:
+    return read_head(path)
+
+
+def load_head(path: Path | str | None = None) -> HeadModel:
+    """The bundled head template (cached; treat its arrays as read-only)."""
+    return _cached(str(Path(path) if path else HEAD_FILE))

@@ -1,0 +1,159 @@
+"""Renders of the head (cached under models/cache/head_renders/) and the detector's landmarks on them.
+
+Blender runs in a subprocess through ``tools/blender_render.py`` (this module never imports bpy);
+renders are keyed by a hash of everything that defines them (shape, camera, Cycles settings, the
+render script itself), so a rebuild reuses them and stays reproducible.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..camera import Camera, orbit_camera
+from ..paths import CACHE_DIR, ROOT_DIR
+from .embedding import Observation
+
+RENDER_TOOL = ROOT_DIR / "tools" / "blender_render.py"
+RENDER_CACHE = CACHE_DIR / "head_renders"
+SIZE = 512
+FOCAL_35MM = 50.0  # 50 mm lens on a 36 mm sensor
+DISTANCE = 0.60  # metres from the template's origin (its orbit pivot)
+SAMPLES = 16
+THREADS = 2
+SEED = 0
+MOUTH_CAVITY_OFFSET = np.array([0.0, 0.045, -0.005])  # behind and below the mouth hole's centroid
+
+
+@dataclass(frozen=True)
+class RenderSpec:
+    yaw: float = 0.0
+    pitch: float = 0.0
+    expression: tuple[tuple[str, float], ...] = ()  # (expression name, weight) pairs
+    identity_seed: int | None = None  # sample an identity with this seed
+    identity_scale: float = 1.0
+    size: int = SIZE
+    samples: int = SAMPLES
+
+    @property
+    def label(self) -> str:
+        parts = [f"yaw{self.yaw:+.0f} pitch{self.pitch:+.0f}"]
+        if self.expression:
+            parts.append("+".join(f"{n}@{w:g}" for n, w in self.expression))
+        if self.identity_seed is not None:
+            parts.append(f"id{self.identity_seed}x{self.identity_scale:g}")
+        return " ".join(parts)
+
+    @property
+    def expression_label(self) -> str:
+        return "+".join(n for n, _ in self.expression) if self.expression else "neutral"
+
+
+def camera_for(spec: RenderSpec) -> Camera:
+    focal = FOCAL_35MM / 36.0 * spec.size
+    return orbit_camera(spec.yaw, spec.pitch, DISTANCE, np.zeros(3), focal, spec.size, spec.size)
+
+
+def shape_for(head, spec: RenderSpec) -> np.ndarray:
+    w = np.zeros(len(head.expression_names), np.float32)
+    for name, x in spec.expression:
+        w[head.expression_names.index(name)] = x
+    ident = None
+    if spec.identity_seed is not None:
+        ident = head.sample_identity(np.random.default_rng(spec.identity_seed), spec.identity_scale)
+    return head.shape(identity=ident, expression=w)
+
+
+def mouth_loop(head) -> np.ndarray:
+    from .template import boundary_loops
+
+    loops = boundary_loops(head.polygons)
+    mouth = [lp for lp in loops if abs(head.vertices[lp, 0].mean()) < 0.01 and head.vertices[lp, 1].min() < -0.05]
+    if len(mouth) != 1:
+        raise ValueError("cannot find the mouth hole of the head")
+    return mouth[0]
+
+
+def rim_loops(head) -> list[np.ndarray]:
+    """The eye and mouth holes (not the neck opening)."""
+    from .template import boundary_loops
+
+    return [lp for lp in boundary_loops(head.polygons) if len(lp) < 40]
+
+
+def _render_tool():
+    if not RENDER_TOOL.is_file():
+        raise FileNotFoundError(f"{RENDER_TOOL} is missing: renders need the project checkout (tools/)")
+    spec = importlib.util.spec_from_file_location("mm_blender_render", RENDER_TOOL)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _key(vertices: np.ndarray, cam: Camera, spec: RenderSpec, tool_hash: str) -> str:
+    h = hashlib.sha1()
+    h.update(np.ascontiguousarray(vertices, np.float32).tobytes())
+    for a in (cam.K, cam.R, cam.t):
+        h.update(np.ascontiguousarray(a, np.float64).round(9).tobytes())
+    h.update(f"{cam.width}x{cam.height} s{spec.samples} seed{SEED} th{THREADS} {tool_hash}".encode())
+    return h.hexdigest()[:20]
+
+
+@dataclass
+class Rendered:
+    spec: RenderSpec
+    camera: Camera
+    vertices: np.ndarray
+    path: Path
+    landmarks: np.ndarray | None = None  # (468, 3) detected, None if no face found
+    extra: dict = field(default_factory=dict)
+
+    def observation(self) -> Observation | None:
+        if self.landmarks is None:
+            return None
+        return Observation(self.camera, self.vertices, self.landmarks[:, :2], self.spec.label)
+
+
+def render_specs(head, specs: list[RenderSpec], cache_dir: Path = RENDER_CACHE, threads: int = THREADS,
+                 log=print) -> list[Rendered]:
+    """Render (or reuse from the cache) every spec; returns them in order, without detections."""
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    tool_hash = hashlib.sha1(RENDER_TOOL.read_bytes()).hexdigest()[:12] if RENDER_TOOL.is_file() else "none"
+    mloop = mouth_loop(head)
+    out, todo = [], []
+    for spec in specs:
+        cam = camera_for(spec)
+        v = shape_for(head, spec)
+        path = cache_dir / f"{_key(v, cam, spec, tool_hash)}.png"
+        out.append(Rendered(spec, cam, v, path))
+        if not path.is_file():
+            todo.append(out[-1])
+    if todo:
+        log(f"rendering {len(todo)} of {len(specs)} views (Cycles CPU, {threads} threads) into {cache_dir}")
+        tool = _render_tool()
+        # group by sample count so one Blender process renders a batch
+        for samples in sorted({r.spec.samples for r in todo}):
+            batch = [r for r in todo if r.spec.samples == samples]
+            cav = np.stack([r.vertices[mloop].mean(0) + MOUTH_CAVITY_OFFSET for r in batch])
+            tool.render_views(np.stack([r.vertices for r in batch]), head.triangles, [r.camera for r in batch],
+                              cache_dir, samples=samples, threads=threads, seed=SEED, cavity_centers=cav,
+                              names=[r.path.name for r in batch], read=False)
+    return out
+
+
+def detect(rendered: list[Rendered], landmarker=None, refine: bool = True) -> list[Rendered]:
+    """Run the face front-end on each render (largest face, refined landmarks)."""
+    from PIL import Image
+
+    from ..face import FaceLandmarker
+
+    lm = landmarker or FaceLandmarker(threads=1)
+    for r in rendered:
+        rgb = np.asarray(Image.open(r.path).convert("RGB"))
+        faces = lm.detect(rgb, refine=refine)
+        r.landmarks = faces[0].landmarks.astype(np.float64) if faces else None
+    return rendered

@@ -1,0 +1,97 @@
+"""Rebuild models/head/ from the anny==0.6.2 wheel (CC0 data) and renders of the head.
+
+    .venv/bin/python tools/rebuild_head.py            # everything (renders cached in models/cache/)
+    .venv/bin/python tools/rebuild_head.py --skip-embedding   # geometry/UV/identity/expressions only,
+                                                      # keeps the committed landmark embedding
+The wheel is fetched with ``pip download --no-deps`` into models/cache/anny/ (never installed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from magic_mirror_addon.head import embedding as emb  # noqa: E402
+from magic_mirror_addon.head import renders as rd  # noqa: E402
+from magic_mirror_addon.head.build import build_template, save_npz  # noqa: E402
+from magic_mirror_addon.head.model import HEAD_DIR, HEAD_FILE, head_from_arrays, read_head  # noqa: E402
+
+# Fit views (notes/embedding.md: a fixed embedding is best fitted near-frontal): yaw |<=20|, pitch |<=10|
+FIT_YAWS = (-20, -10, 0, 10, 20)
+FIT_PITCHES = (-10, 0, 10)
+# Expressions in the fit, so semantic points follow their features (lips on lips, lids on lids)
+FIT_EXPRESSIONS = (
+    (("jawOpen", 0.5),), (("jawOpen", 1.0),), (("mouthSmileLeft", 0.8), ("mouthSmileRight", 0.8)),
+    (("eyeBlinkLeft", 1.0), ("eyeBlinkRight", 1.0)), (("mouthPucker", 1.0),), (("mouthFunnel", 1.0),),
+    (("browInnerUpLeft", 1.0), ("browInnerUpRight", 1.0)), (("eyeWideLeft", 1.0), ("eyeWideRight", 1.0)),
+    (("mouthStretchLeft", 1.0), ("mouthStretchRight", 1.0)), (("mouthRollLower", 1.0), ("mouthRollUpper", 1.0)),
+)
+FIT_EXPRESSION_YAWS = (-15, 0, 15)
+EXPRESSION_VIEW_WEIGHT = 0.5  # all expression views together weigh about as much as the neutral ones
+
+
+def fit_specs() -> list[rd.RenderSpec]:
+    specs = [rd.RenderSpec(y, p) for y in FIT_YAWS for p in FIT_PITCHES]
+    specs += [rd.RenderSpec(y, 0, e) for e in FIT_EXPRESSIONS for y in FIT_EXPRESSION_YAWS]
+    return specs
+
+
+def solve(head, specs, log=print):
+    rendered = rd.detect(rd.render_specs(head, specs, log=log))
+    obs, weights = [], []
+    for r in rendered:
+        o = r.observation()
+        if o is None:
+            log(f"  no face found in {r.spec.label} ({r.path.name}); view skipped")
+            continue
+        obs.append(o)
+        weights.append(1.0 if not r.spec.expression else EXPRESSION_VIEW_WEIGHT)
+    rims = emb.rim_edges(head.triangles, rd.rim_loops(head))
+    t0 = time.time()
+    tri, bary = emb.solve_embedding(obs, head.triangles, rims, np.array(weights))
+    log(f"  embedding solved on {len(obs)} views in {time.time() - t0:.1f} s")
+    errs = np.stack([emb.nme(o.camera.project(emb.embedded_landmarks(o.vertices, head.triangles, tri, bary)), o.landmarks)
+                     for o in obs])
+    return tri, bary, errs
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--skip-embedding", action="store_true", help="keep the committed landmark embedding")
+    ap.add_argument("--out", type=Path, default=HEAD_FILE)
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    data, report = build_template(with_report=True)
+    print(f"template: {len(data['vertices'])} vertices, {len(data['polygons'])} quads, "
+          f"{len(data['identity_sigma'])} identity components, {len(data['expression_names'])} expressions "
+          f"({time.time() - t0:.1f} s)")
+    print("uv:", json.dumps(report["uv"]))
+    if args.skip_embedding:
+        old = read_head(args.out)
+        data.update(landmark_triangles=old.landmark_triangles, landmark_barycentrics=old.landmark_barycentrics,
+                    landmark_weights=old.landmark_weights)
+    else:
+        n = 468
+        data.update(landmark_triangles=np.zeros(n, np.int32), landmark_barycentrics=np.full((n, 3), 1 / 3, np.float32),
+                    landmark_weights=np.ones(n, np.float32))
+        head = head_from_arrays(data)
+        tri, bary, errs = solve(head, fit_specs())
+        rms = np.sqrt(np.mean(errs**2, 0))
+        print(f"  fit-view NME {100 * errs.mean():.2f} % (median view {100 * np.median(errs.mean(1)):.2f} %)")
+        data.update(landmark_triangles=tri.astype(np.int32), landmark_barycentrics=bary.astype(np.float32),
+                    landmark_weights=emb.stability_weights(rms))
+    save_npz(args.out, data)
+    print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.2f} MB) in {time.time() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
