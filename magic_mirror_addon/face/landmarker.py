@@ -17,7 +17,7 @@ from . import mediapipe_graph as mg
 from .media import to_rgb8
 
 
-@dataclass
+@dataclass(eq=False)  # array fields: == would be ambiguous, so faces compare by identity
 class Face:
     """One face in one image, in image pixels.
 
