@@ -85,9 +85,12 @@ def _decode_with_opencv(data: np.ndarray) -> np.ndarray | None:
 
 
 def _decode_with_pillow(path: Path) -> np.ndarray | None:
-    """Fallback for formats OpenCV lacks (e.g. GIF); honours EXIF orientation too."""
-    from PIL import Image, ImageOps, UnidentifiedImageError
-
+    """Fallback for formats OpenCV lacks (e.g. GIF); honours EXIF orientation too. Pillow is
+    optional: without it (a Python that lacks it) only OpenCV's formats are read."""
+    try:
+        from PIL import Image, ImageOps, UnidentifiedImageError
+    except ImportError:
+        return None
     try:
         with Image.open(path) as im:
             im = ImageOps.exif_transpose(im)
@@ -158,8 +161,10 @@ def media_kind(path: str | Path) -> MediaKind:
 
 
 def _pillow_can_open(path: Path) -> bool:
-    from PIL import Image, UnidentifiedImageError
-
+    try:
+        from PIL import Image, UnidentifiedImageError
+    except ImportError:
+        return False
     try:
         with Image.open(path):
             return True
