@@ -154,9 +154,9 @@ def _dark_material(bpy):
 def _image_from_array(bpy, rgb: np.ndarray):
     h, w = rgb.shape[:2]
     img = bpy.data.images.new("mm_texture", width=w, height=h, alpha=False, float_buffer=False)
+    img.colorspace_settings.name = "sRGB"  # before the pixels: changing it reloads (blanks) a generated image
     rgba = np.concatenate([rgb[::-1].astype(np.float32) / 255.0, np.ones((h, w, 1), np.float32)], 2)
     img.pixels.foreach_set(rgba.ravel())
-    img.colorspace_settings.name = "sRGB"
     img.pack()
     return img
 
