@@ -158,13 +158,15 @@ def test_deformation_transfer_onto_the_source_reproduces_its_deltas():
     assert np.allclose(r @ r.transpose(0, 2, 1), np.eye(3), atol=1e-2)
 
 
-def test_deformation_transfer_onto_a_scaled_and_a_reshaped_neutral():
+@pytest.mark.parametrize("localized,delta_prior", [(True, 0.01), (True, 0.0), (False, 0.0)])
+def test_deformation_transfer_onto_a_scaled_and_a_reshaped_neutral(localized, delta_prior):
     v, tri, deltas = bumpy_sphere_with_cap_expressions()
-    out = transfer_expressions(v, deltas, 1.3 * v, tri)
+    kw = dict(localized=localized, delta_prior=delta_prior)
+    out = transfer_expressions(v, deltas, 1.3 * v, tri, **kw)
     assert np.abs(out - 1.3 * deltas).max() < 1e-6  # uniform scale: scaled copies
     # A different "identity": the sphere stretched 20% wide and squashed 10% in height.
     target = v * np.array([1.2, 1.0, 0.9])
-    out = transfer_expressions(v, deltas, target, tri)
+    out = transfer_expressions(v, deltas, target, tri, **kw)
     static = np.abs(deltas).max(axis=(0, 2)) == 0
     assert static.sum() > 100 and np.all(out[:, static] == 0)  # unmoved vertices stay exactly put
     for e in range(3):
@@ -173,11 +175,16 @@ def test_deformation_transfer_onto_a_scaled_and_a_reshaped_neutral():
             np.linalg.norm(out[e][moved], axis=1) * np.linalg.norm(deltas[e][moved], axis=1))
         ratio = np.linalg.norm(out[e][moved]) / np.linalg.norm(deltas[e][moved])
         assert np.median(cos) > 0.95 and 0.8 < ratio < 1.25, (e, np.median(cos), ratio)
-    # Where the source bump leaves the sphere alone, the transferred bump is (nearly) zero too.
+    # Where the source bump leaves the sphere alone, the transferred bump is zero too (exactly,
+    # when localized; the global solve spreads a little of its residual there).
     untouched = (np.abs(deltas[0]).max(1) == 0) & ~static
-    assert np.abs(out[0][untouched]).max() < 0.05 * np.abs(deltas[0]).max()
+    leak = np.abs(out[0][untouched]).max() / np.abs(deltas[0]).max()
+    assert leak == 0 if localized else leak < 0.05
     # The twist transfers as a twist: the cap's top vertices rotate about z, z unchanged.
     assert np.abs(out[1][:, 2]).max() < 0.1 * np.abs(out[1]).max()
+    # The rigidly translated small sphere follows (through the pull toward the source delta).
+    small = np.arange(len(v)) >= len(v) - len(uv_sphere(8, 16)[0])
+    assert np.allclose(out[2][small, 2], 0.01, atol=2e-3)
 
 
 def test_deformation_transfer_checks_its_inputs():

@@ -16,15 +16,25 @@ identity and only the transfer itself is needed:
    target triangle's Jacobian ``T_j = X' G_j`` (G_j: gradients of the hat functions on the target
    neutral) should equal ``S_j P_j`` (S_j applied to the target triangle's tangent plane, P_j its
    projector). Area-weighted least squares gives normal equations ``K X' = G^T D (S P)`` with
-   ``K = G^T D G`` the target's cotangent Laplacian: one sparse factorization for all 46
-   expressions, three back-substitutions each. Unknowns are the deltas ``X' - X``; the right-hand
-   side is then built from ``(S - I) P`` and is exactly zero on triangles the expression leaves alone.
-3. Translation (the null space of K, one per connected component): vertices that no source
-   expression moves (neck, back of the head) are held at delta 0 (eliminated from the system), and
-   a tiny pull (1e-6 relative) of every vertex toward the source delta scaled by the component's
-   size ratio fixes the translation of parts with no such vertex (e.g. separate teeth or eyes).
-   Neither term changes the result when the source deformation is exactly reproducible on the
-   target (target = source, or a uniformly scaled copy): the transfer is then exact.
+   ``K = G^T D G`` the target's cotangent Laplacian, the same matrix for all 46 expressions (three
+   back-substitutions each). Unknowns are the deltas ``X' - X``; the right-hand side is then built
+   from ``(S - I) P`` and is exactly zero on triangles the expression leaves alone. With
+   ``localized=False`` there is one factorization of K for all expressions; by default each
+   expression's support (the vertices its source moves) gets the factorization of K restricted
+   to it, shared by expressions with the same support (46 small factorizations cost about what
+   one of the whole head does: ~0.1-0.3 s on the 3,260-vertex head).
+3. Boundary conditions. Vertices the source expression does not move are held at delta 0
+   (eliminated from that expression's system: ``localized``), so an expression never moves what
+   its source leaves alone. The null space of K (a translation per connected component) and, with
+   ``delta_prior``, the low frequencies of the solution are pulled toward the source delta scaled
+   by the component's size ratio: ``+ mu |X' - X - s d|^2``. Pure deformation transfer
+   (``delta_prior=0``, a 1e-6 pull kept only to fix the null space) loses part of motions that
+   are mostly a translation of a region joined to the rest by a thin band (the upper lip in
+   mouthShrugUpper keeps 55-85% of its travel on sampled identities); the default mu = 0.01
+   (relative to K's mean diagonal) keeps 80-95% and leaves the shape-dependent part of the
+   transfer to the gradients. None of these terms changes the result when the source deformation
+   is exactly reproducible on the target (target = source, or a uniformly scaled copy): the
+   transfer is then exact.
 """
 
 from __future__ import annotations
@@ -62,14 +72,23 @@ def _safe_inv(m: np.ndarray) -> np.ndarray:
 
 
 def transfer_expressions(source_neutral: np.ndarray, source_deltas: np.ndarray, target_neutral: np.ndarray,
-                         triangles: np.ndarray, *, static_tolerance: float = 1e-7,
-                         chunk: int = 8) -> np.ndarray:
+                         triangles: np.ndarray, *, localized: bool = True, delta_prior: float = 0.01,
+                         static_tolerance: float = 1e-7, chunk: int = 8) -> np.ndarray:
     """Deformation transfer of ``source_neutral + source_deltas[e]`` onto ``target_neutral``.
 
     source_neutral, target_neutral (V, 3); source_deltas (E, V, 3); triangles (T, 3), the shared
     topology. Returns (E, V, 3) float32 deltas from ``target_neutral``.
-    ``static_tolerance`` (metres): a vertex whose source delta stays below it in every expression
-    is held fixed (delta exactly 0).
+
+    ``localized`` (default): each expression moves only the vertices its source moves (delta above
+    ``static_tolerance`` metres); the others are held at exactly 0, as in the source. Every
+    expression then solves on its own support (one factorization of K restricted to it, shared by
+    expressions with the same support). ``localized=False``: one factorization for all
+    expressions, on every vertex that any expression moves; the least-squares residual of a
+    non-integrable gradient field then spreads over the whole moving region (on the hm08 head with
+    a sampled identity, 5-20% of an expression's largest delta appears where its source is still).
+    Both reproduce the source deltas exactly on the source neutral or a scaled copy of it.
+    ``delta_prior``: weight mu of the pull toward the (size-scaled) source delta, relative to the
+    mean diagonal of K; 0 is pure Sumner & Popovic (module docstring, step 3).
     """
     src = np.asarray(source_neutral, np.float64)
     dst = np.asarray(target_neutral, np.float64)
@@ -83,46 +102,55 @@ def transfer_expressions(source_neutral: np.ndarray, source_deltas: np.ndarray, 
     if tri.ndim != 2 or tri.shape[1] != 3 or tri.min() < 0 or tri.max() >= n:
         raise ValueError("triangles must be (T, 3) indices into the vertices")
     n_expr = len(deltas)
+    out = np.zeros((n_expr, n, 3), np.float32)
     if n_expr == 0:
-        return np.zeros((0, n, 3), np.float32)
+        return out
 
     # Target operators: gradients, areas, tangent projectors, cotangent Laplacian K = G^T D G.
     grad, area = gradient_operator(dst, tri)
     n_t = len(tri)
     weight = np.repeat(area, 3)
     k_mat = (grad.T @ sp.diags(weight) @ grad).tocsr()
+    grad_t = grad.T.tocsr()
     tangent = (grad @ dst).reshape(n_t, 3, 3).transpose(0, 2, 1)  # = I - n n^T per triangle
-    v_inv = _safe_inv(_frames(src, tri))  # (T, 3, 3)
+    rest_frames = _frames(src, tri)
+    v_inv = _safe_inv(rest_frames)  # (T, 3, 3)
 
-    # Constraints fixing the translation (module docstring, step 3).
-    moving = np.abs(deltas).max(axis=(0, 2)) > static_tolerance
+    # Pull toward the source delta scaled by the component's size ratio (module docstring, step 3):
+    # mu = delta_prior, at least 1e-6 so that parts with no fixed vertex have a defined translation.
     n_comp, labels = connected_components(tri, n)
-    ratio = np.ones(n)
-    src_area, dst_area = triangle_areas(src, tri), area
     comp_of_tri = labels[tri[:, 0]]
-    sa = np.bincount(comp_of_tri, src_area, minlength=n_comp)
-    da = np.bincount(comp_of_tri, dst_area, minlength=n_comp)
-    comp_ratio = np.where(sa > 0, np.sqrt(da / np.where(sa > 0, sa, 1.0)), 1.0)
-    ratio = comp_ratio[labels]
-    eps = 1e-6 * max(float(k_mat.diagonal().mean()), 1e-12)
-    free = np.flatnonzero(moving)
-    if free.size == 0:
-        return np.zeros((n_expr, n, 3), np.float32)
-    k_ff = k_mat[free][:, free] + sp.diags(np.full(free.size, eps))
-    lu = spla.splu(sp.csc_matrix(k_ff), permc_spec="MMD_AT_PLUS_A")
+    sa = np.bincount(comp_of_tri, triangle_areas(src, tri), minlength=n_comp)
+    da = np.bincount(comp_of_tri, area, minlength=n_comp)
+    ratio = np.where(sa > 0, np.sqrt(da / np.where(sa > 0, sa, 1.0)), 1.0)[labels]
+    eps = max(1e-6, float(delta_prior)) * max(float(k_mat.diagonal().mean()), 1e-12)
 
-    out = np.zeros((n_expr, n, 3), np.float32)
+    moving = np.abs(deltas).max(axis=2) > static_tolerance  # (E, V)
+    if not localized:
+        moving[:] = moving.any(axis=0)
+    factors: dict[bytes, tuple[np.ndarray, object]] = {}
+
+    def factor(mask: np.ndarray):
+        key = np.packbits(mask).tobytes()
+        if key not in factors:
+            free = np.flatnonzero(mask)
+            k_ff = k_mat[free][:, free] + sp.diags(np.full(free.size, eps))
+            factors[key] = (free, spla.splu(sp.csc_matrix(k_ff), permc_spec="MMD_AT_PLUS_A"))
+        return factors[key]
+
     for start in range(0, n_expr, chunk):
         d = deltas[start:start + chunk].astype(np.float64)  # (C, V, 3)
-        # (S - I) = (Ṽ - V) V^-1 : frames of the deformed minus frames of the rest, exactly zero
+        # (S - I) = (Ṽ - V) V^-1: frames of the deformed minus frames of the rest, exactly zero
         # where the expression leaves a triangle (and its normal) alone.
-        dv = _frames(src + d, tri) - _frames(src, tri)[None]
+        dv = _frames(src + d, tri) - rest_frames[None]
         field = dv @ v_inv[None] @ tangent[None]  # (C, T, 3, 3): desired Jacobian change, rows = xyz out
         # rhs[:, r] = G^T D f_r with f_r[3t + k] = field[t, r, k]
         f = field.transpose(0, 1, 3, 2).reshape(len(d), 3 * n_t, 3) * weight[None, :, None]
-        rhs = np.stack([grad.T @ fc for fc in f])  # (C, V, 3)
-        rhs += eps * ratio[None, :, None] * d
-        rhs_free = rhs[:, free, :].transpose(1, 0, 2).reshape(free.size, -1)
-        sol = lu.solve(rhs_free).reshape(free.size, len(d), 3).transpose(1, 0, 2)
-        out[start:start + chunk, free] = sol
+        for c in range(len(d)):
+            e = start + c
+            if not moving[e].any():
+                continue
+            free, lu = factor(moving[e])
+            rhs = grad_t[free] @ f[c] + eps * ratio[free, None] * d[c, free]
+            out[e, free] = lu.solve(rhs)
     return out
