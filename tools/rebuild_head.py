@@ -76,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     print("uv:", json.dumps(report["uv"]))
     if args.skip_embedding:
         old = read_head(args.out)
+        data = build_template(embedding=(old.landmark_triangles, old.landmark_barycentrics))
         data.update(landmark_triangles=old.landmark_triangles, landmark_barycentrics=old.landmark_barycentrics,
                     landmark_weights=old.landmark_weights)
     else:
@@ -86,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         tri, bary, errs = solve(head, fit_specs())
         rms = np.sqrt(np.mean(errs**2, 0))
         print(f"  fit-view NME {100 * errs.mean():.2f} % (median view {100 * np.median(errs.mean(1)):.2f} %)")
+        data = build_template(embedding=(tri, bary))  # the face group follows the embedded oval
         data.update(landmark_triangles=tri.astype(np.int32), landmark_barycentrics=bary.astype(np.float32),
                     landmark_weights=emb.stability_weights(rms))
     save_npz(args.out, data)

@@ -24,7 +24,9 @@ def split_polygon_uv(polygon_uv: np.ndarray) -> np.ndarray:
     return triangulate(polygon_uv)[0]
 
 
-def build_template(wheel: AnnyWheel | None = None, with_report: bool = False):
+def build_template(wheel: AnnyWheel | None = None, with_report: bool = False,
+                   embedding: tuple[np.ndarray, np.ndarray] | None = None):
+    """All template arrays; ``embedding`` = (landmark triangles, barycentrics) defines the face group."""
     wheel = wheel or AnnyWheel()
     mesh = wheel.base_mesh()
     cut = cut_head(mesh, wheel.segmentation_labels(mesh))
@@ -35,7 +37,13 @@ def build_template(wheel: AnnyWheel | None = None, with_report: bool = False):
 
     arkit = np.stack([reader.faceunit(n) for n in ex.ARKIT_NAMES])
     expr = ex.build_expression_deltas(arkit, cut.vertices)
-    groups = build_groups(reader, arkit)
+    oval = None
+    if embedding is not None:
+        from .embedding import embedded_landmarks
+        from .landmark_groups import FACE_OVAL
+
+        oval = embedded_landmarks(cut.vertices, triangles, *embedding)[list(FACE_OVAL)]
+    groups = build_groups(reader, arkit, cut.vertices, oval)
 
     sliders = idn.build_sliders(reader)
     basis, sigma = idn.pca_basis(sliders)

@@ -1,8 +1,15 @@
 """Vertex groups of the head (face, eyes, mouth, nose, ears, scalp, neck), derived from the data.
 
-A region is the set of vertices its own MakeHuman targets move (eyes, mouth, nose, ears folders), the
-neck is where the default rig's neck bones outweigh the head bone, the face is what the expression
-units or the face-local identity targets move, and the scalp is the rest of the head.
+* face: inside MediaPipe's face oval (the 36 oval landmarks of the embedding, forehead to chin and
+  temple to temple), tested in cylindrical coordinates about the vertical axis through the origin;
+  the region the landmark detector sees and the one the surface-error benchmarks measure.
+  Before an embedding exists (first build) it falls back to what the expression units move.
+* eyes, mouth, nose: the vertices their own MakeHuman target folders move (>= 30 % of a target's
+  maximum), within the face.
+* ears: the vertices the ``l/r-ear-trans-*`` targets move rigidly (>= 99 % of their maximum).
+* neck: where the default rig's neck bones outweigh the head and jaw bones, plus the underside of the
+  jaw (below the lower half of the face oval, within its angular range).
+* scalp: the rest of the head (cranium, temples and the sides behind the oval).
 """
 
 from __future__ import annotations
@@ -12,8 +19,9 @@ import numpy as np
 from .targets import TargetReader
 
 GROUP_NAMES = ("face", "eyes", "mouth", "nose", "ears", "scalp", "neck")
-REGION_FOLDERS = {"eyes": "eyes", "mouth": "mouth", "nose": "nose", "ears": "ears"}
-FACE_FOLDERS = ("eyes", "nose", "mouth", "chin", "cheek", "eyebrows")
+REGION_FOLDERS = {"eyes": "eyes", "mouth": "mouth", "nose": "nose"}
+EAR_TARGETS = ("l-ear-trans-backward", "l-ear-trans-up", "r-ear-trans-backward", "r-ear-trans-up")
+EAR_RIGID_FRACTION = 0.99
 TOUCH_FRACTION = 0.3  # a target "moves" a vertex where it displaces it by >= 30 % of its maximum
 FACEUNIT_MIN_M = 1e-3  # an expression unit "moves" a vertex by >= 1 mm
 NECK_BONES = ("neck01", "neck02", "neck03")
@@ -29,11 +37,35 @@ def touched(deltas: list[np.ndarray], fraction: float = TOUCH_FRACTION) -> np.nd
     return out
 
 
-def build_groups(reader: TargetReader, faceunit_deltas: np.ndarray) -> dict[str, np.ndarray]:
+def inside_oval(vertices: np.ndarray, oval: np.ndarray) -> np.ndarray:
+    """Vertices whose cylindrical (angle about +Z, height) lies inside the oval polygon's."""
+    from skimage.measure import points_in_poly
+
+    front = -vertices[:, 1] > 0  # the oval spans less than +-90 degrees about the face direction
+    return points_in_poly(_cyl(vertices), _cyl(oval)) & front
+
+
+def _cyl(p: np.ndarray) -> np.ndarray:
+    return np.stack([np.arctan2(p[:, 0], -p[:, 1]), p[:, 2]], 1)
+
+
+def below_oval(vertices: np.ndarray, oval: np.ndarray) -> np.ndarray:
+    """Vertices below the lower half of the oval (jaw line), within its angular range."""
+    c, q = _cyl(oval), _cyl(vertices)
+    lower = c[c[:, 1] < np.median(c[:, 1])]
+    lower = lower[np.argsort(lower[:, 0])]
+    z = np.interp(q[:, 0], lower[:, 0], lower[:, 1])
+    return (q[:, 0] > lower[0, 0]) & (q[:, 0] < lower[-1, 0]) & (q[:, 1] < z) & (-vertices[:, 1] > 0)
+
+
+def build_groups(reader: TargetReader, faceunit_deltas: np.ndarray, vertices: np.ndarray,
+                 oval: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """All groups; ``oval`` = (36, 3) embedded face-oval landmarks on ``vertices`` (None: fallback)."""
     wheel, n = reader.wheel, reader.cut.n_vertices
     groups: dict[str, np.ndarray] = {}
     for name, folder in REGION_FOLDERS.items():
         groups[name] = touched([reader.target(folder, t) for t in wheel.target_names(folder)])
+    groups["ears"] = touched([reader.target("ears", t) for t in EAR_TARGETS], EAR_RIGID_FRACTION)
     weights = wheel.bone_weights(list(NECK_BONES + HEAD_BONES))
     local = reader.remap
 
@@ -46,10 +78,15 @@ def build_groups(reader: TargetReader, faceunit_deltas: np.ndarray) -> dict[str,
         return acc
 
     groups["neck"] = summed(NECK_BONES) > summed(HEAD_BONES)
-    moved = np.linalg.norm(faceunit_deltas, axis=2).max(0) >= FACEUNIT_MIN_M
-    face_local = touched([reader.target(f, t) for f in FACE_FOLDERS for t in wheel.target_names(f)])
-    face = (moved | face_local | groups["eyes"] | groups["nose"] | groups["mouth"]) & ~groups["ears"] & ~groups["neck"]
+    if oval is not None:
+        face = inside_oval(vertices, oval)
+        groups["neck"] |= below_oval(vertices, oval) & ~face & ~groups["ears"]
+    else:
+        face = np.linalg.norm(faceunit_deltas, axis=2).max(0) >= FACEUNIT_MIN_M
+    face &= ~groups["ears"] & ~groups["neck"]
     groups["face"] = face
+    for name in REGION_FOLDERS:
+        groups[name] &= face
     groups["ears"] &= ~groups["neck"]
     groups["scalp"] = ~(face | groups["ears"] | groups["neck"])
     return {k: groups[k] for k in GROUP_NAMES}
