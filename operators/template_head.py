@@ -1,0 +1,83 @@
+"""``magic_mirror.add_template_head``: the template head as a Blender object (mesh with hm08 quads,
+UVs, the 47 shape keys Basis + 46 expressions, vertex groups). Never replaces anything: Blender
+gives a new object a unique name (".001" ...). A small "Template" panel in the Magic Mirror tab
+holds the button."""
+
+import bpy
+from bpy.types import Operator, Panel
+
+from ..magic_mirror_addon.head import HeadModelError, load_head
+from ..magic_mirror_addon.head.blender_mesh import OBJECT_NAME, template_mesh_data
+from .panels import CATEGORY
+
+
+def add_template_head(context, name: str = OBJECT_NAME):
+    """Create and link the template head object; returns it (plain function: tests call it too)."""
+    data = template_mesh_data(load_head())
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(data.vertices.tolist(), [], data.faces)
+    uv_layer = mesh.uv_layers.new(name="UVMap")
+    uv_layer.data.foreach_set("uv", data.loop_uv.ravel())
+    mesh.polygons.foreach_set("use_smooth", [True] * len(mesh.polygons))
+    mesh.validate(clean_customdata=False)
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    context.collection.objects.link(obj)
+    for key_name, co in data.shape_keys:
+        key = obj.shape_key_add(name=key_name, from_mix=False)
+        key.data.foreach_set("co", co.ravel())
+    mesh.shape_keys.use_relative = True
+    for group_name, index in data.groups.items():
+        obj.vertex_groups.new(name=group_name).add(index.tolist(), 1.0, "REPLACE")
+    for other in context.view_layer.objects:
+        other.select_set(False)
+    obj.select_set(True)
+    context.view_layer.objects.active = obj
+    return obj
+
+
+class MAGIC_MIRROR_OT_add_template_head(Operator):
+    bl_idname = "magic_mirror.add_template_head"
+    bl_label = "Add Template Head"
+    bl_description = ("Add the Magic Mirror template head: hm08 quads, UVs, 47 shape keys "
+                      "(Basis + 46 ARKit-named expressions) and vertex groups")
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        try:
+            obj = add_template_head(context)
+        except HeadModelError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Added {obj.name}: {len(obj.data.vertices)} vertices, "
+                              f"{len(obj.data.shape_keys.key_blocks)} shape keys")
+        return {"FINISHED"}
+
+
+class MAGIC_MIRROR_PT_template(Panel):
+    bl_idname = "MAGIC_MIRROR_PT_template"
+    bl_label = "Template"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = CATEGORY
+    bl_options = {"DEFAULT_CLOSED"}
+    bl_order = 100  # below the workflow and face-check panels
+
+    def draw(self, context):
+        self.layout.operator(MAGIC_MIRROR_OT_add_template_head.bl_idname, text="Add Template Head", icon="MESH_MONKEY")
+
+
+def _menu(self, context):
+    self.layout.operator(MAGIC_MIRROR_OT_add_template_head.bl_idname, text="Magic Mirror Template Head",
+                         icon="MESH_MONKEY")
+
+
+classes = (MAGIC_MIRROR_OT_add_template_head, MAGIC_MIRROR_PT_template)
+
+
+def register():
+    bpy.types.VIEW3D_MT_mesh_add.append(_menu)
+
+
+def unregister():
+    bpy.types.VIEW3D_MT_mesh_add.remove(_menu)
