@@ -28,6 +28,7 @@ import bpy
 SUBMODULES = [
     "properties",
     "detect_face",
+    "enroll",
     "template_head",
     "panels",
 ]

@@ -1,0 +1,334 @@
+"""``magic_mirror.enroll``: the sidebar's Enroll button. Photos (or a head-turn video) of one person
+-> an enrollment folder (engine: ``magic_mirror_addon.enroll.run_enrollment``) -> "<Name> Head".
+
+The head object: the person's neutral mesh with the template's hm08 quads and UVs, 47 shape keys
+(Basis + the 46 expressions, named as in the head model), a material "<Name> Photo" with the photo
+texture (packed into the .blend), and the enrollment folder's path in
+``obj["magic_mirror_enrollment"]`` for Track and Bake. Existing objects, meshes, materials and
+images are never overwritten (Blender gives new datablocks unique ".001" names; the enrollment
+folder gets a "-2", "-3"... suffix when the name is taken).
+
+Picking an ``enrollment.npz`` (or a folder holding one) in the file browser builds the head from an
+existing enrollment without running it again. The work lives in plain functions
+(``enroll_files``, ``build_head_object``) that tests and scripts call directly; the operator only
+wraps them with the file browser, the progress bar and the reports.
+"""
+
+import os
+import re
+from pathlib import Path
+
+import bpy
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, StringProperty
+from bpy.types import Operator, OperatorFileListElement
+
+IMAGE_EXTENSIONS = {".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp", ".jp2", ".pbm", ".pgm", ".ppm"}
+VIDEO_EXTENSIONS = {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv"}
+ENROLLMENT_FILE = "enrollment.npz"
+FILTER_GLOB = ";".join(f"*{e}" for e in sorted(IMAGE_EXTENSIONS | VIDEO_EXTENSIONS)) + f";{ENROLLMENT_FILE}"
+
+ENROLLMENT_PROPERTY = "magic_mirror_enrollment"  # on the head object: the enrollment folder (absolute)
+SUBJECT_PROPERTY = "magic_mirror_subject"
+
+
+class EnrollInputError(ValueError):
+    """The chosen files cannot be enrolled; the message says what to pick instead."""
+
+
+def _safe_name(name: str) -> str:
+    clean = re.sub(r"[^\w\- ]+", "_", name.strip()).strip(" ._")
+    return clean or "Subject"
+
+
+def default_enrollment_root() -> Path:
+    """Where enrollments go when the user gives no folder: beside the saved .blend
+    ("//Magic Mirror/"), else the extension's user folder (kept across sessions)."""
+    if bpy.data.filepath:
+        return Path(bpy.path.abspath("//")) / "Magic Mirror"
+    package = __package__.rpartition(".")[0] if __package__ else ""
+    try:
+        return Path(bpy.utils.extension_path_user(package, path="enrollments", create=True))
+    except (ValueError, TypeError, AttributeError):  # not installed as an extension (e.g. a dev checkout)
+        return Path(bpy.utils.user_resource("DATAFILES", path="magic_mirror/enrollments", create=True))
+
+
+def unique_folder(root: Path, name: str) -> Path:
+    """``root/name``, or ``root/name-2``, ``-3``... : the first that does not exist or is empty."""
+    base = root / _safe_name(name)
+    candidate, k = base, 1
+    while candidate.exists() and (not candidate.is_dir() or any(candidate.iterdir())):
+        k += 1
+        candidate = base.with_name(f"{base.name}-{k}")
+    return candidate
+
+
+def split_inputs(paths: list[Path]) -> tuple[list[Path], Path | None, Path | None]:
+    """(photos, video, existing enrollment folder) from the files the user picked."""
+    photos, videos, existing = [], [], []
+    for p in paths:
+        ext = p.suffix.lower()
+        if p.is_dir() and (p / ENROLLMENT_FILE).is_file():
+            existing.append(p)
+        elif p.name == ENROLLMENT_FILE:
+            existing.append(p.parent)
+        elif ext in VIDEO_EXTENSIONS:
+            videos.append(p)
+        elif ext in IMAGE_EXTENSIONS:
+            photos.append(p)
+        elif p.is_dir():
+            raise EnrollInputError(f"{p} is a folder without {ENROLLMENT_FILE}: select the photos inside it")
+        else:
+            raise EnrollInputError(f"{p.name} is neither a photo nor a video ({', '.join(sorted(IMAGE_EXTENSIONS))}; "
+                                   f"{', '.join(sorted(VIDEO_EXTENSIONS))})")
+    if existing and (photos or videos or len(existing) > 1):
+        raise EnrollInputError(f"pick either one existing {ENROLLMENT_FILE} or new photos / a video, not both")
+    if len(videos) > 1:
+        raise EnrollInputError(f"pick one video at a time (got {len(videos)}: {', '.join(v.name for v in videos)})")
+    if not (photos or videos or existing):
+        raise EnrollInputError("no files chosen: select a few photos of the person (or one video) in the file browser")
+    return photos, (videos[0] if videos else None), (existing[0] if existing else None)
+
+
+def _engine():
+    from ..magic_mirror_addon import enroll, head
+
+    return enroll, head
+
+
+def enroll_files(paths: list[Path], out_dir: Path, views: int = 5, on_progress=None, **kwargs):
+    """Run (or, for an existing enrollment, load) the enrollment of the given files -> Enrollment."""
+    enroll, _ = _engine()
+    photos, video, existing = split_inputs([Path(p) for p in paths])
+    if existing is not None:
+        return enroll.load_enrollment(existing)
+    return enroll.run_enrollment(photos, Path(out_dir), video=video, views=views, on_progress=on_progress, **kwargs)
+
+
+def _load_image(path: Path, name: str):
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path} is missing: the enrollment folder is incomplete, enroll again")
+    image = bpy.data.images.load(str(path), check_existing=False)  # always a new datablock
+    image.name = name  # Blender appends .001... if the name is taken: never replaces one
+    image.pack()  # the .blend keeps the texture even if the enrollment folder moves
+    return image
+
+
+def _photo_material(name: str, photo, albedo):
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender 4.x; 5.0 materials always have a node tree
+        mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
+    if bsdf is None:
+        bsdf = nodes.new("ShaderNodeBsdfPrincipled")
+        out = next((n for n in nodes if n.type == "OUTPUT_MATERIAL"), None) or nodes.new("ShaderNodeOutputMaterial")
+        links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    bsdf.inputs["Roughness"].default_value = 0.55
+    uv = nodes.new("ShaderNodeUVMap")
+    uv.uv_map = "UVMap"
+    uv.location = (-700, 300)
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.name = tex.label = "Photo"
+    tex.image = photo
+    tex.location = (-450, 300)
+    links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    if albedo is not None:  # the unlit albedo, ready to swap in (not connected)
+        alb = nodes.new("ShaderNodeTexImage")
+        alb.name = alb.label = "Albedo (unlit)"
+        alb.image = albedo
+        alb.location = (-450, 0)
+        links.new(uv.outputs["UV"], alb.inputs["Vector"])
+    return mat
+
+
+def build_head_object(enrollment, name: str, context=None, head=None):
+    """Create "<name> Head" from an Enrollment: mesh (hm08 quads), UVs, Basis + 46 shape keys,
+    the "<name> Photo" material, the enrollment path as a custom property. Linked into the active
+    collection, selected and made active. Returns the object."""
+    import numpy as np
+
+    if head is None:
+        _, head_module = _engine()
+        head = head_module.load_head()
+    context = context or bpy.context
+    neutral = np.asarray(enrollment.neutral, np.float32)
+    deltas = np.asarray(enrollment.expression_deltas, np.float32)
+    names = list(enrollment.expression_names)
+    n_vertices = len(head.vertices)
+    if neutral.shape != (n_vertices, 3):
+        raise ValueError(f"{enrollment.path}: the neutral has {neutral.shape[0]} vertices, the head model "
+                         f"{n_vertices}: this enrollment was made with another head model, enroll again")
+    if deltas.shape != (len(names), n_vertices, 3):
+        raise ValueError(f"{enrollment.path}: expression deltas {deltas.shape} do not match "
+                         f"{len(names)} names and {n_vertices} vertices: enroll again")
+    if names != list(head.expression_names):
+        raise ValueError(f"{enrollment.path}: expression names differ from the head model's: enroll again")
+
+    label = name.strip() or "Subject"
+    polygons = np.asarray(head.polygons)
+    polygon_uv = np.asarray(head.polygon_uv)
+    valid = polygons >= 0
+    counts = valid.sum(1)
+    loops = polygons[valid]  # row-major: each polygon's corners in order
+    loop_uv = head.uv[polygon_uv[valid]]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+
+    mesh = bpy.data.meshes.new(f"{label} Head")
+    mesh.vertices.add(n_vertices)
+    mesh.vertices.foreach_set("co", neutral.ravel())
+    mesh.loops.add(len(loops))
+    mesh.loops.foreach_set("vertex_index", loops.astype(np.int32))
+    mesh.polygons.add(len(polygons))
+    mesh.polygons.foreach_set("loop_start", starts.astype(np.int32))
+    uv_layer = mesh.uv_layers.new(name="UVMap")
+    uv_layer.data.foreach_set("uv", loop_uv.astype(np.float32).ravel())
+    mesh.update(calc_edges=True)
+    mesh.validate(clean_customdata=False)
+    mesh.polygons.foreach_set("use_smooth", np.ones(len(polygons), bool))
+
+    photo = _load_image(enrollment.photo_texture_path, f"{label} Photo")
+    albedo_path = getattr(enrollment, "albedo_texture_path", None)
+    albedo = _load_image(albedo_path, f"{label} Albedo") if albedo_path and Path(albedo_path).is_file() else None
+    mesh.materials.append(_photo_material(f"{label} Photo", photo, albedo))
+
+    obj = bpy.data.objects.new(f"{label} Head", mesh)
+    basis = obj.shape_key_add(name="Basis", from_mix=False)
+    basis.data.foreach_set("co", neutral.ravel())
+    for expr_name, delta in zip(names, deltas):
+        key = obj.shape_key_add(name=expr_name, from_mix=False)
+        key.data.foreach_set("co", (neutral + delta).ravel())
+    mesh.shape_keys.name = f"{label} Expressions"
+    obj[ENROLLMENT_PROPERTY] = str(Path(enrollment.path).resolve())
+    obj[SUBJECT_PROPERTY] = label
+
+    collection = getattr(context, "collection", None) or context.scene.collection
+    collection.objects.link(obj)
+    view_layer = getattr(context, "view_layer", None)
+    if view_layer is not None:
+        for other in view_layer.objects.selected:
+            other.select_set(False)
+        obj.select_set(True)
+        view_layer.objects.active = obj
+    return obj
+
+
+def report_lines(enrollment) -> list[tuple[str, str]]:
+    """(level, message) for the UI: skipped / rejected views and the pipeline's warnings."""
+    report = getattr(enrollment, "report", None) or {}
+    lines = []
+    for view in report.get("views", []):
+        if view.get("status") == "rejected":
+            lines.append(("WARNING", f"skipped {view.get('source') or view.get('file')}: {view.get('reason')}"))
+    for warning in report.get("warnings", []):
+        lines.append(("WARNING", str(warning)))
+    return lines
+
+
+class MAGIC_MIRROR_OT_enroll(Operator):
+    """Build the person's head from a few neutral photos from different views (or one video of them
+    turning their head): 47 shape keys, UVs and a photo texture"""
+
+    bl_idname = "magic_mirror.enroll"
+    bl_label = "Enroll"
+    bl_options = {"REGISTER", "UNDO"}
+
+    files: CollectionProperty(type=OperatorFileListElement, options={"HIDDEN", "SKIP_SAVE"})
+    directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
+    filepath: StringProperty(subtype="FILE_PATH", options={"HIDDEN", "SKIP_SAVE"})
+    filter_glob: StringProperty(default=FILTER_GLOB, options={"HIDDEN"})
+    filter_image: BoolProperty(default=True, options={"HIDDEN"})
+    filter_movie: BoolProperty(default=True, options={"HIDDEN"})
+    filter_folder: BoolProperty(default=True, options={"HIDDEN"})
+
+    subject_name: StringProperty(
+        name="Name", default="Subject",
+        description='Name of the person: the object is "<Name> Head", the folder "<Name>"',
+    )
+    views: IntProperty(
+        name="Views", default=5, min=1, max=12,
+        description="How many views to pick from a video (spread of yaw and pitch, sharp, neutral)",
+    )
+    output_dir: StringProperty(
+        name="Enrollments Folder", subtype="DIR_PATH", default="",
+        description='Folder for the enrollment (a "<Name>" folder is made in it, never overwritten). '
+        'Empty: "Magic Mirror" beside the saved .blend, else the extension\'s user folder',
+    )
+    texture_size: EnumProperty(
+        name="Texture Size",
+        items=[("512", "512", "512 x 512"), ("1024", "1024", "1024 x 1024"), ("2048", "2048", "2048 x 2048")],
+        default="1024",
+    )
+    refine: BoolProperty(
+        name="Refine Shape", default=True,
+        description="Multi-view refinement after the model fit (photo consistency, bundle adjustment, "
+        "Laplacian deformation); off: the head model's fit only (faster)",
+    )
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(self, "subject_name")
+        layout.prop(self, "views")
+        layout.prop(self, "texture_size")
+        layout.prop(self, "refine")
+        layout.prop(self, "output_dir")
+
+    def _chosen_paths(self) -> list[Path]:
+        directory = bpy.path.abspath(self.directory) if self.directory else ""
+        names = [f.name for f in self.files if f.name]
+        if names:
+            return [Path(directory) / n for n in names]
+        if self.filepath:
+            return [Path(bpy.path.abspath(self.filepath))]
+        if directory:
+            return [Path(directory)]
+        return []
+
+    def execute(self, context):
+        name = self.subject_name.strip() or "Subject"
+        try:
+            paths = self._chosen_paths()
+            split_inputs(paths)  # clear message before any work
+        except EnrollInputError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        try:
+            enroll, _ = _engine()
+        except ImportError as exc:
+            self.report({"ERROR"}, f"Magic Mirror's engine cannot load ({exc}): reinstall the extension")
+            return {"CANCELLED"}
+        root = Path(bpy.path.abspath(self.output_dir)) if self.output_dir else default_enrollment_root()
+        out_dir = unique_folder(root, name)
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        workspace = getattr(context, "workspace", None)
+
+        def on_progress(fraction: float, message: str) -> None:
+            wm.progress_update(int(round(100 * fraction)))
+            if workspace is not None:
+                workspace.status_text_set(f"Magic Mirror: {message} ({100 * fraction:.0f}%)")
+
+        try:
+            enrollment = enroll_files(paths, out_dir, views=self.views, on_progress=on_progress,
+                                      refine=self.refine, texture_size=int(self.texture_size))
+            obj = build_head_object(enrollment, name, context)
+        except (enroll.EnrollmentError, EnrollInputError, ValueError, FileNotFoundError, OSError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+            if workspace is not None:
+                workspace.status_text_set(None)
+        for level, message in report_lines(enrollment):
+            self.report({level}, message)
+        used = (enrollment.report or {}).get("views_used", len(enrollment.cameras))
+        self.report({"INFO"}, f'Enrolled "{obj.name}" from {used} view(s); enrollment saved in {enrollment.path}')
+        return {"FINISHED"}
+
+
+classes = (MAGIC_MIRROR_OT_enroll,)
