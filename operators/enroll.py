@@ -198,6 +198,7 @@ def build_head_object(enrollment, name: str, context=None, head=None):
     for expr_name, delta in zip(names, deltas):
         key = obj.shape_key_add(name=expr_name, from_mix=False)
         key.data.foreach_set("co", (neutral + delta).ravel())
+        key.value = 0.0  # bpy adds new keys at 1.0: start from the neutral face
     mesh.shape_keys.name = f"{label} Expressions"
     obj[ENROLLMENT_PROPERTY] = str(Path(enrollment.path).resolve())
     obj[SUBJECT_PROPERTY] = label
