@@ -1,7 +1,7 @@
 """``bench enroll``: reconstruction error and speed of the enrollment on synthetic subjects.
 
-Subjects: identity weights sampled from the head's identity space (sigma 0.3 x the model's prior
-sigma), plus a smooth free-form perturbation along the normals that the identity space cannot
+Subjects: identity weights sampled from the head's identity space (c_k ~ N(0, identity_sigma_k^2),
+i.e. MakeHuman slider sigma 0.3), plus a smooth free-form perturbation along the normals that the identity space cannot
 express (1.6 mm RMS over the face region), textured with the scikit-image astronaut mapped onto the
 face through the 468 landmarks (notes/embedding.md), rendered by Blender (tools/blender_render.py,
 Cycles on the CPU) from 5 views at 1024x1024; the 3-view and 1-view variants use subsets of them.
@@ -33,7 +33,7 @@ from . import Row
 VIEWS_5 = [(0.0, 0.0), (-30.0, 0.0), (30.0, 0.0), (-15.0, 10.0), (15.0, -8.0)]  # (yaw, pitch) deg
 VIEWS_3 = [0, 1, 2]
 VIEWS_1 = [0]
-SIGMA = 0.3
+SIGMA = 1.0  # x identity_sigma, which already is MakeHuman slider sigma 0.3 (head/identity.py)
 PERTURB_RMS = 0.0016
 LENS_MM, SENSOR_MM, DISTANCE = 50.0, 36.0, 0.60
 RENDER_VERSION = 1

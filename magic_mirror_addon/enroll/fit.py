@@ -98,25 +98,38 @@ def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 
 
 def visible_vertices(vertices: np.ndarray, normals: np.ndarray, cam: Camera, *, min_cos: float = 0.15,
-                     depth_tol: float = 0.006, grid: int = 256) -> tuple[np.ndarray, np.ndarray]:
+                     depth_tol: float = 0.004, grid: int = 320, triangles: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """(visible (V,) bool, cos between normal and the ray to the camera (V,)).
 
-    Visibility = front facing and within ``depth_tol`` metres of a point-splat z-buffer (vertex
-    depths min-pooled into a coarse ``grid`` and eroded once); dense meshes need no rasteriser.
+    Visible = inside the image, facing the camera (cos > ``min_cos``) and within ``depth_tol``
+    metres of the z-buffer at its pixel. With ``triangles`` the z-buffer is the rasterized mesh
+    (texture/raster.py, at ``grid`` px on the long side); without, vertex depths splatted into the
+    grid and min-filtered (dense meshes only).
     """
     pc = cam.to_camera(vertices)
     z = pc[:, 2]
     uv = cam.project(vertices)
     ray = cam.center[None, :] - vertices
     cos = np.einsum("ij,ij->i", normals, ray) / np.maximum(np.linalg.norm(ray, axis=1), 1e-12)
-    s = grid / max(cam.width, cam.height)
-    ix = np.clip((uv[:, 0] * s).astype(int), 0, grid - 1)
-    iy = np.clip((uv[:, 1] * s).astype(int), 0, grid - 1)
-    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] < cam.height)
-    zbuf = np.full((grid, grid), np.inf, np.float32)
-    sel = inside & (cos > 0)
-    np.minimum.at(zbuf, (iy[sel], ix[sel]), z[sel].astype(np.float32))
-    zbuf = cv2.erode(zbuf, np.ones((3, 3), np.uint8))
+    s = min(1.0, grid / max(cam.width, cam.height))
+    inside = (z > 0) & (uv[:, 0] >= -0.5) & (uv[:, 1] >= -0.5) & (uv[:, 0] < cam.width - 0.5) & (uv[:, 1] < cam.height - 0.5)
+    if triangles is not None:
+        from ..texture.photo import depth_buffer  # ENROLL-ASSETS' rasterizer
+        zbuf = depth_buffer(vertices, triangles, cam, scale=s)
+        h, w = zbuf.shape
+        ix = np.clip(np.rint((uv[:, 0] + 0.5) * s - 0.5).astype(int), 0, w - 1)
+        iy = np.clip(np.rint((uv[:, 1] + 0.5) * s - 0.5).astype(int), 0, h - 1)
+        # the nearest of the 3x3 neighbourhood: a vertex on a silhouette edge is not self-occluded
+        zbuf = cv2.erode(zbuf.astype(np.float32), np.ones((3, 3), np.uint8))
+    else:
+        g = int(round(max(cam.width, cam.height) * s))
+        ix = np.clip((uv[:, 0] * s).astype(int), 0, g - 1)
+        iy = np.clip((uv[:, 1] * s).astype(int), 0, g - 1)
+        zbuf = np.full((g, g), np.inf, np.float32)
+        sel = inside & (cos > 0)
+        np.minimum.at(zbuf, (iy[sel], ix[sel]), z[sel].astype(np.float32))
+        zbuf = cv2.erode(zbuf, np.ones((3, 3), np.uint8))
     vis = inside & (cos > min_cos) & (z <= zbuf[iy, ix] + depth_tol)
     return vis, cos
 
@@ -454,7 +467,7 @@ def estimate_albedo_sh(vertices: np.ndarray, normals: np.ndarray, cameras: list[
     ids = face_photo_vertices(head) if ids is None else ids
     samples = []
     for cam, pim in zip(cameras, pims):
-        vis, cos = visible_vertices(vertices, normals, cam)
+        vis, cos = visible_vertices(vertices, normals, cam, triangles=head.triangles)
         sel = ids[vis[ids]]
         col = _sample(pim.img, cam.project(vertices[sel]) * pim.scale)
         samples.append((sel, col, cos[sel]))

@@ -46,8 +46,9 @@ GN_ITERS = 8
 MIN_NCC = 0.8
 MAX_DEV = 1.5                       # steps from the neighbours' mean
 MAX_DISP = 10.0                     # steps
-SIGMA_POINT = 0.003                 # m, point prior in eq:bundle
+SIGMA_POINT = 0.02                  # m, point prior in eq:bundle (gauge + grazing points only)
 SIGMA_OBS = 0.004                   # of the eye-corner distance, observation noise in eq:bundle
+SIGMA_LOGF_BA = 0.03                # focal prior around the coarse fit (focal and depth trade off)
 
 
 @dataclass
@@ -99,14 +100,14 @@ def _tangent_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, np.cross(n, t1)
 
 
-def dense_correspondences(vertices: np.ndarray, normals: np.ndarray, cameras: list[Camera],
+def dense_correspondences(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray, cameras: list[Camera],
                           images: list[np.ndarray], ids: np.ndarray, A: sp.csr_matrix) -> dict:
     """eq:correspondence. Returns dict(ids (M,), ref (M,), obs (N, M, 2) pixels or NaN, ncc (N, M))."""
     N, M = len(cameras), len(ids)
     vis = np.zeros((N, M), bool)
     cos = np.zeros((N, M))
     for j, cam in enumerate(cameras):
-        v, c = visible_vertices(vertices, normals, cam)
+        v, c = visible_vertices(vertices, normals, cam, triangles=triangles)
         vis[j], cos[j] = v[ids], c[ids]
     score = np.where(vis, cos, -np.inf)
     ref = np.argmax(score, 0)
@@ -134,9 +135,8 @@ def dense_correspondences(vertices: np.ndarray, normals: np.ndarray, cameras: li
         gxs = [cv2.Sobel(im, cv2.CV_32F, 1, 0, ksize=3) / 8.0 for im in ims]
         gys = [cv2.Sobel(im, cv2.CV_32F, 0, 1, ksize=3) / 8.0 for im in ims]
         # patch in 3D: step px in the reference view
-        cam_ref = [cameras[r] for r in ref]
-        z_ref = np.array([cameras[r].to_camera(P[k:k + 1])[0, 2] for k, r in enumerate(ref)])
-        f_ref = np.array([cameras[r].K[0, 0] for r in ref])
+        z_ref = np.stack([cam.to_camera(P)[:, 2] for cam in cameras])[ref, np.arange(M)]
+        f_ref = np.array([cam.K[0, 0] for cam in cameras])[ref]
         h = step * res_scale[ref] * z_ref / f_ref
         X = P[:, None] + h[:, None, None] * (ga[None, :, None] * t1[:, None] + gb[None, :, None] * t2[:, None])
         ref_s = np.zeros((M, PATCH * PATCH))
@@ -271,7 +271,7 @@ def bundle_adjust(points: np.ndarray, prior: np.ndarray, obs: np.ndarray, camera
             u[s, 1] = f * Xc[:, 1] / Xc[:, 2] + cy[j]
         res[: 2 * n_obs] = ((u - target) / sig[:, None]).ravel()
         res[2 * n_obs: 2 * n_obs + 3 * M] = ((X - prior) / SIGMA_POINT).ravel()
-        res[2 * n_obs + 3 * M:] = (lf - logphi0) / 0.1
+        res[2 * n_obs + 3 * M:] = (lf - logphi0) / SIGMA_LOGF_BA
         return res
 
     # sparsity: observation rows -> its point (3), its pose (6), its focal group (1)
@@ -308,15 +308,21 @@ def bundle_adjust(points: np.ndarray, prior: np.ndarray, obs: np.ndarray, camera
 
 
 def deform_to_points(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray, points: np.ndarray,
-                     A: sp.csr_matrix, *, handle_weight: float = 1.0, smooth_iters: int = 2) -> np.ndarray:
-    """Laplacian deformation of the coarse mesh so that vertex ids[k] moves to points[k]. The point
-    offsets are first averaged over mesh neighbours (among handles) ``smooth_iters`` times."""
+                     A: sp.csr_matrix, *, handle_weight: float = 10.0, smooth_iters: int = 1) -> np.ndarray:
+    """Laplacian deformation of the coarse mesh so that vertex ids[k] reaches points[k].
+
+    A point is where the vertex's reference ray meets the true surface, so its offset has a
+    tangential part that is only sliding along the surface; the handle moves the vertex by the
+    normal part (point-to-plane: the vertex goes to the nearest point of the point's tangent
+    plane), which fixes the shape without distorting the parameterisation (UVs, landmarks). The
+    offsets are averaged over mesh neighbours (among handles) ``smooth_iters`` times."""
     from ..mesh.laplacian import LaplacianDeformer  # ENROLL-ASSETS
 
     V = len(vertices)
     off = np.zeros((V, 3))
     w = np.zeros(V)
-    off[ids] = points - vertices[ids]
+    n = vertex_normals(np.asarray(vertices, np.float64), triangles)[ids]
+    off[ids] = np.einsum("ij,ij->i", points - vertices[ids], n)[:, None] * n
     w[ids] = 1.0
     for _ in range(smooth_iters):
         s = A @ (off * w[:, None]) + off * w[:, None]
@@ -325,6 +331,42 @@ def deform_to_points(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarra
         off[ids] = new[ids]
     deformer = LaplacianDeformer(vertices.astype(np.float64), triangles, ids, handle_weight=handle_weight)
     return np.asarray(deformer.solve(vertices[ids] + off[ids]), np.float32)
+
+
+def _back_to_coarse_frame(X: np.ndarray, prior: np.ndarray, cams: list[Camera]):
+    """Remove the similarity gauge drift of eq:bundle: map the points onto the coarse frame with
+    the similarity (Umeyama) that best aligns them to their coarse vertices, and the cameras with it
+    (x_cam = R_j X + t_j = (R_j R^T X' + s t_j - R_j R^T t) / s: same pixels)."""
+    from .fit import umeyama
+
+    s, R, t = umeyama(X, prior)
+    Xn = s * X @ R.T + t
+    out = []
+    for c in cams:
+        Rj = c.R @ R.T
+        out.append(Camera(c.K, Rj, s * c.t - Rj @ t, c.width, c.height))
+    return Xn, out
+
+
+def offset_inliers(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray, X: np.ndarray, keep: np.ndarray,
+                   A: sp.csr_matrix, *, iterations: int = 3, min_tol: float = 0.0005) -> np.ndarray:
+    """Spatial outlier test of the points: their offsets along the coarse normals form a smooth
+    field, so a point whose offset differs from the mean of its mesh neighbours' (2 rings) by more
+    than max(3 x the median deviation, ``min_tol`` m) is a wrong match (repeated texture)."""
+    n = vertex_normals(np.asarray(vertices, np.float64), triangles)[ids]
+    h = np.einsum("ij,ij->i", X - vertices[ids], n)
+    sub = A[ids][:, ids]
+    sub = ((sub + sub @ sub) > 0).astype(np.float64)
+    sub.setdiag(0)
+    ok = keep.copy()
+    for _ in range(iterations):
+        w = ok.astype(np.float64)
+        cnt = sub @ w
+        mean_nb = (sub @ (w * h)) / np.maximum(cnt, 1e-9)
+        dev = np.abs(h - mean_nb)
+        tol = max(3.0 * np.median(dev[ok & (cnt > 0)]) if (ok & (cnt > 0)).any() else 0.0, min_tol)
+        ok = keep & (cnt > 0) & (dev < tol)
+    return ok
 
 
 def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
@@ -338,7 +380,7 @@ def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewOb
         if g in head.groups:
             region &= ~head.groups[g]
     ids = np.flatnonzero(region)
-    corr = dense_correspondences(vertices.astype(np.float64), normals, cameras, images, ids, A)
+    corr = dense_correspondences(vertices.astype(np.float64), normals, head.triangles, cameras, images, ids, A)
     obs = corr["obs"]
     has = (~np.isnan(obs[:, :, 0])).sum(0) >= 2
     stats = {"candidates": int(len(ids)), "pairs": corr["n_pairs"], "matched_pairs": corr["n_matched"]}
@@ -352,10 +394,12 @@ def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewOb
     far = np.linalg.norm(X0 - prior, axis=1) > 0.01
     X0[far] = prior[far]
     X, cams, phi_new, err = bundle_adjust(X0, prior, obs_p, cameras, views, phi)
+    X, cams = _back_to_coarse_frame(X, prior, cams)
     # drop observations with large residuals; keep points still seen twice
     thr = np.array([3.0 * SIGMA_OBS * v.scale for v in views])[:, None]
     good = ~np.isnan(err) & (err < thr)
     keep = (good.sum(0) >= 2) & (np.linalg.norm(X - prior, axis=1) < 0.008)
+    keep &= offset_inliers(vertices, head.triangles, ids_p, X, keep, A)
     stats.update(points=int(keep.sum()), ba_rms_px=float(np.sqrt(np.nanmean(err ** 2))),
                  mean_offset_mm=float(1000 * np.linalg.norm(X[keep] - prior[keep], axis=1).mean()) if keep.any() else 0.0)
     refined = deform_to_points(vertices, head.triangles, ids_p[keep], X[keep], A)

@@ -25,7 +25,7 @@ MOUTH_INNER = (13, 14)
 MOUTH_CORNERS = (61, 291)
 EYE_R = (159, 145, 33, 133)      # upper lid, lower lid, corners (subject's right eye)
 EYE_L = (386, 374, 362, 263)
-MOUTH_OPEN_MAX = 0.12            # inner-lip gap / mouth width; neutral closed mouth is ~0.0-0.05
+MOUTH_OPEN_MAX = 0.22            # inner-lip gap / mouth width; closed neutral mouths measure 0.0-0.15
 EYES_CLOSED_MIN = 0.12           # lid gap / eye width; open eyes are ~0.25-0.35
 DUPLICATE_NME = 0.25             # % of the eye-corner distance: landmarks this close = the same photo
 

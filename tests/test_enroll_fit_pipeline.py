@@ -1,0 +1,157 @@
+"""End-to-end enrollment on small Blender renders made by the project (tools/blender_render.py via
+the bench's subject renderer; cached in models/cache/enroll_tests/ across sessions), and the bad
+inputs of issue 4: no face, corrupt file, duplicate, different person, single photo, failure and
+cancel leave no folder."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magic_mirror_addon.enroll import EnrollmentCancelled, EnrollmentError, load_enrollment, run_enrollment
+from magic_mirror_addon.paths import CACHE_DIR
+
+SIZE = 384
+VIEWS_A = [(0.0, 0.0), (-30.0, 0.0), (30.0, 0.0)]
+
+
+@pytest.fixture(scope="session")
+def head():
+    from magic_mirror_addon.head import load_head
+    return load_head()
+
+
+@pytest.fixture(scope="session")
+def landmarker():
+    from magic_mirror_addon.face import FaceLandmarker
+    return FaceLandmarker()
+
+
+@pytest.fixture(scope="session")
+def renders(head, landmarker):
+    """Subject A from 3 views, subject B (a clearly different identity) from the front."""
+    from magic_mirror_addon.bench.enroll import render_subject
+
+    cache = CACHE_DIR / "enroll_tests"
+    gt_a, paths_a, _ = render_subject(head, 7, size=SIZE, samples=8, views=VIEWS_A, cache_dir=cache,
+                                      texture_size=512, landmarker=landmarker)
+    gt_b, paths_b, _ = render_subject(head, 8, size=SIZE, samples=8, views=[(15.0, 0.0)], cache_dir=cache,
+                                      sigma=3.0, texture_size=512, landmarker=landmarker)
+    return {"a": paths_a, "gt_a": gt_a, "b": paths_b[0]}
+
+
+@pytest.fixture(scope="session")
+def bad_files(tmp_path_factory):
+    from PIL import Image
+    from skimage import data
+
+    d = tmp_path_factory.mktemp("bad")
+    noface = d / "no_face.png"
+    Image.fromarray(data.astronaut()[330:512, 300:512]).save(noface)   # suit and flag, no face
+    corrupt = d / "corrupt.jpg"
+    corrupt.write_bytes(b"\xff\xd8\xff\xe0 this is not really a JPEG")
+    return noface, corrupt
+
+
+def _entry(report, name):
+    return next(v for v in report["views"] if v["source"] == name)
+
+
+def test_end_to_end_three_views_with_bad_inputs(tmp_path, head, landmarker, renders, bad_files):
+    noface, corrupt = bad_files
+    dup = tmp_path / "copy_of_front.png"
+    shutil.copy(renders["a"][0], dup)
+    progress = []
+    out = tmp_path / "subject"
+    e = run_enrollment(renders["a"] + [noface, corrupt, dup], out, head=head, landmarker=landmarker,
+                       texture_size=256, on_progress=lambda f, m: progress.append((f, m)))
+    V = len(head.vertices)
+    # folder and shapes (contract in the team notes)
+    assert sorted(p.name for p in out.iterdir()) == ["albedo_texture.png", "enrollment.npz", "photo_texture.png", "report.json"]
+    d = np.load(out / "enrollment.npz")
+    assert d["neutral"].shape == (V, 3) and d["neutral"].dtype == np.float32
+    assert d["expression_deltas"].shape == (46, V, 3)
+    assert list(d["expression_names"]) == list(head.expression_names)
+    assert d["identity"].shape == (len(head.identity_sigma),)
+    assert d["camera_K"].shape == (3, 3, 3) and d["camera_R"].shape == (3, 3, 3) and d["camera_t"].shape == (3, 3)
+    assert d["image_sizes"].tolist() == [[SIZE, SIZE]] * 3
+    assert d["sh"].shape == (3, 9, 3)
+    loaded = load_enrollment(out)
+    assert np.array_equal(loaded.neutral, e.neutral) and len(loaded.cameras) == 3
+    # progress goes 0 -> 1, monotonically
+    fr = [f for f, _ in progress]
+    assert fr[0] == 0.0 and fr[-1] == 1.0 and all(b >= a for a, b in zip(fr, fr[1:]))
+    # report: every input named, used or rejected and why, NME, timings
+    rep = json.loads((out / "report.json").read_text())
+    assert len(rep["views"]) == 6
+    for p in renders["a"]:
+        v = _entry(rep, p.name)
+        assert v["status"] == "used" and 0 < v["reprojection_nme_percent"] < 5
+    assert _entry(rep, "no_face.png")["status"] == "rejected" and "no face" in _entry(rep, "no_face.png")["reason"]
+    assert _entry(rep, "corrupt.jpg")["status"] == "rejected" and "unreadable" in _entry(rep, "corrupt.jpg")["reason"]
+    d_entry = _entry(rep, "copy_of_front.png")
+    assert d_entry["status"] == "rejected" and "duplicate" in d_entry["reason"]
+    assert any("same photo" in w for w in rep["warnings"])
+    for step in ("detect", "coarse_fit", "refine", "blendshapes", "texture", "write", "total"):
+        assert rep["timings_s"][step] >= 0
+    assert rep["refined"] and rep["refinement"]["points"] > 100
+    # geometry: the reconstruction beats the mean head on this subject (face region, similarity-aligned)
+    from magic_mirror_addon.bench.enroll import surface_error_mm
+    err = surface_error_mm(head, e.neutral, renders["gt_a"])
+    base = surface_error_mm(head, head.vertices, renders["gt_a"])
+    assert err < base, (err, base)
+    # cameras: yaw order of the three renders recovered (front, subject's right, left)
+    from magic_mirror_addon.enroll.fit import camera_yaw_pitch
+    yaws = [camera_yaw_pitch(c)[0] for c in e.cameras]
+    assert abs(yaws[0]) < 8 and yaws[1] < -20 and yaws[2] > 20
+
+
+def test_different_person_is_left_out(tmp_path, head, landmarker, renders):
+    out = tmp_path / "s"
+    e = run_enrollment(renders["a"] + [renders["b"]], out, head=head, landmarker=landmarker, texture_size=128,
+                       refine=False)
+    b = _entry(e.report, renders["b"].name)
+    assert b["status"] == "rejected" and "different person" in b["reason"], e.report["views"]
+    assert all(_entry(e.report, p.name)["status"] == "used" for p in renders["a"])
+    assert e.report["views_used"] == 3
+
+
+def test_single_photo_works_and_warns_depth_is_guessed(tmp_path, head, landmarker, renders):
+    e = run_enrollment([renders["a"][0]], tmp_path / "one", head=head, landmarker=landmarker, texture_size=128)
+    assert any("depth" in w and "guessed" in w for w in e.report["warnings"])
+    assert not e.report["refined"]
+    assert e.neutral.shape == head.vertices.shape
+
+
+def test_failing_run_leaves_no_folder_and_names_the_files(tmp_path, head, landmarker, bad_files):
+    noface, corrupt = bad_files
+    out = tmp_path / "never"
+    with pytest.raises(EnrollmentError) as exc:
+        run_enrollment([noface, corrupt], out, head=head, landmarker=landmarker)
+    msg = str(exc.value)
+    assert "no_face.png" in msg and "corrupt.jpg" in msg and "neutral face" in msg
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_cancel_leaves_nothing_and_existing_folder_is_kept(tmp_path, head, landmarker, renders):
+    out = tmp_path / "cancelled"
+    calls = {"n": 0}
+
+    def cancel_after_fit():
+        calls["n"] += 1
+        return calls["n"] >= 3
+
+    with pytest.raises(EnrollmentCancelled):
+        run_enrollment(renders["a"], out, head=head, landmarker=landmarker, should_cancel=cancel_after_fit)
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+    # an existing non-empty folder is never overwritten without overwrite=True
+    keep = tmp_path / "existing"
+    keep.mkdir()
+    (keep / "mine.txt").write_text("user data")
+    with pytest.raises(EnrollmentError, match="overwrite"):
+        run_enrollment(renders["a"][:1], keep, head=head, landmarker=landmarker)
+    assert (keep / "mine.txt").read_text() == "user data"
