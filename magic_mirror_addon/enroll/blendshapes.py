@@ -41,10 +41,9 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..mesh.geometry import connected_components, triangle_areas
-from ..mesh.laplacian import gradient_operator
+from ..mesh.laplacian import factorize_spd, gradient_operator
 
 
 def _frames(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -135,7 +134,7 @@ def transfer_expressions(source_neutral: np.ndarray, source_deltas: np.ndarray, 
         if key not in factors:
             free = np.flatnonzero(mask)
             k_ff = k_mat[free][:, free] + sp.diags(np.full(free.size, eps))
-            factors[key] = (free, spla.splu(sp.csc_matrix(k_ff), permc_spec="MMD_AT_PLUS_A"))
+            factors[key] = (free, factorize_spd(k_ff))
         return factors[key]
 
     for start in range(0, n_expr, chunk):

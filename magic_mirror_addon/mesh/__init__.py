@@ -12,7 +12,7 @@ from .geometry import (
     vertex_adjacency,
     vertex_normals,
 )
-from .laplacian import LaplacianDeformer, cotangent_laplacian, gradient_operator
+from .laplacian import LaplacianDeformer, cotangent_laplacian, factorize_spd, gradient_operator
 
 __all__ = [
     "LaplacianDeformer",
@@ -20,6 +20,7 @@ __all__ = [
     "cotangent_laplacian",
     "edges",
     "face_normals",
+    "factorize_spd",
     "gradient_operator",
     "triangle_areas",
     "vertex_adjacency",

@@ -220,31 +220,31 @@ def push_pull_fill(color: np.ndarray, weight: np.ndarray) -> np.ndarray:
     (Gortler et al. 1996 pull-push): pull weighted averages down a pyramid, then push the coarse
     result up, keeping each level's own data in proportion to its weight."""
     c = np.asarray(color, np.float32)
+    if c.ndim == 2:
+        c = c[..., None]
     w = np.clip(np.asarray(weight, np.float32), 0.0, 1.0)
     levels = [(c * w[..., None], w)]
     while min(levels[-1][1].shape) > 1:
         pc, pw = levels[-1]
         h, wd = pw.shape
-        nh, nw = (h + 1) // 2, (wd + 1) // 2
-        # Box sums over 2x2 blocks (pad odd sizes by edge replication).
-        pc_p = np.pad(pc, ((0, 2 * nh - h), (0, 2 * nw - wd), (0, 0)), mode="edge")
-        pw_p = np.pad(pw, ((0, 2 * nh - h), (0, 2 * nw - wd)), mode="edge")
-        sc = pc_p.reshape(nh, 2, nw, 2, -1).sum((1, 3))
-        sw = pw_p.reshape(nh, 2, nw, 2).sum((1, 3))
-        nw_ = np.minimum(sw, 1.0)
+        if h % 2 or wd % 2:  # edge-replicate to even sizes so that 2x2 blocks tile the level
+            pc = cv2.copyMakeBorder(pc, 0, h % 2, 0, wd % 2, cv2.BORDER_REPLICATE).reshape(h + h % 2, wd + wd % 2, -1)
+            pw = cv2.copyMakeBorder(pw, 0, h % 2, 0, wd % 2, cv2.BORDER_REPLICATE)
+        size = (pw.shape[1] // 2, pw.shape[0] // 2)
+        # INTER_AREA at exactly half size is the 2x2 block mean (C++, much faster than numpy).
+        sc = cv2.resize(pc, size, interpolation=cv2.INTER_AREA).reshape(size[1], size[0], -1)
+        sw = cv2.resize(pw, size, interpolation=cv2.INTER_AREA)
+        nw = np.minimum(4.0 * sw, 1.0)  # a coarse texel with one full fine texel is fully trusted
         col = sc / np.maximum(sw, 1e-12)[..., None]
-        levels.append((col * nw_[..., None], nw_))
-    # Push: coarsest level's colour, then blend downwards.
+        levels.append((col * nw[..., None], nw))
     pc, pw = levels[-1]
     filled = pc / np.maximum(pw, 1e-12)[..., None]
     for pc, pw in reversed(levels[:-1]):
         h, wd = pw.shape
-        up = cv2.resize(filled, (wd, h), interpolation=cv2.INTER_LINEAR)
-        if up.ndim == 2:
-            up = up[..., None]
+        up = cv2.resize(filled, (wd, h), interpolation=cv2.INTER_LINEAR).reshape(h, wd, -1)
         own = pc / np.maximum(pw, 1e-12)[..., None]
         filled = pw[..., None] * own + (1.0 - pw[..., None]) * up
-    return filled
+    return filled if np.asarray(color).ndim == 3 else filled[..., 0]
 
 
 def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
@@ -274,8 +274,8 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
     points, normals = surface_samples(raster, vertices, tri)
     m = len(raster.texels)
 
-    acc = np.zeros((m, 3), np.float64)
-    wsum = np.zeros(m, np.float64)
+    acc = np.zeros((m, 3), np.float32)
+    wsum = np.zeros(m, np.float32)
     best = np.zeros(m, np.float32)
     per_view = []
     for (image, camera), view_weight in zip(views, vw):
@@ -321,7 +321,7 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
     # Far from every observation the fill tends to the skin colour (exp falloff with distance).
     unseen = np.where(cov > 0, 0, 255).astype(np.uint8)
     dist = cv2.distanceTransform(unseen, cv2.DIST_L2, 3)
-    beta = 1.0 - np.exp(-dist / max(1.0, fill_falloff * size))
+    beta = (1.0 - np.exp(-dist / max(1.0, fill_falloff * size))).astype(np.float32)
     filled = (1.0 - beta[..., None]) * filled + beta[..., None] * skin[None, None, :]
     out = alpha[..., None] * img_color + (1.0 - alpha[..., None]) * filled
     texture = np.clip(np.rint(out), 0, 255).astype(np.uint8)
