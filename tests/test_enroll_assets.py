@@ -422,3 +422,93 @@ def test_photo_bake_rejects_bad_views(occluded_scene):
         bake_photo_texture(vertices, triangles, uv, triangle_uv, [(np.zeros((200, 240), np.uint8), cam)], size=64)
     with pytest.raises(ValueError, match="differs from its camera"):
         bake_photo_texture(vertices, triangles, uv, triangle_uv, [(np.zeros((100, 240, 3), np.uint8), cam)], size=64)
+
+
+# ----------------------------------------------------------------------------------------------
+# on the template head (models/head/head.npz)
+@pytest.fixture(scope="module")
+def head():
+    from magic_mirror_addon.head import load_head
+
+    return load_head()
+
+
+def test_deformation_transfer_on_the_template_head(head):
+    src = head.vertices
+    deltas = head.expression_deltas
+    assert np.abs(transfer_expressions(src, deltas, src, head.triangles) - deltas).max() < 1e-6
+    # A person: an identity sampled from the model's prior (1.5 sigma: clearly someone else).
+    rng = np.random.default_rng(5)
+    target = head.shape(identity=head.sample_identity(rng, scale=1.5))
+    out = transfer_expressions(src, deltas, target, head.triangles)
+    assert out.shape == deltas.shape and np.isfinite(out).all()
+    for e, name in enumerate(head.expression_names):
+        still = np.abs(deltas[e]).max(1) <= 1e-7
+        assert np.all(out[e][still] == 0), name  # nothing moves that the template keeps still
+        norm = np.linalg.norm(deltas[e], axis=1)
+        main = norm > 0.3 * norm.max()
+        got = out[e][main]
+        cos = np.sum(got * deltas[e][main], 1) / (np.linalg.norm(got, axis=1) * norm[main] + 1e-12)
+        ratio = np.linalg.norm(got, axis=1).mean() / norm[main].mean()
+        assert np.median(cos) > 0.97 and 0.7 < ratio < 1.3, (name, np.median(cos), ratio)
+    # jawOpen still opens the jaw by about as much on this person.
+    jaw = head.expression_names.index("jawOpen")
+    assert 0.8 < out[jaw][:, 2].min() / deltas[jaw][:, 2].min() < 1.25
+
+
+def _render_uv_texture(vertices, triangles, uv, triangle_uv, texture, cam):
+    """Render a UV-textured mesh with the z-buffer rasterizer (perspective-correct UVs, bilinear)."""
+    pc = cam.to_camera(np.asarray(vertices, np.float64))
+    z = pc[:, 2]
+    px = pc @ cam.K.T
+    px = px[:, :2] / z[:, None]
+    r = rasterize(px[triangles], cam.width, cam.height, depth=z[triangles])
+    hit = r.triangle >= 0
+    t = r.triangle[hit]
+    b = r.barycentric[hit].astype(np.float64) / z[triangles[t]]
+    b /= b.sum(1, keepdims=True)
+    u = np.einsum("nk,nkd->nd", b, uv[triangle_uv[t]])
+    s = texture.shape[0]
+    mx = (u[:, 0] * s - 0.5).astype(np.float32)[None]
+    my = ((1 - u[:, 1]) * s - 0.5).astype(np.float32)[None]
+    k = int(np.ceil(np.sqrt(mx.size)))
+    pad = k * k - mx.size
+    mx = np.pad(mx.ravel(), (0, pad)).reshape(k, k)
+    my = np.pad(my.ravel(), (0, pad)).reshape(k, k)
+    colors = cv2.remap(texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)[: hit.sum()]
+    img = np.full((cam.height, cam.width, 3), 40, np.uint8)
+    img[hit] = colors
+    return img
+
+
+def test_photo_bake_on_the_template_head(head):
+    size = 512
+    yy, xx = np.mgrid[0:size, 0:size]
+    # Smooth ramps plus a ~25-texel wave: detail the bake must put back in the right place.
+    smooth = np.stack([80 + 120 * xx / size, 60 + 150 * yy / size, 140 + 60 * np.sin(xx / 4.0) * np.cos(yy / 5.0)], -1)
+    texture = np.clip(smooth, 0, 255).astype(np.uint8)
+    v = head.vertices
+    pivot = v[head.groups["face"]].mean(0)
+    cams = [orbit_camera(yaw, 0.0, 0.6, pivot, 900.0, 400, 400) for yaw in (0, -40, 40)]
+    images = [_render_uv_texture(v, head.triangles, head.uv, head.triangle_uv, texture, c) for c in cams]
+    result = bake_photo_texture(v, head.triangles, head.uv, head.triangle_uv, list(zip(images, cams)), size=size)
+    from magic_mirror_addon.texture.photo import uv_raster
+
+    raster = uv_raster(head.uv, head.triangle_uv, size)
+    face_texel = np.zeros(size * size, bool)
+    face_texel[raster.texels] = head.groups["face"][head.triangles[raster.triangle]].all(1)
+    face_texel = face_texel.reshape(size, size)
+    good = face_texel & (result.coverage > 0.3)
+    assert good.sum() > 0.6 * face_texel.sum()  # three views see most of the face well
+    err = np.abs(result.texture.astype(float) - texture)[good]
+    assert np.median(err) < 2.0 and np.percentile(err, 95) < 8.0, (np.median(err), np.percentile(err, 95))
+    # The same photos with cameras 1 cm off (a bad calibration): clearly wrong colours.
+    from magic_mirror_addon.camera import Camera
+
+    off = [Camera(c.K, c.R, c.t + np.array([0.01, 0.0, 0.0]), c.width, c.height) for c in cams]
+    wrong = bake_photo_texture(v, head.triangles, head.uv, head.triangle_uv, list(zip(images, off)), size=size)
+    wave_err = np.abs(wrong.texture[..., 2].astype(float) - texture[..., 2])[good]
+    assert np.median(wave_err) > 10 > np.median(np.abs(result.texture[..., 2].astype(float) - texture[..., 2])[good])
+    # The back of the head is not seen from these views and is filled (no holes, no black).
+    unseen = (result.coverage == 0) & (raster_mask := np.isin(np.arange(size * size), raster.texels).reshape(size, size))
+    assert unseen.sum() > 0.1 * raster_mask.sum() and result.texture[unseen].sum(1).min() > 100
