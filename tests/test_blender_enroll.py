@@ -255,6 +255,14 @@ def test_enroll_operator_end_to_end_on_renders(magic_mirror, subject_renders, he
     enrollment = engine.load_enrollment(folder)
     assert enrollment.report["views_used"] == 3
     _check_head_object_quick(obj, enrollment, head)
+    # Seen through the enrollment's own front camera, the textured head in Blender (flat
+    # texture shading, no lighting) looks like the front photo: mesh, UVs and texture agree.
+    front = np.asarray(Image.open(subject_renders[0]).convert("RGB"), np.float64)
+    rendered = _render_flat(bpy, enrollment.cameras[0], tmp_path / "front.png")
+    face = _face_pixels(enrollment, head, enrollment.cameras[0])
+    assert face.sum() > 2000
+    err = np.abs(rendered - front).max(axis=2)[face]
+    assert np.median(err) < 8.0, np.median(err)
     # Enrolling again under the same name: a new folder and a new object, the first kept.
     result = bpy.ops.magic_mirror.enroll(directory=str(photos), files=[{"name": n} for n in names[:3]],
                                          subject_name="Bea", output_dir=str(out), texture_size="512", refine=False)
@@ -262,6 +270,50 @@ def test_enroll_operator_end_to_end_on_renders(magic_mirror, subject_renders, he
     assert (out / "Bea-2" / "enrollment.npz").is_file() and (out / "Bea" / "enrollment.npz").is_file()
     assert {"Bea Head", "Bea Head.001"} <= set(bpy.data.objects.keys())
     assert Path(bpy.data.objects["Bea Head.001"]["magic_mirror_enrollment"]) == (out / "Bea-2").resolve()
+
+
+def _render_flat(bpy, camera, path: Path) -> np.ndarray:
+    """Workbench render (flat texture colour) of the scene through an engine Camera (OpenCV axes)."""
+    from mathutils import Matrix
+    from PIL import Image
+
+    data = bpy.data.cameras.new("Enrollment View")
+    cam_obj = bpy.data.objects.new("Enrollment View", data)
+    bpy.context.scene.collection.objects.link(cam_obj)
+    world = np.eye(4)
+    world[:3, :3] = camera.R.T @ np.diag([1.0, -1.0, -1.0])  # Blender cameras look down -Z, +Y up
+    world[:3, 3] = camera.center
+    cam_obj.matrix_world = Matrix(world.tolist())
+    w, h = camera.width, camera.height
+    data.sensor_fit = "HORIZONTAL"
+    data.sensor_width = 36.0
+    data.lens = camera.K[0, 0] * 36.0 / w
+    data.shift_x = (camera.K[0, 2] + 0.5 - w / 2.0) / w
+    data.shift_y = -(camera.K[1, 2] + 0.5 - h / 2.0) / w
+    scene = bpy.context.scene
+    scene.camera = cam_obj
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = w, h, 100
+    scene.display.shading.light = "FLAT"
+    scene.display.shading.color_type = "TEXTURE"
+    scene.view_settings.view_transform = "Standard"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    return np.asarray(Image.open(path).convert("RGB"), np.float64)
+
+
+def _face_pixels(enrollment, head, camera) -> np.ndarray:
+    """Pixels of the face group (eyes and mouth excluded: their cavities look different in the
+    renders), eroded from the silhouette, as a boolean image."""
+    import cv2
+
+    tri = head.triangles[head.groups["face"][head.triangles].all(1)
+                         & ~(head.groups["eyes"] | head.groups["mouth"])[head.triangles].any(1)]
+    px = camera.project(enrollment.neutral.astype(np.float64))
+    mask = np.zeros((camera.height, camera.width), np.uint8)
+    for t in tri:
+        cv2.fillConvexPoly(mask, np.rint(px[t]).astype(np.int32), 1)
+    return cv2.erode(mask, np.ones((5, 5), np.uint8)) > 0
 
 
 def _check_head_object_quick(obj, enrollment, head):
