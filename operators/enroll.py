@@ -11,11 +11,14 @@ folder gets a "-2", "-3"... suffix when the name is taken).
 Picking an ``enrollment.npz`` (or a folder holding one) in the file browser builds the head from an
 existing enrollment without running it again. The work lives in plain functions
 (``enroll_files``, ``build_head_object``) that tests and scripts call directly; the operator only
-wraps them with the file browser, the progress bar and the reports.
+wraps them with the file browser, the progress bar and the reports. In the UI the enrollment runs
+in a worker thread (``EnrollJob``, engine only, no Blender data) while a timer-driven modal
+handler updates the progress bar and the status text; Esc cancels (nothing is written). Without
+an event loop (``bpy.app.background``: scripts, tests) it runs in the calling thread.
 """
 
-import os
 import re
+import threading
 from pathlib import Path
 
 import bpy
@@ -95,13 +98,62 @@ def _engine():
     return enroll, head
 
 
-def enroll_files(paths: list[Path], out_dir: Path, views: int = 5, on_progress=None, **kwargs):
+def enroll_files(paths: list[Path], out_dir: Path, views: int = 5, on_progress=None, should_cancel=None, **kwargs):
     """Run (or, for an existing enrollment, load) the enrollment of the given files -> Enrollment."""
     enroll, _ = _engine()
     photos, video, existing = split_inputs([Path(p) for p in paths])
     if existing is not None:
         return enroll.load_enrollment(existing)
-    return enroll.run_enrollment(photos, Path(out_dir), video=video, views=views, on_progress=on_progress, **kwargs)
+    return enroll.run_enrollment(photos, Path(out_dir), video=video, views=views, on_progress=on_progress,
+                                 should_cancel=should_cancel, **kwargs)
+
+
+class EnrollJob:
+    """One enrollment (``enroll_files``) that a modal operator runs in a worker thread and polls.
+
+    The worker touches no Blender data; ``progress`` / ``message`` are written by the engine's
+    progress callback, ``result`` (an Enrollment) or ``error`` (the exception) when it ends.
+    ``cancel()`` makes the engine stop at its next check and write nothing.
+    ``run()`` does the same work in the calling thread (no event loop: scripts, tests).
+    """
+
+    def __init__(self, paths: list[Path], out_dir: Path, **kwargs):
+        self.paths = [Path(p) for p in paths]
+        self.out_dir = Path(out_dir)
+        self.kwargs = kwargs
+        self.progress = 0.0
+        self.message = "starting"
+        self.result = None
+        self.error: BaseException | None = None
+        self._cancel = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _on_progress(self, fraction: float, message: str) -> None:
+        self.progress, self.message = float(fraction), str(message)
+
+    def run(self) -> None:
+        try:
+            self.result = enroll_files(self.paths, self.out_dir, on_progress=self._on_progress,
+                                       should_cancel=self._cancel.is_set, **self.kwargs)
+            self.progress, self.message = 1.0, "done"
+        except BaseException as exc:  # handed to the main thread, which reports or re-raises it
+            self.error = exc
+
+    def start(self) -> "EnrollJob":
+        self._thread = threading.Thread(target=self.run, name="magic-mirror-enroll", daemon=True)
+        self._thread.start()
+        return self
+
+    def cancel(self) -> None:
+        self._cancel.set()
+
+    def join(self, timeout: float | None = None) -> None:
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    @property
+    def done(self) -> bool:
+        return self._thread is None or not self._thread.is_alive()
 
 
 def _load_image(path: Path, name: str):
@@ -299,36 +351,66 @@ class MAGIC_MIRROR_OT_enroll(Operator):
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         try:
-            enroll, _ = _engine()
+            _engine()
         except ImportError as exc:
             self.report({"ERROR"}, f"Magic Mirror's engine cannot load ({exc}): reinstall the extension")
             return {"CANCELLED"}
         root = Path(bpy.path.abspath(self.output_dir)) if self.output_dir else default_enrollment_root()
-        out_dir = unique_folder(root, name)
+        self._name = name
+        self._job = EnrollJob(paths, unique_folder(root, name), views=self.views, refine=self.refine,
+                              texture_size=int(self.texture_size))
         wm = context.window_manager
         wm.progress_begin(0, 100)
+        if bpy.app.background or context.window is None:
+            # No event loop (scripts, tests): run here, then build the object.
+            self._job.run()
+            return self._finish(context)
+        # In the UI: the work runs in a thread, a timer drives the progress bar; Esc cancels.
+        self._job.start()
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC" and event.value == "PRESS":
+            self._job.cancel()
+            return {"RUNNING_MODAL"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        context.window_manager.progress_update(int(round(100 * self._job.progress)))
         workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(f"Magic Mirror: {self._job.message} ({100 * self._job.progress:.0f}%), "
+                                      "Esc to cancel")
+        if not self._job.done:
+            return {"RUNNING_MODAL"}
+        context.window_manager.event_timer_remove(self._timer)
+        return self._finish(context)
 
-        def on_progress(fraction: float, message: str) -> None:
-            wm.progress_update(int(round(100 * fraction)))
-            if workspace is not None:
-                workspace.status_text_set(f"Magic Mirror: {message} ({100 * fraction:.0f}%)")
-
+    def _finish(self, context):
+        context.window_manager.progress_end()
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(None)
+        enroll, _ = _engine()
+        job = self._job
+        if isinstance(job.error, enroll.EnrollmentCancelled):
+            self.report({"WARNING"}, "Enrollment cancelled; nothing was written")
+            return {"CANCELLED"}
+        if job.error is not None:
+            if not isinstance(job.error, (enroll.EnrollmentError, EnrollInputError, ValueError, OSError)):
+                raise job.error  # a bug: let Blender show the traceback
+            self.report({"ERROR"}, str(job.error))
+            return {"CANCELLED"}
         try:
-            enrollment = enroll_files(paths, out_dir, views=self.views, on_progress=on_progress,
-                                      refine=self.refine, texture_size=int(self.texture_size))
-            obj = build_head_object(enrollment, name, context)
-        except (enroll.EnrollmentError, EnrollInputError, ValueError, FileNotFoundError, OSError) as exc:
+            obj = build_head_object(job.result, self._name, context)
+        except (ValueError, OSError, RuntimeError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        finally:
-            wm.progress_end()
-            if workspace is not None:
-                workspace.status_text_set(None)
-        for level, message in report_lines(enrollment):
+        for level, message in report_lines(job.result):
             self.report({level}, message)
-        used = (enrollment.report or {}).get("views_used", len(enrollment.cameras))
-        self.report({"INFO"}, f'Enrolled "{obj.name}" from {used} view(s); enrollment saved in {enrollment.path}')
+        used = (job.result.report or {}).get("views_used", len(job.result.cameras))
+        self.report({"INFO"}, f'Enrolled "{obj.name}" from {used} view(s); enrollment saved in {job.result.path}')
         return {"FINISHED"}
 
 

@@ -322,3 +322,27 @@ def _check_head_object_quick(obj, enrollment, head):
     assert np.allclose(_shape_key_coords(obj, "Basis"), enrollment.neutral, atol=1e-6)
     image = obj.active_material.node_tree.nodes["Photo"].image
     assert image.packed_file is not None and tuple(image.size) == (512, 512)
+
+
+def test_enroll_job_runs_in_a_worker_thread_and_cancels(magic_mirror, installed_extension, subject_renders, tmp_path):
+    """The UI path: the operator's worker (EnrollJob) in a thread, polled; Esc = cancel()."""
+    enroll_ops, engine = _engine(installed_extension)
+    out = tmp_path / "Dee"
+    job = enroll_ops.EnrollJob(subject_renders, out, refine=False, texture_size=256)
+    seen = []
+    job.start()
+    while not job.done:
+        seen.append(job.progress)
+        job.join(0.05)
+    assert job.error is None, job.error
+    assert job.result.path == out and (out / "enrollment.npz").is_file() and job.progress == 1.0
+    assert seen == sorted(seen) and len(seen) > 1  # progress only goes up while it runs
+    obj = enroll_ops.build_head_object(job.result, "Dee")
+    assert len(obj.data.shape_keys.key_blocks) == 47
+    # Cancelled (before its first step here): an EnrollmentCancelled, and nothing written.
+    cancelled = enroll_ops.EnrollJob(subject_renders, tmp_path / "Eve", refine=False, texture_size=256)
+    cancelled.cancel()
+    cancelled.start()
+    cancelled.join(60)
+    assert isinstance(cancelled.error, engine.EnrollmentCancelled)
+    assert not (tmp_path / "Eve").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["Dee"]
