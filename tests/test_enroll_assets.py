@@ -512,3 +512,26 @@ def test_photo_bake_on_the_template_head(head):
     # The back of the head is not seen from these views and is filled (no holes, no black).
     unseen = (result.coverage == 0) & (raster_mask := np.isin(np.arange(size * size), raster.texels).reshape(size, size))
     assert unseen.sum() > 0.1 * raster_mask.sum() and result.texture[unseen].sum(1).min() > 100
+
+
+def test_photo_bake_balances_the_exposure_of_the_views(occluded_scene):
+    sc = occluded_scene
+    vertices, triangles, uv, triangle_uv = sc["mesh"]
+    s = sc["size"]
+    same = bake_photo_texture(vertices, triangles, uv, triangle_uv, list(zip(sc["images"], sc["cams"])), size=s)
+    assert np.abs(same.view_gains - 1).max() < 0.03  # one exposure: nothing to correct
+    # View 1 shot 30% darker (another exposure): its gain makes up for it relative to the others.
+    images = list(sc["images"])
+    images[1] = (images[1].astype(np.float32) * 0.7).astype(np.uint8)
+    views = list(zip(images, sc["cams"]))
+    balanced = bake_photo_texture(vertices, triangles, uv, triangle_uv, views, size=s)
+    plain = bake_photo_texture(vertices, triangles, uv, triangle_uv, views, size=s, balance_exposure=False)
+    others = np.delete(balanced.view_gains, 1, axis=0).mean(0)
+    assert np.allclose(balanced.view_gains[1] / others, 1 / 0.7, rtol=0.06), balanced.view_gains
+    assert np.allclose(plain.view_gains, 1)
+    # Where view 1 dominates, the balanced texture keeps the true colours, the plain one is dark.
+    region = (balanced.per_view_weight[1].astype(np.float32) > 0.6) & (balanced.coverage > 0.3)
+    truth = sc["tex"].astype(float)
+    err_bal = np.abs(balanced.texture[region].astype(float) - truth[region]).mean()
+    err_plain = np.abs(plain.texture[region].astype(float) - truth[region]).mean()
+    assert region.sum() > 500 and err_bal < 0.5 * err_plain, (err_bal, err_plain)

@@ -33,6 +33,7 @@ class PhotoTexture:
     texture: np.ndarray  # (S, S, 3) uint8 RGB
     coverage: np.ndarray  # (S, S) float32 in [0, 1]: best view's cos * feather (0: filled, unseen)
     per_view_weight: np.ndarray | None  # (N, S, S) float16, normalised weights of each view (sum 1 where seen)
+    view_gains: np.ndarray | None = None  # (N, 3) RGB gain applied to each view (exposure balance)
 
 
 @dataclass
@@ -247,11 +248,58 @@ def push_pull_fill(color: np.ndarray, weight: np.ndarray) -> np.ndarray:
     return filled if np.asarray(color).ndim == 3 else filled[..., 0]
 
 
+def exposure_gains(samples, sigma_noise: float = 10.0, sigma_gain: float = 0.5) -> np.ndarray:
+    """(N, 3) per-view RGB gains that make overlapping views agree (Brown & Lowe 2007, "Automatic
+    panoramic image stitching", gain compensation): per channel, minimise
+    ``sum_{k<l} N_kl (g_k I_kl - g_l I_lk)^2 / sigma_noise^2 + sum_k N_k (1 - g_k)^2 / sigma_gain^2``
+    with I_kl the weighted mean colour of view k over its overlap with view l and N_kl the overlap's
+    weight (texels weighted by the smaller of the two views' weights). Brown & Lowe's sigma_gain
+    of 0.1 assumes gains within ~10%; phone photos taken one by one differ more, so the prior here
+    is weaker (0.5) and mostly fixes the overall brightness (mean gain ~1).
+    ``samples``: per view None or (texel index (sorted), weight, quality, colours (K, 3)).
+    """
+    n = len(samples)
+    gains = np.ones((n, 3), np.float32)
+    live = [k for k, e in enumerate(samples) if e is not None and e[0].size]
+    if len(live) < 2:
+        return gains
+    a = np.zeros((3, n, n))
+    b = np.zeros((3, n))
+    total = np.zeros(n)
+    for i, k in enumerate(live):
+        for l in live[i + 1:]:
+            ik, wk, _, ck = samples[k]
+            il, wl, _, cl = samples[l]
+            _, pk, pl = np.intersect1d(ik, il, assume_unique=True, return_indices=True)
+            if pk.size < 50:
+                continue
+            w = np.minimum(wk[pk], wl[pl]).astype(np.float64)
+            n_kl = w.sum()
+            if n_kl <= 0:
+                continue
+            i_kl = (w[:, None] * ck[pk]).sum(0) / n_kl
+            i_lk = (w[:, None] * cl[pl]).sum(0) / n_kl
+            s2 = sigma_noise ** 2
+            a[:, k, k] += n_kl * i_kl ** 2 / s2
+            a[:, l, l] += n_kl * i_lk ** 2 / s2
+            a[:, k, l] -= n_kl * i_kl * i_lk / s2
+            a[:, l, k] -= n_kl * i_kl * i_lk / s2
+            total[k] += n_kl
+            total[l] += n_kl
+    if not total.any():
+        return gains
+    for c in range(3):
+        prior = np.where(total > 0, total, 1.0) / sigma_gain ** 2
+        gains[:, c] = np.linalg.solve(a[c] + np.diag(prior), prior + b[c])
+    gains[[k for k in range(n) if k not in live]] = 1.0
+    return np.clip(gains, 0.25, 4.0).astype(np.float32)
+
+
 def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
                        views: Sequence[tuple[np.ndarray, Camera]], size: int = 1024,
                        weights: Sequence[float] | None = None, *, power: float = 3.0,
                        keep_view_weights: bool = True, skin_color: np.ndarray | None = None,
-                       fill_falloff: float = 1.0 / 16.0) -> PhotoTexture:
+                       fill_falloff: float = 1.0 / 16.0, balance_exposure: bool = True) -> PhotoTexture:
     """Bake the views' photos into one S x S RGB texture of the mesh's UV atlas.
 
     vertices (V, 3) metres; triangles (T, 3); uv (U, 2); triangle_uv (T, 3) indices into uv;
@@ -261,6 +309,8 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
     (N, S, S) float16 normalised blend weights (None with keep_view_weights=False).
     skin_color: RGB the unseen far regions tend to (default: median of well-seen texels);
     fill_falloff: distance, as a fraction of S, over which the fill goes to skin_color.
+    balance_exposure: scale each view's colours by an RGB gain so that views agree where they
+    overlap (``exposure_gains``; photos of one person rarely share one exposure / white balance).
     """
     tri = np.asarray(triangles)
     if len(views) == 0:
@@ -274,10 +324,7 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
     points, normals = surface_samples(raster, vertices, tri)
     m = len(raster.texels)
 
-    acc = np.zeros((m, 3), np.float32)
-    wsum = np.zeros(m, np.float32)
-    best = np.zeros(m, np.float32)
-    per_view = []
+    samples: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None] = []
     for (image, camera), view_weight in zip(views, vw):
         img = np.asarray(image)
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
@@ -285,16 +332,23 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
         if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
             raise ValueError(f"image size {img.shape[1]}x{img.shape[0]} differs from its camera's {camera.width}x{camera.height}")
         if view_weight <= 0:
-            per_view.append(None)
+            samples.append(None)
             continue
         s = view_samples(points, normals, vertices, tri, camera, power=power)
-        if s.index.size:
-            wk = s.weight * float(view_weight)
-            colors = _sample_image(img, s.x, s.y, _footprint(raster, s))
-            acc[s.index] += wk[:, None] * colors
-            wsum[s.index] += wk
-            best[s.index] = np.maximum(best[s.index], s.quality)
-        per_view.append((s.index, s.weight * float(view_weight)) if keep_view_weights else None)
+        colors = _sample_image(img, s.x, s.y, _footprint(raster, s)) if s.index.size else np.zeros((0, 3), np.float32)
+        samples.append((s.index, s.weight * float(view_weight), s.quality, colors))
+
+    gains = exposure_gains(samples) if balance_exposure else np.ones((len(views), 3), np.float32)
+    acc = np.zeros((m, 3), np.float32)
+    wsum = np.zeros(m, np.float32)
+    best = np.zeros(m, np.float32)
+    for k, entry in enumerate(samples):
+        if entry is None or entry[0].size == 0:
+            continue
+        index, wk, quality, colors = entry
+        acc[index] += wk[:, None] * np.minimum(colors * gains[k], 255.0)
+        wsum[index] += wk
+        best[index] = np.maximum(best[index], quality)
 
     seen = wsum > 0
     color = np.zeros((m, 3), np.float32)
@@ -330,9 +384,9 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
     if keep_view_weights:
         pvw = np.zeros((len(views), s2), np.float16)
         norm = np.where(seen, wsum, 1.0)
-        for k, entry in enumerate(per_view):
+        for k, entry in enumerate(samples):
             if entry is not None:
-                index, wk = entry
+                index, wk = entry[0], entry[1]
                 pvw[k, raster.texels[index]] = (wk / norm[index]).astype(np.float16)
         pvw = pvw.reshape(len(views), size, size)
-    return PhotoTexture(texture=texture, coverage=cov, per_view_weight=pvw)
+    return PhotoTexture(texture=texture, coverage=cov, per_view_weight=pvw, view_gains=gains)
