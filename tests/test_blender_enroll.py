@@ -346,3 +346,24 @@ def test_enroll_job_runs_in_a_worker_thread_and_cancels(magic_mirror, installed_
     cancelled.join(60)
     assert isinstance(cancelled.error, engine.EnrollmentCancelled)
     assert not (tmp_path / "Eve").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["Dee"]
+
+
+def test_enrollment_folders_are_never_reused(magic_mirror, installed_extension, tmp_path):
+    import os
+
+    enroll_ops, _ = _engine(installed_extension)
+    # Unsaved .blend: the extension's own user folder (inside the test's throw-away Blender user dir).
+    root = enroll_ops.default_enrollment_root()
+    assert root.is_dir() and str(root).startswith(os.environ["BLENDER_USER_RESOURCES"])
+    assert enroll_ops.unique_folder(tmp_path, "Ada / Lovelace?") == tmp_path / "Ada _ Lovelace"
+    (tmp_path / "Ada").mkdir()
+    assert enroll_ops.unique_folder(tmp_path, "Ada") == tmp_path / "Ada"  # empty: usable
+    (tmp_path / "Ada" / "enrollment.npz").write_bytes(b"x")
+    (tmp_path / "Ada-2").write_text("a file")
+    assert enroll_ops.unique_folder(tmp_path, "Ada") == tmp_path / "Ada-3"
+    photos, video, existing = enroll_ops.split_inputs([tmp_path / "a.JPG", tmp_path / "b.png", tmp_path / "turn.mp4"])
+    assert [p.name for p in photos] == ["a.JPG", "b.png"] and video.name == "turn.mp4" and existing is None
+    with pytest.raises(enroll_ops.EnrollInputError, match="one video at a time"):
+        enroll_ops.split_inputs([tmp_path / "a.mp4", tmp_path / "b.mov"])
+    with pytest.raises(enroll_ops.EnrollInputError, match="not both"):
+        enroll_ops.split_inputs([tmp_path / "Ada" / "enrollment.npz", tmp_path / "a.jpg"])
