@@ -40,7 +40,9 @@ def test_coarse_fit_recovers_identity_pose_and_focal(head):
     rng = np.random.default_rng(3)
     alpha = rng.normal(size=len(head.identity_sigma)) * head.identity_sigma
     gt, cams, obs = _views(head, alpha, [(0, 0), (-30, 5), (30, -5)], 0.4, rng)
-    fit = fit_coarse(head, obs, photo_weight=0.0)
+    # lambda_id = 1: the MAP weight for i.i.d. landmark noise, which this data has (the default is
+    # larger for the detector's correlated errors)
+    fit = fit_coarse(head, obs, photo_weight=0.0, lambda_id=1.0)
     face = head.groups["face"]
     err = 1000 * np.linalg.norm(fit.vertices[face] - gt[face], axis=1).mean()
     mean_err = 1000 * np.linalg.norm(head.vertices[face] - gt[face], axis=1).mean()

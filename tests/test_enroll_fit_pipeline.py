@@ -155,3 +155,84 @@ def test_cancel_leaves_nothing_and_existing_folder_is_kept(tmp_path, head, landm
     with pytest.raises(EnrollmentError, match="overwrite"):
         run_enrollment(renders["a"][:1], keep, head=head, landmarker=landmarker)
     assert (keep / "mine.txt").read_text() == "user data"
+
+
+@pytest.fixture(scope="session")
+def expressive(head, landmarker):
+    """Subject A from the front with the jaw open."""
+    from magic_mirror_addon.bench.enroll import render_subject
+
+    _, paths, _ = render_subject(head, 7, size=SIZE, samples=8, views=[(0.0, 0.0)], cache_dir=CACHE_DIR / "enroll_tests",
+                                 texture_size=512, landmarker=landmarker, expression={"jawOpen": 0.8})
+    return paths[0]
+
+
+def test_expressive_photo_warns(head, landmarker, renders, expressive):
+    from magic_mirror_addon.enroll.views import load_photo_views
+
+    views = load_photo_views([renders["a"][0], expressive], landmarker)
+    assert views[0].used and not any("mouth open" in w for w in views[0].warnings), views[0].openness
+    assert views[1].used and any("mouth open" in w for w in views[1].warnings), views[1].openness
+
+
+def test_video_views_spread_yaw_and_skip_blurred_frames(tmp_path, head, landmarker, renders):
+    """A 'video' of the renders (left, front, blurred front, right): 3 views are picked, one per
+    head direction, none of the blurred frames."""
+    import cv2
+
+    from magic_mirror_addon.enroll.views import choose_video_views
+    from magic_mirror_addon.face import read_image
+
+    a = [read_image(p) for p in renders["a"]]
+    blurred = cv2.GaussianBlur(a[0], (0, 0), 4.0)
+    frames = [a[1]] * 4 + [a[0]] * 4 + [blurred] * 3 + [a[2]] * 4
+    path = tmp_path / "turn.avi"
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (SIZE, SIZE))
+    for f in frames:
+        w.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    w.release()
+    views = choose_video_views(path, head, landmarker, 3)
+    picked = sorted(v.frame for v in views)
+    assert len(picked) == 3 and not set(picked) & {8, 9, 10}, picked
+    groups = {0 if f < 4 else 1 if f < 8 else 2 for f in picked}
+    assert groups == {0, 1, 2}, picked
+    assert all(v.used and v.landmarks is not None for v in views)
+
+
+def test_exif_focal_lengths_make_focal_groups(tmp_path):
+    from PIL import Image
+
+    from magic_mirror_addon.enroll.views import View, exif_focal35, observations
+
+    paths = []
+    for name, f35 in (("a.jpg", 28), ("b.jpg", 28), ("c.jpg", 50), ("d.jpg", None)):
+        im = Image.fromarray(np.full((60, 80, 3), 128, np.uint8))
+        exif = Image.Exif()
+        if f35:
+            exif.get_ifd(0x8769)[0xA405] = f35
+        im.save(tmp_path / name, exif=exif)
+        paths.append(tmp_path / name)
+    assert [exif_focal35(p) for p in paths] == [28.0, 28.0, 50.0, None]
+    views = []
+    for p in paths:
+        v = View(source=p.name, path=p, rgb=np.zeros((60, 80, 3), np.uint8), landmarks=np.random.rand(468, 2) * 50)
+        v.focal35 = exif_focal35(p)
+        views.append(v)
+    obs = observations(views)
+    assert [o.focal_group for o in obs] == [0, 0, 1, 2]
+    assert obs[0].phi_known and not obs[3].phi_known
+    # 35 mm-equivalent focal -> pixels through the diagonal (43.27 mm on film, 100 px here)
+    assert obs[2].phi0 * obs[2].diagonal == pytest.approx(50 / 43.27 * 100.0)
+
+
+def test_cli_enroll_prints_summary(tmp_path, renders, capsys):
+    from magic_mirror_addon.cli import main
+
+    out = tmp_path / "cli_subject"
+    rc = main(["enroll", *map(str, renders["a"]), "-o", str(out), "--texture-size", "128", "--no-refine"])
+    text = capsys.readouterr()
+    assert rc == 0 and (out / "report.json").is_file()
+    assert "NME" in text.out and "used" in text.out
+    # a second run into the same folder refuses without --overwrite, and works with it
+    assert main(["enroll", str(renders["a"][0]), "-o", str(out)]) == 1
+    assert "overwrite" in capsys.readouterr().err

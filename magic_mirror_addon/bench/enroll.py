@@ -37,6 +37,7 @@ SIGMA = 1.0  # x identity_sigma, which already is MakeHuman slider sigma 0.3 (he
 PERTURB_RMS = 0.0016
 LENS_MM, SENSOR_MM, DISTANCE = 50.0, 36.0, 0.60
 RENDER_VERSION = 1
+N_SUBJECTS = 3
 
 
 # ----------------------------------------------------------------------------------- subjects ----
@@ -108,15 +109,26 @@ def bench_cameras(head, size: int, views=VIEWS_5):
 
 def render_subject(head, seed: int, size: int = 1024, samples: int = 16, views=VIEWS_5,
                    cache_dir: Path | None = None, sigma: float = SIGMA, perturb_rms: float = PERTURB_RMS,
-                   texture_size: int = 1024, landmarker=None) -> tuple[np.ndarray, list[Path], list]:
-    """Render (or fetch from the cache) subject ``seed``; returns (gt vertices, png paths, cameras)."""
+                   texture_size: int = 1024, landmarker=None, expression: dict | None = None
+                   ) -> tuple[np.ndarray, list[Path], list]:
+    """Render (or fetch from the cache) subject ``seed``, optionally with an expression
+    ({name: weight} of head.expression_names); returns (gt neutral vertices, png paths, cameras)."""
     sys.path.insert(0, str(ROOT_DIR / "tools"))
     from blender_render import render_views  # HEAD agent's Blender subprocess renderer
 
     alpha, verts = subject_shape(head, seed, sigma, perturb_rms)
+    shown = verts
+    if expression:
+        w = np.zeros(len(head.expression_names), np.float32)
+        for name, value in expression.items():
+            w[head.expression_names.index(name)] = value
+        shown = verts + np.tensordot(w, head.expression_deltas, axes=1).astype(np.float32)
     cams = bench_cameras(head, size, views)
-    key = hashlib.sha1(json.dumps([RENDER_VERSION, seed, size, samples, views, sigma, perturb_rms, texture_size]).encode()
-                       + np.ascontiguousarray(verts).tobytes()).hexdigest()[:16]
+    params = [RENDER_VERSION, seed, size, samples, views, sigma, perturb_rms, texture_size]
+    if expression:
+        params.append(sorted(expression.items()))
+    key = hashlib.sha1(json.dumps(params).encode()
+                       + np.ascontiguousarray(shown).tobytes()).hexdigest()[:16]
     out = (cache_dir or CACHE_DIR / "enroll_bench") / f"subject{seed}_{size}_{key}"
     names = [f"view{i}_yaw{int(y):+d}_pitch{int(p):+d}.png" for i, (y, p) in enumerate(views)]
     paths = [out / n for n in names]
@@ -124,9 +136,10 @@ def render_subject(head, seed: int, size: int = 1024, samples: int = 16, views=V
         tmp = Path(tempfile.mkdtemp(prefix=out.name + ".tmp", dir=out.parent if out.parent.exists() else None))
         try:
             tex = astronaut_texture(head, texture_size, landmarker)
-            render_views(verts, head.triangles, cams, tmp, uv=head.uv, triangle_uv=head.triangle_uv, texture=tex,
+            render_views(shown, head.triangles, cams, tmp, uv=head.uv, triangle_uv=head.triangle_uv, texture=tex,
                          samples=samples, threads=2, names=names, read=False)
             np.savez(tmp / "subject.npz", vertices=verts, identity=alpha)
+            (tmp / "job.npz").unlink(missing_ok=True)
             out.parent.mkdir(parents=True, exist_ok=True)
             if out.exists():
                 shutil.rmtree(out)
@@ -165,7 +178,7 @@ def run(args) -> list[Row]:
 
     head = load_head()
     lm = FaceLandmarker()
-    n_subjects = 2
+    n_subjects = N_SUBJECTS
     res = {k: [] for k in ("mean", "coarse5", "ref5", "ref3", "ref1", "sec5")}
     work = Path(tempfile.mkdtemp(prefix="mm_bench_enroll_"))
     nme_rows = []

@@ -361,7 +361,7 @@ def base_landmark_weights(head) -> np.ndarray:
     return w
 
 
-def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 0.3, lambda_id: float = 1.0,
+def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0, lambda_id: float = 3.0,
                outer_iterations: int = 4, fixed_identity: np.ndarray | None = None,
                init: CoarseFit | None = None, photo_vertices: np.ndarray | None = None,
                max_nfev: int = 40) -> CoarseFit:

@@ -31,10 +31,10 @@ from .fit import (CoarseFit, ViewObservation, estimate_albedo_sh, fit_coarse, re
 from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
 from .views import View, choose_video_views, load_photo_views, observations
 
-# a view whose landmarks, under the identity fitted to the other views, are this much (NME points)
-# worse than under its own best identity is a different person (calibrated on synthetic renders:
-# the same person stays below ~0.35, different people of identity sigma >= 0.8 reach 0.8+)
-DIFFERENT_PERSON_NME = 0.6
+# Different-person test: a view's landmarks under another view's identity (its pose refitted) are
+# this much worse (NME points) than under its own. Measured on renders: same person 0.4-1.0 (frontal
+# vs 30 degree views), a different identity 4+; a view is left out above max(ABS, RATIO x median).
+DIFFERENT_PERSON_NME = 1.5
 DIFFERENT_PERSON_RATIO = 3.0
 
 
@@ -100,33 +100,31 @@ def _commit(tmp: Path, out_dir: Path, overwrite: bool) -> None:
         shutil.rmtree(trash, ignore_errors=True)
 
 
-def identity_check(head, views: list[View], obs: list[ViewObservation], joint: CoarseFit) -> list[dict]:
-    """Different-person test (needs >= 3 views): for each view j, the landmark NME under the
-    identity fitted to the other views (its pose refitted) minus the NME under its own identity
-    (fitted to view j alone). Returns one dict per view with the numbers and the verdict."""
+def identity_check(head, obs: list[ViewObservation]) -> list[dict]:
+    """Different-person test from identity residuals (needs >= 3 views).
+
+    Each view j gets its own identity alpha_j (fit to view j alone). d_jk = NME of view j under
+    alpha_k (pose refitted) - NME under alpha_j: how badly view k's face explains view j. A
+    view's identity residual is min_k (N <= 4) or median_k (N >= 5) of (d_jk + d_kj) / 2 over the
+    other views, so one odd view cannot make the others look odd. Pose-only refits are cheap
+    (N (N-1) of them, 6-7 parameters each)."""
     n = len(obs)
-    out = []
     if n < 3:
         return [{"identity_residual_percent": None, "different_person": False} for _ in range(n)]
-    resid = np.zeros(n)
+    singles = [_regroup([o]) for o in obs]
+    own = [fit_coarse(head, s, photo_weight=0.0, outer_iterations=2) for s in singles]
+    d = np.zeros((n, n))
     for j in range(n):
-        others = [o for k, o in enumerate(obs) if k != j]
-        sub = _regroup(others)
-        loo = fit_coarse(head, sub, photo_weight=0.0, outer_iterations=2,
-                         init=_sub_init(joint, [k for k in range(n) if k != j], sub))
-        single = _regroup([obs[j]])
-        fixed = fit_coarse(head, single, photo_weight=0.0, outer_iterations=2, fixed_identity=loo.identity)
-        own = fit_coarse(head, single, photo_weight=0.0, outer_iterations=2)
-        resid[j] = fixed.nme[0] - own.nme[0]
-    med = np.median(resid)
-    for j in range(n):
-        others = np.delete(resid, j)
-        thr = max(DIFFERENT_PERSON_NME, DIFFERENT_PERSON_RATIO * max(np.median(others), 0.0))
-        out.append({"identity_residual_percent": round(float(resid[j]), 3),
-                    "different_person": bool(resid[j] > thr and resid[j] == resid.max()),
-                    "threshold": round(float(thr), 3)})
-    del med
-    return out
+        for k in range(n):
+            if j != k:
+                f = fit_coarse(head, singles[j], photo_weight=0.0, outer_iterations=1, fixed_identity=own[k].identity,
+                               init=own[j], max_nfev=15)
+                d[j, k] = f.nme[0] - own[j].nme[0]
+    sym = 0.5 * (d + d.T)
+    score = np.array([(np.min if n <= 4 else np.median)(np.delete(sym[j], j)) for j in range(n)])
+    thr = max(DIFFERENT_PERSON_NME, DIFFERENT_PERSON_RATIO * float(np.median(score)))
+    return [{"identity_residual_percent": round(float(score[j]), 3), "different_person": bool(score[j] > thr),
+             "threshold": round(thr, 3)} for j in range(n)]
 
 
 def _regroup(obs: list[ViewObservation]) -> list[ViewObservation]:
@@ -137,13 +135,6 @@ def _regroup(obs: list[ViewObservation]) -> list[ViewObservation]:
         g = keys.setdefault(o.focal_group, len(keys))
         out.append(ViewObservation(o.landmarks, o.width, o.height, o.image, g, o.phi0, o.phi_known))
     return out
-
-
-def _sub_init(fit: CoarseFit, keep: list[int], sub_obs: list[ViewObservation]) -> CoarseFit:
-    G = max(o.focal_group for o in sub_obs) + 1
-    phi = np.full(G, float(np.median(fit.phi)))
-    return CoarseFit(fit.identity, fit.vertices, [fit.cameras[k] for k in keep], phi, fit.nme[keep],
-                     fit.landmark_error_px[keep], fit.sh[keep], fit.albedo)
 
 
 def albedo_texture(photo, vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
@@ -170,9 +161,13 @@ def albedo_texture(photo, vertices: np.ndarray, triangles: np.ndarray, uv: np.nd
         shading += w[k][:, None] * shade(1.0, normals, sh[k])
     lin = (photo.texture.reshape(-1, 3)[r.texels].astype(np.float64) / 255.0)
     lin = np.where(lin <= 0.04045, lin / 12.92, ((lin + 0.055) / 1.055) ** 2.4)
-    ref = np.median(shading[wsum >= 1e-3], axis=0) if (wsum >= 1e-3).any() else np.ones(3)
-    alb = lin / np.maximum(shading, 0.05 * ref) * ref.mean()   # keep the mean brightness of the photo
-    alb = np.clip(alb, 0, 1)
+    seen = wsum >= 1e-3
+    ref = np.median(shading[seen], axis=0) if seen.any() else np.ones(3)
+    # where no view saw the texel (filled colour) the shading is taken as the median one, so the
+    # fill and the UV gutters stay continuous with the divided texels: albedo = photo * ref / shading
+    alpha = np.clip(photo.coverage.reshape(-1)[r.texels] / 0.25, 0.0, 1.0)[:, None]
+    shading = alpha * np.maximum(shading, 0.2 * ref) + (1.0 - alpha) * ref
+    alb = np.clip(lin * ref / shading, 0.0, 1.0)
     srgb = np.where(alb <= 0.0031308, 12.92 * alb, 1.055 * alb ** (1 / 2.4) - 0.055)
     out = photo.texture.copy().reshape(-1, 3)
     out[r.texels] = np.clip(np.rint(srgb * 255), 0, 255).astype(np.uint8)
@@ -183,7 +178,7 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                    on_progress: Callable[[float, str], None] | None = None,
                    should_cancel: Callable[[], bool] | None = None, *, overwrite: bool = False,
                    refine: bool = True, texture_size: int = 1024, head=None, landmarker=None,
-                   photo_weight: float = 0.3) -> Enrollment:
+                   photo_weight: float = 2.0) -> Enrollment:
     """Enroll one person from N >= 1 photos and/or one video (``views`` frames picked from it).
 
     Raises EnrollmentError (message says what to do) when no usable view remains or out_dir is in
@@ -249,13 +244,13 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     progress(0.15, f"fitting the head to {len(used)} view(s)")
     with timer.step("coarse_fit"):
         obs = observations(all_views)
-        lm_fit = fit_coarse(head, obs, photo_weight=0.0, outer_iterations=3)
+        lm_fit = fit_coarse(head, obs, photo_weight=0.0, outer_iterations=2)
     check()
     id_info = [{} for _ in used]
     if len(used) >= 3:
         progress(0.3, "checking that every view shows the same person")
         with timer.step("identity_check"):
-            id_info = identity_check(head, used, obs, lm_fit)
+            id_info = identity_check(head, obs)
         for v, info in zip(used, id_info):
             v.extra.update({k: info[k] for k in ("identity_residual_percent",) if k in info})
             if info.get("different_person"):
@@ -286,6 +281,12 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
             refine_stats = ref.stats
         check()
     nme = reprojection_nme(head, neutral, cameras, obs)
+    if len(used) >= 2:
+        from .fit import camera_yaw_pitch
+        yaws = [camera_yaw_pitch(c)[0] for c in cameras]
+        if max(yaws) - min(yaws) < 15.0:
+            warnings.append(f"the views cover only {max(yaws) - min(yaws):.0f} degrees of head turn: the depth of the face "
+                            "is poorly determined; add views from about 30 degrees left and right")
 
     # 4. blendshapes (deformation transfer)
     progress(0.65, "moving the 46 expressions onto the face")

@@ -22,11 +22,11 @@ from .fit import DEFAULT_PHI, EYE_OUTER, ViewObservation, base_landmark_weights,
 
 # landmark openness measures (MediaPipe FaceMesh indices)
 MOUTH_INNER = (13, 14)
-MOUTH_CORNERS = (61, 291)
+FACE_HEIGHT = (168, 152)         # nose bridge - chin: not foreshortened by yaw (mouth width is)
 EYE_R = (159, 145, 33, 133)      # upper lid, lower lid, corners (subject's right eye)
 EYE_L = (386, 374, 362, 263)
-MOUTH_OPEN_MAX = 0.22            # inner-lip gap / mouth width; closed neutral mouths measure 0.0-0.15
-EYES_CLOSED_MIN = 0.12           # lid gap / eye width; open eyes are ~0.25-0.35
+MOUTH_OPEN_MAX = 0.13            # inner-lip gap / face height; neutral renders 0.03-0.11 (yaw <= 30), speaking/smiling photos 0.16
+EYES_CLOSED_MIN = 0.12           # lid gap / eye width; open eyes measure 0.22-0.47
 DUPLICATE_NME = 0.25             # % of the eye-corner distance: landmarks this close = the same photo
 
 
@@ -73,7 +73,7 @@ def exif_focal35(path: Path) -> float | None:
 def openness(lm: np.ndarray) -> dict:
     """Mouth and eye openness ratios from 468 landmarks (scale free)."""
     d = lambda a, b: float(np.linalg.norm(lm[a, :2] - lm[b, :2]))
-    mouth = d(*MOUTH_INNER) / max(d(*MOUTH_CORNERS), 1e-9)
+    mouth = d(*MOUTH_INNER) / max(d(*FACE_HEIGHT), 1e-9)
     eyes = 0.5 * (d(EYE_R[0], EYE_R[1]) / max(d(EYE_R[2], EYE_R[3]), 1e-9)
                   + d(EYE_L[0], EYE_L[1]) / max(d(EYE_L[2], EYE_L[3]), 1e-9))
     return {"mouth": round(mouth, 4), "eyes": round(eyes, 4)}
