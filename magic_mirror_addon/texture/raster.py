@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_MAX_CANDIDATES = 1 << 21  # candidate pixels per vectorized batch (bounds memory to ~100 MB)
+_MAX_CANDIDATES = 1 << 20  # candidate pixels per vectorized batch (bounds temporaries to ~60 MB)
 
 
 @dataclass
