@@ -367,3 +367,27 @@ def test_enrollment_folders_are_never_reused(magic_mirror, installed_extension, 
         enroll_ops.split_inputs([tmp_path / "a.mp4", tmp_path / "b.mov"])
     with pytest.raises(enroll_ops.EnrollInputError, match="not both"):
         enroll_ops.split_inputs([tmp_path / "Ada" / "enrollment.npz", tmp_path / "a.jpg"])
+
+
+def test_enroll_operator_from_a_video(magic_mirror, subject_renders, installed_extension, tmp_path):
+    """A head-turn 'video' (the renders left, front, right, a few frames each): K views are
+    picked from it and the head is built."""
+    import cv2
+
+    bpy = magic_mirror
+    _, engine = _engine(installed_extension)
+    frames = [cv2.imread(str(p)) for p in (subject_renders[1], subject_renders[0], subject_renders[2])]
+    video = tmp_path / "turn.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (SIZE, SIZE))
+    for frame in frames:
+        for _ in range(3):
+            writer.write(frame)
+    writer.release()
+    result = bpy.ops.magic_mirror.enroll(directory=str(tmp_path), files=[{"name": "turn.avi"}], views=3,
+                                         subject_name="Vid", output_dir=str(tmp_path / "out"),
+                                         texture_size="512", refine=False)
+    assert result == {"FINISHED"}
+    obj = bpy.data.objects["Vid Head"]
+    enrollment = engine.load_enrollment(obj["magic_mirror_enrollment"])
+    assert enrollment.report["views_used"] == 3 and len(enrollment.cameras) == 3
+    assert len(obj.data.shape_keys.key_blocks) == 47
