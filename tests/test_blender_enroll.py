@@ -168,7 +168,8 @@ def test_build_head_object_never_overwrites(magic_mirror, installed_extension, t
     assert len(images) == 3
 
 
-def test_build_head_object_refuses_an_enrollment_of_another_model(magic_mirror, installed_extension, template_enrollment):
+def test_build_head_object_refuses_an_enrollment_of_another_model(magic_mirror, installed_extension,
+                                                                  template_enrollment):
     bpy = magic_mirror
     enroll_ops, engine = _engine(installed_extension)
     enrollment = engine.load_enrollment(template_enrollment)
@@ -191,7 +192,8 @@ def test_enroll_operator_is_registered_undoable_and_replaces_the_placeholder(mag
     assert {"directory", "subject_name", "views", "output_dir"} <= set(props.keys())
 
 
-def test_enroll_operator_loads_an_existing_enrollment(magic_mirror, template_enrollment, head, installed_extension, capfd):
+def test_enroll_operator_loads_an_existing_enrollment(magic_mirror, template_enrollment, head, installed_extension,
+                                                      capfd):
     bpy = magic_mirror
     _, engine = _engine(installed_extension)
     result = bpy.ops.magic_mirror.enroll(directory=str(template_enrollment), files=[{"name": "enrollment.npz"}],
@@ -232,7 +234,8 @@ def subject_renders(head):
     return paths
 
 
-def test_enroll_operator_end_to_end_on_renders(magic_mirror, subject_renders, head, installed_extension, tmp_path, capfd):
+def test_enroll_operator_end_to_end_on_renders(magic_mirror, subject_renders, head, installed_extension, tmp_path,
+                                              capfd):
     bpy = magic_mirror
     _, engine = _engine(installed_extension)
     from PIL import Image

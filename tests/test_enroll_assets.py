@@ -510,7 +510,8 @@ def test_photo_bake_on_the_template_head(head):
     wave_err = np.abs(wrong.texture[..., 2].astype(float) - texture[..., 2])[good]
     assert np.median(wave_err) > 10 > np.median(np.abs(result.texture[..., 2].astype(float) - texture[..., 2])[good])
     # The back of the head is not seen from these views and is filled (no holes, no black).
-    unseen = (result.coverage == 0) & (raster_mask := np.isin(np.arange(size * size), raster.texels).reshape(size, size))
+    raster_mask = np.isin(np.arange(size * size), raster.texels).reshape(size, size)
+    unseen = (result.coverage == 0) & raster_mask
     assert unseen.sum() > 0.1 * raster_mask.sum() and result.texture[unseen].sum(1).min() > 100
 
 

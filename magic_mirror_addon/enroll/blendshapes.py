@@ -95,7 +95,8 @@ def transfer_expressions(source_neutral: np.ndarray, source_deltas: np.ndarray, 
     tri = np.asarray(triangles, np.int64)
     n = len(src)
     if src.shape != (n, 3) or dst.shape != (n, 3):
-        raise ValueError(f"source and target neutrals must both be (V, 3) of one topology; got {src.shape} and {dst.shape}")
+        raise ValueError(f"source and target neutrals must both be (V, 3) of one topology; "
+                         f"got {src.shape} and {dst.shape}")
     if deltas.ndim != 3 or deltas.shape[1:] != (n, 3):
         raise ValueError(f"source_deltas must be (E, {n}, 3); got {deltas.shape}")
     if tri.ndim != 2 or tri.shape[1] != 3 or tri.min() < 0 or tri.max() >= n:

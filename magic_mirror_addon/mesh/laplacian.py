@@ -108,7 +108,8 @@ class LaplacianDeformer:
         n = len(x0)
         self.handle_indices = np.asarray(handle_indices, np.int64).ravel()
         if self.handle_indices.size and (self.handle_indices.min() < 0 or self.handle_indices.max() >= n):
-            raise ValueError(f"handle indices must be in [0, {n}); got {self.handle_indices.min()}..{self.handle_indices.max()}")
+            raise ValueError(f"handle indices must be in [0, {n}); "
+                             f"got {self.handle_indices.min()}..{self.handle_indices.max()}")
         w = np.broadcast_to(np.asarray(handle_weight, np.float64), self.handle_indices.shape).copy()
         if np.any(w < 0):
             raise ValueError("handle weights must be >= 0")

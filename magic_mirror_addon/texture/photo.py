@@ -330,7 +330,8 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
             raise ValueError(f"views must be RGB uint8 (H, W, 3) images; got {img.dtype} {img.shape}")
         if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
-            raise ValueError(f"image size {img.shape[1]}x{img.shape[0]} differs from its camera's {camera.width}x{camera.height}")
+            raise ValueError(f"image size {img.shape[1]}x{img.shape[0]} differs from its camera's "
+                             f"{camera.width}x{camera.height}")
         if view_weight <= 0:
             samples.append(None)
             continue
