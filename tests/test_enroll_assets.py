@@ -536,3 +536,26 @@ def test_photo_bake_balances_the_exposure_of_the_views(occluded_scene):
     err_bal = np.abs(balanced.texture[region].astype(float) - truth[region]).mean()
     err_plain = np.abs(plain.texture[region].astype(float) - truth[region]).mean()
     assert region.sum() > 500 and err_bal < 0.5 * err_plain, (err_bal, err_plain)
+
+
+def test_views_unwrapped_into_the_atlas_agree_with_the_bake(occluded_scene):
+    from magic_mirror_addon.texture.photo import project_views_to_uv
+
+    sc = occluded_scene
+    vertices, triangles, uv, triangle_uv = sc["mesh"]
+    views = list(zip(sc["images"], sc["cams"]))
+    unwrapped = project_views_to_uv(vertices, triangles, uv, triangle_uv, views, size=sc["size"])
+    baked = bake_photo_texture(vertices, triangles, uv, triangle_uv, views, size=sc["size"])
+    w = unwrapped.weights
+    assert unwrapped.images.shape == (4, sc["size"], sc["size"], 3) and np.all(unwrapped.images[w == 0] == 0)
+    total = w.sum(0)
+    good = baked.coverage > 0.3
+    mean = (w[..., None] * unwrapped.images.astype(np.float32)).sum(0)[good] / total[good, None]
+    assert np.abs(mean - baked.texture[good]).max() <= 1.5  # the bake is their weighted mean
+    assert np.allclose(w / np.where(total > 0, total, 1), baked.per_view_weight.astype(np.float32), atol=2e-3)
+    # Each view alone is right where it sees the sphere well (the red occluder hides view 0's centre).
+    truth = sc["tex"].astype(float)
+    for k in range(4):
+        seen = unwrapped.quality[k] > 0.5
+        seen[:, sc["size"] // 2 - 2:] = False
+        assert np.median(np.abs(unwrapped.images[k][seen].astype(float) - truth[seen])) < 3

@@ -295,6 +295,61 @@ def exposure_gains(samples, sigma_noise: float = 10.0, sigma_gain: float = 0.5) 
     return np.clip(gains, 0.25, 4.0).astype(np.float32)
 
 
+def _project_views(raster, points, normals, vertices, triangles, views, view_weights, power):
+    """Per view None (weight 0) or (texel index, weight, quality, colours) of the texels it sees."""
+    samples: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None] = []
+    for (image, camera), view_weight in zip(views, view_weights):
+        img = np.asarray(image)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"views must be RGB uint8 (H, W, 3) images; got {img.dtype} {img.shape}")
+        if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
+            raise ValueError(f"image size {img.shape[1]}x{img.shape[0]} differs from its camera's "
+                             f"{camera.width}x{camera.height}")
+        if view_weight <= 0:
+            samples.append(None)
+            continue
+        s = view_samples(points, normals, vertices, triangles, camera, power=power)
+        colors = _sample_image(img, s.x, s.y, _footprint(raster, s)) if s.index.size else np.zeros((0, 3), np.float32)
+        samples.append((s.index, s.weight * float(view_weight), s.quality, colors))
+    return samples
+
+
+@dataclass
+class UVViews:
+    """Every view unwrapped into the UV atlas (for fusing per-view textures, e.g. stylized views)."""
+    images: np.ndarray  # (N, S, S, 3) uint8 colours of each view in the atlas, 0 where it sees nothing
+    weights: np.ndarray  # (N, S, S) float32 view-angle weight cos^power * feather (0: not seen)
+    quality: np.ndarray  # (N, S, S) float32 cos * feather (0: not seen)
+    gains: np.ndarray  # (N, 3) exposure gains applied to the colours
+
+
+def project_views_to_uv(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
+                        views: Sequence[tuple[np.ndarray, Camera]], size: int = 1024, *, power: float = 3.0,
+                        balance_exposure: bool = True) -> UVViews:
+    """Each view's colours in the UV atlas with the same visibility and weights as
+    :func:`bake_photo_texture` (which is their weighted mean, filled). For texture fusion that
+    chooses between views (the caricature texture's graph-cut labelling) instead of averaging."""
+    tri = np.asarray(triangles)
+    raster = uv_raster(uv, triangle_uv, size)
+    points, normals = surface_samples(raster, vertices, tri)
+    samples = _project_views(raster, points, normals, vertices, tri, views, np.ones(len(views)), power)
+    gains = exposure_gains(samples) if balance_exposure else np.ones((len(views), 3), np.float32)
+    n, s2 = len(views), size * size
+    images = np.zeros((n, s2, 3), np.uint8)
+    weights = np.zeros((n, s2), np.float32)
+    quality = np.zeros((n, s2), np.float32)
+    for k, entry in enumerate(samples):
+        if entry is None or entry[0].size == 0:
+            continue
+        index, wk, qk, colors = entry
+        texels = raster.texels[index]
+        images[k, texels] = np.clip(np.rint(colors * gains[k]), 0, 255).astype(np.uint8)
+        weights[k, texels] = wk
+        quality[k, texels] = qk
+    return UVViews(images.reshape(n, size, size, 3), weights.reshape(n, size, size),
+                   quality.reshape(n, size, size), gains)
+
+
 def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
                        views: Sequence[tuple[np.ndarray, Camera]], size: int = 1024,
                        weights: Sequence[float] | None = None, *, power: float = 3.0,
@@ -324,21 +379,7 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
     points, normals = surface_samples(raster, vertices, tri)
     m = len(raster.texels)
 
-    samples: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None] = []
-    for (image, camera), view_weight in zip(views, vw):
-        img = np.asarray(image)
-        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-            raise ValueError(f"views must be RGB uint8 (H, W, 3) images; got {img.dtype} {img.shape}")
-        if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
-            raise ValueError(f"image size {img.shape[1]}x{img.shape[0]} differs from its camera's "
-                             f"{camera.width}x{camera.height}")
-        if view_weight <= 0:
-            samples.append(None)
-            continue
-        s = view_samples(points, normals, vertices, tri, camera, power=power)
-        colors = _sample_image(img, s.x, s.y, _footprint(raster, s)) if s.index.size else np.zeros((0, 3), np.float32)
-        samples.append((s.index, s.weight * float(view_weight), s.quality, colors))
-
+    samples = _project_views(raster, points, normals, vertices, tri, views, vw, power)
     gains = exposure_gains(samples) if balance_exposure else np.ones((len(views), 3), np.float32)
     acc = np.zeros((m, 3), np.float32)
     wsum = np.zeros(m, np.float32)
