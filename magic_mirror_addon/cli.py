@@ -14,6 +14,7 @@ import sys
 COMMAND_MODULES = [
     "magic_mirror_addon.face.cli",  # landmarks
     "magic_mirror_addon.enroll.cli",  # enroll PHOTO... -o SUBJECT_DIR
+    "magic_mirror_addon.head.cli",  # rebuild-head
     "magic_mirror_addon.bench",  # bench STAGE
     "magic_mirror_addon.demo",  # demo
 ]

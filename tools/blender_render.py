@@ -12,6 +12,8 @@ Job (npz) keys:
   outputs (N,) str: PNG paths
   samples, threads, seed: Cycles settings (fixed seed and threads: reproducible)
   cavity_centers (N, 3) optional: a dark sphere (the mouth cavity) per view; cavity_radius float
+  eyeball_centers (N, 2, 3) + eyeball_radius (2,) optional: eyeballs (white, brown iris, black pupil,
+    looking toward -Y) behind the eye holes, so the detector sees eyes rather than two dark holes
   base_color (3,) optional linear RGB of the untextured skin
 The look follows notes/embedding.md (the recipe the landmark detector finds 540/540 times).
 """
@@ -30,6 +32,10 @@ ROOT = Path(__file__).resolve().parent.parent
 SKIN = (0.80, 0.55, 0.45)
 BACKFACE = (0.03, 0.01, 0.01)
 CAVITY_RADIUS = 0.035
+SCLERA = (0.75, 0.72, 0.70)
+IRIS = (0.09, 0.05, 0.03)
+PUPIL = (0.004, 0.004, 0.004)
+IRIS_COS, PUPIL_COS = 0.915, 0.99  # iris / pupil edges as cosines of the angle from the gaze axis
 # area lights (location, power W, size m), head-centred world frame; the face looks toward -Y
 LIGHTS = (((0.45, -0.85, 0.35), 14.0, 0.5), ((-0.6, -0.6, 0.1), 5.0, 0.5), ((0.0, 0.5, 0.6), 4.0, 0.5))
 WORLD_GREY = 0.25
@@ -40,6 +46,7 @@ def render_views(vertices: np.ndarray, triangles: np.ndarray, cameras: list, out
                  *, uv: np.ndarray | None = None, triangle_uv: np.ndarray | None = None,
                  texture: np.ndarray | None = None, samples: int = 16, threads: int = 2, seed: int = 0,
                  cavity_centers: np.ndarray | None = None, cavity_radius: float = CAVITY_RADIUS,
+                 eyeball_centers: np.ndarray | None = None, eyeball_radius: np.ndarray | None = None,
                  nice: int = 10, names: list[str] | None = None, read: bool = True,
                  timeout: float | None = None) -> list[np.ndarray] | list[Path]:
     """Render one image per camera (``magic_mirror_addon.camera.Camera``); returns RGB uint8 arrays
@@ -66,19 +73,28 @@ def render_views(vertices: np.ndarray, triangles: np.ndarray, cameras: list, out
     }
     if cavity_centers is not None:
         job["cavity_centers"] = np.asarray(cavity_centers, np.float32).reshape(len(cameras), 3)
+    if eyeball_centers is not None:
+        job["eyeball_centers"] = np.asarray(eyeball_centers, np.float32).reshape(len(cameras), 2, 3)
+        job["eyeball_radius"] = np.asarray(eyeball_radius, np.float32).reshape(2)
     if texture is not None:
         if uv is None or triangle_uv is None:
             raise ValueError("a texture needs uv and triangle_uv")
         job.update(uv=np.asarray(uv, np.float32), triangle_uv=np.asarray(triangle_uv, np.int32),
                    texture=np.asarray(texture, np.uint8))
-    job_path = out_dir / "job.npz"
+    # a job file of its own: several renders may share an output folder at once
+    fd, job_name = tempfile.mkstemp(prefix="job_", suffix=".npz", dir=out_dir)
+    os.close(fd)
+    job_path = Path(job_name)
     np.savez(job_path, **job)
     env = dict(os.environ)
     env.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="mm_blender_user_"))
     cmd = [sys.executable, str(Path(__file__).resolve()), str(job_path)]
     if nice:
         cmd = ["nice", "-n", str(nice)] + cmd
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+    finally:
+        job_path.unlink(missing_ok=True)
     if proc.returncode != 0 or not all(Path(o).is_file() for o in outputs):
         raise RuntimeError(f"blender_render failed (rc {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
     if not read:
@@ -151,6 +167,33 @@ def _dark_material(bpy):
     return mat
 
 
+def _eye_material(bpy):
+    """Sclera, iris and pupil from the angle to the eyeball's -Y axis (object space, unit sphere)."""
+    mat = bpy.data.materials.new("mm_eye")
+    mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    bsdf = nodes["Principled BSDF"]
+    bsdf.inputs["Roughness"].default_value = 0.25
+    coords = nodes.new("ShaderNodeTexCoord")
+    sep = nodes.new("ShaderNodeSeparateXYZ")
+    neg = nodes.new("ShaderNodeMath")
+    neg.operation = "MULTIPLY"
+    neg.inputs[1].default_value = -1.0
+    ramp = nodes.new("ShaderNodeValToRGB")
+    cr = ramp.color_ramp
+    cr.interpolation = "LINEAR"
+    cr.elements[0].position, cr.elements[0].color = 0.0, (*SCLERA, 1.0)
+    cr.elements[1].position, cr.elements[1].color = IRIS_COS - 0.004, (*SCLERA, 1.0)
+    for pos, col in ((IRIS_COS, IRIS), (PUPIL_COS - 0.002, IRIS), (PUPIL_COS, PUPIL)):
+        e = cr.elements.new(pos)
+        e.color = (*col, 1.0)
+    links.new(coords.outputs["Object"], sep.inputs["Vector"])
+    links.new(sep.outputs["Y"], neg.inputs[0])
+    links.new(neg.outputs["Value"], ramp.inputs["Fac"])
+    links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    return mat
+
+
 def _image_from_array(bpy, rgb: np.ndarray):
     h, w = rgb.shape[:2]
     img = bpy.data.images.new("mm_texture", width=w, height=h, alpha=False, float_buffer=False)
@@ -164,7 +207,8 @@ def _image_from_array(bpy, rgb: np.ndarray):
 def run_job(job_path: str) -> None:
     import bpy
 
-    job = np.load(job_path, allow_pickle=False)
+    with np.load(job_path, allow_pickle=False) as z:
+        job = {k: z[k] for k in z.files}
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     verts = job["vertices"].astype(np.float64)
@@ -179,7 +223,7 @@ def run_job(job_path: str) -> None:
     for p in mesh.polygons:
         p.use_smooth = True
     texture_image = None
-    if "texture" in job.files:
+    if "texture" in job:
         uvl = mesh.uv_layers.new(name="UVMap")
         uvs = job["uv"][job["triangle_uv"]].reshape(-1, 2)  # loops are in triangle-corner order
         uvl.data.foreach_set("uv", uvs.astype(np.float32).ravel())
@@ -189,7 +233,7 @@ def run_job(job_path: str) -> None:
     obj.data.materials.append(_skin_material(bpy, texture_image))
 
     cavity = None
-    if "cavity_centers" in job.files:
+    if "cavity_centers" in job:
         bm = bpy.data.meshes.new("mm_cavity")
         import bmesh
 
@@ -200,6 +244,24 @@ def run_job(job_path: str) -> None:
         cavity = bpy.data.objects.new("mm_cavity", bm)
         cavity.data.materials.append(_dark_material(bpy))
         scene.collection.objects.link(cavity)
+
+    eyeballs = []
+    if "eyeball_centers" in job:
+        import bmesh
+
+        em = bpy.data.meshes.new("mm_eyeball")
+        b = bmesh.new()
+        bmesh.ops.create_uvsphere(b, u_segments=32, v_segments=16, radius=1.0)
+        b.to_mesh(em)
+        b.free()
+        for p in em.polygons:
+            p.use_smooth = True
+        em.materials.append(_eye_material(bpy))
+        for k in range(2):
+            eo = bpy.data.objects.new(f"mm_eyeball{k}", em)
+            eo.scale = (float(job["eyeball_radius"][k]),) * 3
+            scene.collection.objects.link(eo)
+            eyeballs.append(eo)
 
     for i, (loc, power, size) in enumerate(LIGHTS):
         ld = bpy.data.lights.new(f"mm_light{i}", type="AREA")
@@ -245,12 +307,16 @@ def run_job(job_path: str) -> None:
             mesh.update()
         if cavity is not None:
             cavity.location = tuple(float(x) for x in job["cavity_centers"][i])
+        for k, eo in enumerate(eyeballs):
+            eo.location = tuple(float(x) for x in job["eyeball_centers"][i, k])
         w, h = int(job["width"][i]), int(job["height"][i])
         scene.render.resolution_x, scene.render.resolution_y = w, h
         _set_intrinsics(cam_data, job["K"][i], w, h)
         cam.matrix_world = _camera_matrix_world(job["R"][i], job["t"][i])
-        scene.render.filepath = str(out)
+        tmp = str(out) + ".part.png"  # written whole, then renamed: readers never see half a file
+        scene.render.filepath = tmp
         bpy.ops.render.render(write_still=True)
+        os.replace(tmp, str(out))
         print(f"rendered {out}", flush=True)
 
 

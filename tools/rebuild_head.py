@@ -9,6 +9,7 @@ The wheel is fetched with ``pip download --no-deps`` into models/cache/anny/ (ne
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -21,7 +22,7 @@ import numpy as np  # noqa: E402
 
 from magic_mirror_addon.head import embedding as emb  # noqa: E402
 from magic_mirror_addon.head import renders as rd  # noqa: E402
-from magic_mirror_addon.head.build import build_template, save_npz  # noqa: E402
+from magic_mirror_addon.head.build import HALF_KEYS, build_template, save_npz  # noqa: E402
 from magic_mirror_addon.head.model import HEAD_DIR, HEAD_FILE, head_from_arrays, read_head  # noqa: E402
 
 # Fit views (notes/embedding.md: a fixed embedding is best fitted near-frontal): yaw |<=20|, pitch |<=10|
@@ -36,6 +37,7 @@ FIT_EXPRESSIONS = (
 )
 FIT_EXPRESSION_YAWS = (-15, 0, 15)
 EXPRESSION_VIEW_WEIGHT = 0.5  # all expression views together weigh about as much as the neutral ones
+REPORT = HEAD_DIR / "build_report.json"  # figures the README quotes (UV densities, identity size, fit NME)
 
 
 def fit_specs() -> list[rd.RenderSpec]:
@@ -69,29 +71,42 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=HEAD_FILE)
     args = ap.parse_args(argv)
     t0 = time.time()
-    data, report = build_template(with_report=True)
-    print(f"template: {len(data['vertices'])} vertices, {len(data['polygons'])} quads, "
-          f"{len(data['identity_sigma'])} identity components, {len(data['expression_names'])} expressions "
-          f"({time.time() - t0:.1f} s)")
-    print("uv:", json.dumps(report["uv"]))
+    report: dict = {}
     if args.skip_embedding:
         old = read_head(args.out)
-        data = build_template(embedding=(old.landmark_triangles, old.landmark_barycentrics))
+        data, report = build_template(with_report=True, embedding=(old.landmark_triangles, old.landmark_barycentrics))
         data.update(landmark_triangles=old.landmark_triangles, landmark_barycentrics=old.landmark_barycentrics,
                     landmark_weights=old.landmark_weights)
+        previous = REPORT.read_text() if REPORT.is_file() else "{}"
+        report["embedding"] = json.loads(previous).get("embedding", {})
     else:
+        data = build_template()
         n = 468
         data.update(landmark_triangles=np.zeros(n, np.int32), landmark_barycentrics=np.full((n, 3), 1 / 3, np.float32),
                     landmark_weights=np.ones(n, np.float32))
-        head = head_from_arrays(data)
+        # render exactly what the committed file will hold (its big delta arrays are float16)
+        head = head_from_arrays({k: (v.astype(np.float16) if k in HALF_KEYS else v) for k, v in data.items()})
         tri, bary, errs = solve(head, fit_specs())
         rms = np.sqrt(np.mean(errs**2, 0))
         print(f"  fit-view NME {100 * errs.mean():.2f} % (median view {100 * np.median(errs.mean(1)):.2f} %)")
-        data = build_template(embedding=(tri, bary))  # the face group follows the embedded oval
+        # the face group (and with it the face UV chart) follows the embedded oval
+        data, report = build_template(with_report=True, embedding=(tri, bary))
+        report["embedding"] = {"fit_views": len(errs), "fit_nme_pct": round(100 * float(errs.mean()), 3)}
         data.update(landmark_triangles=tri.astype(np.int32), landmark_barycentrics=bary.astype(np.float32),
                     landmark_weights=emb.stability_weights(rms))
+    print(f"template: {len(data['vertices'])} vertices, {len(data['polygons'])} quads, "
+          f"{len(data['identity_sigma'])} identity components, {len(data['expression_names'])} expressions, "
+          f"uv atlas {data['uv_atlas']}")
+    print("uv:", json.dumps(report["uv"]))
+    report["identity"] = {"components": int(len(data["identity_sigma"])), "sliders": int(len(data["identity_slider_names"])),
+                          "sigma_first": round(float(data["identity_sigma"][0]), 4),
+                          "sigma_last": round(float(data["identity_sigma"][-1]), 4)}
     save_npz(args.out, data)
-    print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.2f} MB) in {time.time() - t0:.0f} s")
+    report["sha256"] = hashlib.sha256(args.out.read_bytes()).hexdigest()
+    if args.out == HEAD_FILE:
+        REPORT.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.2f} MB, sha256 {report['sha256'][:16]}...) "
+          f"in {time.time() - t0:.0f} s")
     return 0
 
 

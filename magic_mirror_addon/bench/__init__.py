@@ -14,7 +14,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-STAGES = ["landmarks", "enroll", "enroll_assets"]
+STAGES = ["landmarks", "enroll", "head", "enroll_assets"]
 
 
 @dataclass

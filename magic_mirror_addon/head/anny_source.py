@@ -28,6 +28,7 @@ MIRROR = DATA + "mpfb2/mesh_metadata/hm08.mirror"
 SEGMENTATION_PNG = DATA + "segmentation/body_parts_segmentation.png"
 SEGMENTATION_YAML = DATA + "segmentation/body_parts_segmentation.yaml"
 WEIGHTS = DATA + "mpfb2/rigs/standard/weights.default.json"
+CONFIG = DATA + "mpfb2/mesh_metadata/hm08_config.json"
 FACEUNITS = DATA + "faceunits01/targets/faceunits/"
 TARGETS = DATA + "mpfb2/targets/"
 
@@ -128,6 +129,11 @@ class AnnyWheel:
         out = np.arange(pairs[:, 0].max() + 1)
         out[pairs[:, 0]] = pairs[:, 1]
         return out
+
+    def vertex_range(self, group: str) -> np.ndarray:
+        """Vertex indices of a helper group (``groups_by_range`` in hm08_config.json), e.g. helper-l-eye."""
+        lo, hi = json.loads(self.read(CONFIG))["groups_by_range"][group]
+        return np.arange(lo, hi + 1)
 
     def bone_weights(self, bones: list[str]) -> dict[str, dict[int, float]]:
         w = json.loads(self.read(WEIGHTS))["weights"]

@@ -13,10 +13,12 @@ from . import identity as idn
 from .anny_source import ANNY_VERSION, AnnyWheel
 from .groups import GROUP_NAMES, build_groups
 from .targets import TargetReader
-from .template import cut_head, head_mirror, triangulate
-from .uv import hm08_atlas, texel_density, uv_coverage, xatlas_atlas
+from .template import cut_head, eyeballs, head_mirror, triangulate
+from .uv import face_chart_atlas, hm08_atlas, texel_density, uv_coverage, xatlas_atlas
 
-UV_CHOICE = "hm08"  # see models/head/README.md: the measured densities decide
+# See models/head/README.md: the face chart gives the face the most texels in one seamless chart.
+# It needs the face group, i.e. an embedding; the first build (no embedding yet) uses hm08.
+UV_CHOICE = "face-chart"
 
 
 def split_polygon_uv(polygon_uv: np.ndarray) -> np.ndarray:
@@ -34,6 +36,7 @@ def build_template(wheel: AnnyWheel | None = None, with_report: bool = False,
     polygons = cut.polygons
     triangles, owner = triangulate(polygons)
     mirror = head_mirror(wheel, cut)
+    eye_c, eye_r = eyeballs(mesh, cut, wheel)
 
     arkit = np.stack([reader.faceunit(n) for n in ex.ARKIT_NAMES])
     expr = ex.build_expression_deltas(arkit, cut.vertices)
@@ -43,35 +46,33 @@ def build_template(wheel: AnnyWheel | None = None, with_report: bool = False,
         from .landmark_groups import FACE_OVAL
 
         oval = embedded_landmarks(cut.vertices, triangles, *embedding)[list(FACE_OVAL)]
-    groups = build_groups(reader, arkit, cut.vertices, oval)
+    groups = build_groups(reader, arkit, cut.vertices, mirror, oval)
 
     sliders = idn.build_sliders(reader)
     basis, sigma = idn.pca_basis(sliders)
 
-    hm = hm08_atlas(cut.polygon_uv_hm08, cut.uv_hm08)
-    hm_tri_uv = split_polygon_uv(hm.polygon_uv)
     face_tri = groups["face"][triangles].all(1)
+    atlases = {"hm08": hm08_atlas(cut.polygon_uv_hm08, cut.uv_hm08)}
+    if oval is not None:
+        atlases["face-chart"] = face_chart_atlas(cut.vertices, triangles, polygons, cut.polygon_uv_hm08,
+                                                 cut.uv_hm08, groups["face"])
     report = {"uv": {}}
-    report["uv"]["hm08"] = {
-        "face_texels_per_mm": texel_density(cut.vertices, triangles, hm.uv, hm_tri_uv, face_tri),
-        "coverage": uv_coverage(hm.uv, hm_tri_uv),
-        "islands": int(len(set(_island_ids(hm)))),
-    }
     if with_report:
-        xa, vmap = xatlas_atlas(cut.vertices, triangles)
-        xa_tri_uv = xa.polygon_uv[:, :3]
-        report["uv"]["xatlas"] = {
-            "face_texels_per_mm": texel_density(cut.vertices, triangles, xa.uv, xa_tri_uv, face_tri),
-            "coverage": uv_coverage(xa.uv, xa_tri_uv),
-            "islands": int(_count_xatlas_charts(xa_tri_uv, len(xa.uv))),
-        }
-    atlas = hm
+        xa, _ = xatlas_atlas(cut.vertices, triangles)
+        report["uv"]["xatlas"] = _uv_report(cut.vertices, triangles, xa.uv, xa.polygon_uv[:, :3], face_tri,
+                                            _count_xatlas_charts(xa.polygon_uv[:, :3], len(xa.uv)))
+    for name, a in atlases.items():
+        report["uv"][name] = _uv_report(cut.vertices, triangles, a.uv, split_polygon_uv(a.polygon_uv), face_tri,
+                                        len(set(_island_ids(a)[a.polygon_uv[a.polygon_uv >= 0]])))
+    atlas = atlases.get(UV_CHOICE, atlases["hm08"])
+    hm_tri_uv = split_polygon_uv(atlas.polygon_uv)
     data = {
         "vertices": cut.vertices.astype(np.float32),
         "polygons": polygons.astype(np.int32),
         "triangles": triangles,
         "triangle_polygon": owner,
         "uv": atlas.uv.astype(np.float32),
+        "uv_atlas": np.array(atlas.name),
         "polygon_uv": atlas.polygon_uv.astype(np.int32),
         "triangle_uv": hm_tri_uv.astype(np.int32),
         "mirror": mirror,
@@ -89,8 +90,16 @@ def build_template(wheel: AnnyWheel | None = None, with_report: bool = False,
         "expression_deltas": expr.astype(np.float32),
         "expression_to_arkit": ex.expression_to_arkit(),
         "source": np.array(f"anny=={ANNY_VERSION}"),
+        "eyeball_centers": eye_c.astype(np.float32),  # (2, 3): subject's right (-X), left (+X); renders only
+        "eyeball_radius": eye_r.astype(np.float32),
     }
     return (data, report) if with_report else data
+
+
+def _uv_report(vertices, triangles, uv, tri_uv, face_tri, charts: int) -> dict:
+    return {"face_texels_per_mm_1024": round(texel_density(vertices, triangles, uv, tri_uv, face_tri), 3),
+            "rest_texels_per_mm_1024": round(texel_density(vertices, triangles, uv, tri_uv, ~face_tri), 3),
+            "coverage": round(uv_coverage(uv, tri_uv), 3), "charts": int(charts)}
 
 
 def _island_ids(atlas) -> np.ndarray:
@@ -125,7 +134,7 @@ def save_npz(path, data: dict[str, np.ndarray], half: tuple[str, ...] = HALF_KEY
             if key in half:
                 arr = arr.astype(np.float16)
             buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
+            np.lib.format.write_array(buf, np.asarray(arr, order="C"), allow_pickle=False)
             info = zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16

@@ -108,10 +108,12 @@ def snap_to_rim(origin: np.ndarray, dirs: np.ndarray, vertices: np.ndarray, tria
     return tri, bary
 
 
-def backproject(obs: Observation, triangles: np.ndarray, rims: tuple[np.ndarray, np.ndarray]):
-    """Each detected landmark of one view onto the rendered surface: (tri, bary)."""
+def backproject(obs: Observation, triangles: np.ndarray, rims: tuple[np.ndarray, np.ndarray],
+                which: np.ndarray | None = None):
+    """Each detected landmark (or those in ``which``) of one view onto the rendered surface: (tri, bary)."""
     cam = obs.camera
-    pix = np.concatenate([obs.landmarks[:, :2], np.ones((len(obs.landmarks), 1))], 1)
+    pts = obs.landmarks[:, :2] if which is None else obs.landmarks[which, :2]
+    pix = np.concatenate([pts, np.ones((len(pts), 1))], 1)
     dirs_cam = pix @ np.linalg.inv(cam.K).T
     dirs = dirs_cam @ cam.R  # camera -> world: R^T d
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
@@ -157,17 +159,18 @@ def reprojection_cost(points_per_view: list[np.ndarray], obs: list[Observation],
 
 def solve_embedding(obs: list[Observation], triangles: np.ndarray, rims: tuple[np.ndarray, np.ndarray],
                     view_weights: np.ndarray | None = None, rings: int = 2, grid: int = 8,
-                    fine_grid: int = 24) -> tuple[np.ndarray, np.ndarray]:
-    """Fixed (tri, bary) per landmark minimising the reprojection error over all observations."""
-    n_lm = obs[0].landmarks.shape[0]
+                    fine_grid: int = 24, which: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed (tri, bary) per landmark minimising the reprojection error over all observations
+    (for the landmarks in ``which`` only, in that order, if given)."""
+    which = np.arange(obs[0].landmarks.shape[0]) if which is None else np.asarray(which)
     w = np.ones(len(obs)) if view_weights is None else np.asarray(view_weights, float)
-    seeds = np.stack([backproject(o, triangles, rims)[0] for o in obs], 1)  # (468, N)
+    seeds = np.stack([backproject(o, triangles, rims, which)[0] for o in obs], 1)  # (n, N)
     g1, g2 = bary_grid(grid), bary_grid(fine_grid)
-    out_tri = np.zeros(n_lm, np.int32)
-    out_bary = np.zeros((n_lm, 3), np.float32)
-    for lm in range(n_lm):
+    out_tri = np.zeros(len(which), np.int32)
+    out_bary = np.zeros((len(which), 3), np.float32)
+    for row, lm in enumerate(which):
         best = None
-        for stage, (cand_tris, g) in enumerate(((triangle_neighbourhood(triangles, seeds[lm], rings), g1), (None, g2))):
+        for stage, (cand_tris, g) in enumerate(((triangle_neighbourhood(triangles, seeds[row], rings), g1), (None, g2))):
             if stage == 1:
                 cand_tris = triangle_neighbourhood(triangles, np.array([best[0]]), 1)
             tt = np.repeat(cand_tris, len(g))
@@ -176,7 +179,7 @@ def solve_embedding(obs: list[Observation], triangles: np.ndarray, rims: tuple[n
             c = reprojection_cost(pts, obs, lm, w)
             k = int(np.argmin(c))
             best = (int(tt[k]), bb[k], float(c[k]))
-        out_tri[lm], out_bary[lm] = best[0], best[1]
+        out_tri[row], out_bary[row] = best[0], best[1]
     return out_tri, out_bary
 
 

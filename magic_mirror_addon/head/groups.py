@@ -58,9 +58,10 @@ def below_oval(vertices: np.ndarray, oval: np.ndarray) -> np.ndarray:
     return (q[:, 0] > lower[0, 0]) & (q[:, 0] < lower[-1, 0]) & (q[:, 1] < z) & (-vertices[:, 1] > 0)
 
 
-def build_groups(reader: TargetReader, faceunit_deltas: np.ndarray, vertices: np.ndarray,
+def build_groups(reader: TargetReader, faceunit_deltas: np.ndarray, vertices: np.ndarray, mirror: np.ndarray,
                  oval: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """All groups; ``oval`` = (36, 3) embedded face-oval landmarks on ``vertices`` (None: fallback)."""
+    """All groups; ``oval`` = (36, 3) embedded face-oval landmarks on ``vertices`` (None: fallback).
+    Every group is left/right symmetric (each raw set is united with its mirror image first)."""
     wheel, n = reader.wheel, reader.cut.n_vertices
     groups: dict[str, np.ndarray] = {}
     for name, folder in REGION_FOLDERS.items():
@@ -80,9 +81,14 @@ def build_groups(reader: TargetReader, faceunit_deltas: np.ndarray, vertices: np
     groups["neck"] = summed(NECK_BONES) > summed(HEAD_BONES)
     if oval is not None:
         face = inside_oval(vertices, oval)
-        groups["neck"] |= below_oval(vertices, oval) & ~face & ~groups["ears"]
+        face |= face[mirror]
+        under = below_oval(vertices, oval)
+        groups["neck"] |= (under | under[mirror]) & ~face & ~groups["ears"]
     else:
         face = np.linalg.norm(faceunit_deltas, axis=2).max(0) >= FACEUNIT_MIN_M
+    for g in groups:
+        groups[g] |= groups[g][mirror]
+    face |= face[mirror]
     face &= ~groups["ears"] & ~groups["neck"]
     groups["face"] = face
     for name in REGION_FOLDERS:

@@ -20,13 +20,14 @@ from .embedding import Observation
 
 RENDER_TOOL = ROOT_DIR / "tools" / "blender_render.py"
 RENDER_CACHE = CACHE_DIR / "head_renders"
-SIZE = 512
+SIZE = 384  # the landmark model sees a 192 px crop: the face at ~220 px loses nothing
 FOCAL_35MM = 50.0  # 50 mm lens on a 36 mm sensor
 DISTANCE = 0.60  # metres from the template's origin (its orbit pivot)
 SAMPLES = 16
 THREADS = 2
 SEED = 0
 MOUTH_CAVITY_OFFSET = np.array([0.0, 0.045, -0.005])  # behind and below the mouth hole's centroid
+EYEBALLS = True  # render hm08's eyeballs behind the eye holes (the detector then finds the real lid margins)
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class RenderSpec:
     identity_scale: float = 1.0
     size: int = SIZE
     samples: int = SAMPLES
+    zoom: float = 1.0  # multiplies the focal length (1 = 50 mm lens)
 
     @property
     def label(self) -> str:
@@ -54,7 +56,7 @@ class RenderSpec:
 
 
 def camera_for(spec: RenderSpec) -> Camera:
-    focal = FOCAL_35MM / 36.0 * spec.size
+    focal = FOCAL_35MM / 36.0 * spec.size * spec.zoom
     return orbit_camera(spec.yaw, spec.pitch, DISTANCE, np.zeros(3), focal, spec.size, spec.size)
 
 
@@ -78,6 +80,20 @@ def mouth_loop(head) -> np.ndarray:
     return mouth[0]
 
 
+def eye_loops(head) -> list[np.ndarray]:
+    """The two eye holes: [subject's right (-X), left (+X)]."""
+    loops = [lp for lp in rim_loops(head) if abs(head.vertices[lp, 0].mean()) > 0.01]
+    return sorted(loops, key=lambda lp: head.vertices[lp, 0].mean())
+
+
+def eyeball_centers(head, vertices: np.ndarray) -> np.ndarray | None:
+    """(2, 3) eyeball centres for a shape: the neutral centres moved with their eye-hole rims."""
+    if "eyeball_centers" not in head.extras:
+        return None
+    base = head.extras["eyeball_centers"].astype(np.float64)
+    return np.stack([base[k] + (vertices[lp] - head.vertices[lp]).mean(0) for k, lp in enumerate(eye_loops(head))])
+
+
 def rim_loops(head) -> list[np.ndarray]:
     """The eye and mouth holes (not the neck opening)."""
     from .template import boundary_loops
@@ -99,7 +115,7 @@ def _key(vertices: np.ndarray, cam: Camera, spec: RenderSpec, tool_hash: str) ->
     h.update(np.ascontiguousarray(vertices, np.float32).tobytes())
     for a in (cam.K, cam.R, cam.t):
         h.update(np.ascontiguousarray(a, np.float64).round(9).tobytes())
-    h.update(f"{cam.width}x{cam.height} s{spec.samples} seed{SEED} th{THREADS} {tool_hash}".encode())
+    h.update(f"{cam.width}x{cam.height} s{spec.samples} seed{SEED} th{THREADS} {tool_hash} eyes{EYEBALLS}".encode())
     return h.hexdigest()[:20]
 
 
@@ -139,9 +155,13 @@ def render_specs(head, specs: list[RenderSpec], cache_dir: Path = RENDER_CACHE, 
         for samples in sorted({r.spec.samples for r in todo}):
             batch = [r for r in todo if r.spec.samples == samples]
             cav = np.stack([r.vertices[mloop].mean(0) + MOUTH_CAVITY_OFFSET for r in batch])
+            eyes = {}
+            if EYEBALLS and "eyeball_centers" in head.extras:
+                eyes = dict(eyeball_centers=np.stack([eyeball_centers(head, r.vertices) for r in batch]),
+                            eyeball_radius=head.extras["eyeball_radius"])
             tool.render_views(np.stack([r.vertices for r in batch]), head.triangles, [r.camera for r in batch],
                               cache_dir, samples=samples, threads=threads, seed=SEED, cavity_centers=cav,
-                              names=[r.path.name for r in batch], read=False)
+                              names=[r.path.name for r in batch], read=False, **eyes)
     return out
 
 

@@ -25,6 +25,13 @@ def mh_to_blender(points_dm: np.ndarray) -> np.ndarray:
     return np.stack([p[..., 0], -p[..., 2], p[..., 1]], -1) / 10.0
 
 
+def fit_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares sphere through points: (centre, radius)."""
+    A = np.c_[2 * points, np.ones(len(points))]
+    s = np.linalg.lstsq(A, (points**2).sum(1), rcond=None)[0]
+    return s[:3], float(np.sqrt(s[3] + s[:3] @ s[:3]))
+
+
 @dataclass
 class HeadCut:
     base_index: np.ndarray  # (V,) int: hm08 vertex index of each head vertex (sorted)
@@ -32,6 +39,7 @@ class HeadCut:
     polygons: np.ndarray  # (P, 4) int: head vertex indices, hm08 winding, -1 padded (all quads here)
     polygon_uv_hm08: np.ndarray  # (P, 4) int: indices into the base mesh's vt list
     uv_hm08: np.ndarray  # (N_vt, 2) the base mesh's UVs
+    origin: np.ndarray  # (3,) metres: where the template's origin sits in MakeHuman's frame (Blender axes)
 
     @property
     def n_vertices(self) -> int:
@@ -60,7 +68,19 @@ def cut_head(mesh: BaseMesh, labels: list[str | None]) -> HeadCut:
         raise ValueError(f"expected two eye holes in the head cut, found {len(eyes)}")
     mid = np.mean([vertices[loop].mean(0) for loop in eyes], 0)
     origin = np.array([0.0, mid[1] + ORIGIN_BEHIND_EYES_M, mid[2] - ORIGIN_BELOW_EYES_M])
-    return HeadCut(base_index, vertices - origin, polys, puv, mesh.uv)
+    return HeadCut(base_index, vertices - origin, polys, puv, mesh.uv, origin)
+
+
+def eyeballs(mesh: BaseMesh, cut: HeadCut, wheel: AnnyWheel) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (2, 3) and radii (2,) of hm08's eyeball helpers in template coordinates:
+    row 0 = the subject's right eye (-X), row 1 = the left eye (+X). Used only to render the head."""
+    out = []
+    for group in ("helper-r-eye", "helper-l-eye"):
+        c, r = fit_sphere(mh_to_blender(mesh.vertices[wheel.vertex_range(group)]) - cut.origin)
+        out.append((c, r))
+    if not out[0][0][0] < 0 < out[1][0][0]:
+        raise ValueError("hm08 eye helpers are not on the expected sides")
+    return np.array([c for c, _ in out]), np.array([r for _, r in out])
 
 
 def boundary_loops(polygons: np.ndarray) -> list[np.ndarray]:

@@ -1,0 +1,48 @@
+"""``bench head``: how well the embedded landmarks agree with the detector (BRIEF section 5).
+
+Renders of the template (Cycles, cached in models/cache/head_renders/; the first run renders ~46
+views, a few minutes on 2 cores) that the embedding fit never saw: other views, other expressions
+(at a yaw the expression fit did not use) and sampled identities. For each, the NME of the projected
+embedded landmarks against the face front-end's landmarks (refined), normalised by the detected
+33-263 distance. Reference: notes/embedding.md's prototype (2.13 / 2.58 / 3.02 % on its held-out
+views / expressions / identities) and the target (<= 1.5 %).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from ..head import load_head
+from ..head.heldout import evaluate, heldout_specs, summarize
+from . import Row
+
+TARGET = 1.5
+PROTOTYPE = {"views": 2.13, "expressions": 2.58, "identities": 3.02}
+
+
+def run(args: argparse.Namespace) -> list[Row]:
+    head = load_head()
+    sets = heldout_specs()
+    results = {name: evaluate(head, specs) for name, specs in sets.items()}
+    every = [r for res in results.values() for r in res]
+    total = summarize(every)
+    rows = [Row("embedding_nme_pct", round(total["all"], 3), "%", f"target <= {TARGET}; {total['n']} held-out renders"),
+            Row("embedding_nme_inner_pct", round(total["inner"], 3), "%", "without the 36 face-oval points")]
+    for name, res in results.items():
+        s = summarize(res)
+        rows.append(Row(f"embedding_nme_{name}_pct", round(s["all"], 3), "%",
+                        f"n={s['n']}, missed {s['missed']}; prototype {PROTOTYPE[name]} %"))
+    for g in ("lips_outer", "lips_inner", "eyes", "brows", "nose", "oval"):
+        rows.append(Row(f"embedding_nme_group_{g}_pct", round(total[g], 3), "%", "all held-out renders"))
+    for r in results["expressions"]:
+        if r["nme"] is not None:
+            label = r["spec"].label.split(" ", 2)[-1].replace("+", "_").replace("@", "")
+            rows.append(Row(f"embedding_nme_expr_{label}_pct", round(100 * float(np.mean(r["nme"])), 3), "%",
+                            f"yaw {r['spec'].yaw:+.0f}"))
+    for r in results["views"]:
+        if r["nme"] is not None:
+            rows.append(Row(f"embedding_nme_view_yaw{r['spec'].yaw:+.0f}_pitch{r['spec'].pitch:+.0f}_pct",
+                            round(100 * float(np.mean(r["nme"])), 3), "%", "neutral"))
+    return rows

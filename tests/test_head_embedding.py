@@ -1,0 +1,52 @@
+"""The landmark embedding against the real detector on a render made here, at a view and an
+expression the fit never used (Cycles through tools/blender_render.py, small and few samples)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from magic_mirror_addon.head import load_head
+from magic_mirror_addon.head.embedding import nme
+from magic_mirror_addon.head.landmark_groups import inner_mask
+from magic_mirror_addon.head.renders import RenderSpec, detect, render_specs
+
+# fit views: yaw {-20,-10,0,10,20} x pitch {-10,0,10}; expressions at yaw {-15,0,15}
+UNSEEN = [
+    RenderSpec(12, -7, size=320, samples=8),
+    RenderSpec(-8, 4, (("mouthSmileLeft", 0.6), ("mouthSmileRight", 0.6), ("jawOpen", 0.25)), size=320, samples=8),
+]
+
+
+@pytest.fixture(scope="module")
+def detections(tmp_path_factory):
+    head = load_head()
+    out = tmp_path_factory.mktemp("head_renders")
+    return head, detect(render_specs(head, UNSEEN, cache_dir=out, log=lambda *a: None))
+
+
+def test_renders_are_found_by_the_detector(detections):
+    _, rendered = detections
+    for r in rendered:
+        assert r.landmarks is not None, f"no face found on {r.spec.label}"
+
+
+@pytest.mark.parametrize("k", range(len(UNSEEN)))
+def test_embedded_landmarks_agree_with_the_detector_on_an_unseen_render(detections, k):
+    head, rendered = detections
+    r = rendered[k]
+    pred = r.camera.project(head.landmarks(r.vertices))
+    e = nme(pred, r.landmarks)
+    assert 100 * e.mean() <= 3.0, f"{r.spec.label}: NME {100 * e.mean():.2f} %"
+    assert 100 * e[inner_mask()].mean() <= 2.5
+    # a wrong embedding (e.g. landmarks shuffled) is far off: the check can fail
+    shuffled = pred[np.random.default_rng(0).permutation(468)]
+    assert 100 * nme(shuffled, r.landmarks).mean() > 20
+
+
+def test_stable_landmarks_are_the_accurate_ones(detections):
+    head, rendered = detections
+    e = np.mean([nme(r.camera.project(head.landmarks(r.vertices)), r.landmarks) for r in rendered], 0)
+    stable = head.landmark_weights >= np.quantile(head.landmark_weights, 0.75)
+    unstable = head.landmark_weights <= np.quantile(head.landmark_weights, 0.25)
+    assert e[stable].mean() < e[unstable].mean()

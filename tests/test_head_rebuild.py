@@ -1,0 +1,85 @@
+"""The rebuild reproduces the committed models/head/head.npz: the deterministic parts (geometry, UVs,
+mirror, groups, identity, expressions) from the anny wheel, and, where the fit renders are in the
+render cache, the landmark embedding for a sample of landmarks."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magic_mirror_addon.head import embedding as emb
+from magic_mirror_addon.head import read_head
+from magic_mirror_addon.head.anny_source import AnnyDataError, AnnyWheel, wheel_path
+from magic_mirror_addon.head.build import HALF_KEYS, build_template
+from magic_mirror_addon.head.model import HEAD_FILE
+from magic_mirror_addon.head.renders import camera_for, render_specs, rim_loops, shape_for, RENDER_CACHE
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def committed():
+    with np.load(HEAD_FILE) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.fixture(scope="module")
+def rebuilt(committed):
+    try:
+        wheel = AnnyWheel(wheel_path())  # pip download --no-deps into models/cache/anny/ if absent
+    except AnnyDataError as exc:
+        pytest.skip(f"anny wheel unavailable: {exc}")
+    return build_template(wheel, embedding=(committed["landmark_triangles"], committed["landmark_barycentrics"]))
+
+
+def test_rebuild_reproduces_the_committed_template(committed, rebuilt):
+    for key, new in rebuilt.items():
+        old = committed[key]
+        if new.dtype.kind in "iub" or new.dtype.kind in "US":
+            assert np.array_equal(old, new), key
+        elif key in HALF_KEYS:
+            new16 = new.astype(np.float16).astype(np.float32)
+            scale = float(np.abs(old).max())
+            assert np.allclose(old.astype(np.float32), new16, atol=2e-3 * scale), key
+        else:
+            assert np.allclose(old, new, atol=1e-6, rtol=1e-5), key
+    missing = set(committed) - set(rebuilt) - {"landmark_triangles", "landmark_barycentrics", "landmark_weights"}
+    assert not missing
+
+
+def test_rebuild_reproduces_the_embedding_from_cached_renders():
+    sys.path.insert(0, str(ROOT / "tools"))
+    try:
+        import rebuild_head
+    finally:
+        sys.path.remove(str(ROOT / "tools"))
+    head = read_head()
+    specs = rebuild_head.fit_specs()
+    rendered = render_specs(head, specs, log=lambda *a: None) if _all_cached(head, specs) else None
+    if rendered is None:
+        pytest.skip(f"fit renders not in {RENDER_CACHE}: run tools/rebuild_head.py once to fill the cache")
+    from magic_mirror_addon.head.renders import detect
+
+    obs, weights = [], []
+    for r in detect(rendered):
+        assert r.landmarks is not None, r.spec.label
+        obs.append(r.observation())
+        weights.append(1.0 if not r.spec.expression else rebuild_head.EXPRESSION_VIEW_WEIGHT)
+    which = np.random.default_rng(0).choice(468, 12, replace=False)
+    rims = emb.rim_edges(head.triangles, rim_loops(head))
+    tri, bary = emb.solve_embedding(obs, head.triangles, rims, np.array(weights), which=which)
+    old = head.landmarks()[which]
+    new = emb.embedded_landmarks(head.vertices, head.triangles, tri, bary)
+    assert np.abs(old - new).max() < 1e-4  # same points (to 0.1 mm)
+
+
+def _all_cached(head, specs) -> bool:
+    import hashlib
+
+    from magic_mirror_addon.head import renders as rd
+
+    tool_hash = hashlib.sha1(rd.RENDER_TOOL.read_bytes()).hexdigest()[:12]
+    return all((RENDER_CACHE / f"{rd._key(shape_for(head, s), camera_for(s), s, tool_hash)}.png").is_file() for s in specs)
