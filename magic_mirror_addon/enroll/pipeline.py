@@ -279,6 +279,9 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
             ref = refine_fn(head, coarse.vertices, coarse.cameras, obs, [o.image for o in obs], coarse.phi)
             neutral, cameras = ref.vertices, ref.cameras
             refine_stats = ref.stats
+            if ref.stats.get("points", 0) == 0:
+                warnings.append("the multi-view refinement found no reliable correspondences between the views "
+                                "(blurry, textureless or very different photos?): the shape is the coarse fit")
         check()
     nme = reprojection_nme(head, neutral, cameras, obs)
     if len(used) >= 2:

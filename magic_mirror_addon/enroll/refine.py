@@ -41,13 +41,16 @@ from .fit import ViewObservation, make_camera, vertex_normals, visible_vertices
 
 PATCH = 7
 LEVELS = ((2.0, 2.5), (1.0, 1.25))  # (blur sigma px, patch step px) at 1024 px, coarse to fine
-LAMBDA_REG = 0.01                   # per patch sample per squared step
+LAMBDA_REG = 0.001                  # per patch sample per squared step (bench: 0.01 biased matches to the coarse shape)
 GN_ITERS = 8
 MIN_NCC = 0.8
 MAX_DEV = 1.5                       # steps from the neighbours' mean
 MAX_DISP = 10.0                     # steps
 SIGMA_POINT = 0.02                  # m, point prior in eq:bundle (gauge + grazing points only)
 SIGMA_OBS = 0.004                   # of the eye-corner distance, observation noise in eq:bundle
+HANDLE_WEIGHT = 10.0                # Laplacian deformation: handle rows vs the (dimensionless) Laplacian rows
+OFFSET_SMOOTH_ITERS = 1
+REFINE_ITERATIONS = 3               # bench: 1.43 -> 1.25 -> 1.15 -> 1.13 mm (subject 1)
 SIGMA_LOGF_BA = 0.03                # focal prior around the coarse fit (focal and depth trade off)
 
 
@@ -308,7 +311,8 @@ def bundle_adjust(points: np.ndarray, prior: np.ndarray, obs: np.ndarray, camera
 
 
 def deform_to_points(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray, points: np.ndarray,
-                     A: sp.csr_matrix, *, handle_weight: float = 10.0, smooth_iters: int = 1) -> np.ndarray:
+                     A: sp.csr_matrix, *, handle_weight: float | None = None, smooth_iters: int | None = None
+                     ) -> np.ndarray:
     """Laplacian deformation of the coarse mesh so that vertex ids[k] reaches points[k].
 
     A point is where the vertex's reference ray meets the true surface, so its offset has a
@@ -318,6 +322,8 @@ def deform_to_points(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarra
     offsets are averaged over mesh neighbours (among handles) ``smooth_iters`` times."""
     from ..mesh.laplacian import LaplacianDeformer  # ENROLL-ASSETS
 
+    handle_weight = HANDLE_WEIGHT if handle_weight is None else handle_weight
+    smooth_iters = OFFSET_SMOOTH_ITERS if smooth_iters is None else smooth_iters
     V = len(vertices)
     off = np.zeros((V, 3))
     w = np.zeros(V)
@@ -370,7 +376,23 @@ def offset_inliers(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
 
 
 def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
-           images: list[np.ndarray], phi: np.ndarray) -> Refinement:
+           images: list[np.ndarray], phi: np.ndarray, iterations: int = REFINE_ITERATIONS) -> Refinement:
+    """``iterations`` rounds of :func:`refine_once`, each starting from the previous mesh and
+    cameras (the patches and the reference rays get closer to the true surface each round)."""
+    out = None
+    stats = []
+    for _ in range(iterations):
+        out = refine_once(head, vertices, cameras, views, images, phi)
+        stats.append(out.stats)
+        if out.stats.get("points", 0) == 0:
+            break
+        vertices, cameras, phi = out.vertices, out.cameras, out.phi
+    out.stats = dict(stats[-1], iterations=len(stats), points_per_iteration=[s.get("points", 0) for s in stats])
+    return out
+
+
+def refine_once(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
+                images: list[np.ndarray], phi: np.ndarray) -> Refinement:
     """eq:correspondence -> triangulation -> eq:bundle -> Laplacian deformation."""
     V = len(vertices)
     A = adjacency(head.triangles, V)
@@ -385,7 +407,7 @@ def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewOb
     has = (~np.isnan(obs[:, :, 0])).sum(0) >= 2
     stats = {"candidates": int(len(ids)), "pairs": corr["n_pairs"], "matched_pairs": corr["n_matched"]}
     if has.sum() < 20:
-        stats["points"] = int(has.sum())
+        stats["points"] = 0
         return Refinement(vertices.astype(np.float32), cameras, phi, np.zeros(0, int), np.zeros((0, 3)), stats)
     ids_p, obs_p = ids[has], obs[:, has]
     X0 = triangulate(cameras, obs_p)
