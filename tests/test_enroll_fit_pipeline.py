@@ -236,3 +236,22 @@ def test_cli_enroll_prints_summary(tmp_path, renders, capsys):
     # a second run into the same folder refuses without --overwrite, and works with it
     assert main(["enroll", str(renders["a"][0]), "-o", str(out)]) == 1
     assert "overwrite" in capsys.readouterr().err
+
+
+def test_several_faces_use_the_largest_with_a_warning(tmp_path, landmarker, renders):
+    import cv2
+    from PIL import Image
+
+    from magic_mirror_addon.enroll.views import load_photo_views
+    from magic_mirror_addon.face import read_image
+
+    a, b = read_image(renders["a"][0]), read_image(renders["b"])
+    small = cv2.resize(b, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
+    canvas = np.full((SIZE, SIZE + small.shape[1], 3), 128, np.uint8)
+    canvas[:, :SIZE] = a
+    canvas[60:60 + small.shape[0], SIZE:] = small
+    path = tmp_path / "two_people.png"
+    Image.fromarray(canvas).save(path)
+    (v,) = load_photo_views([path], landmarker)
+    assert v.used and v.n_faces == 2 and any("2 faces" in w and "largest" in w for w in v.warnings)
+    assert v.landmarks[:, 0].max() < SIZE        # the landmarks are those of the big face on the left

@@ -439,15 +439,12 @@ def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0,
     a, poses, logphi = prob.split(x)
     errs, cams = _landmark_errors(prob, x)
     nme = 100.0 * errs.mean(1) / np.array([v.scale for v in views])
-    if not use_photo or albedo is None:
-        verts = identity_shape(head, a).astype(np.float64)
-        normals = vertex_normals(verts, head.triangles)
     return CoarseFit(identity=np.asarray(a, float).copy(), vertices=identity_shape(head, a), cameras=cams,
                      phi=np.exp(logphi), nme=nme, landmark_error_px=errs, sh=sh, albedo=albedo,
                      cost=float(result.cost), info={"nfev": int(result.nfev), "photo": bool(use_photo)})
 
 
-def face_photo_vertices(head, max_count: int = 1500) -> np.ndarray:
+def face_photo_vertices(head, max_count: int = 800) -> np.ndarray:
     """Face-region vertex ids (no eyes) used by the photo term, subsampled to ``max_count``."""
     region = head.groups["face"].copy()
     if "eyes" in head.groups:

@@ -218,7 +218,8 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
         progress(0.12, f"choosing {views} views from {Path(video).name}")
         with timer.step("choose_views"):
             try:
-                vv = choose_video_views(Path(video), head, landmarker, views, should_cancel=should_cancel)
+                vv = choose_video_views(Path(video), head, landmarker, views, should_cancel=should_cancel,
+                                        on_step=lambda i: progress(0.12 + 0.03 * min(i / 600, 1.0), f"video frame {i}"))
             except EnrollmentCancelled:
                 raise
             except Exception as e:  # MediaError and decoder failures
