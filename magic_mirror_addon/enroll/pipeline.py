@@ -322,8 +322,11 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
         else:
             entries.append(view_entry(v))
     parent = out_dir.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
+    except OSError as e:
+        raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({e}): choose a folder you can write to") from e
     try:
         with timer.step("write"):
             from PIL import Image
@@ -359,6 +362,10 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
         write_report(tmp / "report.json", report)
         check()
         _commit(tmp, out_dir, overwrite)
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise EnrollmentError(f"writing {out_dir} failed ({e}); nothing was written: free some disk space or choose "
+                              "another folder") from e
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -50,7 +50,7 @@ SIGMA_POINT = 0.02                  # m, point prior in eq:bundle (gauge + grazi
 SIGMA_OBS = 0.004                   # of the eye-corner distance, observation noise in eq:bundle
 HANDLE_WEIGHT = 10.0                # Laplacian deformation: handle rows vs the (dimensionless) Laplacian rows
 OFFSET_SMOOTH_ITERS = 1
-REFINE_ITERATIONS = 3               # bench: 1.43 -> 1.25 -> 1.15 -> 1.13 mm (subject 1)
+REFINE_ITERATIONS = 1               # bench (2 subjects, mm after 1/2/3 rounds): 1.145/1.149/1.143, 0.689/0.687/0.727
 SIGMA_LOGF_BA = 0.03                # focal prior around the coarse fit (focal and depth trade off)
 
 
@@ -184,34 +184,35 @@ def dense_correspondences(vertices: np.ndarray, normals: np.ndarray, triangles: 
             delta += d
         ok = (ncc > MIN_NCC) & (np.linalg.norm(delta, axis=1) < MAX_DISP * stp) & \
              (ref_sd[pairs_i, 0] > 0.004)
-    # smoothness: compare each displacement with its neighbours' mean (same target view)
+    # smoothness: compare each displacement with the mean of its mesh neighbours' displacements
+    # into the same view from the same reference view, drop outliers, average the rest once
     stp = LEVELS[-1][1] * res_scale[pairs_j]
+    sub = A[ids][:, ids]
+    ref_i = ref[pairs_i]
     for j in range(N):
-        sel = np.flatnonzero((pairs_j == j) & ok)
-        if len(sel) < 4:
-            ok[pairs_j == j] = False
-            continue
-        field_ = np.zeros((M, 2))
-        wts = np.zeros(M)
-        field_[pairs_i[sel]] = delta[sel]
-        wts[pairs_i[sel]] = 1.0
-        sub = A[ids][:, ids]
-        nb_sum = sub @ field_
-        nb_w = sub @ wts
-        has = nb_w[pairs_i[sel]] > 0
-        mean_nb = np.where(has[:, None], nb_sum[pairs_i[sel]] / np.maximum(nb_w[pairs_i[sel]], 1e-9)[:, None],
-                           delta[sel])
-        dev = np.linalg.norm(delta[sel] - mean_nb, axis=1)
-        bad = dev > MAX_DEV * stp[sel]
-        ok[sel[bad]] = False
-        good = sel[~bad]
-        field_[:] = 0
-        wts[:] = 0
-        field_[pairs_i[good]] = delta[good]
-        wts[pairs_i[good]] = 1.0
-        nb_sum = sub @ field_ + field_
-        nb_w = sub @ wts + wts
-        delta[good] = nb_sum[pairs_i[good]] / nb_w[pairs_i[good], None]
+        for r in range(N):
+            grp = (pairs_j == j) & (ref_i == r)
+            sel = np.flatnonzero(grp & ok)
+            if len(sel) < 4:
+                ok[grp] = False
+                continue
+            field_ = np.zeros((M, 2))
+            wts = np.zeros(M)
+            field_[pairs_i[sel]] = delta[sel]
+            wts[pairs_i[sel]] = 1.0
+            nb_sum, nb_w = sub @ field_, sub @ wts
+            has = nb_w[pairs_i[sel]] > 0
+            mean_nb = np.where(has[:, None], nb_sum[pairs_i[sel]] / np.maximum(nb_w[pairs_i[sel]], 1e-9)[:, None],
+                               delta[sel])
+            bad = np.linalg.norm(delta[sel] - mean_nb, axis=1) > MAX_DEV * stp[sel]
+            ok[sel[bad]] = False
+            good = sel[~bad]
+            field_[:] = 0
+            wts[:] = 0
+            field_[pairs_i[good]] = delta[good]
+            wts[pairs_i[good]] = 1.0
+            nb_sum, nb_w = sub @ field_ + field_, sub @ wts + wts
+            delta[good] = nb_sum[pairs_i[good]] / nb_w[pairs_i[good], None]
     obs[pairs_j[ok], pairs_i[ok]] = q[ok, (PATCH * PATCH) // 2] + delta[ok]
     ncc_out[pairs_j, pairs_i] = ncc
     # a vertex needs its reference and >= 1 matched view
