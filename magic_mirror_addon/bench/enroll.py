@@ -36,7 +36,7 @@ VIEWS_1 = [0]
 SIGMA = 1.0  # x identity_sigma, which already is MakeHuman slider sigma 0.3 (head/identity.py)
 PERTURB_RMS = 0.0016
 LENS_MM, SENSOR_MM, DISTANCE = 50.0, 36.0, 0.60
-RENDER_VERSION = 1
+RENDER_VERSION = 3  # 2: eyeballs and mouth cavity as in the head's own renders; 3: no seam at the photo's edge
 N_SUBJECTS = 3
 
 
@@ -92,12 +92,14 @@ def astronaut_texture(head, size: int = 1024, landmarker=None) -> np.ndarray:
     tex_px = np.stack([uv[:, 0] * size - 0.5, (1 - uv[:, 1]) * size - 0.5], 1)
     t = PiecewiseAffineTransform()
     t.estimate(tex_px, lm)
-    out = warp(photo, t, output_shape=(size, size), order=1, cval=-1.0, preserve_range=True)
+    out = warp(photo.astype(np.float64), t, output_shape=(size, size), order=1, cval=0.0, preserve_range=True)
+    cover = warp(np.ones(photo.shape[:2]), t, output_shape=(size, size), order=1, cval=0.0, preserve_range=True)
     x0, y0 = lm.min(0).astype(int)
     x1, y1 = lm.max(0).astype(int)
     skin = np.median(photo[(y0 + y1) // 2 - 20:(y0 + y1) // 2 + 20, x0 + 10:x0 + 40].reshape(-1, 3), axis=0)
-    hole = out[..., 0] < 0
-    out[hole] = skin
+    inside = cover > 0.5   # normalise the bilinear edge (no dark seam where the photo ends)
+    out[inside] /= cover[inside][:, None]
+    out[~inside] = skin
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
@@ -135,9 +137,21 @@ def render_subject(head, seed: int, size: int = 1024, samples: int = 16, views=V
     if not all(p.is_file() for p in paths):
         tmp = Path(tempfile.mkdtemp(prefix=out.name + ".tmp", dir=out.parent if out.parent.exists() else None))
         try:
+            from ..head import renders as head_renders  # the head's own recipe: mouth cavity, eyeballs
+
             tex = astronaut_texture(head, texture_size, landmarker)
+            extra = {}
+            try:
+                cav = shown[head_renders.mouth_loop(head)].mean(0) + head_renders.MOUTH_CAVITY_OFFSET
+                extra["cavity_centers"] = np.repeat(cav[None], len(cams), 0)
+                eyes = head_renders.eyeball_centers(head, shown)
+                if eyes is not None:
+                    extra.update(eyeball_centers=np.repeat(eyes[None], len(cams), 0),
+                                 eyeball_radius=head.extras["eyeball_radius"])
+            except (ValueError, KeyError, AttributeError):
+                pass  # an older head file without hole data: render without them
             render_views(shown, head.triangles, cams, tmp, uv=head.uv, triangle_uv=head.triangle_uv, texture=tex,
-                         samples=samples, threads=2, names=names, read=False)
+                         samples=samples, threads=2, names=names, read=False, **extra)
             np.savez(tmp / "subject.npz", vertices=verts, identity=alpha)
             (tmp / "job.npz").unlink(missing_ok=True)
             out.parent.mkdir(parents=True, exist_ok=True)
