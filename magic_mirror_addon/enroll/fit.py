@@ -6,7 +6,7 @@ Energy (all residuals are dimensionless: divided by the noise level they are exp
     E = sum_j sum_l  w_jl * || (P_j(X_l(alpha)) - x_jl) / (sigma_lm * s_j) ||^2          landmarks
       + lambda_id * || alpha / sigma_id ||^2                                             identity prior
       + sum_g || (log phi_g - log phi_g0) / sigma_logf ||^2                               focal prior
-      + w_photo * sum_j sum_i || (I_j(P_j(v_i)) - rho_i * sum_k gamma_jk phi_k(n_i)) / sigma_c ||^2
+      + photo_weight * sum_j sum_i || (I_j(P_j(v_i)) - rho_i * sum_k gamma_jk phi_k(n_i)) / sigma_c ||^2
                                                                                           eq:rendering
 
 * ``s_j`` is the detected outer-eye-corner distance (landmarks 33-263) of view j in pixels, so a
@@ -21,9 +21,17 @@ Energy (all residuals are dimensionless: divided by the noise level they are exp
   face vertices and compares it with per-vertex RGB albedo times the view's 2nd-order SH shading.
   Albedo, SH and visibility are re-estimated between Gauss-Newton solves (block coordinate descent,
   as in Garrido 2016); inside a solve they are constants, so the analytic Jacobian is exact.
+  ``photo_weight`` (default 2) is the photo term's total weight relative to the landmark term; the
+  bench (5 views, 1024 px) measured 1.28 mm with landmarks only, 1.09 with 1, 1.04 with 3: the
+  detector's landmarks are biased toward an average face (notes/embedding.md), the photo term is not.
+* ``lambda_id`` (default 3) > 1 (the MAP value for independent landmark noise) because the
+  detector's errors are correlated across landmarks and views.
 
-Solver: ``scipy.optimize.least_squares`` (trust region reflective) with an analytic Jacobian; the
-pose is initialised by ``cv2.solvePnP`` on the mean head's embedded landmarks.
+Solver: ``scipy.optimize.least_squares`` (Levenberg-Marquardt, MINPACK; the problem is small and
+dense: 87 identity + 6 per view + 1 per focal group parameters) with an analytic Jacobian; the pose
+is initialised by ``cv2.solvePnP`` (SQPnP, then LM) on the mean head's embedded landmarks.
+Unit conversions of the constants: SIGMA_LM 2 % of the eye-corner distance (about 1.8 mm on a face),
+SIGMA_COLOUR 0.05 in linear RGB [0, 1], focal priors in log units (0.35 without EXIF, 0.05 with).
 """
 
 from __future__ import annotations

@@ -17,14 +17,19 @@
    far from the mean of their mesh neighbours (> MAX_DEV steps) are dropped and the rest averaged
    with their neighbours once.
 2. :func:`triangulate` (linear DLT per vertex) and :func:`bundle_adjust` -- eq:bundle: points,
-   poses and focal group(s) minimising sum_ij || Pi(R_j v_i + t_j) - (u_i^j + du_i^j) ||^2, with a
-   weak prior tying each point to its coarse vertex (sigma 3 mm: it fixes the similarity gauge and
-   keeps points seen at grazing angles from drifting) and a focal prior around the coarse estimate.
+   poses and focal group(s) minimising sum_ij || Pi(R_j v_i + t_j) - (u_i^j + du_i^j) ||^2 / sigma_j^2
+   (sigma_j = 0.4 % of view j's eye-corner distance, ~0.8 px at 1024 px: the paper's plain pixel sum
+   made resolution-independent), with a weak prior tying each point to its coarse vertex (20 mm:
+   only for points seen at grazing angles) and a focal prior (3 %) around the coarse estimate.
    ``scipy.optimize.least_squares`` with a Jacobian sparsity pattern (each residual touches one
-   point, one pose, one focal), soft-L1 loss.
+   point, one pose, one focal), soft-L1 loss. The similarity gauge left free by eq:bundle is removed
+   afterwards (Umeyama of the points onto their coarse vertices, cameras moved with it), and points
+   whose offset along the normal disagrees with their mesh neighbours' are dropped (wrong matches).
 3. :func:`deform_to_points` -- the coarse mesh is deformed to the points with a Laplacian
-   deformation (Botsch & Sorkine 2008; ENROLL-ASSETS' ``LaplacianDeformer``, prefactorized once):
-   each handle vertex is pulled to its own point (same index: the correspondence is exact).
+   deformation (Botsch & Sorkine 2008; ENROLL-ASSETS' ``LaplacianDeformer``, prefactorized once).
+   The paper moves "each vertex close to its nearest point"; our points are per vertex, so each
+   handle vertex moves by its point's offset along the normal (point-to-plane: the tangential part
+   of a point's offset is sliding along the surface, which would only distort the UVs).
 """
 
 from __future__ import annotations
