@@ -67,7 +67,7 @@ def test_rebuild_reproduces_the_embedding_from_cached_renders():
     for r in detect(rendered):
         assert r.landmarks is not None, r.spec.label
         obs.append(r.observation())
-        weights.append(1.0 if not r.spec.expression else rebuild_head.EXPRESSION_VIEW_WEIGHT)
+        weights.append(rebuild_head.view_weight(r.spec))
     which = np.random.default_rng(0).choice(468, 12, replace=False)
     rims = emb.rim_edges(head.triangles, rim_loops(head))
     tri, bary = emb.solve_embedding(obs, head.triangles, rims, np.array(weights), which=which)

@@ -22,7 +22,7 @@ from magic_mirror_addon.head.renders import RenderSpec, render_specs  # noqa: E4
 TILE = 256
 COLUMNS = 8
 LABEL_H = 22
-YAW, PITCH, ZOOM = 15.0, 5.0, 1.45
+YAW, PITCH, ZOOM = 20.0, 0.0, 1.9  # three-quarter-ish view, the face filling the tile
 
 
 def main(argv: list[str] | None = None) -> int:

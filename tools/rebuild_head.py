@@ -12,6 +12,7 @@ import argparse
 import hashlib
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -22,8 +23,8 @@ import numpy as np  # noqa: E402
 
 from magic_mirror_addon.head import embedding as emb  # noqa: E402
 from magic_mirror_addon.head import renders as rd  # noqa: E402
-from magic_mirror_addon.head.build import HALF_KEYS, build_template, save_npz  # noqa: E402
-from magic_mirror_addon.head.model import HEAD_DIR, HEAD_FILE, head_from_arrays, read_head  # noqa: E402
+from magic_mirror_addon.head.build import build_template, save_npz  # noqa: E402
+from magic_mirror_addon.head.model import HEAD_DIR, HEAD_FILE, read_head  # noqa: E402
 
 # Fit views (notes/embedding.md: a fixed embedding is best fitted near-frontal): yaw |<=20|, pitch |<=10|
 FIT_YAWS = (-20, -10, 0, 10, 20)
@@ -36,13 +37,22 @@ FIT_EXPRESSIONS = (
     (("mouthStretchLeft", 1.0), ("mouthStretchRight", 1.0)), (("mouthRollLower", 1.0), ("mouthRollUpper", 1.0)),
 )
 FIT_EXPRESSION_YAWS = (-15, 0, 15)
+# Sampled identities in the fit, so the embedding is not tuned to the mean face alone (the bench's
+# held-out identities use other seeds: 1-8)
+FIT_IDENTITY_SEEDS = (101, 102, 103, 104, 105, 106)
+FIT_IDENTITY_YAWS = (-10, 0, 10)
 EXPRESSION_VIEW_WEIGHT = 0.5  # all expression views together weigh about as much as the neutral ones
 REPORT = HEAD_DIR / "build_report.json"  # figures the README quotes (UV densities, identity size, fit NME)
+
+
+def view_weight(spec: rd.RenderSpec) -> float:
+    return EXPRESSION_VIEW_WEIGHT if spec.expression or spec.identity_seed is not None else 1.0
 
 
 def fit_specs() -> list[rd.RenderSpec]:
     specs = [rd.RenderSpec(y, p) for y in FIT_YAWS for p in FIT_PITCHES]
     specs += [rd.RenderSpec(y, 0, e) for e in FIT_EXPRESSIONS for y in FIT_EXPRESSION_YAWS]
+    specs += [rd.RenderSpec(y, 0, identity_seed=s) for s in FIT_IDENTITY_SEEDS for y in FIT_IDENTITY_YAWS]
     return specs
 
 
@@ -55,7 +65,7 @@ def solve(head, specs, log=print):
             log(f"  no face found in {r.spec.label} ({r.path.name}); view skipped")
             continue
         obs.append(o)
-        weights.append(1.0 if not r.spec.expression else EXPRESSION_VIEW_WEIGHT)
+        weights.append(view_weight(r.spec))
     rims = emb.rim_edges(head.triangles, rd.rim_loops(head))
     t0 = time.time()
     tri, bary = emb.solve_embedding(obs, head.triangles, rims, np.array(weights))
@@ -63,6 +73,34 @@ def solve(head, specs, log=print):
     errs = np.stack([emb.nme(o.camera.project(emb.embedded_landmarks(o.vertices, head.triangles, tri, bary)), o.landmarks)
                      for o in obs])
     return tri, bary, errs
+
+
+README = HEAD_DIR / "README.md"
+MARK_BEGIN, MARK_END = "<!-- build-report: written by tools/rebuild_head.py -->", "<!-- /build-report -->"
+
+
+def update_readme(report: dict, path: Path) -> None:
+    """Rewrite the build-report section of models/head/README.md (checksum, UV and identity figures)."""
+    if not README.is_file():
+        return
+    text = README.read_text()
+    if MARK_BEGIN not in text or MARK_END not in text:
+        return
+    uv = report["uv"]
+    lines = [MARK_BEGIN, "", f"- `head.npz`: {path.stat().st_size / 1e6:.2f} MB, sha256 `{report['sha256']}`",
+             f"- identity: {report['identity']['components']} PCA components from {report['identity']['sliders']} sliders, "
+             f"sigma {report['identity']['sigma_first']} ... {report['identity']['sigma_last']}"]
+    if report.get("embedding"):
+        e = report["embedding"]
+        lines.append(f"- embedding: fitted on {e['fit_views']} renders, NME over them {e['fit_nme_pct']} %")
+    lines += ["", "| atlas | face texels/mm @1024 | rest texels/mm @1024 | coverage | charts |", "|---|---|---|---|---|"]
+    for name in ("hm08", "xatlas", "face-chart"):
+        if name in uv:
+            u = uv[name]
+            lines.append(f"| {name} | {u['face_texels_per_mm_1024']} | {u['rest_texels_per_mm_1024']} | {u['coverage']} | {u['charts']} |")
+    lines += ["", MARK_END]
+    head, rest = text.split(MARK_BEGIN, 1)
+    README.write_text(head + "\n".join(lines) + rest.split(MARK_END, 1)[1])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,8 +122,11 @@ def main(argv: list[str] | None = None) -> int:
         n = 468
         data.update(landmark_triangles=np.zeros(n, np.int32), landmark_barycentrics=np.full((n, 3), 1 / 3, np.float32),
                     landmark_weights=np.ones(n, np.float32))
-        # render exactly what the committed file will hold (its big delta arrays are float16)
-        head = head_from_arrays({k: (v.astype(np.float16) if k in HALF_KEYS else v) for k, v in data.items()})
+        # render exactly what the committed file will hold, read back the way every user reads it (the
+        # big delta arrays are float16; the same bits give the same render-cache keys in bench and tests)
+        with tempfile.TemporaryDirectory() as tmp:
+            save_npz(Path(tmp) / "head.npz", data)
+            head = read_head(Path(tmp) / "head.npz")
         tri, bary, errs = solve(head, fit_specs())
         rms = np.sqrt(np.mean(errs**2, 0))
         print(f"  fit-view NME {100 * errs.mean():.2f} % (median view {100 * np.median(errs.mean(1)):.2f} %)")
@@ -105,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     report["sha256"] = hashlib.sha256(args.out.read_bytes()).hexdigest()
     if args.out == HEAD_FILE:
         REPORT.write_text(json.dumps(report, indent=2) + "\n")
+        update_readme(report, args.out)
     print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.2f} MB, sha256 {report['sha256'][:16]}...) "
           f"in {time.time() - t0:.0f} s")
     return 0

@@ -27,7 +27,7 @@ SAMPLES = 16
 THREADS = 2
 SEED = 0
 MOUTH_CAVITY_OFFSET = np.array([0.0, 0.045, -0.005])  # behind and below the mouth hole's centroid
-EYEBALLS = True  # render hm08's eyeballs behind the eye holes (the detector then finds the real lid margins)
+EYEBALLS = True  # render hm08's eyeballs behind the eye holes: the detector sees eyes, not two dark holes
 
 
 @dataclass(frozen=True)
