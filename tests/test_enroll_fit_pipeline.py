@@ -103,21 +103,27 @@ def test_end_to_end_three_views_with_bad_inputs(tmp_path, head, landmarker, rend
     from magic_mirror_addon.bench.enroll import surface_error_mm
     err = surface_error_mm(head, e.neutral, renders["gt_a"])
     base = surface_error_mm(head, head.vertices, renders["gt_a"])
-    assert err < base, (err, base)
+    assert err < 0.8 * base, (err, base)    # measured 1.29 vs 2.00 mm
     # cameras: yaw order of the three renders recovered (front, subject's right, left)
     from magic_mirror_addon.enroll.fit import camera_yaw_pitch
     yaws = [camera_yaw_pitch(c)[0] for c in e.cameras]
     assert abs(yaws[0]) < 8 and yaws[1] < -20 and yaws[2] > 20
 
 
-def test_different_person_is_left_out(tmp_path, head, landmarker, renders):
+def test_different_person_is_left_out_but_an_expression_is_not(tmp_path, head, landmarker, renders, expressive):
+    exp = tmp_path / "open_mouth.png"
+    shutil.copy(expressive, exp)
     out = tmp_path / "s"
-    e = run_enrollment(renders["a"] + [renders["b"]], out, head=head, landmarker=landmarker, texture_size=128,
+    e = run_enrollment(renders["a"] + [renders["b"], exp], out, head=head, landmarker=landmarker, texture_size=128,
                        refine=False)
     b = _entry(e.report, renders["b"].name)
     assert b["status"] == "rejected" and "different person" in b["reason"], e.report["views"]
     assert all(_entry(e.report, p.name)["status"] == "used" for p in renders["a"])
-    assert e.report["views_used"] == 3
+    x = _entry(e.report, "open_mouth.png")
+    assert x["status"] == "used" and any("mouth open" in w for w in x["warnings"]), x
+    assert e.report["views_used"] == 4
+    assert b["identity_residual_percent"] > 2 * max(_entry(e.report, p.name)["identity_residual_percent"]
+                                                    for p in renders["a"])
 
 
 def test_single_photo_works_and_warns_depth_is_guessed(tmp_path, head, landmarker, renders):

@@ -35,7 +35,7 @@ from .views import View, choose_video_views, load_photo_views, observations
 # this much worse (NME points) than under its own. Measured on renders: same person 0.4-1.0 (frontal
 # vs 30 degree views), a different identity 4+; a view is left out above max(ABS, RATIO x median).
 DIFFERENT_PERSON_NME = 1.5
-DIFFERENT_PERSON_RATIO = 3.0
+DIFFERENT_PERSON_RATIO = 2.5
 
 
 class EnrollmentError(RuntimeError):
@@ -254,7 +254,14 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
             id_info = identity_check(head, obs)
         for v, info in zip(used, id_info):
             v.extra.update({k: info[k] for k in ("identity_residual_percent",) if k in info})
-            if info.get("different_person"):
+            expressive = any(w.startswith(("mouth open", "eyes (nearly) closed")) for w in v.warnings)
+            if info.get("different_person") and expressive:
+                # an expression also moves the landmarks away from the others' identity: keep the
+                # view (robust weights), say why its residual is high
+                v.warnings.append("its landmarks fit the other views' face badly, probably because of the expression")
+                warnings.append(f"{v.source}: high identity residual, probably from the expression; "
+                                "a neutral photo would fit better")
+            elif info.get("different_person"):
                 v.reject(f"looks like a different person (identity residual {info['identity_residual_percent']:.2f} "
                          f"NME points > {info['threshold']:.2f})")
                 v.warnings.append("left out: a different person than the other views")
