@@ -270,7 +270,7 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     used = [v for v in all_views if v.used]
     obs = observations(all_views)
     with timer.step("coarse_fit"):
-        coarse = fit_coarse(head, obs, photo_weight=photo_weight, outer_iterations=3,
+        coarse = fit_coarse(head, obs, photo_weight=photo_weight, outer_iterations=4,
                             init=lm_fit if len(used) == len(lm_fit.cameras) else None)
     check()
 

@@ -56,7 +56,7 @@ SIGMA_OBS = 0.004                   # of the eye-corner distance, observation no
 HANDLE_WEIGHT = 10.0                # Laplacian deformation: handle rows vs the (dimensionless) Laplacian rows
 OFFSET_SMOOTH_ITERS = 1
 REFINE_ITERATIONS = 1               # bench (2 subjects, mm after 1/2/3 rounds): 1.145/1.149/1.143, 0.689/0.687/0.727
-SIGMA_LOGF_BA = 0.03                # focal prior around the coarse fit (focal and depth trade off)
+SIGMA_LOGF_BA = 0.1                 # focal prior around the coarse fit (bench: the landmark fit underestimates f by ~15 %, eq:bundle recovers most of it)
 
 
 @dataclass
