@@ -219,6 +219,8 @@ def test_exif_focal_lengths_make_focal_groups(tmp_path):
         im.save(tmp_path / name, exif=exif)
         paths.append(tmp_path / name)
     assert [exif_focal35(p) for p in paths] == [28.0, 28.0, 50.0, None]
+    from magic_mirror_addon.enroll.views import _exif_focal35_raw    # the reader used without Pillow
+    assert [_exif_focal35_raw(p) for p in paths] == [28, 28, 50, None]
     views = []
     for p in paths:
         v = View(source=p.name, path=p, rgb=np.zeros((60, 80, 3), np.uint8), landmarks=np.random.rand(468, 2) * 50)

@@ -80,6 +80,14 @@ def load_enrollment(path: Path | str) -> Enrollment:
                       coarse_neutral=d["coarse_neutral"] if "coarse_neutral" in d.files else None)
 
 
+def _write_png(path: Path, rgb: np.ndarray) -> None:
+    """PNG through OpenCV (Blender's Python has no Pillow; OpenCV is a bundled wheel)."""
+    import cv2
+
+    if not cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write {path}")
+
+
 def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
     if out_dir.exists():
         if not out_dir.is_dir():
@@ -336,7 +344,6 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
         raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({e}): choose a folder you can write to") from e
     try:
         with timer.step("write"):
-            from PIL import Image
             np.savez_compressed(
                 tmp / "enrollment.npz",
                 neutral=np.asarray(neutral, np.float32),
@@ -350,8 +357,8 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                 coarse_neutral=np.asarray(coarse.vertices, np.float32),
                 view_files=np.array([v.source for v in used]),
             )
-            Image.fromarray(photo.texture).save(tmp / "photo_texture.png")
-            Image.fromarray(albedo).save(tmp / "albedo_texture.png")
+            _write_png(tmp / "photo_texture.png", photo.texture)
+            _write_png(tmp / "albedo_texture.png", albedo)
         timings = dict(timer.steps)
         timings["total"] = timer.total()
         report = {

@@ -58,16 +58,58 @@ class View:
 
 
 def exif_focal35(path: Path) -> float | None:
-    """EXIF FocalLengthIn35mmFilm (tag 0xA405 in the Exif IFD), mm, or None."""
+    """EXIF FocalLengthIn35mmFilm (tag 0xA405 in the Exif IFD), mm, or None. Pillow when present,
+    else a minimal JPEG/TIFF EXIF reader (Blender's Python has no Pillow)."""
     try:
         from PIL import Image
-        with Image.open(path) as im:
-            exif = im.getexif()
-            value = exif.get_ifd(0x8769).get(0xA405) or exif.get(0xA405)
+    except ImportError:
+        value = _exif_focal35_raw(Path(path))
+    else:
+        try:
+            with Image.open(path) as im:
+                exif = im.getexif()
+                value = exif.get_ifd(0x8769).get(0xA405) or exif.get(0xA405)
+        except Exception:
+            value = None
+    try:
         value = float(value) if value else None
-        return value if value and 5.0 <= value <= 600.0 else None
-    except Exception:
+    except (TypeError, ValueError):
         return None
+    return value if value and 5.0 <= value <= 600.0 else None
+
+
+def _exif_focal35_raw(path: Path) -> int | None:
+    """Tag 0xA405 from a JPEG's APP1 Exif segment (TIFF IFD0 -> Exif IFD), without Pillow."""
+    import struct
+
+    try:
+        data = path.read_bytes()[: 1 << 20]
+        if data[:2] != b"\xff\xd8":
+            return None
+        i = 2
+        while i + 4 <= len(data) and data[i] == 0xFF:
+            marker, size = data[i + 1], struct.unpack(">H", data[i + 2:i + 4])[0]
+            if marker == 0xE1 and data[i + 4:i + 10] == b"Exif\x00\x00":
+                t = data[i + 10:i + 2 + size]
+                e = "<" if t[:2] == b"II" else ">"
+
+                def entries(off):
+                    n = struct.unpack(e + "H", t[off:off + 2])[0]
+                    for k in range(n):
+                        tag, typ, cnt, val = struct.unpack(e + "HHI4s", t[off + 2 + 12 * k: off + 14 + 12 * k])
+                        yield tag, typ, val
+
+                ifd0 = struct.unpack(e + "I", t[4:8])[0]
+                for tag, typ, val in entries(ifd0):
+                    if tag == 0x8769:
+                        for tag2, typ2, val2 in entries(struct.unpack(e + "I", val)[0]):
+                            if tag2 == 0xA405:
+                                return struct.unpack(e + ("H" if typ2 == 3 else "I"), val2[:2 if typ2 == 3 else 4])[0]
+                return None
+            i += 2 + size
+    except (OSError, struct.error, IndexError):
+        return None
+    return None
 
 
 def openness(lm: np.ndarray) -> dict:
