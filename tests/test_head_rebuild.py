@@ -77,9 +77,7 @@ def test_rebuild_reproduces_the_embedding_from_cached_renders():
 
 
 def _all_cached(head, specs) -> bool:
-    import hashlib
-
     from magic_mirror_addon.head import renders as rd
 
-    tool_hash = hashlib.sha1(rd.RENDER_TOOL.read_bytes()).hexdigest()[:12]
+    tool_hash = rd.look_version()
     return all((RENDER_CACHE / f"{rd._key(shape_for(head, s), camera_for(s), s, tool_hash)}.png").is_file() for s in specs)

@@ -8,6 +8,7 @@ Job (npz) keys:
   vertices (V, 3) or (N, V, 3) float (metres, Blender axes; one shape per view if 3-D)
   triangles (T, 3) int
   uv (U, 2) + triangle_uv (T, 3) + texture (H, W, 3) uint8: optional photo texture
+    (or (N, H, W, 3): one texture per view)
   K (N, 3, 3), R (N, 3, 3), t (N, 3), width (N,), height (N,): cameras as in magic_mirror_addon/camera.py
   outputs (N,) str: PNG paths
   samples, threads, seed: Cycles settings (fixed seed and threads: reproducible)
@@ -29,6 +30,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+# Identifies the rendered look (materials, lights, eyeballs, cavity); render caches key on it, so bump
+# it whenever a change alters pixels (it started as the hash of the version that introduced eyeballs).
+LOOK_VERSION = "55a90ad4982d"
 SKIN = (0.80, 0.55, 0.45)
 BACKFACE = (0.03, 0.01, 0.01)
 CAVITY_RADIUS = 0.035
@@ -198,10 +202,16 @@ def _image_from_array(bpy, rgb: np.ndarray):
     h, w = rgb.shape[:2]
     img = bpy.data.images.new("mm_texture", width=w, height=h, alpha=False, float_buffer=False)
     img.colorspace_settings.name = "sRGB"  # before the pixels: changing it reloads (blanks) a generated image
+    _set_pixels(img, rgb)
+    return img
+
+
+def _set_pixels(img, rgb: np.ndarray) -> None:
+    h, w = rgb.shape[:2]
     rgba = np.concatenate([rgb[::-1].astype(np.float32) / 255.0, np.ones((h, w, 1), np.float32)], 2)
     img.pixels.foreach_set(rgba.ravel())
     img.pack()
-    return img
+    img.update()
 
 
 def run_job(job_path: str) -> None:
@@ -227,7 +237,8 @@ def run_job(job_path: str) -> None:
         uvl = mesh.uv_layers.new(name="UVMap")
         uvs = job["uv"][job["triangle_uv"]].reshape(-1, 2)  # loops are in triangle-corner order
         uvl.data.foreach_set("uv", uvs.astype(np.float32).ravel())
-        texture_image = _image_from_array(bpy, job["texture"])
+        tex = job["texture"]
+        texture_image = _image_from_array(bpy, tex[0] if tex.ndim == 4 else tex)
     obj = bpy.data.objects.new("mm_subject", mesh)
     scene.collection.objects.link(obj)
     obj.data.materials.append(_skin_material(bpy, texture_image))
@@ -305,6 +316,8 @@ def run_job(job_path: str) -> None:
         if per_view and i > 0:
             mesh.vertices.foreach_set("co", verts[i].astype(np.float32).ravel())
             mesh.update()
+        if texture_image is not None and job["texture"].ndim == 4 and i > 0:
+            _set_pixels(texture_image, job["texture"][i])
         if cavity is not None:
             cavity.location = tuple(float(x) for x in job["cavity_centers"][i])
         for k, eo in enumerate(eyeballs):

@@ -30,6 +30,10 @@ def run(args: argparse.Namespace) -> list[Row]:
     total = summarize(every)
     rows = [Row("embedding_nme_pct", round(total["all"], 3), "%", f"target <= {TARGET}; {total['n']} held-out renders"),
             Row("embedding_nme_inner_pct", round(total["inner"], 3), "%", "without the 36 face-oval points")]
+    near = [r for r in every if abs(r["spec"].yaw) <= 15 and abs(r["spec"].pitch) <= 5]
+    s = summarize(near)
+    rows.append(Row("embedding_nme_near_frontal_pct", round(s["all"], 3), "%",
+                    f"|yaw| <= 15, |pitch| <= 5, n={s['n']} (notes/embedding.md: ~1.5 % is the floor there)"))
     for name, res in results.items():
         s = summarize(res)
         rows.append(Row(f"embedding_nme_{name}_pct", round(s["all"], 3), "%",

@@ -1,7 +1,7 @@
 """The 52 ARKit-named Face Units and the 46 expressions of the rig (Basis + 46 shape keys).
 
 The 46 keep ARKit's names (animators know them; they read well as Blender shape-key names) and its
-left/right split (Left = the subject's left, +X). They differ from the 52 in three documented ways:
+left/right split (Left = the subject's left, +X). They differ from the 52 in four documented ways:
 
 * ``tongueOut`` is dropped: the tongue is not part of the head surface and landmarks cannot see it.
 * The eight per-eye gaze units become four both-eye keys: ``eyesLookUp`` / ``eyesLookDown`` (the
@@ -11,6 +11,9 @@ left/right split (Left = the subject's left, +X). They differ from the 52 in thr
 * ``browInnerUp`` (one unit for both brows) is split into ``browInnerUpLeft`` / ``browInnerUpRight``
   with a smooth left/right weight across the midline, so that a one-sided inner-brow raise (FACS AU1
   on one side) is expressible; the two halves sum exactly to the unit.
+* ``mouthClose`` is ``jawOpen + mouthClose``: ARKit's mouthClose is a corrective that only means
+  something with the jaw open (alone it pushes the lips through each other); the key shows lips held
+  together over an open jaw. The span is unchanged and it exports to both units.
 
 Everything else is one ARKit unit each.
 """
@@ -66,7 +69,7 @@ EXPRESSIONS: dict[str, dict[str, float]] = {
     "jawLeft": {"jawLeft": 1.0},
     "jawRight": {"jawRight": 1.0},
     # mouth (23)
-    "mouthClose": {"mouthClose": 1.0},
+    "mouthClose": {"jawOpen": 1.0, "mouthClose": 1.0},  # lips held together over an open jaw
     "mouthFunnel": {"mouthFunnel": 1.0},
     "mouthPucker": {"mouthPucker": 1.0},
     "mouthLeft": {"mouthLeft": 1.0},

@@ -2,7 +2,7 @@
 
 Blender runs in a subprocess through ``tools/blender_render.py`` (this module never imports bpy);
 renders are keyed by a hash of everything that defines them (shape, camera, Cycles settings, the
-render script itself), so a rebuild reuses them and stays reproducible.
+render tool's LOOK_VERSION), so a rebuild reuses them and stays reproducible.
 """
 
 from __future__ import annotations
@@ -101,6 +101,16 @@ def rim_loops(head) -> list[np.ndarray]:
     return [lp for lp in boundary_loops(head.polygons) if len(lp) < 40]
 
 
+def look_version() -> str:
+    """The render tool's LOOK_VERSION (part of every cache key), read without importing bpy."""
+    import re
+
+    if not RENDER_TOOL.is_file():
+        return "none"
+    m = re.search(r'^LOOK_VERSION = "([^"]+)"', RENDER_TOOL.read_text(), re.M)
+    return m.group(1) if m else hashlib.sha1(RENDER_TOOL.read_bytes()).hexdigest()[:12]
+
+
 def _render_tool():
     if not RENDER_TOOL.is_file():
         raise FileNotFoundError(f"{RENDER_TOOL} is missing: renders need the project checkout (tools/)")
@@ -138,7 +148,7 @@ def render_specs(head, specs: list[RenderSpec], cache_dir: Path = RENDER_CACHE, 
                  log=print) -> list[Rendered]:
     """Render (or reuse from the cache) every spec; returns them in order, without detections."""
     cache_dir.mkdir(parents=True, exist_ok=True)
-    tool_hash = hashlib.sha1(RENDER_TOOL.read_bytes()).hexdigest()[:12] if RENDER_TOOL.is_file() else "none"
+    tool_hash = look_version()
     mloop = mouth_loop(head)
     out, todo = [], []
     for spec in specs:
