@@ -50,3 +50,37 @@ def test_stable_landmarks_are_the_accurate_ones(detections):
     stable = head.landmark_weights >= np.quantile(head.landmark_weights, 0.75)
     unstable = head.landmark_weights <= np.quantile(head.landmark_weights, 0.25)
     assert e[stable].mean() < e[unstable].mean()
+
+
+def test_render_tool_honours_the_camera(tmp_path):
+    """tools/blender_render.py puts the head where camera.project says, principal point included:
+    shifting cx by 30 px (cy by 20 px) shifts the detected face by 30 px right (20 px down)."""
+    import sys
+
+    from magic_mirror_addon.camera import Camera
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.head.renders import ROOT_DIR
+
+    sys.path.insert(0, str(ROOT_DIR / "tools"))
+    try:
+        import blender_render
+    finally:
+        sys.path.remove(str(ROOT_DIR / "tools"))
+    head = load_head()
+    base = RenderSpec(0, 0, size=256)
+    from magic_mirror_addon.head.renders import camera_for
+
+    c0 = camera_for(base)
+    K1, K2 = c0.K.copy(), c0.K.copy()
+    K1[0, 2] += 30.0
+    K2[1, 2] += 20.0
+    cams = [c0, Camera(K1, c0.R, c0.t, c0.width, c0.height), Camera(K2, c0.R, c0.t, c0.width, c0.height)]
+    images = blender_render.render_views(head.vertices, head.triangles, cams, tmp_path, samples=4, threads=2)
+    lm = FaceLandmarker(threads=1)
+    det = [lm.detect(im, refine=True)[0].landmarks for im in images]
+    shift = np.median(det[1][:, :2] - det[0][:, :2], 0)
+    assert abs(shift[0] - 30.0) < 2.0 and abs(shift[1]) < 2.0, shift
+    shift = np.median(det[2][:, :2] - det[0][:, :2], 0)
+    assert abs(shift[0]) < 2.0 and abs(shift[1] - 20.0) < 2.0, shift
+    proj = c0.project(head.landmarks())
+    assert np.median(np.linalg.norm(proj - det[0][:, :2], axis=1)) < 4.0  # px at 256: the same frame

@@ -132,8 +132,9 @@ def _set_intrinsics(cam, K: np.ndarray, width: int, height: int) -> None:
     size = max(width, height)
     cam.lens = K[0, 0] * 36.0 / size
     # OpenCV pixel centres sit on integers, Blender's at +0.5; shifts are in units of the larger side
-    cam.shift_x = (K[0, 2] + 0.5 - width / 2.0) / size
-    cam.shift_y = -(K[1, 2] + 0.5 - height / 2.0) / size
+    # and move the frustum (a frustum shifted right shows the scene moved left: cx grows -> shift_x < 0)
+    cam.shift_x = -(K[0, 2] + 0.5 - width / 2.0) / size
+    cam.shift_y = (K[1, 2] + 0.5 - height / 2.0) / size
     cam.clip_start, cam.clip_end = 0.01, 100.0
 
 
