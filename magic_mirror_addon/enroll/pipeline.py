@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 from ..camera import Camera
-from .fit import (CoarseFit, ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme,
+from .fit import (ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme,
                   vertex_normals)
 from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
 from .views import View, choose_video_views, load_photo_views, observations
@@ -262,18 +262,15 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
             id_info = identity_check(head, obs)
         for v, info in zip(used, id_info):
             v.extra.update({k: info[k] for k in ("identity_residual_percent",) if k in info})
-            expressive = any(w.startswith(("mouth open", "eyes (nearly) closed")) for w in v.warnings)
-            if info.get("different_person") and expressive:
-                # an expression also moves the landmarks away from the others' identity: keep the
-                # view (robust weights), say why its residual is high
-                v.warnings.append("its landmarks fit the other views' face badly, probably because of the expression")
-                warnings.append(f"{v.source}: high identity residual, probably from the expression; "
-                                "a neutral photo would fit better")
-            elif info.get("different_person"):
-                v.reject(f"looks like a different person (identity residual {info['identity_residual_percent']:.2f} "
+            if info.get("different_person"):
+                # an expressive view of the same person can score high too, but a smiling stranger
+                # scores as high (measured: 1.9 vs 2.5 NME points): both are left out
+                expressive = any(w.startswith(("mouth open", "eyes (nearly) closed")) for w in v.warnings)
+                why = "a different person" + (", or an expression too strong to fit" if expressive else "")
+                v.reject(f"looks like {why} (identity residual {info['identity_residual_percent']:.2f} "
                          f"NME points > {info['threshold']:.2f})")
-                v.warnings.append("left out: a different person than the other views")
-                warnings.append(f"{v.source}: left out, it does not look like the same person as the other views")
+                v.warnings.append(f"left out: {why}")
+                warnings.append(f"{v.source}: left out, its face does not fit the other views' face ({why})")
         check()
     used = [v for v in all_views if v.used]
     obs = observations(all_views)
