@@ -110,7 +110,7 @@ def test_end_to_end_three_views_with_bad_inputs(tmp_path, head, landmarker, rend
     assert abs(yaws[0]) < 8 and yaws[1] < -20 and yaws[2] > 20
 
 
-def test_different_person_is_left_out_but_an_expression_is_not(tmp_path, head, landmarker, renders, expressive):
+def test_different_person_is_left_out_and_an_expressive_view_kept(tmp_path, head, landmarker, renders, expressive):
     exp = tmp_path / "open_mouth.png"
     shutil.copy(expressive, exp)
     out = tmp_path / "s"
