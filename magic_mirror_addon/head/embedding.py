@@ -147,13 +147,18 @@ def bary_grid(n: int) -> np.ndarray:
     return np.array(pts, float) / n
 
 
+COST_POWER = 1.0  # 1: mean distance over views (what NME averages; robust to outlier views); 2: mean square
+
+
 def reprojection_cost(points_per_view: list[np.ndarray], obs: list[Observation], landmark: int,
-                      view_weights: np.ndarray) -> np.ndarray:
-    """Mean over views of the squared normalised 2D error of candidate points (C,) for one landmark."""
+                      view_weights: np.ndarray, power: float | None = None) -> np.ndarray:
+    """Weighted mean over views of the normalised 2D error ** power of candidate points (C,), one landmark."""
+    power = COST_POWER if power is None else power
     cost = 0.0
     for pts, o, w in zip(points_per_view, obs, view_weights):
         q = o.camera.project(pts)
-        cost = cost + w * np.sum((q - o.landmarks[landmark, :2]) ** 2, 1) / o.scale**2
+        d2 = np.sum((q - o.landmarks[landmark, :2]) ** 2, 1) / o.scale**2
+        cost = cost + w * (d2 if power == 2.0 else d2 ** (power / 2))
     return cost / np.sum(view_weights)
 
 
