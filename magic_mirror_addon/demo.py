@@ -2,13 +2,20 @@
 
 The embedded default is the public-domain astronaut portrait that ships inside scikit-image (no
 downloads, nothing from the development media). The demo runs every stage that has landed and
-writes its results under ``out/demo/`` (or ``--out``).
+writes its results under ``out/demo/`` (or ``--out``):
+
+1. ``landmarks``: faces and 468 landmarks (``landmarks.json``, ``overlay/``);
+2. ``enroll``: the person's head from that one photo (``astronaut/``; one view, so depth is guessed);
+3. Blender (the real bpy, headless, in a subprocess): the add-on's Enroll operator builds
+   "Astronaut Head" with 47 shape keys and the photo material; saved as ``astronaut.blend`` with a
+   preview render ``astronaut_preview.png``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -48,5 +55,21 @@ def run(args: argparse.Namespace) -> int:
     if not faces:
         print("error: the demo photo gave no face; the landmark models may be damaged: run ./mm setup", file=sys.stderr)
         return 1
+
+    t0 = time.perf_counter()
+    enrollment = out / "astronaut"
+    rc = cli_main(["enroll", str(photo), "-o", str(enrollment), "--overwrite"])
+    if rc != 0:
+        return rc
+    print(f"[demo] enroll: {enrollment} ({time.perf_counter() - t0:.1f} s)")
+
+    t0 = time.perf_counter()
+    blend, preview = out / "astronaut.blend", out / "astronaut_preview.png"
+    script = ROOT_DIR / "tools" / "demo_blend.py"
+    rc = subprocess.run([sys.executable, str(script), str(enrollment), str(blend), str(preview), "Astronaut"]).returncode
+    if rc != 0:
+        print("error: the Blender step of the demo failed (see above)", file=sys.stderr)
+        return rc
+    print(f"[demo] Blender: {blend} ({time.perf_counter() - t0:.1f} s)")
     print(f"[demo] results in {out}")
     return 0
