@@ -25,6 +25,8 @@ import bpy
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, StringProperty
 from bpy.types import Operator, OperatorFileListElement
 
+from .head_object import new_head_object
+
 IMAGE_EXTENSIONS = {".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp", ".jp2", ".pbm", ".pgm", ".ppm"}
 VIDEO_EXTENSIONS = {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv"}
 ENROLLMENT_FILE = "enrollment.npz"
@@ -195,10 +197,12 @@ def _photo_material(name: str, photo, albedo):
 
 
 def build_head_object(enrollment, name: str, context=None, head=None):
-    """Create "<name> Head" from an Enrollment: mesh (hm08 quads), UVs, Basis + 46 shape keys,
-    the "<name> Photo" material, the enrollment path as a custom property. Linked into the active
-    collection, selected and made active. Returns the object."""
+    """Create "<name> Head" from an Enrollment: mesh (hm08 quads), UVs, Basis + 46 shape keys, the
+    head model's vertex groups, the "<name> Photo" material, the enrollment path as a custom
+    property. Linked into the active collection, selected and made active. Returns the object."""
     import numpy as np
+
+    from ..magic_mirror_addon.head.blender_mesh import head_mesh_data
 
     if head is None:
         _, head_module = _engine()
@@ -218,51 +222,14 @@ def build_head_object(enrollment, name: str, context=None, head=None):
         raise ValueError(f"{enrollment.path}: expression names differ from the head model's: enroll again")
 
     label = name.strip() or "Subject"
-    polygons = np.asarray(head.polygons)
-    polygon_uv = np.asarray(head.polygon_uv)
-    valid = polygons >= 0
-    counts = valid.sum(1)
-    loops = polygons[valid]  # row-major: each polygon's corners in order
-    loop_uv = head.uv[polygon_uv[valid]]
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-
-    mesh = bpy.data.meshes.new(f"{label} Head")
-    mesh.vertices.add(n_vertices)
-    mesh.vertices.foreach_set("co", neutral.ravel())
-    mesh.loops.add(len(loops))
-    mesh.loops.foreach_set("vertex_index", loops.astype(np.int32))
-    mesh.polygons.add(len(polygons))
-    mesh.polygons.foreach_set("loop_start", starts.astype(np.int32))
-    uv_layer = mesh.uv_layers.new(name="UVMap")
-    uv_layer.data.foreach_set("uv", loop_uv.astype(np.float32).ravel())
-    mesh.update(calc_edges=True)
-    mesh.validate(clean_customdata=False)
-    mesh.polygons.foreach_set("use_smooth", np.ones(len(polygons), bool))
-
+    data = head_mesh_data(head, neutral, deltas, names)
+    obj = new_head_object(data, f"{label} Head", context, key_set_name=f"{label} Expressions")
     photo = _load_image(enrollment.photo_texture_path, f"{label} Photo")
     albedo_path = getattr(enrollment, "albedo_texture_path", None)
     albedo = _load_image(albedo_path, f"{label} Albedo") if albedo_path and Path(albedo_path).is_file() else None
-    mesh.materials.append(_photo_material(f"{label} Photo", photo, albedo))
-
-    obj = bpy.data.objects.new(f"{label} Head", mesh)
-    basis = obj.shape_key_add(name="Basis", from_mix=False)
-    basis.data.foreach_set("co", neutral.ravel())
-    for expr_name, delta in zip(names, deltas):
-        key = obj.shape_key_add(name=expr_name, from_mix=False)
-        key.data.foreach_set("co", (neutral + delta).ravel())
-        key.value = 0.0  # bpy adds new keys at 1.0: start from the neutral face
-    mesh.shape_keys.name = f"{label} Expressions"
+    obj.data.materials.append(_photo_material(f"{label} Photo", photo, albedo))
     obj[ENROLLMENT_PROPERTY] = str(Path(enrollment.path).resolve())
     obj[SUBJECT_PROPERTY] = label
-
-    collection = getattr(context, "collection", None) or context.scene.collection
-    collection.objects.link(obj)
-    view_layer = getattr(context, "view_layer", None)
-    if view_layer is not None:
-        for other in view_layer.objects.selected:
-            other.select_set(False)
-        obj.select_set(True)
-        view_layer.objects.active = obj
     return obj
 
 

@@ -8,32 +8,13 @@ from bpy.types import Operator, Panel
 
 from ..magic_mirror_addon.head import HeadModelError, load_head
 from ..magic_mirror_addon.head.blender_mesh import OBJECT_NAME, template_mesh_data
+from .head_object import new_head_object
 from .panels import CATEGORY
 
 
 def add_template_head(context, name: str = OBJECT_NAME):
     """Create and link the template head object; returns it (plain function: tests call it too)."""
-    data = template_mesh_data(load_head())
-    mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata(data.vertices.tolist(), [], data.faces)
-    uv_layer = mesh.uv_layers.new(name="UVMap")
-    uv_layer.data.foreach_set("uv", data.loop_uv.ravel())
-    mesh.polygons.foreach_set("use_smooth", [True] * len(mesh.polygons))
-    mesh.validate(clean_customdata=False)
-    mesh.update()
-    obj = bpy.data.objects.new(name, mesh)
-    context.collection.objects.link(obj)
-    for key_name, co in data.shape_keys:
-        key = obj.shape_key_add(name=key_name, from_mix=False)
-        key.data.foreach_set("co", co.ravel())
-    mesh.shape_keys.use_relative = True
-    for group_name, index in data.groups.items():
-        obj.vertex_groups.new(name=group_name).add(index.tolist(), 1.0, "REPLACE")
-    for other in context.view_layer.objects:
-        other.select_set(False)
-    obj.select_set(True)
-    context.view_layer.objects.active = obj
-    return obj
+    return new_head_object(template_mesh_data(load_head()), name, context)
 
 
 class MAGIC_MIRROR_OT_add_template_head(Operator):

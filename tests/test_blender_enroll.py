@@ -105,6 +105,11 @@ def _check_head_object(bpy, obj, enrollment, head, label, active=True):
         expected = enrollment.neutral + enrollment.expression_deltas[i]
         assert np.allclose(_shape_key_coords(obj, name), expected, atol=1e-6), name
     assert all(k.value == 0.0 and k.slider_min == 0.0 and k.slider_max == 1.0 for k in keys[1:])
+    # The head model's vertex groups, for masking and weight painting.
+    groups = {g.name: g.index for g in obj.vertex_groups}
+    assert set(groups) == set(head.groups)
+    in_mouth = [v.index for v in mesh.vertices if any(g.group == groups["mouth"] for g in v.groups)]
+    assert np.array_equal(np.sort(in_mouth), np.nonzero(head.groups["mouth"])[0])
     # The photo material: Image Texture (packed photo) -> Principled Base Color, on the UV map.
     mat = obj.active_material
     assert mat is not None and mat.name.startswith(f"{label} Photo")

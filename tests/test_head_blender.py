@@ -26,6 +26,12 @@ def test_add_template_head_creates_the_rigged_object(magic_mirror):
     keys = mesh.shape_keys.key_blocks
     assert [k.name for k in keys] == ["Basis"] + head.expression_names
     assert len(keys) == 47
+    # every expression starts at 0: the new object shows the neutral head, not all 46 at once
+    assert all(k.value == 0.0 for k in keys[1:])
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).to_mesh()
+    shown = np.empty(head.n_vertices * 3, np.float32)
+    evaluated.vertices.foreach_get("co", shown)
+    assert np.allclose(shown.reshape(-1, 3), head.vertices, atol=1e-6)
     co = np.empty(head.n_vertices * 3, np.float32)
     keys["jawOpen"].data.foreach_get("co", co)
     moved = np.linalg.norm(co.reshape(-1, 3) - head.vertices, axis=1)
