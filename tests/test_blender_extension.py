@@ -146,14 +146,14 @@ def test_bundled_wheels_import_on_their_own(installed_extension, bpy_module):
     ]
 
 
-def test_sidebar_tab_holds_the_workflow(magic_mirror):
+def test_sidebar_tab_holds_the_workflow(magic_mirror, installed_extension):
     bpy = magic_mirror
     panels = [c for c in bpy.types.Panel.__subclasses__() if getattr(c, "bl_category", None) == "Magic Mirror"]
     assert {p.bl_idname for p in panels} >= {"MAGIC_MIRROR_PT_workflow", "MAGIC_MIRROR_PT_face_check"}
     for panel in panels:
         assert (panel.bl_space_type, panel.bl_region_type) == ("VIEW_3D", "UI")
         assert getattr(bpy.types, panel.bl_idname) is panel  # registered
-    panels_module = importlib.import_module(panels[0].__module__)
+    panels_module = importlib.import_module(f"{installed_extension}.operators.panels")
     assert [s.idname for s in panels_module.WORKFLOW] == WORKFLOW_IDNAMES
     # every icon the panels draw exists in this Blender (draw() itself needs a window)
     icons = bpy.types.UILayout.bl_rna.functions["operator"].parameters["icon"].enum_items.keys()
