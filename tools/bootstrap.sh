@@ -19,8 +19,9 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "[setup] installing requirements into .venv (first run takes a few minutes)" >&2
-  "$venv/bin/python" -m pip install -q --upgrade pip >&2
-  "$venv/bin/python" -m pip install -q -r requirements.txt -c constraints.txt >&2
+  # (this machine's pip config names local indexes that may not exist: drop pip's notes about them)
+  "$venv/bin/python" -m pip install -q -r requirements.txt -c constraints.txt 2>&1 \
+    | { grep -v "is ignored: it is neither a file nor a directory" || true; } >&2
   echo "$want" > "$stamp"
 fi
 "$venv/bin/python" -m magic_mirror_addon.setup_models >&2
