@@ -11,15 +11,11 @@ import pytest
 from skimage import data
 
 from magic_mirror_addon.face import Face, FaceLandmarker, samples
+from magic_mirror_addon.face.metrics import nme
 
 FIXTURE = Path(__file__).parent / "fixtures" / "face" / "astronaut_mediapipe.json"
 SCENES = Path(__file__).parent / "fixtures" / "face" / "scenes_mediapipe.json"  # tools/make_mediapipe_fixture.py
 
-
-def nme(a: np.ndarray, b: np.ndarray) -> float:
-    """BRIEF section 5: mean 2D distance / distance between landmarks 33 and 263 (of b)."""
-    iod = np.linalg.norm(b[33, :2] - b[263, :2])
-    return float(np.linalg.norm(a[:, :2] - b[:, :2], axis=1).mean() / iod)
 
 
 @pytest.fixture(scope="module")

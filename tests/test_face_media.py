@@ -10,6 +10,9 @@ import pytest
 from PIL import Image
 
 from magic_mirror_addon.face import FaceLandmarker, MediaError, iter_video_frames, media_kind, read_image, samples
+from magic_mirror_addon.face.metrics import nme
+
+from media_helpers import write_video
 
 EXIF_ORIENTATION = 0x0112
 # EXIF orientation -> np.rot90 turns applied to the upright picture to get the stored pixels
@@ -30,10 +33,6 @@ def write_exif_jpeg(path: Path, upright: np.ndarray, orientation: int) -> Path:
     Image.fromarray(stored).save(path, quality=95, exif=exif)
     return path
 
-
-def nme(a: np.ndarray, b: np.ndarray) -> float:
-    iod = np.linalg.norm(b[33, :2] - b[263, :2])
-    return float(np.linalg.norm(a[:, :2] - b[:, :2], axis=1).mean() / iod)
 
 
 @pytest.mark.parametrize("orientation", [3, 6, 8])
@@ -101,15 +100,6 @@ def test_corrupt_text_empty_and_missing_files_name_the_file(tmp_path):
     with pytest.raises(MediaError, match="notes.txt"):
         list(iter_video_frames(text))
 
-
-def write_video(path: Path, frames: list[np.ndarray], fps: float = 25.0) -> Path:
-    h, w = frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    assert writer.isOpened()
-    for rgb in frames:
-        writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    writer.release()
-    return path
 
 
 def test_video_is_streamed_in_order(tmp_path):

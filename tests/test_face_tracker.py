@@ -10,14 +10,13 @@ import numpy as np
 import pytest
 
 from magic_mirror_addon.face import FaceLandmarker, FaceTracker, iter_video_frames, samples
+from magic_mirror_addon.face.metrics import nme
+
+from media_helpers import write_video
 from magic_mirror_addon.face.tracker import SCENE_CUT, scene_distance, scene_signature
 
 SCENES = Path(__file__).parent / "fixtures" / "face" / "scenes_mediapipe.json"  # tools/make_mediapipe_fixture.py
 
-
-def nme(a: np.ndarray, b: np.ndarray) -> float:
-    iod = np.linalg.norm(b[33, :2] - b[263, :2])
-    return float(np.linalg.norm(a[:, :2] - b[:, :2], axis=1).mean() / iod)
 
 
 @pytest.fixture(scope="module")
@@ -42,15 +41,6 @@ def test_tracking_matches_mediapipe_video_mode(landmarker, photo):
         assert nme(face.landmarks, np.array(reference[0])) <= 0.0005
     assert tracker.stats.detections == 1 and tracker.stats.scene_cuts == 0
 
-
-def write_video(path: Path, frames: list[np.ndarray], fps: float = 25.0) -> Path:
-    h, w = frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    assert writer.isOpened()
-    for rgb in frames:
-        writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    writer.release()
-    return path
 
 
 def face_centre(t: float, size: tuple[int, int] = (640, 480)) -> np.ndarray:

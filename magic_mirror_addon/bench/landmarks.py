@@ -27,6 +27,7 @@ import numpy as np
 
 from ..face import FaceLandmarker, FaceTracker, iter_video_frames, oracle, samples
 from ..face.mediapipe_graph import roi_from_landmarks
+from ..face.metrics import nme
 from ..paths import ROOT_DIR
 from . import Row
 
@@ -78,11 +79,6 @@ def time_modes(frames: list[np.ndarray], threads: int) -> dict[str, float]:
         landmark_pass = time_per_frame(frames, lambda rgb: landmarker.landmarks_in(rgb, roi))
     return {"static": static, "tracking": tracking, "detector": detector, "landmark_pass": landmark_pass}
 
-
-def nme(a: np.ndarray, b: np.ndarray) -> float:
-    """BRIEF section 5: mean 2D distance / distance between landmarks 33 and 263 (of b)."""
-    iod = np.linalg.norm(b[33, :2] - b[263, :2])
-    return float(np.linalg.norm(a[:, :2] - b[:, :2], axis=1).mean() / iod)
 
 
 def mediapipe_reference(frames: list[np.ndarray]) -> dict[str, float] | None:
