@@ -251,6 +251,8 @@ class MAGIC_MIRROR_OT_enroll(Operator):
 
     bl_idname = "magic_mirror.enroll"
     bl_label = "Enroll"
+    bl_description = ("Build the person's head from a few neutral photos from different views (or one video "
+                      "of them turning their head): 47 shape keys, UVs and a photo texture")
     bl_options = {"REGISTER", "UNDO"}
 
     files: CollectionProperty(type=OperatorFileListElement, options={"HIDDEN", "SKIP_SAVE"})
