@@ -44,6 +44,33 @@ def test_embedded_landmarks_agree_with_the_detector_on_an_unseen_render(detectio
     assert 100 * nme(shuffled, r.landmarks).mean() > 20
 
 
+def test_view_correction_brings_unseen_renders_closer_to_the_detector(detections):
+    """head.landmarks_for_view (the embedding plus its view-dependent correction, fitted on the
+    rebuild's fit renders only) agrees better with the detector than the fixed embedding at views and
+    expressions the fit never saw."""
+    head, rendered = detections
+    fixed, corrected = [], []
+    for r in rendered:
+        fixed.append(100 * nme(r.camera.project(head.landmarks(r.vertices)), r.landmarks).mean())
+        view = head.landmarks_for_view(r.vertices, r.camera.R, r.camera.t)
+        corrected.append(100 * nme(r.camera.project(view), r.landmarks).mean())
+    assert np.mean(corrected) < np.mean(fixed) - 0.1, (fixed, corrected)
+    assert max(c - f for c, f in zip(corrected, fixed)) < 0.1, (fixed, corrected)
+    # the correction is view-specific: applying the mirrored view's correction does not help as much
+    r = rendered[0]
+    R_m = orbit_mirror(r)
+    wrong = head.landmarks(r.vertices) + head.landmark_view_offsets(*R_m)
+    assert 100 * nme(r.camera.project(wrong), r.landmarks).mean() > corrected[0] + 0.05
+
+
+def orbit_mirror(r):
+    """(R, t) of the camera at the mirrored yaw of a render's camera."""
+    from magic_mirror_addon.head.renders import camera_for
+
+    c = camera_for(RenderSpec(-r.spec.yaw, r.spec.pitch, r.spec.expression, size=r.spec.size, samples=r.spec.samples))
+    return c.R, c.t
+
+
 def test_stable_landmarks_are_the_accurate_ones(detections):
     head, rendered = detections
     e = np.mean([nme(r.camera.project(head.landmarks(r.vertices)), r.landmarks) for r in rendered], 0)

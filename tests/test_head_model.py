@@ -224,3 +224,80 @@ def test_missing_file_says_how_to_rebuild(tmp_path):
     np.savez(bad, vertices=np.zeros((3, 3)))
     with pytest.raises(HeadModelError, match="lacks"):
         read_head(bad)
+
+
+def test_view_correction_is_small_smooth_and_follows_the_camera(head):
+    """The view-dependent landmark correction (view_correction.py): present, a few mm at most over the
+    modelled views, clamped beyond them, and a function of where the camera is relative to the head."""
+    from magic_mirror_addon.camera import orbit_camera
+    from magic_mirror_addon.head.view_correction import FEATURE_NAMES, view_direction
+
+    C = head.landmark_view_correction
+    assert C is not None and C.shape == (len(FEATURE_NAMES), 468, 3) and C.dtype == np.float32
+    mags, fit_range = [], []
+    for yaw in range(-30, 31, 5):
+        for pitch in range(-20, 21, 5):
+            cam = orbit_camera(yaw, pitch, 0.6, np.zeros(3), 700.0, 512, 512)
+            d = view_direction(cam.R, cam.t)
+            assert np.allclose(d, cam.center / np.linalg.norm(cam.center))
+            off = head.landmark_view_offsets(cam.R, cam.t)
+            assert off.shape == (468, 3) and np.isfinite(off).all()
+            mags.append(np.linalg.norm(off, axis=1))
+            fit_range.append(abs(yaw) <= 20 and abs(pitch) <= 10)
+    mags = np.array(mags) * 1000  # mm
+    inside = mags[np.array(fit_range)]
+    assert inside.mean() < 3.0 and inside.max() < 12.0, (inside.mean(), inside.max())  # the fit views' range
+    assert mags.mean(1).max() < 6.0 and mags.max() < 25.0, (mags.mean(1).max(), mags.max())  # up to the clamp
+    # the depth (head Y) part is what the ridge keeps small: no point moves 10 cm to fake parallax
+    assert np.abs(C[:, :, 1]).max() < 0.01
+    # clamped beyond the modelled range; the same view at another distance gives the same offsets
+    far = orbit_camera(80, 0, 0.6, np.zeros(3), 700.0, 512, 512)
+    edge = orbit_camera(30, 0, 0.6, np.zeros(3), 700.0, 512, 512)
+    assert np.allclose(head.landmark_view_offsets(far.R, far.t), head.landmark_view_offsets(edge.R, edge.t), atol=1e-7)
+    near = orbit_camera(10, 5, 0.3, np.zeros(3), 700.0, 512, 512)
+    mid = orbit_camera(10, 5, 0.6, np.zeros(3), 700.0, 512, 512)
+    assert np.allclose(head.landmark_view_offsets(near.R, near.t), head.landmark_view_offsets(mid.R, mid.t), atol=1e-7)
+    # left and right views differ (it is not a constant), and landmarks_for_view = landmarks + offsets
+    left, right = (orbit_camera(y, 0, 0.6, np.zeros(3), 700.0, 512, 512) for y in (-20, 20))
+    assert np.abs(head.landmark_view_offsets(left.R, left.t) - head.landmark_view_offsets(right.R, right.t)).max() > 1e-3
+    v = head.shape(identity=head.sample_identity(np.random.default_rng(3)))
+    assert np.allclose(head.landmarks_for_view(v, left.R, left.t),
+                       head.landmarks(v) + head.landmark_view_offsets(left.R, left.t), atol=1e-7)
+
+
+def test_a_file_without_view_correction_gives_the_fixed_embedding(tmp_path):
+    from magic_mirror_addon.camera import orbit_camera
+    from magic_mirror_addon.head.build import save_npz
+    from magic_mirror_addon.head.model import HEAD_FILE
+
+    with np.load(HEAD_FILE) as z:
+        data = {k: z[k] for k in z.files if k != "landmark_view_correction"}
+    save_npz(tmp_path / "old.npz", data, half=())
+    old = read_head(tmp_path / "old.npz")
+    assert old.landmark_view_correction is None
+    cam = orbit_camera(20, 10, 0.6, np.zeros(3), 700.0, 512, 512)
+    assert np.array_equal(old.landmarks_for_view(None, cam.R, cam.t), old.landmarks())
+    data["landmark_view_correction"] = np.zeros((6, 400, 3), np.float32)
+    save_npz(tmp_path / "bad.npz", data, half=())
+    with pytest.raises(HeadModelError, match="landmark_view_correction.*rebuild"):
+        read_head(tmp_path / "bad.npz")
+
+
+def test_coarse_fit_with_the_view_correction_reaches_landmarks_placed_by_it(head):
+    """enroll.fit_coarse(view_correction=True) recomputes the offsets from the current pose between its
+    outer iterations: on landmarks placed by head.landmarks_for_view it converges to them (a fixed
+    point), which the fixed embedding cannot."""
+    from magic_mirror_addon.camera import orbit_camera
+    from magic_mirror_addon.enroll.fit import ViewObservation, fit_coarse
+
+    zero = np.zeros(len(head.identity_sigma))
+    size, f = (800, 1000), 1100.0
+    obs = []
+    for yaw, pitch in ((15, -8), (-20, 5)):
+        cam = orbit_camera(yaw, pitch, 0.6, np.zeros(3), f, *size)
+        u = cam.project(head.landmarks_for_view(head.vertices, cam.R, cam.t))
+        obs.append(ViewObservation(u, size[0], size[1], None, 0, f / np.hypot(*size) * 1.1))
+    with_c = fit_coarse(head, obs, photo_weight=0.0, fixed_identity=zero, view_correction=True)
+    without = fit_coarse(head, obs, photo_weight=0.0, fixed_identity=zero, view_correction=False)
+    assert with_c.nme.max() < 0.05, with_c.nme
+    assert without.nme.min() > 0.3, without.nme

@@ -46,11 +46,14 @@ def test_rebuild_reproduces_the_committed_template(committed, rebuilt):
             assert np.allclose(old.astype(np.float32), new16, atol=2e-3 * scale), key
         else:
             assert np.allclose(old, new, atol=1e-6, rtol=1e-5), key
-    missing = set(committed) - set(rebuilt) - {"landmark_triangles", "landmark_barycentrics", "landmark_weights"}
+    missing = set(committed) - set(rebuilt) - {"landmark_triangles", "landmark_barycentrics", "landmark_weights",
+                                               "landmark_view_correction"}
     assert not missing
 
 
-def test_rebuild_reproduces_the_embedding_from_cached_renders():
+@pytest.fixture(scope="module")
+def fit_observations():
+    """The rebuild's fit renders (from the render cache) with the detector's landmarks, and their weights."""
     sys.path.insert(0, str(ROOT / "tools"))
     try:
         import rebuild_head
@@ -68,12 +71,26 @@ def test_rebuild_reproduces_the_embedding_from_cached_renders():
         assert r.landmarks is not None, r.spec.label
         obs.append(r.observation())
         weights.append(rebuild_head.view_weight(r.spec))
+    return head, obs, np.array(weights)
+
+
+def test_rebuild_reproduces_the_embedding_from_cached_renders(fit_observations):
+    head, obs, weights = fit_observations
     which = np.random.default_rng(0).choice(468, 12, replace=False)
     rims = emb.rim_edges(head.triangles, rim_loops(head))
-    tri, bary = emb.solve_embedding(obs, head.triangles, rims, np.array(weights), which=which)
+    tri, bary = emb.solve_embedding(obs, head.triangles, rims, weights, which=which)
     old = head.landmarks()[which]
     new = emb.embedded_landmarks(head.vertices, head.triangles, tri, bary)
     assert np.abs(old - new).max() < 1e-4  # same points (to 0.1 mm)
+
+
+def test_rebuild_reproduces_the_view_correction_from_cached_renders(fit_observations):
+    from magic_mirror_addon.head.view_correction import fit_view_correction
+
+    head, obs, weights = fit_observations
+    new = fit_view_correction(obs, head.triangles, head.landmark_triangles, head.landmark_barycentrics, weights)
+    assert head.landmark_view_correction is not None
+    assert np.abs(new - head.landmark_view_correction).max() < 1e-5  # metres: the same fit (to 0.01 mm)
 
 
 def _all_cached(head, specs) -> bool:

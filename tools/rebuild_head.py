@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 
 from magic_mirror_addon.head import embedding as emb  # noqa: E402
 from magic_mirror_addon.head import renders as rd  # noqa: E402
+from magic_mirror_addon.head import view_correction as vc  # noqa: E402
 from magic_mirror_addon.head.build import build_template, save_npz  # noqa: E402
 from magic_mirror_addon.head.model import HEAD_DIR, HEAD_FILE, read_head  # noqa: E402
 
@@ -72,7 +73,13 @@ def solve(head, specs, log=print):
     log(f"  embedding solved on {len(obs)} views in {time.time() - t0:.1f} s")
     errs = np.stack([emb.nme(o.camera.project(emb.embedded_landmarks(o.vertices, head.triangles, tri, bary)), o.landmarks)
                      for o in obs])
-    return tri, bary, errs
+    # the view-dependent correction of the same embedding, on the same renders (view_correction.py)
+    corr = vc.fit_view_correction(obs, head.triangles, tri, bary, np.array(weights))
+    errs_c = np.stack([emb.nme(o.camera.project(emb.embedded_landmarks(o.vertices, head.triangles, tri, bary)
+                                                + vc.view_offsets(corr, vc.view_direction(o.camera.R, o.camera.t))),
+                               o.landmarks) for o in obs])
+    log(f"  view correction: fit-view NME {100 * errs.mean():.3f} % -> {100 * errs_c.mean():.3f} %")
+    return tri, bary, errs, corr, errs_c
 
 
 README = HEAD_DIR / "README.md"
@@ -92,7 +99,10 @@ def update_readme(report: dict, path: Path) -> None:
              f"sigma {report['identity']['sigma_first']} ... {report['identity']['sigma_last']}"]
     if report.get("embedding"):
         e = report["embedding"]
-        lines.append(f"- embedding: fitted on {e['fit_views']} renders, NME over them {e['fit_nme_pct']} %")
+        line = f"- embedding: fitted on {e['fit_views']} renders, NME over them {e['fit_nme_pct']} %"
+        if "fit_nme_view_corrected_pct" in e:
+            line += f" ({e['fit_nme_view_corrected_pct']} % with the view correction)"
+        lines.append(line)
     lines += ["", "| atlas | face texels/mm @1024 | rest texels/mm @1024 | coverage | charts |", "|---|---|---|---|---|"]
     for name in ("hm08", "xatlas", "face-chart"):
         if name in uv:
@@ -115,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
         data, report = build_template(with_report=True, embedding=(old.landmark_triangles, old.landmark_barycentrics))
         data.update(landmark_triangles=old.landmark_triangles, landmark_barycentrics=old.landmark_barycentrics,
                     landmark_weights=old.landmark_weights)
+        if old.landmark_view_correction is not None:
+            data["landmark_view_correction"] = old.landmark_view_correction
         previous = REPORT.read_text() if REPORT.is_file() else "{}"
         report["embedding"] = json.loads(previous).get("embedding", {})
     else:
@@ -127,14 +139,15 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             save_npz(Path(tmp) / "head.npz", data)
             head = read_head(Path(tmp) / "head.npz")
-        tri, bary, errs = solve(head, fit_specs())
+        tri, bary, errs, corr, errs_c = solve(head, fit_specs())
         rms = np.sqrt(np.mean(errs**2, 0))
         print(f"  fit-view NME {100 * errs.mean():.2f} % (median view {100 * np.median(errs.mean(1)):.2f} %)")
         # the face group (and with it the face UV chart) follows the embedded oval
         data, report = build_template(with_report=True, embedding=(tri, bary))
-        report["embedding"] = {"fit_views": len(errs), "fit_nme_pct": round(100 * float(errs.mean()), 3)}
+        report["embedding"] = {"fit_views": len(errs), "fit_nme_pct": round(100 * float(errs.mean()), 3),
+                               "fit_nme_view_corrected_pct": round(100 * float(errs_c.mean()), 3)}
         data.update(landmark_triangles=tri.astype(np.int32), landmark_barycentrics=bary.astype(np.float32),
-                    landmark_weights=emb.stability_weights(rms))
+                    landmark_weights=emb.stability_weights(rms), landmark_view_correction=corr)
     print(f"template: {len(data['vertices'])} vertices, {len(data['polygons'])} quads, "
           f"{len(data['identity_sigma'])} identity components, {len(data['expression_names'])} expressions, "
           f"uv atlas {data['uv_atlas']}")

@@ -95,6 +95,12 @@ class CoarseFit:
 
 # ----------------------------------------------------------------------------------- geometry ----
 
+# The head's view-dependent landmark correction (head.landmarks_for_view) in the coarse fit: off. With
+# it on, bench enroll measured 0.934 / 1.040 / 1.377 mm (5 / 3 / 1 views; coarse 1.146) against
+# 0.938 / 0.971 / 1.382 (coarse 1.140) without: no gain on enrollment, so the fit keeps the fixed embedding.
+VIEW_CORRECTION = False
+
+
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Area-weighted unit vertex normals (V, 3)."""
     v = vertices[triangles]
@@ -271,6 +277,9 @@ class _Problem:
         self.sigma_id = np.maximum(head.identity_sigma.astype(np.float64), 1e-9)
         self.lm_mean, self.lm_basis = landmark_basis(head)
         self.lm_w = np.zeros((self.N, 468))     # sqrt weights set by the outer loop
+        # per-view landmark offsets (head.landmark_view_offsets at the view's current pose), set by the
+        # outer loop and constant within a solve, so the analytic Jacobian stays exact
+        self.lm_offset = np.zeros((self.N, 468, 3))
         self.photo: list[tuple] = [None] * self.N  # (vertex ids, target (M,3), sqrt weight, _PhotoImage)
         self._cache = (None, None, None)
 
@@ -296,7 +305,7 @@ class _Problem:
             g = v.focal_group
             f = np.exp(logphi[g]) * v.diagonal
             c = np.array([(v.width - 1) / 2.0, (v.height - 1) / 2.0])
-            uv, Ja, Jr, Jt, Jf = _project_jac(lm_pts, self.lm_basis if K else None, rvec, t, f, c)
+            uv, Ja, Jr, Jt, Jf = _project_jac(lm_pts + self.lm_offset[j], self.lm_basis if K else None, rvec, t, f, c)
             w = (self.lm_w[j] / (SIGMA_LM * v.scale))[:, None]
             r = (w * (uv - v.landmarks)).ravel()
             J = np.zeros((len(r), n_x))
@@ -358,9 +367,16 @@ def _landmark_errors(prob: _Problem, x: np.ndarray) -> tuple[np.ndarray, list[Ca
     errs, cams = [], []
     for j, v in enumerate(prob.views):
         cam = make_camera(poses[j, :3], poses[j, 3:], np.exp(logphi[v.focal_group]) * v.diagonal, v)
-        errs.append(np.linalg.norm(cam.project(lm) - v.landmarks, axis=1))
+        errs.append(np.linalg.norm(cam.project(lm + prob.lm_offset[j]) - v.landmarks, axis=1))
         cams.append(cam)
     return np.array(errs), cams
+
+
+def _set_view_offsets(prob: _Problem, cams: list[Camera]) -> None:
+    """The head's view-dependent landmark correction at each view's current pose (the head's origin is
+    the world origin here, so the camera (R, t) is the head->camera pose)."""
+    for j, cam in enumerate(cams):
+        prob.lm_offset[j] = prob.head.landmark_view_offsets(cam.R, cam.t)
 
 
 def base_landmark_weights(head) -> np.ndarray:
@@ -372,12 +388,14 @@ def base_landmark_weights(head) -> np.ndarray:
 def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0, lambda_id: float = 3.0,
                outer_iterations: int = 4, fixed_identity: np.ndarray | None = None,
                init: CoarseFit | None = None, photo_vertices: np.ndarray | None = None,
-               max_nfev: int = 40) -> CoarseFit:
+               max_nfev: int = 40, view_correction: bool = VIEW_CORRECTION) -> CoarseFit:
     """Fit identity (unless ``fixed_identity``), poses and focal groups to all views.
 
     Landmark reprojection + identity prior + (``photo_weight`` > 0 and images given) eq:rendering
     photo consistency. ``photo_weight`` is the photo term's total weight relative to the landmark
     term (both normalised by their row counts, so it means the same for any number of vertices).
+    ``view_correction``: add the head's view-dependent landmark offsets (head.landmarks_for_view),
+    recomputed from the current poses before every outer iteration.
     """
     from ..texture.sh import shade  # ENROLL-ASSETS (eq:rendering's lighting model)
 
@@ -416,6 +434,9 @@ def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0,
     for it in range(outer_iterations):
         a, poses, logphi = prob.split(x)
         errs, cams = _landmark_errors(prob, x)
+        if view_correction:
+            _set_view_offsets(prob, cams)
+            errs, cams = _landmark_errors(prob, x)
         verts = identity_shape(head, a).astype(np.float64)
         normals = vertex_normals(verts, head.triangles)
         lm_n = normals[lm_normals_tri].mean(1)
@@ -446,6 +467,9 @@ def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0,
 
     a, poses, logphi = prob.split(x)
     errs, cams = _landmark_errors(prob, x)
+    if view_correction:
+        _set_view_offsets(prob, cams)
+        errs, cams = _landmark_errors(prob, x)
     nme = 100.0 * errs.mean(1) / np.array([v.scale for v in views])
     return CoarseFit(identity=np.asarray(a, float).copy(), vertices=identity_shape(head, a), cameras=cams,
                      phi=np.exp(logphi), nme=nme, landmark_error_px=errs, sh=sh, albedo=albedo,
@@ -500,8 +524,11 @@ def estimate_albedo_sh(vertices: np.ndarray, normals: np.ndarray, cameras: list[
     return albedo, sh
 
 
-def reprojection_nme(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation]) -> np.ndarray:
-    """Per-view NME (%) of the embedded landmarks of ``vertices`` against the detected ones."""
-    lm = head.landmarks(vertices)
-    return np.array([100.0 * np.linalg.norm(c.project(lm) - v.landmarks, axis=1).mean() / v.scale
+def reprojection_nme(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
+                     view_correction: bool = VIEW_CORRECTION) -> np.ndarray:
+    """Per-view NME (%) of the embedded landmarks of ``vertices`` (with the head's view correction at
+    each camera's pose if ``view_correction``) against the detected ones."""
+    def lm(c):
+        return head.landmarks_for_view(vertices, c.R, c.t) if view_correction else head.landmarks(vertices)
+    return np.array([100.0 * np.linalg.norm(c.project(lm(c)) - v.landmarks, axis=1).mean() / v.scale
                      for c, v in zip(cameras, views)])

@@ -38,23 +38,26 @@ def heldout_specs() -> dict[str, list[RenderSpec]]:
 
 
 def evaluate(head, specs: list[RenderSpec], log=print) -> list[dict]:
-    """Per render: spec, per-landmark NME (fraction) of the embedded landmarks vs the detector."""
+    """Per render: spec, per-landmark NME (fraction) vs the detector of the view-corrected landmarks
+    (``nme``: what fitting uses, ``head.landmarks_for_view``) and of the fixed embedding (``nme_fixed``)."""
     out = []
     for r in detect(render_specs(head, specs, log=log)):
         if r.landmarks is None:
-            out.append({"spec": r.spec, "nme": None})
+            out.append({"spec": r.spec, "nme": None, "nme_fixed": None})
             continue
-        pred = r.camera.project(head.landmarks(r.vertices))
-        out.append({"spec": r.spec, "nme": nme(pred, r.landmarks)})
+        fixed = r.camera.project(head.landmarks(r.vertices))
+        view = r.camera.project(head.landmarks_for_view(r.vertices, r.camera.R, r.camera.t))
+        out.append({"spec": r.spec, "nme": nme(view, r.landmarks), "nme_fixed": nme(fixed, r.landmarks)})
     return out
 
 
-def summarize(results: list[dict]) -> dict[str, float]:
-    """Mean NME in % over renders: all landmarks, without the oval, and per landmark group."""
-    errs = np.stack([r["nme"] for r in results if r["nme"] is not None])
+def summarize(results: list[dict], key: str = "nme") -> dict[str, float]:
+    """Mean NME in % over renders: all landmarks, without the oval, and per landmark group
+    (``key``: "nme" view-corrected, "nme_fixed" the fixed embedding)."""
+    errs = np.stack([r[key] for r in results if r[key] is not None])
     s = {"all": 100 * errs.mean(), "inner": 100 * errs[:, inner_mask()].mean()}
     for g, idx in REPORT_GROUPS.items():
         s[g] = 100 * errs[:, list(idx)].mean()
     s["n"] = len(errs)
-    s["missed"] = sum(r["nme"] is None for r in results)
+    s["missed"] = sum(r[key] is None for r in results)
     return s

@@ -11,6 +11,7 @@ import numpy as np
 from ..paths import MODELS_DIR
 from .embedding import embedded_landmarks
 from .identity import sample_identity as _sample_identity
+from .view_correction import view_direction, view_offsets
 
 HEAD_DIR = MODELS_DIR / "head"
 HEAD_FILE = HEAD_DIR / "head.npz"
@@ -44,6 +45,7 @@ class HeadModel:
     landmark_weights: np.ndarray  # (468,) float32, 1 = stable
     triangle_polygon: np.ndarray = field(default=None)  # (T,) int32: polygon each triangle splits
     base_index: np.ndarray = field(default=None)  # (V,) int32: hm08 base.obj vertex of each vertex
+    landmark_view_correction: np.ndarray = field(default=None)  # (6, 468, 3) float32, see view_correction.py
     extras: dict[str, np.ndarray] = field(default_factory=dict)  # everything else in the file
 
     @property
@@ -63,6 +65,18 @@ class HeadModel:
         """(468, 3) embedded landmark positions on any mesh of this topology (default: the neutral)."""
         v = self.vertices if vertices is None else vertices
         return embedded_landmarks(v, self.triangles, self.landmark_triangles, self.landmark_barycentrics)
+
+    def landmark_view_offsets(self, R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+        """(468, 3) view-dependent landmark offsets (head coordinates) for a head->camera pose (R, t)
+        (camera.py convention; t None: use the optical axis only). Zeros if the file has no correction."""
+        if self.landmark_view_correction is None:
+            return np.zeros((len(self.landmark_triangles), 3), np.float32)
+        return view_offsets(self.landmark_view_correction, view_direction(R, t)).astype(np.float32)
+
+    def landmarks_for_view(self, vertices: np.ndarray | None, R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+        """(468, 3) landmarks where the detector puts them when the head is seen by a camera with
+        head->camera pose (R, t): the fixed embedding ``landmarks(vertices)`` plus the view correction."""
+        return self.landmarks(vertices) + self.landmark_view_offsets(R, t)
 
     def sample_identity(self, rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
         """(K,) identity coefficients of a plausible face from the prior (scale multiplies sigma)."""
@@ -98,9 +112,15 @@ def head_from_arrays(data: dict[str, np.ndarray], source: str = "head model") ->
         else:
             kw[k] = a
     kw["groups"] = {str(n): np.asarray(g, bool) for n, g in zip(data["group_names"], data["groups"])}
-    extras = {k: data[k] for k in data if k not in CORE_KEYS and k not in ("triangle_polygon", "base_index")}
+    special = ("triangle_polygon", "base_index", "landmark_view_correction")
+    extras = {k: data[k] for k in data if k not in CORE_KEYS and k not in special}
+    corr = data.get("landmark_view_correction")
+    if corr is not None:
+        corr = np.asarray(corr, np.float32)
+        if corr.ndim != 3 or corr.shape[1:] != (len(kw["landmark_triangles"]), 3):
+            raise HeadModelError(f"{source}: landmark_view_correction has shape {corr.shape}: {REBUILD_HINT}")
     return HeadModel(**kw, triangle_polygon=data.get("triangle_polygon"), base_index=data.get("base_index"),
-                     extras=extras)
+                     landmark_view_correction=corr, extras=extras)
 
 
 def read_head(path: Path | str = HEAD_FILE) -> HeadModel:
