@@ -25,7 +25,8 @@ def _views(head, identity, poses, noise_px, rng, size=(800, 1000), f=1100.0):
     cams, obs = [], []
     for yaw, pitch in poses:
         cam = orbit_camera(yaw, pitch, 0.6, pivot, f, *size)
-        u = cam.project(lm) + rng.normal(size=(468, 2)) * noise_px
+        # where the detector puts them: the embedding with the head's landmark correction (what the fit models)
+        u = cam.project(head.landmarks_for_view(v, cam.R, cam.t)) + rng.normal(size=(468, 2)) * noise_px
         cams.append(cam)
         obs.append(ViewObservation(u, size[0], size[1], None, 0, f / np.hypot(*size) * 1.1))
     return v, cams, obs

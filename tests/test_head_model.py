@@ -260,9 +260,27 @@ def test_view_correction_is_small_smooth_and_follows_the_camera(head):
     # left and right views differ (it is not a constant), and landmarks_for_view = landmarks + offsets
     left, right = (orbit_camera(y, 0, 0.6, np.zeros(3), 700.0, 512, 512) for y in (-20, 20))
     assert np.abs(head.landmark_view_offsets(left.R, left.t) - head.landmark_view_offsets(right.R, right.t)).max() > 1e-3
-    v = head.shape(identity=head.sample_identity(np.random.default_rng(3)))
-    assert np.allclose(head.landmarks_for_view(v, left.R, left.t),
-                       head.landmarks(v) + head.landmark_view_offsets(left.R, left.t), atol=1e-7)
+    assert np.allclose(head.landmarks_for_view(None, left.R, left.t),
+                       head.landmarks() + head.landmark_view_offsets(left.R, left.t), atol=1e-7)
+
+
+def test_shape_shrink_pulls_landmarks_part_way_toward_the_mean_face(head):
+    """landmark_shape_shrink: the detector reproduces only part of a face's deviation from the mean
+    (notes/embedding.md); the fitted shrink is in the image-plane axes, mostly between 0 and 1, and
+    landmarks_for_view applies it linearly in the shape."""
+    from magic_mirror_addon.camera import orbit_camera
+
+    B = head.landmark_shape_shrink
+    assert B is not None and B.shape == (468, 3) and B.dtype == np.float32
+    assert np.all(B[:, 1] == 0)
+    assert 0.1 < B[:, [0, 2]].mean() < 0.8 and np.abs(B).max() < 2.0
+    assert np.mean((B[:, [0, 2]] > -0.3) & (B[:, [0, 2]] < 1.2)) > 0.95
+    cam = orbit_camera(10, 5, 0.6, np.zeros(3), 700.0, 512, 512)
+    rng = np.random.default_rng(3)
+    v = head.shape(identity=head.sample_identity(rng))
+    mean = head.landmarks()
+    got = head.landmarks_for_view(v, cam.R, cam.t) - head.landmark_view_offsets(cam.R, cam.t)
+    assert np.allclose(got, mean + (1 - B) * (head.landmarks(v) - mean), atol=1e-6)
 
 
 def test_a_file_without_view_correction_gives_the_fixed_embedding(tmp_path):
@@ -271,12 +289,13 @@ def test_a_file_without_view_correction_gives_the_fixed_embedding(tmp_path):
     from magic_mirror_addon.head.model import HEAD_FILE
 
     with np.load(HEAD_FILE) as z:
-        data = {k: z[k] for k in z.files if k != "landmark_view_correction"}
+        data = {k: z[k] for k in z.files if k not in ("landmark_view_correction", "landmark_shape_shrink")}
     save_npz(tmp_path / "old.npz", data, half=())
     old = read_head(tmp_path / "old.npz")
-    assert old.landmark_view_correction is None
+    assert old.landmark_view_correction is None and old.landmark_shape_shrink is None
     cam = orbit_camera(20, 10, 0.6, np.zeros(3), 700.0, 512, 512)
-    assert np.array_equal(old.landmarks_for_view(None, cam.R, cam.t), old.landmarks())
+    v = old.shape(identity=old.sample_identity(np.random.default_rng(1)))
+    assert np.array_equal(old.landmarks_for_view(v, cam.R, cam.t), old.landmarks(v))
     data["landmark_view_correction"] = np.zeros((6, 400, 3), np.float32)
     save_npz(tmp_path / "bad.npz", data, half=())
     with pytest.raises(HeadModelError, match="landmark_view_correction.*rebuild"):

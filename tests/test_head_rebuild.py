@@ -47,7 +47,7 @@ def test_rebuild_reproduces_the_committed_template(committed, rebuilt):
         else:
             assert np.allclose(old, new, atol=1e-6, rtol=1e-5), key
     missing = set(committed) - set(rebuilt) - {"landmark_triangles", "landmark_barycentrics", "landmark_weights",
-                                               "landmark_view_correction"}
+                                               "landmark_view_correction", "landmark_shape_shrink"}
     assert not missing
 
 
@@ -88,9 +88,11 @@ def test_rebuild_reproduces_the_view_correction_from_cached_renders(fit_observat
     from magic_mirror_addon.head.view_correction import fit_view_correction
 
     head, obs, weights = fit_observations
-    new = fit_view_correction(obs, head.triangles, head.landmark_triangles, head.landmark_barycentrics, weights)
-    assert head.landmark_view_correction is not None
-    assert np.abs(new - head.landmark_view_correction).max() < 1e-5  # metres: the same fit (to 0.01 mm)
+    C, B = fit_view_correction(obs, head.triangles, head.landmark_triangles, head.landmark_barycentrics, weights,
+                               head.vertices)
+    assert head.landmark_view_correction is not None and head.landmark_shape_shrink is not None
+    assert np.abs(C - head.landmark_view_correction).max() < 1e-5  # metres: the same fit (to 0.01 mm)
+    assert np.abs(B - head.landmark_shape_shrink).max() < 1e-4
 
 
 def _all_cached(head, specs) -> bool:

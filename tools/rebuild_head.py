@@ -74,12 +74,14 @@ def solve(head, specs, log=print):
     errs = np.stack([emb.nme(o.camera.project(emb.embedded_landmarks(o.vertices, head.triangles, tri, bary)), o.landmarks)
                      for o in obs])
     # the view-dependent correction of the same embedding, on the same renders (view_correction.py)
-    corr = vc.fit_view_correction(obs, head.triangles, tri, bary, np.array(weights))
-    errs_c = np.stack([emb.nme(o.camera.project(emb.embedded_landmarks(o.vertices, head.triangles, tri, bary)
+    corr, shrink = vc.fit_view_correction(obs, head.triangles, tri, bary, np.array(weights), head.vertices)
+    mean_lm = emb.embedded_landmarks(head.vertices, head.triangles, tri, bary)
+    errs_c = np.stack([emb.nme(o.camera.project(vc.shrunk(emb.embedded_landmarks(o.vertices, head.triangles, tri, bary),
+                                                          mean_lm, shrink)
                                                 + vc.view_offsets(corr, vc.view_direction(o.camera.R, o.camera.t))),
                                o.landmarks) for o in obs])
     log(f"  view correction: fit-view NME {100 * errs.mean():.3f} % -> {100 * errs_c.mean():.3f} %")
-    return tri, bary, errs, corr, errs_c
+    return tri, bary, errs, (corr, shrink), errs_c
 
 
 README = HEAD_DIR / "README.md"
@@ -127,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
                     landmark_weights=old.landmark_weights)
         if old.landmark_view_correction is not None:
             data["landmark_view_correction"] = old.landmark_view_correction
+        if old.landmark_shape_shrink is not None:
+            data["landmark_shape_shrink"] = old.landmark_shape_shrink
         previous = REPORT.read_text() if REPORT.is_file() else "{}"
         report["embedding"] = json.loads(previous).get("embedding", {})
     else:
@@ -147,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
         report["embedding"] = {"fit_views": len(errs), "fit_nme_pct": round(100 * float(errs.mean()), 3),
                                "fit_nme_view_corrected_pct": round(100 * float(errs_c.mean()), 3)}
         data.update(landmark_triangles=tri.astype(np.int32), landmark_barycentrics=bary.astype(np.float32),
-                    landmark_weights=emb.stability_weights(rms), landmark_view_correction=corr)
+                    landmark_weights=emb.stability_weights(rms), landmark_view_correction=corr[0],
+                    landmark_shape_shrink=corr[1])
     print(f"template: {len(data['vertices'])} vertices, {len(data['polygons'])} quads, "
           f"{len(data['identity_sigma'])} identity components, {len(data['expression_names'])} expressions, "
           f"uv atlas {data['uv_atlas']}")

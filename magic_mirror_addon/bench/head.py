@@ -4,10 +4,11 @@ Renders of the template (Cycles, cached in models/cache/head_renders/; the first
 views, a few minutes on 2 cores) that the embedding fit never saw: other views, other expressions
 (at a yaw the expression fit did not use) and sampled identities. For each, the NME of the projected
 embedded landmarks against the face front-end's landmarks (refined), normalised by the detected
-33-263 distance. ``embedding_nme_pct`` is the figure fitting uses: the embedding with its
-view-dependent correction (head.landmarks_for_view, magic_mirror_addon/head/view_correction.py, fitted
-on the rebuild's fit renders only); ``embedding_nme_fixed_*`` the fixed embedding alone. Reference: notes/embedding.md's prototype (2.13 / 2.58 / 3.02 % on its held-out
-views / expressions / identities) and the target (<= 1.5 %).
+33-263 distance. ``embedding_nme_pct`` is the figure fitting uses: the embedding with its landmark
+correction (view-dependent offsets and the shrink toward the mean face: head.landmarks_for_view,
+magic_mirror_addon/head/view_correction.py, fitted on the rebuild's fit renders only);
+``embedding_nme_fixed_*`` is the fixed embedding alone. Reference: notes/embedding.md's prototype
+(2.13 / 2.58 / 3.02 % on its held-out views / expressions / identities) and the target (<= 1.5 %).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def run(args: argparse.Namespace) -> list[Row]:
     total = summarize(every)
     fixed = summarize(every, "nme_fixed")
     rows = [Row("embedding_nme_pct", round(total["all"], 3), "%",
-                f"target <= {TARGET}; {total['n']} held-out renders; with the view correction"),
+                f"target <= {TARGET}; {total['n']} held-out renders; with the landmark correction"),
             Row("embedding_nme_fixed_pct", round(fixed["all"], 3), "%", "the fixed embedding alone (head.landmarks)"),
             Row("embedding_nme_inner_pct", round(total["inner"], 3), "%", "without the 36 face-oval points"),
             Row("embedding_nme_fixed_inner_pct", round(fixed["inner"], 3), "%", "fixed embedding, without the oval")]

@@ -95,10 +95,11 @@ class CoarseFit:
 
 # ----------------------------------------------------------------------------------- geometry ----
 
-# The head's view-dependent landmark correction (head.landmarks_for_view) in the coarse fit: off. With
-# it on, bench enroll measured 0.934 / 1.040 / 1.377 mm (5 / 3 / 1 views; coarse 1.146) against
-# 0.938 / 0.971 / 1.382 (coarse 1.140) without: no gain on enrollment, so the fit keeps the fixed embedding.
-VIEW_CORRECTION = False
+# The head's landmark correction (head.landmarks_for_view: view-dependent offsets and the shrink toward
+# the mean face, magic_mirror_addon/head/view_correction.py) in the coarse fit. bench enroll, surface
+# error 5 / 3 / 1 views (coarse 5 views): 0.888 / 0.960 / 1.372 mm (1.078) with it, 0.938 / 0.971 /
+# 1.382 (1.140) with the fixed embedding; the view offsets alone gave 0.934 / 1.040 / 1.377 (1.146).
+VIEW_CORRECTION = True
 
 
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -268,7 +269,7 @@ class _Problem:
     """Residuals and analytic Jacobian of the coarse energy for fixed weights/targets."""
 
     def __init__(self, head, views: list[ViewObservation], n_groups: int, *, lambda_id: float,
-                 fixed_identity: np.ndarray | None):
+                 fixed_identity: np.ndarray | None, view_correction: bool = False):
         self.head, self.views = head, views
         self.N, self.G = len(views), n_groups
         self.K = 0 if fixed_identity is not None else head.identity_basis.shape[0]
@@ -276,6 +277,9 @@ class _Problem:
         self.lambda_id = lambda_id
         self.sigma_id = np.maximum(head.identity_sigma.astype(np.float64), 1e-9)
         self.lm_mean, self.lm_basis = landmark_basis(head)
+        if view_correction and head.landmark_shape_shrink is not None:
+            # the detector reproduces only part of the shape's deviation (head.landmarks_for_view): linear
+            self.lm_basis = self.lm_basis * (1.0 - head.landmark_shape_shrink.astype(np.float64))[None]
         self.lm_w = np.zeros((self.N, 468))     # sqrt weights set by the outer loop
         # per-view landmark offsets (head.landmark_view_offsets at the view's current pose), set by the
         # outer loop and constant within a solve, so the analytic Jacobian stays exact
@@ -401,7 +405,8 @@ def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0,
 
     N = len(views)
     G = max(v.focal_group for v in views) + 1
-    prob = _Problem(head, views, G, lambda_id=lambda_id, fixed_identity=fixed_identity)
+    prob = _Problem(head, views, G, lambda_id=lambda_id, fixed_identity=fixed_identity,
+                    view_correction=view_correction)
     K = prob.K
     base_w = base_landmark_weights(head)
 

@@ -11,7 +11,7 @@ import numpy as np
 from ..paths import MODELS_DIR
 from .embedding import embedded_landmarks
 from .identity import sample_identity as _sample_identity
-from .view_correction import view_direction, view_offsets
+from .view_correction import shrunk, view_direction, view_offsets
 
 HEAD_DIR = MODELS_DIR / "head"
 HEAD_FILE = HEAD_DIR / "head.npz"
@@ -46,6 +46,7 @@ class HeadModel:
     triangle_polygon: np.ndarray = field(default=None)  # (T,) int32: polygon each triangle splits
     base_index: np.ndarray = field(default=None)  # (V,) int32: hm08 base.obj vertex of each vertex
     landmark_view_correction: np.ndarray = field(default=None)  # (6, 468, 3) float32, see view_correction.py
+    landmark_shape_shrink: np.ndarray = field(default=None)  # (468, 3) float32, see view_correction.py
     extras: dict[str, np.ndarray] = field(default_factory=dict)  # everything else in the file
 
     @property
@@ -75,8 +76,12 @@ class HeadModel:
 
     def landmarks_for_view(self, vertices: np.ndarray | None, R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
         """(468, 3) landmarks where the detector puts them when the head is seen by a camera with
-        head->camera pose (R, t): the fixed embedding ``landmarks(vertices)`` plus the view correction."""
-        return self.landmarks(vertices) + self.landmark_view_offsets(R, t)
+        head->camera pose (R, t): the fixed embedding ``landmarks(vertices)``, its displacement from the
+        mean head's shrunk by ``landmark_shape_shrink``, plus the view correction (view_correction.py)."""
+        lm = self.landmarks(vertices)
+        if vertices is not None and self.landmark_shape_shrink is not None:
+            lm = shrunk(lm, self.landmarks(), self.landmark_shape_shrink).astype(np.float32)
+        return lm + self.landmark_view_offsets(R, t)
 
     def sample_identity(self, rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
         """(K,) identity coefficients of a plausible face from the prior (scale multiplies sigma)."""
@@ -112,15 +117,20 @@ def head_from_arrays(data: dict[str, np.ndarray], source: str = "head model") ->
         else:
             kw[k] = a
     kw["groups"] = {str(n): np.asarray(g, bool) for n, g in zip(data["group_names"], data["groups"])}
-    special = ("triangle_polygon", "base_index", "landmark_view_correction")
+    special = ("triangle_polygon", "base_index", "landmark_view_correction", "landmark_shape_shrink")
     extras = {k: data[k] for k in data if k not in CORE_KEYS and k not in special}
     corr = data.get("landmark_view_correction")
     if corr is not None:
         corr = np.asarray(corr, np.float32)
         if corr.ndim != 3 or corr.shape[1:] != (len(kw["landmark_triangles"]), 3):
             raise HeadModelError(f"{source}: landmark_view_correction has shape {corr.shape}: {REBUILD_HINT}")
+    shrink = data.get("landmark_shape_shrink")
+    if shrink is not None:
+        shrink = np.asarray(shrink, np.float32)
+        if shrink.shape != (len(kw["landmark_triangles"]), 3):
+            raise HeadModelError(f"{source}: landmark_shape_shrink has shape {shrink.shape}: {REBUILD_HINT}")
     return HeadModel(**kw, triangle_polygon=data.get("triangle_polygon"), base_index=data.get("base_index"),
-                     landmark_view_correction=corr, extras=extras)
+                     landmark_view_correction=corr, landmark_shape_shrink=shrink, extras=extras)
 
 
 def read_head(path: Path | str = HEAD_FILE) -> HeadModel:

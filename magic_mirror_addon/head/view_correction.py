@@ -16,7 +16,14 @@ averages, a small ridge on all coefficients and a strong one on the depth compon
 it the fit trades depth for view-linear terms and moves points by ~10 cm, which would not transfer to
 other camera distances). The view features are clamped to 10 degrees beyond the fit range (|yaw| <= 30,
 |pitch| <= 20 degrees) so a steep view does not extrapolate the quadratic.
-Pure numpy; the correction is constant for a given view, so a solver that recomputes it between
+The detector also reproduces only part of a face's deviation from the mean face (it "pulls its points
+toward an average face", notes/embedding.md; jawOpen is under-opened): a per-landmark shrink B (468, 3),
+fitted jointly, scales the landmark's displacement from the mean head's, in the image-plane axes
+(head X and Z; B_y = 0):
+
+    X_l = X_l(embedding) - B_l * (X_l(embedding) - X_l(mean head)) + sum_k phi_k(d) C_kl
+
+Pure numpy; the correction is constant for a given view (and linear in the shape), so a solver that recomputes it between
 iterations keeps its analytic Jacobian.
 """
 
@@ -32,6 +39,8 @@ FEATURE_SCALE = 0.3  # u, v = view direction's x, z components / 0.3 (about +-1 
 MAX_YAW_DEG, MAX_PITCH_DEG = 30.0, 20.0  # features are clamped here (fit views: |yaw| <= 20, |pitch| <= 10)
 RIDGE = 1e-4  # on all coefficients, in units of (offset / 90 mm)^2 per unit of view weight
 DEPTH_RIDGE = 0.1  # extra ridge on the head-Y (depth) component; chosen by leave-one-pose-out CV on the fit renders
+SHRINK_RIDGE = 1e-4  # on B (dimensionless); chosen by leave-one-expression/identity-out CV on the fit renders
+SHRINK_AXES = (0, 2)  # head X and Z: the image plane of near-frontal views
 IRLS_ITERATIONS = 2
 IRLS_FLOOR = 0.003  # NME fraction below which a residual is not up-weighted further
 _SCALE_M = 0.09  # offsets are regularised relative to an eye-corner distance of ~90 mm
@@ -81,39 +90,60 @@ def _scale(landmarks: np.ndarray) -> float:
     return float(np.linalg.norm(landmarks[a, :2] - landmarks[b, :2]))
 
 
+def shrunk(landmarks: np.ndarray, mean_landmarks: np.ndarray, shrink: np.ndarray | None) -> np.ndarray:
+    """landmarks - shrink * (landmarks - mean_landmarks) (the detector's pull toward the mean face)."""
+    if shrink is None:
+        return landmarks
+    return landmarks - shrink * (landmarks - mean_landmarks)
+
+
 def fit_view_correction(obs: list[Observation], triangles: np.ndarray, tri: np.ndarray, bary: np.ndarray,
-                        view_weights: np.ndarray | None = None, ridge: float = RIDGE,
-                        depth_ridge: float = DEPTH_RIDGE, irls: int = IRLS_ITERATIONS) -> np.ndarray:
-    """Coefficients C (6, 468, 3) float32 of the view correction for the embedding (tri, bary),
-    fitted on the observations (renders with the detector's landmarks), see the module docstring."""
+                        view_weights: np.ndarray | None = None, mean_vertices: np.ndarray | None = None,
+                        ridge: float = RIDGE, depth_ridge: float = DEPTH_RIDGE, shrink_ridge: float = SHRINK_RIDGE,
+                        irls: int = IRLS_ITERATIONS) -> tuple[np.ndarray, np.ndarray | None]:
+    """(C (6, 468, 3), B (468, 3) or None) float32: the view correction for the embedding (tri, bary)
+    and, given the mean head's vertices, the shrink toward the mean face, fitted jointly on the
+    observations (renders with the detector's landmarks), see the module docstring."""
     n_f = len(FEATURE_NAMES)
+    n_b = len(SHRINK_AXES) if mean_vertices is not None else 0
+    n_c = 3 * n_f + n_b
     w0 = np.ones(len(obs)) if view_weights is None else np.asarray(view_weights, float)
+    mean_lm = None if mean_vertices is None else embedded_landmarks(mean_vertices, triangles, tri, bary).astype(np.float64)
     prep = []
     for o in obs:
         P = embedded_landmarks(o.vertices, triangles, tri, bary).astype(np.float64)
         s = _scale(o.landmarks)
         phi = view_features(view_direction(o.camera.R, o.camera.t))
         J = _projection_jacobian(o.camera, P)
-        M = np.einsum("lij,k->likj", J, phi).reshape(len(P), 2, 3 * n_f) / s  # (L, 2, 3F): col = 3k + axis
+        M = np.einsum("lij,k->likj", J, phi).reshape(len(P), 2, 3 * n_f)  # (L, 2, 3F): col = 3k + axis
+        disp = None
+        if n_b:
+            disp = P - mean_lm
+            M = np.concatenate([M, np.stack([-J[:, :, a] * disp[:, a, None] for a in SHRINK_AXES], 2)], 2)
         r = (o.landmarks[:, :2] - o.camera.project(P)) / s
-        prep.append((P, s, phi, M, r))
+        prep.append((P, s, phi, M / s, r, disp))
     n_l = prep[0][0].shape[0]
-    reg = np.eye(3 * n_f) * ridge + np.diag(np.tile([0.0, 1.0, 0.0], n_f)) * depth_ridge
-    reg = reg[None] * w0.sum() / _SCALE_M**2
+    reg = np.zeros(n_c)
+    reg[: 3 * n_f] = (ridge + np.tile([0.0, 1.0, 0.0], n_f) * depth_ridge) / _SCALE_M**2
+    reg[3 * n_f:] = shrink_ridge
+    reg = np.diag(reg)[None] * w0.sum()
     lw = np.ones((len(obs), n_l))
-    C = np.zeros((n_f, n_l, 3))
     for it in range(irls + 1):
-        N = np.zeros((n_l, 3 * n_f, 3 * n_f))
-        b = np.zeros((n_l, 3 * n_f))
-        for j, (_, _, _, M, r) in enumerate(prep):
+        N = np.zeros((n_l, n_c, n_c))
+        b = np.zeros((n_l, n_c))
+        for j, (_, _, _, M, r, _) in enumerate(prep):
             w = w0[j] * lw[j]
             N += w[:, None, None] * np.einsum("lia,lib->lab", M, M)
             b += w[:, None] * np.einsum("lia,li->la", M, r)
         x = np.linalg.solve(N + reg, b[..., None])[..., 0]
-        C = x.reshape(n_l, n_f, 3).transpose(1, 0, 2)
+        C = x[:, : 3 * n_f].reshape(n_l, n_f, 3).transpose(1, 0, 2)
+        B = None
+        if n_b:
+            B = np.zeros((n_l, 3))
+            B[:, list(SHRINK_AXES)] = x[:, 3 * n_f:]
         if it < irls:  # reweight towards the mean distance (what NME averages)
-            for j, (o, (P, s, phi, _, _)) in enumerate(zip(obs, prep)):
-                q = o.camera.project(P + np.tensordot(phi, C, axes=1))
-                e = np.linalg.norm(q - o.landmarks[:, :2], axis=1) / s
+            for j, (o, (P, s, phi, _, _, disp)) in enumerate(zip(obs, prep)):
+                X = P + np.tensordot(phi, C, axes=1) - (0.0 if B is None else B * disp)
+                e = np.linalg.norm(o.camera.project(X) - o.landmarks[:, :2], axis=1) / s
                 lw[j] = 1.0 / np.maximum(e, IRLS_FLOOR)
-    return C.astype(np.float32)
+    return C.astype(np.float32), None if B is None else B.astype(np.float32)
