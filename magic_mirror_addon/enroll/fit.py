@@ -43,12 +43,12 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..camera import Camera
+from ..face.metrics import eye_corner_distance
 
 # MediaPipe FACEMESH_FACE_OVAL vertex indices (mediapipe/python/solutions/face_mesh_connections.py):
 # the detector slides them along the silhouette, so they get a low weight (notes/embedding.md).
 FACE_OVAL = np.array([10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400,
                       377, 152, 148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109])
-EYE_OUTER = (33, 263)  # NME normaliser (BRIEF section 5)
 
 SIGMA_LM = 0.02        # expected landmark noise: 2 % of the eye-corner distance (notes/embedding.md)
 SIGMA_LOGF = 0.35      # focal prior without EXIF (log units, ~ +-40 %)
@@ -76,7 +76,7 @@ class ViewObservation:
     @property
     def scale(self) -> float:
         """Detected outer eye-corner distance, px (the NME normaliser)."""
-        return float(np.linalg.norm(self.landmarks[EYE_OUTER[0]] - self.landmarks[EYE_OUTER[1]]))
+        return eye_corner_distance(self.landmarks)
 
 
 @dataclass

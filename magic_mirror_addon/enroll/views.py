@@ -17,7 +17,8 @@ from typing import Callable, Iterable
 import cv2
 import numpy as np
 
-from .fit import DEFAULT_PHI, EYE_OUTER, ViewObservation, base_landmark_weights, camera_yaw_pitch, \
+from ..face.metrics import eye_corner_distance
+from .fit import DEFAULT_PHI, ViewObservation, base_landmark_weights, camera_yaw_pitch, \
     init_pose, landmark_basis, make_camera
 
 # landmark openness measures (MediaPipe FaceMesh indices)
@@ -191,7 +192,7 @@ def mark_duplicates(views: list[View]) -> None:
         for k in kept:
             same = v.content_hash is not None and v.content_hash == k.content_hash
             if not same and v.size == k.size and v.landmarks is not None:
-                s = np.linalg.norm(k.landmarks[EYE_OUTER[0]] - k.landmarks[EYE_OUTER[1]])
+                s = eye_corner_distance(k.landmarks)
                 same = 100.0 * np.linalg.norm(v.landmarks - k.landmarks, axis=1).mean() / s < DUPLICATE_NME
             if same:
                 v.reject(f"duplicate of {k.source}")

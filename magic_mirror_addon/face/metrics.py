@@ -7,11 +7,15 @@ import numpy as np
 EYE_CORNERS = (33, 263)  # MediaPipe's outer eye corners: the NME normaliser
 
 
+def eye_corner_distance(landmarks: np.ndarray) -> float:
+    """2D distance between landmarks 33 and 263, in the landmarks' units (the NME normaliser)."""
+    a, b = EYE_CORNERS
+    return float(np.linalg.norm(landmarks[a, :2] - landmarks[b, :2]))
+
+
 def landmark_errors(pred: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Per-landmark 2D distance / the reference's 33-263 distance, as a fraction."""
-    a, b = EYE_CORNERS
-    scale = np.linalg.norm(reference[a, :2] - reference[b, :2])
-    return np.linalg.norm(pred[:, :2] - reference[:, :2], axis=1) / scale
+    return np.linalg.norm(pred[:, :2] - reference[:, :2], axis=1) / eye_corner_distance(reference)
 
 
 def nme(pred: np.ndarray, reference: np.ndarray) -> float:

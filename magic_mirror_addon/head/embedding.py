@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera
-
-EYE_CORNERS = (33, 263)  # BRIEF section 5: the NME normaliser is their 2D distance
+from ..face.metrics import eye_corner_distance
+from ..face.metrics import landmark_errors as nme  # per-landmark error / detected 33-263 distance
 
 
 @dataclass
@@ -27,8 +27,7 @@ class Observation:
 
     @property
     def scale(self) -> float:
-        a, b = EYE_CORNERS
-        return float(np.linalg.norm(self.landmarks[a, :2] - self.landmarks[b, :2]))
+        return eye_corner_distance(self.landmarks)
 
 
 def points_on(vertices: np.ndarray, triangles: np.ndarray, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
@@ -190,13 +189,6 @@ def solve_embedding(obs: list[Observation], triangles: np.ndarray, rims: tuple[n
 
 def embedded_landmarks(vertices: np.ndarray, triangles: np.ndarray, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
     return points_on(np.asarray(vertices), triangles, tri, bary.astype(np.float64)).astype(np.float32)
-
-
-def nme(pred: np.ndarray, detected: np.ndarray) -> np.ndarray:
-    """Per-landmark 2D error / detected 33-263 distance (BRIEF section 5), as a fraction."""
-    a, b = EYE_CORNERS
-    s = np.linalg.norm(detected[a, :2] - detected[b, :2])
-    return np.linalg.norm(pred[:, :2] - detected[:, :2], axis=1) / s
 
 
 def stability_weights(per_landmark_error: np.ndarray, reference_quantile: float = 0.2) -> np.ndarray:

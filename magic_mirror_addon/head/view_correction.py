@@ -32,7 +32,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import Camera
-from .embedding import EYE_CORNERS, Observation, embedded_landmarks
+from ..face.metrics import eye_corner_distance
+from .embedding import Observation, embedded_landmarks
 
 FEATURE_NAMES = ("1", "u", "v", "u^2", "v^2", "u*v")
 FEATURE_SCALE = 0.3  # u, v = view direction's x, z components / 0.3 (about +-1 at yaw +-17, pitch +-17)
@@ -85,11 +86,6 @@ def _projection_jacobian(cam: Camera, points: np.ndarray) -> np.ndarray:
     return A @ cam.R
 
 
-def _scale(landmarks: np.ndarray) -> float:
-    a, b = EYE_CORNERS
-    return float(np.linalg.norm(landmarks[a, :2] - landmarks[b, :2]))
-
-
 def shrunk(landmarks: np.ndarray, mean_landmarks: np.ndarray, shrink: np.ndarray | None) -> np.ndarray:
     """landmarks - shrink * (landmarks - mean_landmarks) (the detector's pull toward the mean face)."""
     if shrink is None:
@@ -112,7 +108,7 @@ def fit_view_correction(obs: list[Observation], triangles: np.ndarray, tri: np.n
     prep = []
     for o in obs:
         P = embedded_landmarks(o.vertices, triangles, tri, bary).astype(np.float64)
-        s = _scale(o.landmarks)
+        s = eye_corner_distance(o.landmarks)
         phi = view_features(view_direction(o.camera.R, o.camera.t))
         J = _projection_jacobian(o.camera, P)
         M = np.einsum("lij,k->likj", J, phi).reshape(len(P), 2, 3 * n_f)  # (L, 2, 3F): col = 3k + axis
