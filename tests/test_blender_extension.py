@@ -148,7 +148,10 @@ def test_bundled_wheels_import_on_their_own(installed_extension, bpy_module):
 
 def test_sidebar_tab_holds_the_workflow(magic_mirror, installed_extension):
     bpy = magic_mirror
-    panels = [c for c in bpy.types.Panel.__subclasses__() if getattr(c, "bl_category", None) == "Magic Mirror"]
+    # live classes only: re-enabling the add-on reloads its modules, and the old classes linger in
+    # __subclasses__() until they are garbage-collected
+    panels = [c for c in bpy.types.Panel.__subclasses__() if getattr(c, "bl_category", None) == "Magic Mirror"
+              and getattr(sys.modules.get(c.__module__), c.__name__, None) is c]
     assert {p.bl_idname for p in panels} >= {"MAGIC_MIRROR_PT_workflow", "MAGIC_MIRROR_PT_face_check"}
     for panel in panels:
         assert (panel.bl_space_type, panel.bl_region_type) == ("VIEW_3D", "UI")
