@@ -1,6 +1,7 @@
 """The rebuild reproduces the committed models/head/head.npz: the deterministic parts (geometry, UVs,
-mirror, groups, identity, expressions) from the anny wheel, and, where the fit renders are in the
-render cache, the landmark embedding for a sample of landmarks."""
+mirror, groups, identity, expressions) from the anny wheel, and the landmark embedding (a sample of
+landmarks) and its view correction from the rebuild's fit renders (rendered once into the render
+cache on a clean checkout)."""
 
 from __future__ import annotations
 
