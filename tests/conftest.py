@@ -21,6 +21,10 @@ Fixtures (use them by name; engine tests need none of them and never import bpy)
     ``installed_extension`` + ``blender``: the extension enabled, an empty scene; returns ``bpy``.
     The usual fixture for operator tests: ``def test_x(magic_mirror): magic_mirror.ops.magic_mirror...``
 
+``landmarker`` (session)
+    One ``magic_mirror_addon.face.FaceLandmarker`` (the real MediaPipe models through cv2.dnn) for
+    the engine tests; it is stateless between calls (trackers keep their own state).
+
 Operators report headless through stdout ("Info: ...", "Warning: ...") and an ERROR report makes
 the ``bpy.ops`` call raise RuntimeError; use ``capfd`` to read the reports.
 """
@@ -99,3 +103,11 @@ def magic_mirror(installed_extension, blender):
     if installed_extension not in blender.context.preferences.addons:
         blender.ops.preferences.addon_enable(module=installed_extension)
     return blender
+
+
+@pytest.fixture(scope="session")
+def landmarker():
+    """The face front-end with the real MediaPipe models (shared: loading is cheap but not free)."""
+    from magic_mirror_addon.face import FaceLandmarker
+
+    return FaceLandmarker()

@@ -26,12 +26,6 @@ def head():
 
 
 @pytest.fixture(scope="session")
-def landmarker():
-    from magic_mirror_addon.face import FaceLandmarker
-    return FaceLandmarker()
-
-
-@pytest.fixture(scope="session")
 def renders(head, landmarker):
     """Subject A from 3 views, subject B (a clearly different identity) from the front."""
     from magic_mirror_addon.bench.enroll import render_subject

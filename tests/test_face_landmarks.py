@@ -10,17 +10,12 @@ import numpy as np
 import pytest
 from skimage import data
 
-from magic_mirror_addon.face import Face, FaceLandmarker, samples
+from magic_mirror_addon.face import Face, samples
 from magic_mirror_addon.face.metrics import nme
 
 FIXTURE = Path(__file__).parent / "fixtures" / "face" / "astronaut_mediapipe.json"
 SCENES = Path(__file__).parent / "fixtures" / "face" / "scenes_mediapipe.json"  # tools/make_mediapipe_fixture.py
 
-
-
-@pytest.fixture(scope="module")
-def landmarker() -> FaceLandmarker:
-    return FaceLandmarker()
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from magic_mirror_addon.face import FaceLandmarker, FaceTracker, iter_video_frames, samples
+from magic_mirror_addon.face import FaceTracker, iter_video_frames, samples
 from magic_mirror_addon.face.metrics import nme
 
 from media_helpers import write_video
@@ -17,11 +17,6 @@ from magic_mirror_addon.face.tracker import SCENE_CUT, scene_distance, scene_sig
 
 SCENES = Path(__file__).parent / "fixtures" / "face" / "scenes_mediapipe.json"  # tools/make_mediapipe_fixture.py
 
-
-
-@pytest.fixture(scope="module")
-def landmarker() -> FaceLandmarker:
-    return FaceLandmarker()
 
 
 @pytest.fixture(scope="module")
