@@ -53,7 +53,7 @@ def smooth_perturbation(head, vertices: np.ndarray, rng: np.random.Generator, rm
                         n_bumps: int = 14) -> np.ndarray:
     """Displacement (V, 3) along the normals: a sum of Gaussian bumps (width 1.5-3 cm) centred on
     face vertices, scaled to ``rms`` over the face region."""
-    from ..enroll.fit import vertex_normals
+    from ..mesh.geometry import vertex_normals
 
     face = np.flatnonzero(head.groups["face"])
     normals = vertex_normals(vertices.astype(np.float64), head.triangles)

@@ -44,6 +44,7 @@ from scipy.optimize import least_squares
 
 from ..camera import Camera
 from ..face.metrics import eye_corner_distance
+from ..mesh.geometry import vertex_normals
 
 # MediaPipe FACEMESH_FACE_OVAL vertex indices (mediapipe/python/solutions/face_mesh_connections.py):
 # the detector slides them along the silhouette, so they get a low weight (notes/embedding.md).
@@ -100,16 +101,6 @@ class CoarseFit:
 # error 5 / 3 / 1 views (coarse 5 views): 0.888 / 0.960 / 1.372 mm (1.078) with it, 0.938 / 0.971 /
 # 1.382 (1.140) with the fixed embedding; the view offsets alone gave 0.934 / 1.040 / 1.377 (1.146).
 VIEW_CORRECTION = True
-
-
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (V, 3)."""
-    v = vertices[triangles]
-    fn = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    n = np.zeros_like(vertices, dtype=np.float64)
-    for k in range(3):
-        np.add.at(n, triangles[:, k], fn)
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
 def visible_vertices(vertices: np.ndarray, normals: np.ndarray, cam: Camera, *, min_cos: float = 0.15,

@@ -26,8 +26,9 @@ from typing import Callable
 import numpy as np
 
 from ..camera import Camera
-from .fit import (ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme,
-                  vertex_normals)
+from ..face.draw import write_png
+from ..mesh.geometry import vertex_normals
+from .fit import ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme
 from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
 from .views import View, choose_video_views, load_photo_views, observations
 
@@ -78,14 +79,6 @@ def load_enrollment(path: Path | str) -> Enrollment:
                       cameras=cams, sh=d["sh"], photo_texture_path=path / "photo_texture.png",
                       albedo_texture_path=path / "albedo_texture.png", report=report,
                       coarse_neutral=d["coarse_neutral"] if "coarse_neutral" in d.files else None)
-
-
-def _write_png(path: Path, rgb: np.ndarray) -> None:
-    """PNG through OpenCV (Blender's Python has no Pillow; OpenCV is a bundled wheel)."""
-    import cv2
-
-    if not cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write {path}")
 
 
 def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
@@ -354,8 +347,8 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                 coarse_neutral=np.asarray(coarse.vertices, np.float32),
                 view_files=np.array([v.source for v in used]),
             )
-            _write_png(tmp / "photo_texture.png", photo.texture)
-            _write_png(tmp / "albedo_texture.png", albedo)
+            write_png(tmp / "photo_texture.png", photo.texture)
+            write_png(tmp / "albedo_texture.png", albedo)
         timings = dict(timer.steps)
         timings["total"] = timer.total()
         report = {

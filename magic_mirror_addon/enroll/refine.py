@@ -42,7 +42,8 @@ import scipy.sparse as sp
 from scipy.optimize import least_squares
 
 from ..camera import Camera
-from .fit import ViewObservation, make_camera, vertex_normals, visible_vertices
+from ..mesh.geometry import vertex_normals
+from .fit import ViewObservation, make_camera, visible_vertices
 
 PATCH = 7
 LEVELS = ((2.0, 2.5), (1.0, 1.25))  # (blur sigma px, patch step px) at 1024 px, coarse to fine

@@ -41,8 +41,9 @@ def draw_faces(rgb: np.ndarray, faces: list[Face]) -> np.ndarray:
 
 
 def write_png(path, rgb: np.ndarray) -> None:
-    """Write an RGB image as PNG (imencode + tofile, so non-ASCII paths work on every OS)."""
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    """Write an RGB image as PNG through OpenCV (Blender's Python has no Pillow); imencode + tofile,
+    so non-ASCII paths work on every OS."""
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
     if not ok:
         raise OSError(f"could not encode {path}")
     buf.tofile(str(path))
