@@ -75,7 +75,7 @@ def view_offsets(coefficients: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 def _projection_jacobian(cam: Camera, points: np.ndarray) -> np.ndarray:
     """d pixel / d X (head coordinates) of each point: (L, 2, 3)."""
-    xc = points @ cam.R.T + cam.t
+    xc = cam.to_camera(points)
     z = xc[:, 2]
     fx, fy = cam.K[0, 0], cam.K[1, 1]
     A = np.zeros((len(points), 2, 3))
