@@ -14,7 +14,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-STAGES = ["landmarks", "enroll", "head", "enroll_assets"]
+STAGES = ["landmarks", "enroll", "head", "enroll_assets", "track"]
 
 
 @dataclass
@@ -38,6 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("stage", choices=STAGES)
     p.add_argument("--json", type=Path, help="write the figures as one flat JSON object")
     p.add_argument("--frames", type=int, default=None, help="frames to time (stage default if omitted)")
+    p.add_argument("--only", help="comma-separated sections of the stage (stages that have sections)")
     p.set_defaults(func=run)
 
 
