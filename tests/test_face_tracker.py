@@ -110,3 +110,16 @@ def test_scene_signature_separates_cuts_from_motion(photo):
     cut = scene_signature(cv2.resize(data.coffee(), (640, 480)))
     assert scene_distance(a, moved) < SCENE_CUT / 2
     assert scene_distance(a, cut) > 2 * SCENE_CUT
+
+
+def test_periodic_check_keeps_the_tracked_landmarks(landmarker, photo):
+    """The periodic detection only checks the track: while it sees the same face, the landmarks
+    are those of pure tracking (no jump on the check frames)."""
+    frames = list(samples.synthetic_clip(photo, 60))[:16]
+    checked, free = FaceTracker(landmarker, redetect_every=4), FaceTracker(landmarker, redetect_every=10**9)
+    for i, rgb in enumerate(frames):
+        a, b = checked.update(rgb), free.update(rgb)
+        assert a is not None and b is not None, i
+        assert np.array_equal(a.landmarks, b.landmarks), i
+    assert checked.stats.detections >= 4 and checked.stats.switches == 0
+    assert free.stats.detections == 1
