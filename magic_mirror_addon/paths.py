@@ -9,6 +9,8 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+from .errors import ModelFileError
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 ROOT_DIR = PACKAGE_DIR.parent
 MODELS_DIR = ROOT_DIR / "models"
@@ -30,8 +32,6 @@ MEDIAPIPE_MODELS = {
 }
 
 
-class ModelFileError(RuntimeError):
-    """A model file is missing or corrupt; the message says how to fix it."""
 
 
 def md5_of(path: Path) -> str:

@@ -131,10 +131,8 @@ def _subject(subject, head):
     """(neutral, deltas (46, V, 3), texture RGB) of an enrollment folder, or of the template head
     with the astronaut texture when ``subject`` is None."""
     if subject is None:
-        try:
-            from magic_mirror_dev.subjects import astronaut_texture
-        except ImportError:
-            from magic_mirror_addon.bench.enroll import astronaut_texture
+        from magic_mirror_dev.subjects import astronaut_texture
+
         return head.vertices.astype(np.float32), head.expression_deltas, astronaut_texture(head, 1024)
     from magic_mirror_addon.enroll import load_enrollment
     from magic_mirror_addon.face import read_image
@@ -145,10 +143,7 @@ def _subject(subject, head):
 
 def _eyeballs(head, shapes: np.ndarray) -> dict:
     try:
-        try:
-            from magic_mirror_dev.head_build import renders as hr
-        except ImportError:
-            from magic_mirror_addon.head import renders as hr
+        from magic_mirror_dev.head_build import renders as hr
         cav = np.stack([v[hr.mouth_loop(head)].mean(0) + hr.MOUTH_CAVITY_OFFSET for v in shapes])
         out = {"cavity_centers": cav}
         if "eyeball_centers" in head.extras:

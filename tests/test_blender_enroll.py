@@ -230,7 +230,7 @@ def test_enroll_operator_bad_input_reports_an_error_and_creates_nothing(magic_mi
 @pytest.fixture(scope="session")
 def subject_renders(head):
     """3 views of a synthetic subject (Blender renders, cached like the enroll-fit tests')."""
-    from magic_mirror_addon.bench.enroll import render_subject
+    from magic_mirror_dev.subjects import render_subject
     from magic_mirror_addon.face import FaceLandmarker
     from magic_mirror_addon.paths import CACHE_DIR
 

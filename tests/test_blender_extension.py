@@ -92,7 +92,8 @@ def test_zip_contents(extension_zip):
     assert all(w.startswith("wheels/") and ("linux" in w) for w in wheels)
     assert sorted(f"./{w}" for w in wheels) == sorted(manifest["wheels"])
     assert manifest["platforms"] == ["linux-x64"]
-    forbidden = ("tests/", "tools/", ".venv/", "dist/", "build/", "docs/", ".git", "__pycache__", "models/cache/wheels")
+    assert "magic_mirror_addon/errors.py" in names and "magic_mirror_addon/bench.py" in names
+    forbidden = ("magic_mirror_dev/", "tests/", "tools/", ".venv/", "dist/", "build/", "docs/", ".git", "__pycache__", "models/cache/wheels")
     assert not [n for n in names if n.startswith(forbidden) or "/__pycache__/" in n or n.endswith(".pyc")]
 
 

@@ -28,7 +28,7 @@ def head():
 @pytest.fixture(scope="session")
 def renders(head, landmarker):
     """Subject A from 3 views, subject B (a clearly different identity) from the front."""
-    from magic_mirror_addon.bench.enroll import render_subject
+    from magic_mirror_dev.subjects import render_subject
 
     cache = CACHE_DIR / "enroll_tests"
     gt_a, paths_a, _ = render_subject(head, 7, size=SIZE, samples=8, views=VIEWS_A, cache_dir=cache,
@@ -94,7 +94,7 @@ def test_end_to_end_three_views_with_bad_inputs(tmp_path, head, landmarker, rend
         assert rep["timings_s"][step] >= 0
     assert rep["refined"] and rep["refinement"]["points"] > 100
     # geometry: the reconstruction beats the mean head on this subject (face region, similarity-aligned)
-    from magic_mirror_addon.bench.enroll import surface_error_mm
+    from magic_mirror_dev.subjects import surface_error_mm
     err = surface_error_mm(head, e.neutral, renders["gt_a"])
     base = surface_error_mm(head, head.vertices, renders["gt_a"])
     assert err < 0.8 * base, (err, base)    # measured 1.29 vs 2.00 mm
@@ -160,7 +160,7 @@ def test_cancel_leaves_nothing_and_existing_folder_is_kept(tmp_path, head, landm
 @pytest.fixture(scope="session")
 def expressive(head, landmarker):
     """Subject A from the front with the jaw open."""
-    from magic_mirror_addon.bench.enroll import render_subject
+    from magic_mirror_dev.subjects import render_subject
 
     _, paths, _ = render_subject(head, 7, size=SIZE, samples=8, views=[(0.0, 0.0)], cache_dir=CACHE_DIR / "enroll_tests",
                                  texture_size=512, landmarker=landmarker, expression={"jawOpen": 0.8})

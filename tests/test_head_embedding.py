@@ -9,7 +9,7 @@ import pytest
 from magic_mirror_addon.head import load_head
 from magic_mirror_addon.head.embedding import nme
 from magic_mirror_addon.head.landmark_groups import inner_mask
-from magic_mirror_addon.head.renders import RenderSpec, detect, render_specs
+from magic_mirror_dev.head_build.renders import RenderSpec, detect, render_specs
 
 # fit views: yaw {-20,-10,0,10,20} x pitch {-10,0,10}; expressions at yaw {-15,0,15}
 UNSEEN = [
@@ -65,7 +65,7 @@ def test_view_correction_brings_unseen_renders_closer_to_the_detector(detections
 
 def orbit_mirror(r):
     """(R, t) of the camera at the mirrored yaw of a render's camera."""
-    from magic_mirror_addon.head.renders import camera_for
+    from magic_mirror_dev.head_build.renders import camera_for
 
     c = camera_for(RenderSpec(-r.spec.yaw, r.spec.pitch, r.spec.expression, size=r.spec.size, samples=r.spec.samples))
     return c.R, c.t
@@ -86,7 +86,7 @@ def test_render_tool_honours_the_camera(tmp_path):
 
     from magic_mirror_addon.camera import Camera
     from magic_mirror_addon.face import FaceLandmarker
-    from magic_mirror_addon.head.renders import ROOT_DIR
+    from magic_mirror_dev.head_build.renders import ROOT_DIR
 
     sys.path.insert(0, str(ROOT_DIR / "tools"))
     try:
@@ -95,7 +95,7 @@ def test_render_tool_honours_the_camera(tmp_path):
         sys.path.remove(str(ROOT_DIR / "tools"))
     head = load_head()
     base = RenderSpec(0, 0, size=256)
-    from magic_mirror_addon.head.renders import camera_for
+    from magic_mirror_dev.head_build.renders import camera_for
 
     c0 = camera_for(base)
     K1, K2 = c0.K.copy(), c0.K.copy()

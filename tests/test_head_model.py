@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from magic_mirror_addon.head import HeadModelError, load_head, read_head
-from magic_mirror_addon.head import expressions as ex
+from magic_mirror_dev.head_build import expressions as ex
 from magic_mirror_addon.head import landmark_groups as lg
-from magic_mirror_addon.head.template import boundary_loops
+from magic_mirror_dev.head_build.template import boundary_loops
 
 
 @pytest.fixture(scope="module")
@@ -285,7 +285,7 @@ def test_shape_shrink_pulls_landmarks_part_way_toward_the_mean_face(head):
 
 def test_a_file_without_view_correction_gives_the_fixed_embedding(tmp_path):
     from magic_mirror_addon.camera import orbit_camera
-    from magic_mirror_addon.head.build import save_npz
+    from magic_mirror_dev.head_build.build import save_npz
     from magic_mirror_addon.head.model import HEAD_FILE
 
     with np.load(HEAD_FILE) as z:

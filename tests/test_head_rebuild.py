@@ -13,10 +13,10 @@ import pytest
 
 from magic_mirror_addon.head import embedding as emb
 from magic_mirror_addon.head import read_head
-from magic_mirror_addon.head.anny_source import AnnyDataError, AnnyWheel, wheel_path
-from magic_mirror_addon.head.build import HALF_KEYS, build_template
+from magic_mirror_dev.head_build.anny_source import AnnyDataError, AnnyWheel, wheel_path
+from magic_mirror_dev.head_build.build import HALF_KEYS, build_template
 from magic_mirror_addon.head.model import HEAD_FILE
-from magic_mirror_addon.head.renders import render_specs, rim_loops
+from magic_mirror_dev.head_build.renders import render_specs, rim_loops
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -65,7 +65,7 @@ def fit_observations():
     # On a clean checkout this renders the rebuild's fit views (Cycles, fixed seed and threads: the
     # same pixels as the committed build's) into models/cache/head_renders; later runs reuse them.
     rendered = render_specs(head, specs, log=lambda *a: None)
-    from magic_mirror_addon.head.renders import detect
+    from magic_mirror_dev.head_build.renders import detect
 
     obs, weights = [], []
     for r in detect(rendered):

@@ -71,8 +71,10 @@ PLATFORM_TAGS = {
 }
 
 # What the extension ships, relative to the repository root (directories are copied whole, minus
-# caches and byte code). Tests, tools, docs, .venv, dist/ and build/ never go in.
+# caches and byte code). Tests, tools, docs, the development package magic_mirror_dev/ (benchmarks,
+# the MediaPipe oracle, synthetic renders, the head rebuild), .venv, dist/ and build/ never go in.
 PACKAGE_PATHS = ["__init__.py", "magic_mirror_addon", "operators", "models"]
+DEV_ONLY = ("magic_mirror_dev", "tests", "tools", "docs")
 SKIP_DIRS = {"__pycache__", "cache"}  # models/cache holds downloads; the two model files are added below
 SKIP_SUFFIXES = (".pyc", ".pyo", ".blend1")
 
@@ -236,6 +238,9 @@ def stage(wheels_by_platform: dict[str, list[Path]], stage_dir: Path = STAGE_DIR
             if wheel.name not in names:
                 names.append(wheel.name)
                 _link(wheel, stage_dir / "wheels" / wheel.name)
+    leaked = [p for p in stage_dir.rglob("*") if p.relative_to(stage_dir).parts[0] in DEV_ONLY]
+    if leaked:
+        raise BuildError(f"development-only files staged: {leaked[:5]}")
     manifest = staged_manifest(list(wheels_by_platform), names)
     (stage_dir / "blender_manifest.toml").write_text(manifest, encoding="utf-8")
     return stage_dir

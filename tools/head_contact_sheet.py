@@ -24,7 +24,7 @@ from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
 import blender_render  # noqa: E402
 from magic_mirror_addon.head import load_head  # noqa: E402
-from magic_mirror_addon.head.renders import RENDER_CACHE, RenderSpec, camera_for, mouth_loop, MOUTH_CAVITY_OFFSET, eyeball_centers  # noqa: E402
+from magic_mirror_dev.head_build.renders import RENDER_CACHE, RenderSpec, camera_for, mouth_loop, MOUTH_CAVITY_OFFSET, eyeball_centers  # noqa: E402
 
 TILE = 256
 COLUMNS = 8

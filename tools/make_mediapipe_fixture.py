@@ -37,7 +37,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from magic_mirror_addon.face import oracle  # noqa: E402
+from magic_mirror_dev import oracle  # noqa: E402
 
 MEDIAPIPE_REQUIREMENT = "mediapipe==0.10.14"
 FIXTURE_DIR = ROOT / "tests" / "fixtures" / "face"

@@ -22,9 +22,9 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from magic_mirror_addon.head import embedding as emb  # noqa: E402
-from magic_mirror_addon.head import renders as rd  # noqa: E402
+from magic_mirror_dev.head_build import renders as rd  # noqa: E402
 from magic_mirror_addon.head import view_correction as vc  # noqa: E402
-from magic_mirror_addon.head.build import build_template, save_npz  # noqa: E402
+from magic_mirror_dev.head_build.build import build_template, save_npz  # noqa: E402
 from magic_mirror_addon.head.model import HEAD_DIR, HEAD_FILE, read_head  # noqa: E402
 
 # Fit views (notes/embedding.md: a fixed embedding is best fitted near-frontal): yaw |<=20|, pitch |<=10|

@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 
 from ..camera import Camera
+from ..errors import EnrollmentCancelled, EnrollmentError
 from ..face.draw import write_png
 from ..mesh.geometry import vertex_normals
 from .fit import ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme
@@ -39,12 +40,6 @@ DIFFERENT_PERSON_NME = 1.5
 DIFFERENT_PERSON_RATIO = 2.5
 
 
-class EnrollmentError(RuntimeError):
-    """Enrollment cannot go on; the message names the input and what to do."""
-
-
-class EnrollmentCancelled(EnrollmentError):
-    """``should_cancel`` returned True; nothing was written."""
 
 
 @dataclass

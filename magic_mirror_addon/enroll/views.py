@@ -17,6 +17,7 @@ from typing import Callable, Iterable
 import cv2
 import numpy as np
 
+from ..errors import EnrollmentCancelled
 from ..face.metrics import eye_corner_distance
 from .fit import DEFAULT_PHI, ViewObservation, base_landmark_weights, camera_yaw_pitch, \
     init_pose, landmark_basis, make_camera
@@ -241,7 +242,6 @@ def choose_video_views(path: Path, head, landmarker, k: int, *, max_frames: int 
     for i, rgb in enumerate(iter_video_frames(path)):
         n += 1
         if should_cancel is not None and i % 10 == 0 and should_cancel():
-            from .pipeline import EnrollmentCancelled
             raise EnrollmentCancelled("enrollment cancelled")
         face = tracker.update(rgb)
         if face is None:

@@ -18,6 +18,8 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from ..errors import MediaError
+
 EXPECTED = "expected a picture (JPEG, PNG, TIFF, BMP, WebP, ...) or a video (MP4, MOV, AVI, MKV, WebM, ...)"
 MediaKind = Literal["image", "video"]
 
@@ -45,8 +47,6 @@ def _quiet_opencv() -> Iterator[None]:
         cv2.setLogLevel(level)
 
 
-class MediaError(ValueError):
-    """A file cannot be read as a picture or a video; the message names it and says what to do."""
 
 
 def to_rgb8(image: np.ndarray, *, bgr: bool = False) -> np.ndarray:

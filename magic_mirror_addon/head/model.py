@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import HeadModelError
 from ..paths import MODELS_DIR
 from .embedding import embedded_landmarks
 from .identity import sample_identity as _sample_identity
@@ -18,8 +19,6 @@ HEAD_FILE = HEAD_DIR / "head.npz"
 REBUILD_HINT = "run `python tools/rebuild_head.py` (or `./mm cli rebuild-head`) from the project root"
 
 
-class HeadModelError(RuntimeError):
-    """The head model file is missing or malformed; the message says how to fix it."""
 
 
 @dataclass

@@ -42,8 +42,8 @@ def build_template(wheel: AnnyWheel | None = None, with_report: bool = False,
     expr = ex.build_expression_deltas(arkit, cut.vertices)
     oval = None
     if embedding is not None:
-        from .embedding import embedded_landmarks
-        from .landmark_groups import FACE_OVAL
+        from magic_mirror_addon.head.embedding import embedded_landmarks
+        from magic_mirror_addon.head.landmark_groups import FACE_OVAL
 
         oval = embedded_landmarks(cut.vertices, triangles, *embedding)[list(FACE_OVAL)]
     groups = build_groups(reader, arkit, cut.vertices, mirror, oval)

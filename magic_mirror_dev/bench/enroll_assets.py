@@ -25,11 +25,11 @@ def _median_time(fn, runs: int) -> float:
 
 
 def run(args) -> list[Row]:
-    from ..camera import orbit_camera
-    from ..enroll.blendshapes import transfer_expressions
-    from ..head import load_head
-    from ..mesh.laplacian import LaplacianDeformer
-    from ..texture import photo
+    from magic_mirror_addon.camera import orbit_camera
+    from magic_mirror_addon.enroll.blendshapes import transfer_expressions
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.mesh.laplacian import LaplacianDeformer
+    from magic_mirror_addon.texture import photo
 
     runs = args.frames or 3
     head = load_head()

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..paths import CACHE_DIR
+from magic_mirror_addon.errors import MagicMirrorError
+from magic_mirror_addon.paths import CACHE_DIR
 
 ANNY_VERSION = "0.6.2"
 ANNY_WHEEL = f"anny-{ANNY_VERSION}-py3-none-any.whl"
@@ -33,7 +34,7 @@ FACEUNITS = DATA + "faceunits01/targets/faceunits/"
 TARGETS = DATA + "mpfb2/targets/"
 
 
-class AnnyDataError(RuntimeError):
+class AnnyDataError(MagicMirrorError, RuntimeError):
     """The anny wheel is missing or not the expected file; the message says what to do."""
 
 

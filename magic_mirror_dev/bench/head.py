@@ -17,8 +17,8 @@ import argparse
 
 import numpy as np
 
-from ..head import load_head
-from ..head.heldout import evaluate, heldout_specs, summarize
+from magic_mirror_addon.head import load_head
+from ..head_build.heldout import evaluate, heldout_specs, summarize
 from . import Row
 
 TARGET = 1.5

@@ -14,9 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..face import FaceLandmarker, FaceTracker, iter_video_frames, oracle
-from ..face.metrics import nme
-from ..paths import ROOT_DIR
+from magic_mirror_addon.face import FaceLandmarker, FaceTracker, iter_video_frames
+from magic_mirror_addon.face.metrics import nme
+from magic_mirror_addon.paths import ROOT_DIR
+
+from .. import oracle
 from . import Row
 
 MEDIA = ROOT_DIR.parent / "shared" / "media"

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import Camera, orbit_camera
-from ..paths import CACHE_DIR, ROOT_DIR
-from .embedding import Observation
+from magic_mirror_addon.camera import Camera, orbit_camera
+from magic_mirror_addon.paths import CACHE_DIR, ROOT_DIR
+from magic_mirror_addon.head.embedding import Observation
 
 RENDER_TOOL = ROOT_DIR / "tools" / "blender_render.py"
 RENDER_CACHE = CACHE_DIR / "head_renders"
@@ -179,7 +179,7 @@ def detect(rendered: list[Rendered], landmarker=None, refine: bool = True) -> li
     """Run the face front-end on each render (largest face, refined landmarks)."""
     from PIL import Image
 
-    from ..face import FaceLandmarker
+    from magic_mirror_addon.face import FaceLandmarker
 
     lm = landmarker or FaceLandmarker(threads=1)
     for r in rendered:

@@ -25,10 +25,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..face import FaceLandmarker, FaceTracker, iter_video_frames, oracle, samples
-from ..face.mediapipe_graph import roi_from_landmarks
-from ..face.metrics import nme
-from ..paths import ROOT_DIR
+from magic_mirror_addon.face import FaceLandmarker, FaceTracker, iter_video_frames, samples
+from .. import oracle
+from magic_mirror_addon.face.mediapipe_graph import roi_from_landmarks
+from magic_mirror_addon.face.metrics import nme
+from magic_mirror_addon.paths import ROOT_DIR
 from . import Row
 
 DEFAULT_FRAMES = 100

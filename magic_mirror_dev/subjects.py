@@ -1,17 +1,14 @@
-"""``bench enroll``: reconstruction error and speed of the enrollment on synthetic subjects.
+"""Synthetic enrollment subjects rendered by Blender, with their ground truth, and the surface error.
 
 Subjects: identity weights sampled from the head's identity space (c_k ~ N(0, identity_sigma_k^2),
-i.e. MakeHuman slider sigma 0.3), plus a smooth free-form perturbation along the normals that the identity space cannot
-express (1.6 mm RMS over the face region), textured with the scikit-image astronaut mapped onto the
-face through the 468 landmarks (notes/embedding.md), rendered by Blender (tools/blender_render.py,
-Cycles on the CPU) from 5 views at 1024x1024; the 3-view and 1-view variants use subsets of them.
-Renders are cached under models/cache/enroll_bench/ (keyed by everything that changes them).
+i.e. MakeHuman slider sigma 0.3), plus a smooth free-form perturbation along the normals that the
+identity space cannot express (1.6 mm RMS over the face region), textured with the scikit-image
+astronaut mapped onto the face through the 468 landmarks, rendered by Blender
+(tools/blender_render.py, Cycles on the CPU) from 5 views at 1024x1024. Renders are cached under
+models/cache/enroll_bench/ (keyed by everything that changes them).
 
-Surface error (BRIEF section 5): mean distance from the ground-truth face-region vertices to the
-reconstructed surface after a similarity alignment (Umeyama on the corresponding face vertices,
-same topology). The mean head and the coarse (identity-space) fit are printed beside it.
-Also enrolls ../shared/media/mvfnet_{left,front,right}.jpg when present (development media, read
-only, never committed) and prints the per-view reprojection NME.
+Surface error: mean distance from the ground-truth face-region vertices to the reconstructed
+surface after a similarity alignment (Umeyama on the corresponding face vertices, same topology).
 """
 
 from __future__ import annotations
@@ -26,14 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import orbit_camera
-from ..paths import CACHE_DIR, ROOT_DIR
-from . import Row
+from magic_mirror_addon.camera import orbit_camera
+from magic_mirror_addon.paths import CACHE_DIR, ROOT_DIR
 
 VIEWS_5 = [(0.0, 0.0), (-30.0, 0.0), (30.0, 0.0), (-15.0, 10.0), (15.0, -8.0)]  # (yaw, pitch) deg
 VIEWS_3 = [0, 1, 2]
 VIEWS_1 = [0]
-SIGMA = 1.0  # x identity_sigma, which already is MakeHuman slider sigma 0.3 (head/identity.py)
+SIGMA = 1.0  # x identity_sigma, which already is MakeHuman slider sigma 0.3 (magic_mirror_dev/head_build/identity.py)
 PERTURB_RMS = 0.0016
 LENS_MM, SENSOR_MM, DISTANCE = 50.0, 36.0, 0.60
 RENDER_VERSION = 3  # 2: eyeballs and mouth cavity as in the head's own renders; 3: no seam at the photo's edge
@@ -53,7 +49,7 @@ def smooth_perturbation(head, vertices: np.ndarray, rng: np.random.Generator, rm
                         n_bumps: int = 14) -> np.ndarray:
     """Displacement (V, 3) along the normals: a sum of Gaussian bumps (width 1.5-3 cm) centred on
     face vertices, scaled to ``rms`` over the face region."""
-    from ..mesh.geometry import vertex_normals
+    from magic_mirror_addon.mesh.geometry import vertex_normals
 
     face = np.flatnonzero(head.groups["face"])
     normals = vertex_normals(vertices.astype(np.float64), head.triangles)
@@ -83,7 +79,7 @@ def astronaut_texture(head, size: int = 1024, landmarker=None) -> np.ndarray:
     from skimage import data
     from skimage.transform import PiecewiseAffineTransform, warp
 
-    from ..face import FaceLandmarker
+    from magic_mirror_addon.face import FaceLandmarker
 
     photo = data.astronaut()
     lm = (landmarker or FaceLandmarker()).detect(photo, refine=True)[0].landmarks[:, :2].astype(np.float64)
@@ -116,7 +112,7 @@ def render_subject(head, seed: int, size: int = 1024, samples: int = 16, views=V
     """Render (or fetch from the cache) subject ``seed``, optionally with an expression
     ({name: weight} of head.expression_names); returns (gt neutral vertices, png paths, cameras)."""
     sys.path.insert(0, str(ROOT_DIR / "tools"))
-    from blender_render import render_views  # HEAD agent's Blender subprocess renderer
+    from blender_render import render_views
 
     alpha, verts = subject_shape(head, seed, sigma, perturb_rms)
     shown = verts
@@ -137,7 +133,7 @@ def render_subject(head, seed: int, size: int = 1024, samples: int = 16, views=V
     if not all(p.is_file() for p in paths):
         tmp = Path(tempfile.mkdtemp(prefix=out.name + ".tmp", dir=out.parent if out.parent.exists() else None))
         try:
-            from ..head import renders as head_renders  # the head's own recipe: mouth cavity, eyeballs
+            from .head_build import renders as head_renders  # the head's own recipe: mouth cavity, eyeballs
 
             tex = astronaut_texture(head, texture_size, landmarker)
             extra = {}
@@ -170,7 +166,7 @@ def surface_error_mm(head, recon: np.ndarray, gt: np.ndarray) -> float:
     similarity alignment (Umeyama on the face vertices)."""
     from scipy.spatial import cKDTree
 
-    from ..enroll.fit import umeyama
+    from magic_mirror_addon.enroll.fit import umeyama
 
     face = head.groups["face"]
     s, R, t = umeyama(recon[face].astype(np.float64), gt[face].astype(np.float64))
@@ -181,61 +177,3 @@ def surface_error_mm(head, recon: np.ndarray, gt: np.ndarray) -> float:
     pts = np.einsum("sk,tkc->tsc", b, aligned[tri]).reshape(-1, 3)
     d, _ = cKDTree(pts).query(gt[face].astype(np.float64))
     return float(1000.0 * d.mean())
-
-
-# --------------------------------------------------------------------------------------- run ----
-
-def run(args) -> list[Row]:
-    from ..enroll import run_enrollment
-    from ..face import FaceLandmarker
-    from ..head import load_head
-
-    head = load_head()
-    lm = FaceLandmarker()
-    n_subjects = N_SUBJECTS
-    res = {k: [] for k in ("mean", "coarse5", "ref5", "ref3", "ref1", "sec5")}
-    work = Path(tempfile.mkdtemp(prefix="mm_bench_enroll_"))
-    nme_rows = []
-    try:
-        for seed in range(n_subjects):
-            print(f"[bench enroll] subject {seed}: rendering / cache", file=sys.stderr, flush=True)
-            gt, paths, _ = render_subject(head, seed, landmarker=lm)
-            res["mean"].append(surface_error_mm(head, head.vertices, gt))
-            for n_views, sel in ((5, list(range(5))), (3, VIEWS_3), (1, VIEWS_1)):
-                t = time.perf_counter()
-                e = run_enrollment([paths[i] for i in sel], work / f"s{seed}_{n_views}", head=head, landmarker=lm)
-                dt = time.perf_counter() - t
-                err = surface_error_mm(head, e.neutral, gt)
-                print(f"[bench enroll] subject {seed} {n_views} views: {err:.3f} mm (coarse "
-                      f"{surface_error_mm(head, e.coarse_neutral, gt):.3f}, mean head {res['mean'][-1]:.3f}) "
-                      f"in {dt:.1f} s; {e.report['timings_s']}", file=sys.stderr, flush=True)
-                if n_views == 5:
-                    res["coarse5"].append(surface_error_mm(head, e.coarse_neutral, gt))
-                    res["sec5"].append(dt)
-                    res["ref5"].append(err)
-                elif n_views == 3:
-                    res["ref3"].append(err)
-                else:
-                    res["ref1"].append(err)
-        media = ROOT_DIR.parent / "shared" / "media"
-        mv = [media / f"mvfnet_{n}.jpg" for n in ("left", "front", "right")]
-        if all(p.is_file() for p in mv):
-            print(f"[bench enroll] reading development media from {media} (not part of the project)", file=sys.stderr)
-            e = run_enrollment(mv, work / "mvfnet", head=head, landmarker=lm)
-            for v in e.report["views"]:
-                nme_rows.append(Row(f"mvfnet_{v['source'].split('_')[-1].split('.')[0]}_nme_percent",
-                                    v["reprojection_nme_percent"], "%",
-                                    f"{v['status']}; shared/media (read only); coarse {v['coarse_reprojection_nme_percent']}"))
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-    m = lambda k: float(np.mean(res[k]))
-    base = f"mean head {m('mean'):.2f} mm (same {n_subjects} subjects)"
-    rows = [
-        Row("surface_error_mm_5views", m("ref5"), "mm", f"target <= 1.5; {base}; coarse {m('coarse5'):.2f}"),
-        Row("surface_error_mm_3views", m("ref3"), "mm", base),
-        Row("surface_error_mm_1view", m("ref1"), "mm", base),
-        Row("coarse_surface_error_mm_5views", m("coarse5"), "mm", base),
-        Row("mean_head_surface_error_mm", m("mean"), "mm", "baseline: the template's mean head"),
-        Row("enroll_seconds_5views", m("sec5"), "s", "target <= 30 s; paper ~180 s (GTX 1070)"),
-    ]
-    return rows + nme_rows

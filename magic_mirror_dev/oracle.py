@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..paths import ROOT_DIR
+from magic_mirror_addon.paths import ROOT_DIR
 
 SIDE_VENV = ROOT_DIR / ".side-venv-mediapipe"
 SIDE_PYTHON = SIDE_VENV / "bin" / "python"

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .embedding import nme
-from .landmark_groups import REPORT_GROUPS, inner_mask
+from magic_mirror_addon.head.embedding import nme
+from magic_mirror_addon.head.landmark_groups import REPORT_GROUPS, inner_mask
 from .renders import RenderSpec, detect, render_specs
 
 # yaw/pitch pairs none of which is a fit view (fit: yaw in {-20..20 step 10} x pitch {-10, 0, 10})

@@ -1,0 +1,80 @@
+"""``bench enroll``: reconstruction error and speed of the enrollment on synthetic subjects.
+
+Subjects and the surface error: ``magic_mirror_dev/subjects.py`` (3 subjects, 5 views at 1024x1024;
+the 3-view and 1-view variants use subsets of them). The mean head and the coarse (identity-space)
+fit are printed beside the refined result. Also enrolls ../shared/media/mvfnet_{left,front,right}.jpg
+when present (development media, read only, never committed) and prints the per-view reprojection NME.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from magic_mirror_addon.paths import ROOT_DIR
+
+from ..subjects import N_SUBJECTS, VIEWS_1, VIEWS_3, render_subject, surface_error_mm
+from . import Row
+
+
+# --------------------------------------------------------------------------------------- run ----
+
+def run(args) -> list[Row]:
+    from magic_mirror_addon.enroll import run_enrollment
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.head import load_head
+
+    head = load_head()
+    lm = FaceLandmarker()
+    n_subjects = N_SUBJECTS
+    res = {k: [] for k in ("mean", "coarse5", "ref5", "ref3", "ref1", "sec5")}
+    work = Path(tempfile.mkdtemp(prefix="mm_bench_enroll_"))
+    nme_rows = []
+    try:
+        for seed in range(n_subjects):
+            print(f"[bench enroll] subject {seed}: rendering / cache", file=sys.stderr, flush=True)
+            gt, paths, _ = render_subject(head, seed, landmarker=lm)
+            res["mean"].append(surface_error_mm(head, head.vertices, gt))
+            for n_views, sel in ((5, list(range(5))), (3, VIEWS_3), (1, VIEWS_1)):
+                t = time.perf_counter()
+                e = run_enrollment([paths[i] for i in sel], work / f"s{seed}_{n_views}", head=head, landmarker=lm)
+                dt = time.perf_counter() - t
+                err = surface_error_mm(head, e.neutral, gt)
+                print(f"[bench enroll] subject {seed} {n_views} views: {err:.3f} mm (coarse "
+                      f"{surface_error_mm(head, e.coarse_neutral, gt):.3f}, mean head {res['mean'][-1]:.3f}) "
+                      f"in {dt:.1f} s; {e.report['timings_s']}", file=sys.stderr, flush=True)
+                if n_views == 5:
+                    res["coarse5"].append(surface_error_mm(head, e.coarse_neutral, gt))
+                    res["sec5"].append(dt)
+                    res["ref5"].append(err)
+                elif n_views == 3:
+                    res["ref3"].append(err)
+                else:
+                    res["ref1"].append(err)
+        media = ROOT_DIR.parent / "shared" / "media"
+        mv = [media / f"mvfnet_{n}.jpg" for n in ("left", "front", "right")]
+        if all(p.is_file() for p in mv):
+            print(f"[bench enroll] reading development media from {media} (not part of the project)", file=sys.stderr)
+            e = run_enrollment(mv, work / "mvfnet", head=head, landmarker=lm)
+            for v in e.report["views"]:
+                nme_rows.append(Row(f"mvfnet_{v['source'].split('_')[-1].split('.')[0]}_nme_percent",
+                                    v["reprojection_nme_percent"], "%",
+                                    f"{v['status']}; shared/media (read only); coarse {v['coarse_reprojection_nme_percent']}"))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    m = lambda k: float(np.mean(res[k]))
+    base = f"mean head {m('mean'):.2f} mm (same {n_subjects} subjects)"
+    rows = [
+        Row("surface_error_mm_5views", m("ref5"), "mm", f"target <= 1.5; {base}; coarse {m('coarse5'):.2f}"),
+        Row("surface_error_mm_3views", m("ref3"), "mm", base),
+        Row("surface_error_mm_1view", m("ref1"), "mm", base),
+        Row("coarse_surface_error_mm_5views", m("coarse5"), "mm", base),
+        Row("mean_head_surface_error_mm", m("mean"), "mm", "baseline: the template's mean head"),
+        Row("enroll_seconds_5views", m("sec5"), "s", "target <= 30 s; paper ~180 s (GTX 1070)"),
+    ]
+    return rows + nme_rows
