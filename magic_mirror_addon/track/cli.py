@@ -1,0 +1,107 @@
+"""``track VIDEO --subject SUBJECT_DIR -o TAKE.npz [--csv ARKIT.csv] [--start S --end E]``.
+
+Also ``track --csv RECORDING.csv --subject SUBJECT_DIR -o TAKE.npz`` (no video): a Live Link Face
+CSV read back into a take for the enrolled head.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import TrackError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("track", help="footage of the enrolled person -> a take (pose + 46 weights per frame)")
+    p.add_argument("video", nargs="?", type=Path, help="the footage (omit it to read --csv into a take)")
+    p.add_argument("--subject", type=Path, help="enrollment folder (default: the template head)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="TAKE.npz to write (report.json beside it)")
+    p.add_argument("--csv", type=Path, help="with VIDEO: also write this ARKit CSV (Live Link Face layout); "
+                                           "without VIDEO: read it")
+    p.add_argument("--start", type=float, default=None, help="start time in seconds")
+    p.add_argument("--end", type=float, default=None, help="end time in seconds")
+    p.add_argument("--flow", action="store_true", help="add the texture-to-frame optical flow term (E_flow)")
+    p.add_argument("--focal", type=float, default=None, help="focal length in pixels (default: from the "
+                                                           "enrollment if same image size, else estimated)")
+    p.add_argument("--fps", type=float, default=None, help="reading --csv: its frame rate (default: from the "
+                                                         "timecodes, else 60)")
+    p.add_argument("--threads", type=int, default=1, help="OpenCV threads")
+    p.set_defaults(func=run)
+
+
+def _model(subject: Path | None):
+    from .model import subject_model, template_model
+
+    return subject_model(subject) if subject else template_model()
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..head import load_head
+    from .arkit_csv import read_arkit_csv, write_arkit_csv
+    from .take import save_take
+
+    head = load_head()
+    try:
+        if args.video is None:
+            if not args.csv:
+                raise TrackError("give a VIDEO to track, or --csv RECORDING.csv to read a Live Link Face CSV")
+            take = read_arkit_csv(args.csv, head.expression_to_arkit, head.arkit_names, fps=args.fps,
+                                  expression_names=head.expression_names)
+            save_take(take, args.output)
+            print(f"read {take.n_frames} frames of {args.csv} at {take.fps:g} fps -> {args.output}")
+            return 0
+        return _track(args, head)
+    except TrackError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+def _track(args, head) -> int:
+    from ..face import FaceLandmarker
+    from .arkit_csv import write_arkit_csv
+    from .pipeline import TrackInfo, track_video
+    from .report import take_report
+    from .take import save_take, take_from_frames
+
+    model = _model(args.subject)
+    info = TrackInfo()
+    lm = FaceLandmarker(threads=args.threads)
+    results, error = [], None
+    t0 = time.perf_counter()
+    try:
+        gen = track_video(args.video, model, start=args.start, end=args.end, landmarker=lm, info=info, flow=args.flow,
+                          focal=args.focal)
+        for r in gen:
+            results.append(r)
+            if len(results) % 25 == 0:
+                print(f"\rtracked {len(results)} frames", end="", file=sys.stderr, flush=True)
+    except TrackError as e:
+        error = e
+    except KeyboardInterrupt:
+        error = TrackError(f"cancelled after {len(results)} frames; those were kept")
+    seconds = time.perf_counter() - t0
+    print("", file=sys.stderr)
+    if not results:
+        raise error or TrackError(f"{args.video}: no frame could be tracked")
+    take = take_from_frames(results, info.fps, info.K, info.image_size, str(args.video), head.expression_names)
+    save_take(take, args.output)
+    report = take_report(take, results, info, seconds)
+    if error is not None:
+        report["error"] = str(error)
+    (args.output.parent / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    if args.csv:
+        write_arkit_csv(take, args.csv, head.expression_to_arkit, head.arkit_names)
+    print(f"{take.n_frames} frames -> {args.output}: {report['valid_frames']} valid, {len(report['lost_frames'])} "
+          f"without the person, {len(report['flagged_frames'])} flagged; reprojection NME median "
+          f"{report['reprojection_nme_pct_median']} %; intrinsics {info.intrinsics_source} "
+          f"(focal {info.K[0, 0]:.1f} px); {report['frames_per_second']} frames/s")
+    if error is not None:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    return 0

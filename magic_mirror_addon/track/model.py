@@ -1,0 +1,84 @@
+"""The subject as tracking sees it: its 468 landmarks as a linear function of the 46 weights.
+
+The fixed landmark embedding (barycentric on the mesh) is linear in the vertices, and so is the
+head model's shrink toward the mean face, so ``landmarks_for_view(neutral + deltas^T w, R, t)`` is
+exactly ``A(R, t) + B w`` with B (468, 3, 46) precomputed once per subject and A = the neutral's
+shrunk landmarks + the view offsets of the current pose. This is what makes the per-frame solve
+cheap: no mesh is evaluated while tracking.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..head import HeadModel, load_head
+from .errors import TrackError
+
+
+@dataclass
+class TrackModel:
+    head: HeadModel
+    neutral: np.ndarray  # (V, 3) float32 subject neutral
+    deltas: np.ndarray  # (46, V, 3) float32
+    base: np.ndarray  # (468, 3) shrunk neutral landmarks (without the view offsets)
+    basis: np.ndarray  # (468, 3, 46) landmark motion per unit weight (shrunk)
+    weights: np.ndarray  # (468,) per-landmark weight in E_fea (head.landmark_weights)
+    expression_names: list[str]
+    cameras: list  # the enrollment's cameras (K, size) or []
+    source: str = "template"
+
+    def landmarks(self, w: np.ndarray, R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+        """(468, 3) head-coordinate landmarks for weights ``w`` seen from pose (R, t)."""
+        return self.base + self.head.landmark_view_offsets(R, t) + self.basis @ np.asarray(w, np.float64)
+
+    def vertices(self, w: np.ndarray) -> np.ndarray:
+        """(V, 3) float32 mesh for weights ``w``."""
+        return self.neutral + np.tensordot(np.asarray(w, np.float32), self.deltas, axes=1)
+
+
+def _landmark_basis(head: HeadModel, neutral: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shrunk neutral landmarks and the (468, 3, 46) basis (linear in the embedding and the shrink)."""
+    mean = head.landmarks().astype(np.float64)
+    base = head.landmarks(neutral).astype(np.float64)
+    tri = head.triangles[head.landmark_triangles]  # (468, 3) vertex ids
+    bary = head.landmark_barycentrics.astype(np.float64)
+    basis = np.einsum("lk,elkc->lce", bary, deltas[:, tri].astype(np.float64))  # (468, 3, 46)
+    s = head.landmark_shape_shrink
+    if s is not None:
+        s = s.astype(np.float64)
+        base = base - s * (base - mean)
+        basis = basis * (1.0 - s)[:, :, None]
+    return base, basis
+
+
+def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None = None, cameras=None,
+               source: str = "") -> TrackModel:
+    head = head or load_head()
+    neutral = np.asarray(neutral, np.float32)
+    deltas = np.asarray(deltas, np.float32)
+    if neutral.shape != head.vertices.shape or deltas.shape != head.expression_deltas.shape:
+        raise TrackError(f"{source or 'the subject'} does not have the head model's topology "
+                         f"({neutral.shape} / {deltas.shape}): enroll it again with this version")
+    base, basis = _landmark_basis(head, neutral, deltas)
+    lw = head.landmark_weights.astype(np.float64) if head.landmark_weights is not None else np.ones(468)
+    return TrackModel(head, neutral, deltas, base, basis, lw, list(head.expression_names), list(cameras or []), source)
+
+
+def template_model(head: HeadModel | None = None) -> TrackModel:
+    """The template head as the subject (no enrollment)."""
+    head = head or load_head()
+    return make_model(head.vertices, head.expression_deltas, head, source="template")
+
+
+def subject_model(subject_dir: Path | str, head: HeadModel | None = None) -> TrackModel:
+    """The enrolled subject of an enrollment folder (enrollment.npz)."""
+    from ..enroll import load_enrollment
+
+    try:
+        e = load_enrollment(subject_dir)
+    except Exception as exc:  # EnrollmentError or a broken file: one clear message
+        raise TrackError(f"{subject_dir}: {exc}") from exc
+    return make_model(e.neutral, e.expression_deltas, head, e.cameras, str(subject_dir))

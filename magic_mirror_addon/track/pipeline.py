@@ -1,0 +1,263 @@
+"""Footage -> per-frame pose + weights, streamed: ``track_video(...)`` yields one FrameResult per frame.
+
+Hard footage: a frame without a face keeps the last pose and weights and is not valid (the take
+interpolates it once the face is back); a scene cut or a loss restarts the pose from scratch; with
+several people the face with the lowest identity residual (the reprojection NME left after solving
+pose and weights with the enrolled person's model) is followed, and a face whose residual stays
+above OTHER_PERSON_NME is another person (not valid); occlusions are outliers of the robust loss
+(flagged); a video that stops early keeps what was read and the error says where it stopped.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Iterator
+
+import numpy as np
+
+from ..camera import intrinsics
+from ..face import FaceLandmarker, FaceTracker, iter_video_frames
+from ..face.media import video_info
+from ..face.media import MediaError
+from .errors import TrackCancelled, TrackError
+from .model import TrackModel
+from .solve import FLAG_NME, OCCLUDED_FRACTION, Params, Solver
+
+OTHER_PERSON_NME = 0.045  # residual NME above which the followed face is not the enrolled person
+FOCAL_FRAMES = 12  # frames whose landmarks estimate the focal length when the enrollment has none
+FOCAL_RANGE = (0.5, 4.0)  # focal length in units of the image's larger side
+
+
+@dataclass
+class FrameResult:
+    index: int  # frame number in the video
+    time: float  # seconds
+    valid: bool
+    flagged: bool
+    rotation: np.ndarray  # (3, 3)
+    translation: np.ndarray  # (3,)
+    weights: np.ndarray  # (46,)
+    residual: float  # landmark reprojection NME, nan when no face
+    landmarks: np.ndarray  # (468, 2) detected px, nan when no face
+    event: str = ""  # "no face", "cut", "other person", "occluded", "residual"
+    solve_ms: float = 0.0
+
+
+@dataclass
+class TrackInfo:
+    """Filled in while tracking: the camera and what happened (for the report)."""
+
+    K: np.ndarray | None = None
+    intrinsics_source: str = ""  # "enrollment", "estimated", "given"
+    image_size: tuple[int, int] = (0, 0)
+    fps: float = 0.0
+    frames_expected: int = 0
+    frames_read: int = 0
+    cuts: int = 0
+    stopped_early: str = ""
+    solve_ms: list[float] = field(default_factory=list)
+
+
+def enrollment_intrinsics(model: TrackModel, width: int, height: int) -> np.ndarray | None:
+    """The enrollment camera's K when it has the footage's image size (same camera), else None."""
+    for cam in model.cameras:
+        if (int(cam.width), int(cam.height)) == (int(width), int(height)):
+            return np.asarray(cam.K, np.float64)
+    return None
+
+
+def estimate_intrinsics(model: TrackModel, landmark_sets: list[np.ndarray], width: int, height: int,
+                        params: Params | None = None) -> np.ndarray:
+    """K with the focal length that explains the first frames' landmarks best (golden-section search
+    over the full per-frame solve's residual; principal point at the image centre)."""
+    size = float(max(width, height))
+
+    def cost(f: float) -> float:
+        K = intrinsics(f * size, width, height)
+        solver = Solver(model, K, params)
+        res = []
+        for u in landmark_sets:
+            solver.reset()
+            res.append(solver.solve(u).residual)
+        return float(np.mean(res))
+
+    lo, hi = np.log(FOCAL_RANGE[0]), np.log(FOCAL_RANGE[1])
+    g = (np.sqrt(5) - 1) / 2
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    c1, c2 = cost(np.exp(x1)), cost(np.exp(x2))
+    for _ in range(14):
+        if c1 < c2:
+            hi, x2, c2 = x2, x1, c1
+            x1 = hi - g * (hi - lo)
+            c1 = cost(np.exp(x1))
+        else:
+            lo, x1, c1 = x1, x2, c2
+            x2 = lo + g * (hi - lo)
+            c2 = cost(np.exp(x2))
+    return intrinsics(float(np.exp((lo + hi) / 2)) * size, width, height)
+
+
+def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
+    R = last.rotation if last is not None else np.eye(3)
+    tr = last.translation if last is not None else np.zeros(3)
+    w = last.weights if last is not None else np.zeros(n)
+    return FrameResult(index, t, False, True, R, tr, w, float("nan"), np.full((468, 2), np.nan, np.float32), event)
+
+
+def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *, K: np.ndarray | None = None,
+                 landmarker: FaceLandmarker | None = None, params: Params | None = None, first_index: int = 0,
+                 info: TrackInfo | None = None, flow: bool = False, should_cancel: Callable[[], bool] | None = None,
+                 focal: float | None = None) -> Iterator[FrameResult]:
+    """Track RGB frames in order (a causal stream: each result depends on past frames only, except
+    that when K must be estimated the first FOCAL_FRAMES frames are held back until it is)."""
+    info = info if info is not None else TrackInfo()
+    info.fps = fps
+    lm = landmarker or FaceLandmarker(threads=1)
+    params = params or Params()
+    n = len(model.expression_names)
+    state = {"solver": None, "probe": None}
+
+    def identity_residual(face) -> float:
+        probe = Solver(model, info.K, params)
+        return probe.solve(face.landmarks[:, :2]).residual
+
+    def choose(faces, last):
+        if info.K is None:  # no camera yet (estimating it): the largest face
+            return faces[0]
+        return min(faces, key=identity_residual)
+
+    tracker = FaceTracker(lm, choose=choose)
+    flow_term = None
+    if flow:
+        from .flow import FlowTerm
+
+        flow_term = FlowTerm(model)
+    pending: list[tuple[int, float, np.ndarray | None, np.ndarray | None, bool]] = []
+    last: FrameResult | None = None
+
+    def solve(index, t, rgb, face_lm, cut) -> FrameResult:
+        nonlocal last
+        solver = state["solver"]
+        if face_lm is None:
+            solver.reset()
+            res = _nan_result(index, t, last, n, "no face")
+            return res
+        if cut:
+            solver.reset()
+        t0 = _time.perf_counter()
+        targets = None
+        if flow_term is not None and solver.prev is not None and rgb is not None:
+            targets = flow_term.targets(rgb, solver.prev, info.K)
+        sol = solver.solve(face_lm, targets)
+        ms = 1000.0 * (_time.perf_counter() - t0)
+        info.solve_ms.append(ms)
+        event = "cut" if cut else ""
+        valid = True
+        if sol.residual > OTHER_PERSON_NME:
+            valid, event = False, "other person"
+            solver.reset()
+        flagged = not valid or sol.occluded > OCCLUDED_FRACTION or sol.residual > FLAG_NME
+        if valid and flagged:
+            event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
+        res = FrameResult(index, t, valid, flagged, sol.R, sol.t, sol.w.astype(np.float32), sol.residual,
+                          face_lm.astype(np.float32), event, ms)
+        if not valid:
+            res = FrameResult(index, t, False, True, last.rotation if last else sol.R,
+                              last.translation if last else sol.t, last.weights if last else np.zeros(n, np.float32),
+                              sol.residual, face_lm.astype(np.float32), event, ms)
+        else:
+            last = res
+        return res
+
+    for k, rgb in enumerate(frames):
+        if should_cancel is not None and should_cancel():
+            raise TrackCancelled(f"cancelled after {info.frames_read} frames")
+        index = first_index + k
+        t = index / fps if fps > 0 else float(k)
+        if info.image_size == (0, 0):
+            info.image_size = (int(rgb.shape[1]), int(rgb.shape[0]))
+            if K is None and focal:
+                K = intrinsics(float(focal), *info.image_size)
+            if K is not None:
+                info.K, info.intrinsics_source = np.asarray(K, np.float64), "given"
+            else:
+                Ke = enrollment_intrinsics(model, *info.image_size)
+                if Ke is not None:
+                    info.K, info.intrinsics_source = Ke, "enrollment"
+        cuts_before = tracker.stats.scene_cuts
+        face = tracker.update(rgb)
+        info.frames_read += 1
+        cut = tracker.stats.scene_cuts > cuts_before
+        info.cuts += int(cut)
+        face_lm = None if face is None else face.landmarks[:, :2].astype(np.float64)
+        if info.K is None:
+            keep_rgb = rgb if flow_term is not None else None
+            pending.append((index, t, keep_rgb, face_lm, cut))
+            seen = [p[3] for p in pending if p[3] is not None]
+            if len(seen) < FOCAL_FRAMES:
+                continue
+            info.K = estimate_intrinsics(model, seen[:: max(1, len(seen) // 8)], *info.image_size, params)
+            info.intrinsics_source = "estimated"
+        if state["solver"] is None:
+            state["solver"] = Solver(model, info.K, params)
+        for item in pending:
+            yield solve(*item)
+        pending.clear()
+        yield solve(index, t, rgb, face_lm, cut)
+    if pending:  # a short video: estimate from what there is
+        seen = [p[3] for p in pending if p[3] is not None]
+        if info.K is None:
+            if seen:
+                info.K = estimate_intrinsics(model, seen, *info.image_size, params)
+                info.intrinsics_source = "estimated"
+            else:
+                w, h = info.image_size
+                info.K, info.intrinsics_source = intrinsics(1.2 * max(w, h), w, h), "default (no face seen)"
+        state["solver"] = Solver(model, info.K, params)
+        for item in pending:
+            yield solve(*item)
+
+
+def track_video(path: Path | str, model: TrackModel, *, start: float | None = None, end: float | None = None,
+                K: np.ndarray | None = None, landmarker: FaceLandmarker | None = None, params: Params | None = None,
+                info: TrackInfo | None = None, flow: bool = False, focal: float | None = None,
+                should_cancel: Callable[[], bool] | None = None) -> Iterator[FrameResult]:
+    """Stream a video file's frames (from ``start`` to ``end`` seconds) through :func:`track_frames`.
+
+    A video that stops before its reported length raises TrackError after the frames it read were
+    yielded (the caller keeps them); an unreadable file raises before anything is yielded."""
+    path = Path(path)
+    info = info if info is not None else TrackInfo()
+    try:
+        fps, count = video_info(path)
+        frames = iter_video_frames(path)
+        first = next(frames)
+    except MediaError as e:
+        raise TrackError(str(e)) from e
+    fps = fps if fps > 0 else 30.0
+    i0 = max(0, int(round((start or 0.0) * fps)))
+    i1 = int(round(end * fps)) if end is not None else None
+    info.frames_expected = (min(count, i1) if i1 else count) - i0 if count else 0
+
+    def selected():
+        index = 0
+        for rgb in _chain(first, frames):
+            if i1 is not None and index >= i1:
+                return
+            if index >= i0:
+                yield rgb
+            index += 1
+
+    yield from track_frames(selected(), model, fps, K=K, landmarker=landmarker, params=params, first_index=i0,
+                            info=info, flow=flow, should_cancel=should_cancel, focal=focal)
+    if info.frames_expected and info.frames_read < info.frames_expected - 1:
+        info.stopped_early = (f"{path}: the video stopped at frame {i0 + info.frames_read} of {i0 + info.frames_expected} "
+                              "(truncated or damaged); the frames before it were kept")
+        raise TrackError(info.stopped_early)
+
+
+def _chain(first, rest):
+    yield first
+    yield from rest

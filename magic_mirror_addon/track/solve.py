@@ -1,0 +1,259 @@
+"""The per-frame tracking energy (paper, "Face Tracking"), solved causally from the past frames only.
+
+    E_tracking = E_fea + mu_flow E_flow + mu_spa ||w||_1 + mu_sm ||w(k-2) - 2 w(k-1) + w(k)||^2   (tracking)
+
+E_fea (``feature_alignment``): the 468 detected landmarks u_i against the model's landmarks
+Pi(R F_i(w) + t), each residual divided by the detected eye-corner distance (so the energy is in
+NME units whatever the resolution), weighted per landmark by the head model's landmark stability
+and by a Huber weight (occlusions by a hand or a microphone become outliers instead of dragging
+the fit). E_flow (``eq:optical_flow``): extra 2D targets for mesh vertices, from the optical flow
+between the enrollment's texture rendered at the previous pose and the frame (flow.py); they enter
+the same least squares with weight mu_flow. ||w||_1 (``eq:sparse``) is linear because the weights
+are boxed to [0, 1].
+
+Solver, as in the paper: the rigid pose first (Gauss-Newton on the rotation vector and t, with the
+previous frame's weights), then the weights with the pose fixed (the reprojection linearized at the
+current weights; the bounded L1 + smoothing problem is a 46-variable box QP solved by warm-started
+coordinate descent, i.e. the shooting method), alternated ``outer`` times.
+
+Constants in our units. The paper's (mu_spa 10, mu_sm 0.001, mu_flow 1) were set for E_fea in
+squared pixels over 68 landmarks; ours is in squared eye-corner distances over 468 landmarks, a
+factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. mu_sm was
+raised until the synthetic bench's weight error stopped improving (the paper's value is too small
+to matter in either unit system); bench track prints the figures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..face.metrics import EYE_CORNERS
+from .model import TrackModel
+
+MU_SPA = 7e-3
+MU_SM = 0.02
+MU_FLOW = 1.0
+HUBER = 0.04  # residuals above 4 % of the eye-corner distance are down-weighted (Huber)
+OUTLIER = 0.10  # a landmark this far off counts as occluded
+OCCLUDED_FRACTION = 0.12  # a frame with more occluded landmarks than this is flagged
+FLAG_NME = 0.05  # a frame whose reprojection NME is above this is flagged
+RIDGE = 1e-6  # keeps the weight QP strictly convex
+
+
+@dataclass
+class Params:
+    mu_spa: float = MU_SPA
+    mu_sm: float = MU_SM
+    mu_flow: float = MU_FLOW
+    outer: int = 3  # pose / weights alternations (the paper's 3)
+    pose_iterations: int = 2
+    sweeps: int = 12  # projected Newton iterations at most per weight solve
+    huber: float = HUBER
+
+
+@dataclass
+class Solution:
+    R: np.ndarray  # (3, 3) head -> camera
+    t: np.ndarray  # (3,)
+    w: np.ndarray  # (46,) float64 in [0, 1]
+    residual: float  # landmark reprojection NME (fraction)
+    occluded: float  # fraction of landmarks beyond OUTLIER
+    projected: np.ndarray  # (468, 2) model landmarks in the image
+
+
+@dataclass
+class Targets:
+    """Extra 2D targets (E_flow): mesh points p(w) = a + b w with image targets u and weights."""
+
+    a: np.ndarray  # (n, 3)
+    b: np.ndarray  # (n, 3, 46)
+    u: np.ndarray  # (n, 2) px
+    weight: np.ndarray  # (n,)
+
+
+def _project(X: np.ndarray, K: np.ndarray) -> np.ndarray:
+    z = X[:, 2:3]
+    return np.concatenate([K[0, 0] * X[:, :1] / z + K[0, 2], K[1, 1] * X[:, 1:2] / z + K[1, 2]], 1)
+
+
+def _projection_jacobian(X: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(n, 2, 3) d pixel / d camera point."""
+    x, y, z = X[:, 0], X[:, 1], X[:, 2]
+    J = np.zeros((len(X), 2, 3))
+    J[:, 0, 0] = K[0, 0] / z
+    J[:, 0, 2] = -K[0, 0] * x / (z * z)
+    J[:, 1, 1] = K[1, 1] / z
+    J[:, 1, 2] = -K[1, 1] * y / (z * z)
+    return J
+
+
+def _huber(r: np.ndarray, c: float) -> np.ndarray:
+    n = np.linalg.norm(r, axis=1)
+    return np.where(n <= c, 1.0, c / np.maximum(n, 1e-12))
+
+
+def _skew_rows(a: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) matrices -[a]x: d(R P)/d(delta) for R <- exp([delta]x) R."""
+    S = np.zeros((len(a), 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = a[:, 2], -a[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = -a[:, 2], a[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = a[:, 1], -a[:, 0]
+    return S
+
+
+def initial_pose(points: np.ndarray, u: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A pose from scratch (first frame, after a loss): OpenCV's SQPnP on the landmarks."""
+    ok, rvec, tvec = cv2.solvePnP(points.astype(np.float64), u.astype(np.float64), K.astype(np.float64), None,
+                                  flags=cv2.SOLVEPNP_SQPNP)
+    if not ok:
+        ok, rvec, tvec = cv2.solvePnP(points.astype(np.float64), u.astype(np.float64), K.astype(np.float64), None,
+                                      flags=cv2.SOLVEPNP_EPNP)
+    R = cv2.Rodrigues(rvec)[0]
+    t = tvec.reshape(3)
+    if t[2] <= 0:  # the mirror solution behind the camera
+        t = -t
+    return R, t
+
+
+class Solver:
+    """Solves one frame after another (call ``reset`` at a cut or after a loss)."""
+
+    def __init__(self, model: TrackModel, K: np.ndarray, params: Params | None = None):
+        self.model = model
+        self.K = np.asarray(K, np.float64)
+        self.params = params or Params()
+        self.n = len(model.expression_names)
+        self.reset()
+
+    def reset(self) -> None:
+        self.prev: Solution | None = None
+        self.history: list[np.ndarray] = []  # last two solved weights, newest last
+
+    def solve(self, u: np.ndarray, targets: Targets | None = None) -> Solution:
+        """Pose and weights for detected landmarks ``u`` (468, 2) px on this frame."""
+        p = self.params
+        m = self.model
+        u = np.asarray(u[:, :2], np.float64)
+        scale = max(float(np.linalg.norm(u[EYE_CORNERS[0]] - u[EYE_CORNERS[1]])), 1.0)
+        w = self.history[-1].copy() if self.history else np.zeros(self.n)
+        if self.prev is None:
+            R, t = initial_pose(m.landmarks(w, np.eye(3)), u, self.K)
+        else:
+            R, t = self.prev.R.copy(), self.prev.t.copy()
+        a = m.base + m.head.landmark_view_offsets(R, t)  # view offsets at the previous pose
+        b = m.basis
+        lw = m.weights.copy()
+        if targets is not None and len(targets.u):
+            a = np.concatenate([a, targets.a])
+            b = np.concatenate([b, targets.b])
+            u_all = np.concatenate([u, targets.u])
+            lw = np.concatenate([lw, p.mu_flow * targets.weight])
+        else:
+            u_all = u
+        n_lm = len(u)
+        robust = np.ones(len(u_all))
+        for _ in range(p.outer):
+            P = a + b @ w
+            for _ in range(p.pose_iterations):
+                R, t, robust = self._pose_step(P, u_all, R, t, lw, scale, robust)
+            w = self._weights(a, b, u_all, R, t, w, lw * robust, scale)
+        X = (a[:n_lm] + b[:n_lm] @ w) @ R.T + t
+        proj = _project(X, self.K)
+        err = np.linalg.norm(proj - u, axis=1) / scale
+        sol = Solution(R, t, w, float(err.mean()), float((err > OUTLIER).mean()), proj)
+        self.prev = sol
+        self.history = (self.history + [w])[-2:]
+        return sol
+
+    def _pose_step(self, P, u, R, t, lw, scale, robust):
+        a = P @ R.T
+        X = a + t
+        r = (_project(X, self.K) - u) / scale
+        robust = _huber(r, self.params.huber)
+        Jp = _projection_jacobian(X, self.K) / scale  # (n, 2, 3)
+        # d r / d delta for R <- exp([delta]x) R: row v of Jp times -[a]x is cross(a, v)
+        J = np.concatenate([np.cross(a[:, None, :], Jp), Jp], axis=2).reshape(-1, 6)  # (2n, 6)
+        wt = np.repeat(lw * robust, 2)
+        Jw = J * wt[:, None]
+        H = Jw.T @ J
+        g = Jw.T @ r.reshape(-1)
+        H[np.diag_indices(6)] *= 1.0 + 1e-3
+        d = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
+        R = cv2.Rodrigues(d[:3])[0] @ R
+        return R, t + d[3:], robust
+
+    def _weights(self, a, b, u, R, t, w0, lw, scale) -> np.ndarray:
+        p = self.params
+        X = (a + b @ w0) @ R.T + t
+        r0 = ((_project(X, self.K) - u) / scale).reshape(-1)
+        JR = (_projection_jacobian(X, self.K) / scale) @ R  # (n, 2, 3)
+        J = np.empty((len(X), 2, self.n))
+        for i in range(2):  # (n, 2, 46) = JR (n, 2, 3) x b (n, 3, 46), as 3 broadcast products
+            J[:, i] = JR[:, i, 0:1] * b[:, 0] + JR[:, i, 1:2] * b[:, 1] + JR[:, i, 2:3] * b[:, 2]
+        J = J.reshape(-1, self.n)
+        sw = np.repeat(lw, 2)
+        Jw = J * sw[:, None]
+        H = 2.0 * (Jw.T @ J)
+        c = r0 - J @ w0
+        g = 2.0 * (Jw.T @ c) + p.mu_spa
+        if len(self.history) == 2 and p.mu_sm > 0:  # E_sm: w(k) near 2 w(k-1) - w(k-2)
+            pred = 2.0 * self.history[-1] - self.history[-2]
+            H[np.diag_indices(self.n)] += 2.0 * p.mu_sm
+            g -= 2.0 * p.mu_sm * pred
+        H[np.diag_indices(self.n)] += RIDGE
+        return box_qp(H, g, w0, p.sweeps)
+
+
+def box_qp(H: np.ndarray, g: np.ndarray, w0: np.ndarray, iterations: int = 12) -> np.ndarray:
+    """min 1/2 w'Hw + g'w over 0 <= w <= 1, warm-started at w0: projected Newton steps on the free
+    weights (those not held at a bound by their gradient), a few sweeps of coordinate descent
+    (the shooting method) to settle, exact for this small strictly convex problem."""
+    w = np.clip(w0, 0.0, 1.0).astype(np.float64)
+    for _ in range(iterations):
+        G = H @ w + g
+        free = ~(((w <= 0.0) & (G > 0)) | ((w >= 1.0) & (G < 0)))
+        if not free.any():
+            break
+        d = np.zeros_like(w)
+        d[free] = -np.linalg.solve(H[np.ix_(free, free)], G[free])
+        new = np.clip(w + d, 0.0, 1.0)
+        if 0.5 * new @ H @ new + g @ new > 0.5 * w @ H @ w + g @ w:  # the clipped step went uphill
+            new = coordinate_descent(H, g, w, 2)
+        if np.max(np.abs(new - w)) < 1e-6:
+            w = new
+            break
+        w = new
+    return w
+
+
+def coordinate_descent(H: np.ndarray, g: np.ndarray, w0: np.ndarray, sweeps: int, tol: float = 1e-4) -> np.ndarray:
+    """min 1/2 w'Hw + g'w over 0 <= w <= 1, warm-started at w0 (the shooting method: each weight in
+    turn set to its exact clipped minimizer)."""
+    w = np.clip(w0, 0.0, 1.0).astype(np.float64)
+    Hw = H @ w
+    diag = np.diag(H).copy()
+    Hcols = [H[:, k] for k in range(len(w))]
+    wl = w.tolist()
+    for _ in range(sweeps):
+        biggest = 0.0
+        for k in range(len(wl)):
+            new = wl[k] - (Hw[k] + g[k]) / diag[k]
+            new = 0.0 if new < 0.0 else (1.0 if new > 1.0 else new)
+            d = new - wl[k]
+            if d != 0.0:
+                Hw += d * Hcols[k]
+                wl[k] = new
+                biggest = max(biggest, abs(d))
+        if biggest < tol:
+            break
+    return np.array(wl)
+
+
+def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Angle (degrees) of the rotation between two rotation matrices."""
+    c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))

@@ -1,0 +1,126 @@
+"""A take: what tracking recovers from footage, one row per video frame (``TAKE.npz``).
+
+Head pose in the camera: ``x_cam = R x_head + t`` (OpenCV camera: x right, y down, z forward; head
+coordinates in metres, Blender axes). ``weights`` are the 46 expression weights in head-model
+order, in [0, 1]. ``valid`` is False where no face of the person was seen (pose and weights then
+hold the interpolation between the neighbouring valid frames, or the last valid values at the
+ends); ``flagged`` marks frames to check (occlusion, a large residual, no face).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import TrackError
+
+TAKE_VERSION = 1
+
+
+@dataclass
+class Take:
+    fps: float
+    time: np.ndarray  # (F,) seconds from the start of the video
+    rotation: np.ndarray  # (F, 3, 3)
+    translation: np.ndarray  # (F, 3) metres
+    weights: np.ndarray  # (F, 46) float32 in [0, 1]
+    valid: np.ndarray  # (F,) bool
+    flagged: np.ndarray  # (F,) bool
+    residual: np.ndarray  # (F,) reprojection NME (fraction of the eye-corner distance); nan when not valid
+    landmarks: np.ndarray  # (F, 468, 2) float32 px (the detector's; nan when not valid)
+    K: np.ndarray  # (3, 3)
+    image_size: np.ndarray  # (2,) int (w, h)
+    source: str = ""
+    frame_index: np.ndarray = field(default=None)  # (F,) int: frame number in the source video
+    expression_names: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.frame_index is None:
+            self.frame_index = np.arange(len(self.time))
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.time)
+
+
+def save_take(take: Take, path: Path | str) -> Path:
+    """Write ``take`` as an npz (atomically: a partial file never replaces a good one)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part.npz")
+    np.savez_compressed(
+        tmp, version=np.int32(TAKE_VERSION), fps=np.float64(take.fps), time=np.asarray(take.time, np.float64),
+        rotation=np.asarray(take.rotation, np.float64), translation=np.asarray(take.translation, np.float64),
+        weights=np.asarray(take.weights, np.float32), valid=np.asarray(take.valid, bool),
+        flagged=np.asarray(take.flagged, bool), residual=np.asarray(take.residual, np.float64),
+        landmarks=np.asarray(take.landmarks, np.float32), K=np.asarray(take.K, np.float64),
+        image_size=np.asarray(take.image_size, np.int32), source=np.array(str(take.source)),
+        frame_index=np.asarray(take.frame_index, np.int64), expression_names=np.array(list(take.expression_names)))
+    tmp.replace(path)
+    return path
+
+
+def load_take(path: Path | str) -> Take:
+    """Read a take written by :func:`save_take`."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as e:
+        raise TrackError(f"{path} cannot be read as a take ({e}): write it with `track VIDEO -o TAKE.npz`") from e
+    missing = [k for k in ("fps", "time", "rotation", "translation", "weights", "valid", "K", "image_size") if k not in d]
+    if missing:
+        raise TrackError(f"{path} is not a take (lacks {', '.join(missing)}): write it with `track VIDEO -o TAKE.npz`")
+    n = len(d["time"])
+    return Take(
+        fps=float(d["fps"]), time=d["time"], rotation=d["rotation"], translation=d["translation"],
+        weights=d["weights"].astype(np.float32), valid=d["valid"].astype(bool),
+        flagged=d.get("flagged", np.zeros(n, bool)).astype(bool), residual=d.get("residual", np.full(n, np.nan)),
+        landmarks=d.get("landmarks", np.full((n, 468, 2), np.nan, np.float32)), K=d["K"],
+        image_size=d["image_size"], source=str(d.get("source", "")), frame_index=d.get("frame_index", np.arange(n)),
+        expression_names=[str(x) for x in d.get("expression_names", [])])
+
+
+def take_from_frames(frames: list, fps: float, K: np.ndarray, image_size, source: str = "",
+                     expression_names: list[str] | None = None) -> Take:
+    """Stack per-frame results (``FrameResult``) into a Take; invalid frames are filled in
+    (interpolated between valid neighbours, held at the ends)."""
+    n = len(frames)
+    if n == 0:
+        raise TrackError(f"{source or 'the video'}: no frame was tracked")
+    R = np.stack([f.rotation for f in frames]).astype(np.float64)
+    t = np.stack([f.translation for f in frames]).astype(np.float64)
+    w = np.stack([f.weights for f in frames]).astype(np.float32)
+    valid = np.array([f.valid for f in frames], bool)
+    take = Take(fps=float(fps), time=np.array([f.time for f in frames], np.float64), rotation=R, translation=t,
+                weights=w, valid=valid, flagged=np.array([f.flagged for f in frames], bool),
+                residual=np.array([f.residual for f in frames], np.float64),
+                landmarks=np.stack([f.landmarks for f in frames]).astype(np.float32), K=np.asarray(K, np.float64),
+                image_size=np.asarray(image_size, np.int32), source=str(source),
+                frame_index=np.array([f.index for f in frames], np.int64),
+                expression_names=list(expression_names or []))
+    fill_invalid(take)
+    return take
+
+
+def fill_invalid(take: Take) -> None:
+    """Invalid frames get the pose and weights interpolated between the nearest valid frames
+    (held at the ends); rotations are interpolated along the geodesic (slerp)."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    good = np.flatnonzero(take.valid)
+    bad = np.flatnonzero(~take.valid)
+    if len(good) == 0 or len(bad) == 0:
+        return
+    x = take.frame_index.astype(np.float64)
+    xq = np.clip(x[bad], x[good[0]], x[good[-1]])
+    for k in range(take.weights.shape[1]):
+        take.weights[bad, k] = np.interp(xq, x[good], take.weights[good, k])
+    for k in range(3):
+        take.translation[bad, k] = np.interp(xq, x[good], take.translation[good, k])
+    if len(good) == 1:
+        take.rotation[bad] = take.rotation[good[0]]
+    else:
+        take.rotation[bad] = Slerp(x[good], Rotation.from_matrix(take.rotation[good]))(xq).as_matrix()
