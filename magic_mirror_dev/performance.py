@@ -154,6 +154,47 @@ def _eyeballs(head, shapes: np.ndarray) -> dict:
         return {}
 
 
+def cached_performance(perf: Performance, subject: Path | str | None = None, size: int = 256, samples: int = 4,
+                       cache_dir: Path | None = None) -> RenderedPerformance:
+    """:func:`render_performance` into a cache folder keyed by everything that defines the frames
+    (the script, the subject's files, size, samples, the render tool's look); reused when complete."""
+    import hashlib
+    import shutil
+    import tempfile
+
+    from magic_mirror_addon.paths import CACHE_DIR
+
+    h = hashlib.sha1()
+    for a in (perf.weights, perf.yaw_pitch_roll, perf.shift):
+        h.update(np.ascontiguousarray(a, np.float64).round(6).tobytes())
+    h.update(f"{perf.fps} {size} {samples} {LENS_MM} {_look_version()}".encode())
+    if subject is not None:
+        h.update((Path(subject) / "enrollment.npz").read_bytes())
+    root = cache_dir or CACHE_DIR / "performances"
+    out = root / h.hexdigest()[:16]
+    if (out / "truth.npz").is_file() and (out / "performance.mp4").is_file():
+        frames = sorted(out.glob("frame_*.png"))
+        return RenderedPerformance(out, frames, out / "performance.mp4", out / "truth.npz")
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=out.name + ".tmp", dir=root))
+    try:
+        render_performance(perf, tmp, subject, size, samples)
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return RenderedPerformance(out, sorted(out.glob("frame_*.png")), out / "performance.mp4", out / "truth.npz")
+
+
+def _look_version() -> str:
+    import re
+
+    tool = ROOT_DIR / "tools" / "blender_render.py"
+    m = re.search(r'^LOOK_VERSION = "([^"]+)"', tool.read_text(), re.M) if tool.is_file() else None
+    return m.group(1) if m else "none"
+
+
 def render_performance(perf: Performance, out_dir: Path | str, subject: Path | str | None = None, size: int = 256,
                        samples: int = 4, threads: int = 2, video: bool = True, head=None) -> RenderedPerformance:
     """Render every frame of ``perf`` (PNG ``frame_000000.png``..., an MP4 ``performance.mp4`` at

@@ -29,6 +29,7 @@ SUBMODULES = [
     "properties",
     "detect_face",
     "enroll",
+    "track",
     "template_head",
     "panels",
 ]

@@ -90,6 +90,8 @@ class MAGIC_MIRROR_PT_workflow(Panel):
         col.scale_y = 1.4
         for step in WORKFLOW:
             col.operator(step.idname, text=step.label, icon=step.icon)
+        row = self.layout.row()
+        row.operator("magic_mirror.apply_arkit_csv", text="Apply ARKit CSV...", icon="IMPORT")
 
 
 class MAGIC_MIRROR_PT_face_check(Panel):

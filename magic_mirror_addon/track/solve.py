@@ -18,9 +18,12 @@ coordinate descent, i.e. the shooting method), alternated ``outer`` times.
 
 Constants in our units. The paper's (mu_spa 10, mu_sm 0.001, mu_flow 1) were set for E_fea in
 squared pixels over 68 landmarks; ours is in squared eye-corner distances over 468 landmarks, a
-factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. mu_sm was
-raised until the synthetic bench's weight error stopped improving (the paper's value is too small
-to matter in either unit system); bench track prints the figures.
+factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. On the
+synthetic performance (48 frames, weight MAE over the moving units; all-zero weights 0.038)
+mu_spa 1e-3 / 7e-3 / 2e-2 / 5e-2 gave 0.155 / 0.050 / 0.039 / 0.034: the landmark model's own
+error (about 1.5 % NME) is what the L1 term must keep from turning into spurious weights; 2e-2
+is used. mu_sm 0 / 0.02 / 0.1 gave 0.051 / 0.050 / 0.048 (the paper's 0.001 is too small to
+matter in either unit system).
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ import numpy as np
 from ..face.metrics import EYE_CORNERS
 from .model import TrackModel
 
-MU_SPA = 7e-3
+MU_SPA = 2e-2
 MU_SM = 0.02
 MU_FLOW = 1.0
 HUBER = 0.04  # residuals above 4 % of the eye-corner distance are down-weighted (Huber)

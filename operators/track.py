@@ -1,0 +1,350 @@
+"""Track: footage of the enrolled person -> keyframes on the head's 46 shape keys and its transform.
+
+Source: a video file, a Movie Clip, or the active movie strip of the Video Sequencer (its file,
+frame range and offset). The engine (``magic_mirror_addon.track``) is a generator of per-frame
+results; in the UI a timer steps it with a progress bar and Esc stops it (the finished frames
+are keyed as a shorter take); without an event loop (scripts, tests) it runs to the end at once.
+Each take gets a new Action named after the clip (older ones are kept, with a fake user), and a
+camera "<clip> Camera" with the footage's focal length and the clip as its background, so in the
+camera view the head sits on the face. "Apply ARKit CSV..." does the same from a Live Link Face CSV.
+
+``key_take(head_obj, take, context, name)`` and ``add_take_camera(...)`` are plain functions for
+other tools (bake) and scripts.
+"""
+
+from pathlib import Path
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, StringProperty
+from bpy.types import Operator
+
+from .enroll import ENROLLMENT_PROPERTY
+
+VIDEO_GLOB = "*.mp4;*.mov;*.avi;*.mkv;*.webm;*.m4v;*.mpg;*.mpeg;*.ogv"
+FRAMES_PER_TICK = 8
+
+
+def _engine():
+    from ..magic_mirror_addon import track
+
+    return track
+
+
+def _fcurves(action, id_block, slot_name: str):
+    """The F-curve collection of ``action`` for ``id_block``, assigned to it: Action.fcurves up to
+    Blender 4.3, the slot's channel bag in the layered Actions of 4.4+ (Action.fcurves is gone in 5.0)."""
+    ad = id_block.animation_data or id_block.animation_data_create()
+    ad.action = action
+    if hasattr(action, "slots") and hasattr(action, "layers"):
+        slot = ad.action_slot
+        if slot is None:
+            id_type = "KEY" if isinstance(id_block, bpy.types.Key) else "OBJECT"
+            slot = action.slots.new(id_type=id_type, name=slot_name)
+            ad.action_slot = slot
+        layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+        strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+        return strip.channelbag(slot, ensure=True).fcurves
+    return action.fcurves
+
+
+def _key_curve(fcurves, data_path: str, index: int, frames, values, group: str | None = None) -> None:
+    import numpy as np
+
+    try:
+        fc = fcurves.new(data_path, index=index, group_name=group) if group else fcurves.new(data_path, index=index)
+    except TypeError:  # older signature
+        fc = fcurves.new(data_path, index=index, action_group=group or "")
+    fc.keyframe_points.add(len(frames))
+    co = np.empty((len(frames), 2), np.float32)
+    co[:, 0], co[:, 1] = frames, values
+    fc.keyframe_points.foreach_set("co", co.ravel())
+    interp = [bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value] * len(frames)
+    fc.keyframe_points.foreach_set("interpolation", interp)
+    fc.update()
+
+
+def key_take(head_obj, take, context=None, name: str = "Take", frame_start: float | None = None):
+    """Key ``take`` on ``head_obj``: its 46 shape-key values and its location / rotation, one key per
+    video frame mapped to the scene's frame rate, in new Actions ("<name>" on the object, and
+    "<name> Expressions" on its shape keys: Blender keys those on their own datablock). Returns
+    the object's Action. Earlier Actions are kept (fake user); nothing is replaced."""
+    import numpy as np
+
+    track = _engine()
+    context = context or bpy.context
+    scene = context.scene
+    keys = head_obj.data.shape_keys
+    if keys is None:
+        raise ValueError(f'"{head_obj.name}" has no shape keys: use the head made by Enroll or Add Template Head')
+    names = list(take.expression_names) or [b.name for b in keys.key_blocks[1:]]
+    missing = [n for n in names if n not in keys.key_blocks]
+    if missing:
+        raise ValueError(f'"{head_obj.name}" lacks the shape keys {", ".join(missing[:5])}: use an enrolled head')
+    fps = scene.render.fps / scene.render.fps_base
+    start = scene.frame_current if frame_start is None else frame_start
+    frames = track.scene_frames(take, start, fps)
+    loc, rot = track.head_world(take)
+    for block in (head_obj, keys):  # keep what was there before: never destroy an Action
+        ad = block.animation_data
+        if ad is not None and ad.action is not None:
+            ad.action.use_fake_user = True
+    action = bpy.data.actions.new(name)
+    action.use_fake_user = True
+    fcurves = _fcurves(action, head_obj, head_obj.name)
+    head_obj.rotation_mode = "XYZ"
+    for i in range(3):
+        _key_curve(fcurves, "location", i, frames, loc[:, i], "Object Transforms")
+        _key_curve(fcurves, "rotation_euler", i, frames, rot[:, i], "Object Transforms")
+    key_action = bpy.data.actions.new(f"{name} Expressions")
+    key_action.use_fake_user = True
+    kcurves = _fcurves(key_action, keys, keys.name)
+    weights = np.asarray(take.weights, np.float32)
+    for k, n in enumerate(names):
+        _key_curve(kcurves, f'key_blocks["{n}"].value', 0, frames, weights[:, k], "Expressions")
+    scene.frame_start = min(scene.frame_start, int(np.floor(frames[0]))) if scene.frame_start > frames[0] else scene.frame_start
+    scene.frame_end = max(scene.frame_end, int(np.ceil(frames[-1])))
+    return action
+
+
+def add_take_camera(take, context=None, name: str = "Take", clip=None, frame_start: float | None = None):
+    """A camera "<name> Camera" at the origin looking along +Y with the take's intrinsics, the clip
+    (a MovieClip or None) as its background; made the scene camera. Returns the camera object."""
+    from mathutils import Matrix
+
+    track = _engine()
+    context = context or bpy.context
+    scene = context.scene
+    w, h = int(take.image_size[0]), int(take.image_size[1])
+    data = bpy.data.cameras.new(f"{name} Camera")
+    for attr, value in track.camera_lens(take.K, w, h).items():
+        setattr(data, attr, value)
+    data.clip_start, data.clip_end = 0.01, 100.0
+    cam = bpy.data.objects.new(f"{name} Camera", data)
+    cam.matrix_world = Matrix(track.camera_world_matrix().tolist())
+    collection = getattr(context, "collection", None) or scene.collection
+    collection.objects.link(cam)
+    if clip is not None:
+        bg = data.background_images.new()
+        bg.source = "MOVIE_CLIP"
+        bg.clip = clip
+        bg.alpha = 1.0
+        data.show_background_images = True
+    if w and h:
+        scene.render.resolution_x, scene.render.resolution_y = w, h
+        scene.render.resolution_percentage = 100
+    scene.camera = cam
+    return cam
+
+
+def _active_head(context):
+    obj = context.active_object
+    if obj is None or obj.type != "MESH" or obj.data.shape_keys is None:
+        raise ValueError("select the enrolled head (made by Enroll or Add Template Head) first")
+    return obj
+
+
+def _source_from_strip(context):
+    ed = context.scene.sequence_editor
+    strip = getattr(ed, "active_strip", None) if ed else None
+    if strip is None or strip.type != "MOVIE":
+        raise ValueError("the Video Sequencer has no active movie strip: select one, or pick a video file")
+    path = Path(bpy.path.abspath(strip.filepath))
+    return path, strip.name, float(strip.frame_start), int(strip.frame_offset_start), int(strip.frame_final_duration)
+
+
+def _clip(context, name: str):
+    if name:
+        clip = bpy.data.movieclips.get(name)
+        if clip is None:
+            raise ValueError(f'there is no Movie Clip "{name}"')
+        return clip
+    space = getattr(context, "space_data", None)
+    clip = getattr(space, "clip", None)
+    if clip is None and len(bpy.data.movieclips):
+        clip = bpy.data.movieclips[0]
+    if clip is None:
+        raise ValueError("there is no Movie Clip: open one in the Movie Clip Editor, or pick a video file")
+    return clip
+
+
+class MAGIC_MIRROR_OT_track(Operator):
+    """Track a video of the person: keyframes on the 46 expression shape keys and the head transform"""
+
+    bl_idname = "magic_mirror.track"
+    bl_label = "Track"
+    bl_description = "Track a video of the person: keyframes on the 46 expression shape keys and the head transform"
+    bl_options = {"REGISTER", "UNDO"}
+
+    source: EnumProperty(
+        name="Source",
+        items=[("FILE", "Video File", "A video file picked in the file browser"),
+               ("CLIP", "Movie Clip", "A Movie Clip of this .blend (the Clip Editor's, or the named one)"),
+               ("STRIP", "Sequencer Strip", "The active movie strip of the Video Sequencer (its range and offset)")],
+        default="FILE")
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: StringProperty(default=VIDEO_GLOB, options={"HIDDEN"})
+    filter_movie: BoolProperty(default=True, options={"HIDDEN"})
+    filter_folder: BoolProperty(default=True, options={"HIDDEN"})
+    clip_name: StringProperty(name="Movie Clip", default="", description="Movie Clip to track (empty: the Clip Editor's)")
+    use_flow: BoolProperty(name="Optical Flow", default=False,
+                           description="Add the texture-to-frame optical flow term (slower)")
+    add_camera: BoolProperty(name="Add Camera", default=True,
+                             description="Add a camera with the footage's focal length and the clip as background")
+
+    def invoke(self, context, event):
+        if self.source == "FILE" and not self.filepath:
+            context.window_manager.fileselect_add(self)
+            return {"RUNNING_MODAL"}
+        return self.execute(context)
+
+    def _prepare(self, context):
+        """(path, label, scene frame of video frame 0, first frame, frame count or None, clip)."""
+        if self.source == "STRIP":
+            path, label, frame_start, offset, duration = _source_from_strip(context)
+            clip = bpy.data.movieclips.load(str(path), check_existing=True)
+            return path, label, frame_start, offset, duration, clip
+        if self.source == "CLIP":
+            clip = _clip(context, self.clip_name)
+            path = Path(bpy.path.abspath(clip.filepath))
+            return path, clip.name, float(clip.frame_start), int(clip.frame_offset), None, clip
+        if not self.filepath:
+            raise ValueError("pick a video file")
+        path = Path(bpy.path.abspath(self.filepath))
+        if not path.is_file():
+            raise ValueError(f"{path} does not exist: pick a video file")
+        clip = bpy.data.movieclips.load(str(path), check_existing=True) if self.add_camera else None
+        return path, path.stem, float(context.scene.frame_current), 0, None, clip
+
+    def execute(self, context):
+        try:
+            track = _engine()
+        except ImportError as exc:
+            self.report({"ERROR"}, f"Magic Mirror's engine cannot load ({exc}): reinstall the extension")
+            return {"CANCELLED"}
+        try:
+            self._head = _active_head(context)
+            path, self._label, self._frame0, first, count, self._clip = self._prepare(context)
+            enrollment = self._head.get(ENROLLMENT_PROPERTY)
+            model = track.subject_model(enrollment) if enrollment else track.template_model()
+        except (ValueError, OSError, RuntimeError, track.TrackError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self._info = track.TrackInfo()
+        fps, total = track.video_info(path)
+        fps = fps if fps > 0 else 30.0
+        start = first / fps
+        end = (first + count) / fps if count else None
+        self._first = first
+        self._total = max((count or (total - first)), 1)
+        self._results, self._error = [], None
+        self._gen = track.track_video(path, model, start=start, end=end, info=self._info, flow=self.use_flow)
+        self._path = path
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        if bpy.app.background or context.window is None:
+            self._step(10**9)
+            return self._finish(context)
+        self._timer = wm.event_timer_add(0.05, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _step(self, n: int) -> bool:
+        """Advance the engine by up to n frames; True when it is done."""
+        track = _engine()
+        try:
+            for _ in range(n):
+                self._results.append(next(self._gen))
+        except StopIteration:
+            return True
+        except track.TrackError as exc:
+            self._error = exc
+            return True
+        return False
+
+    def modal(self, context, event):
+        if event.type == "ESC" and event.value == "PRESS":
+            self._gen.close()
+            self._cancelled = True
+            return self._stop(context)
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        done = self._step(FRAMES_PER_TICK)
+        fraction = min(len(self._results) / self._total, 1.0)
+        context.window_manager.progress_update(int(round(100 * fraction)))
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(f"Magic Mirror: tracked {len(self._results)} of {self._total} frames "
+                                      f"({100 * fraction:.0f}%), Esc to stop")
+        if not done:
+            return {"RUNNING_MODAL"}
+        return self._stop(context)
+
+    def _stop(self, context):
+        context.window_manager.event_timer_remove(self._timer)
+        return self._finish(context)
+
+    def _finish(self, context):
+        track = _engine()
+        context.window_manager.progress_end()
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(None)
+        if not self._results:
+            self.report({"ERROR"}, str(self._error or f"{self._path}: no frame could be tracked"))
+            return {"CANCELLED"}
+        from ..magic_mirror_addon.head import load_head
+
+        info = self._info
+        take = track.take_from_frames(self._results, info.fps, info.K, info.image_size, str(self._path),
+                                      load_head().expression_names)
+        key_take(self._head, take, context, self._label, self._frame0 + self._first * 0)
+        if self.add_camera:
+            add_take_camera(take, context, self._label, self._clip)
+        context.view_layer.objects.active = self._head
+        lost = int((~take.valid).sum())
+        msg = (f'Tracked {take.n_frames} frames of "{self._label}" onto "{self._head.name}" '
+               f"({lost} without the face, interpolated; intrinsics {info.intrinsics_source})")
+        if getattr(self, "_cancelled", False):
+            self.report({"WARNING"}, f"Stopped: {msg}")
+        elif self._error is not None:
+            self.report({"WARNING"}, f"{self._error}. {msg}")
+        else:
+            self.report({"INFO"}, msg)
+        return {"FINISHED"}
+
+
+class MAGIC_MIRROR_OT_apply_arkit_csv(Operator):
+    """Key the active head from a Live Link Face CSV (ARKit blendshapes and head rotation), no video needed"""
+
+    bl_idname = "magic_mirror.apply_arkit_csv"
+    bl_label = "Apply ARKit CSV..."
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"})
+    fps: bpy.props.FloatProperty(name="Frame Rate", default=0.0, min=0.0,
+                                 description="The recording's frame rate (0: from its timecodes, else 60)")
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        track = _engine()
+        from ..magic_mirror_addon.head import load_head
+
+        try:
+            head_obj = _active_head(context)
+            head = load_head()
+            path = Path(bpy.path.abspath(self.filepath))
+            take = track.read_arkit_csv(path, head.expression_to_arkit, head.arkit_names, fps=self.fps or None,
+                                        expression_names=head.expression_names)
+            key_take(head_obj, take, context, path.stem)
+        except (ValueError, OSError, track.TrackError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f'Applied {take.n_frames} frames of "{path.name}" to "{head_obj.name}"')
+        return {"FINISHED"}
+
+
+classes = (MAGIC_MIRROR_OT_track, MAGIC_MIRROR_OT_apply_arkit_csv)
