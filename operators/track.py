@@ -65,7 +65,8 @@ def _key_curve(fcurves, data_path: str, index: int, frames, values, group: str |
 
 def key_take(head_obj, take, context=None, name: str = "Take", frame_start: float | None = None):
     """Key ``take`` on ``head_obj``: its 46 shape-key values and its location / rotation, one key per
-    video frame mapped to the scene's frame rate, in new Actions ("<name>" on the object, and
+    video frame mapped to the scene's frame rate (``frame_start``: the scene frame of the video's
+    frame 0, default the current frame), in new Actions ("<name>" on the object, and
     "<name> Expressions" on its shape keys: Blender keys those on their own datablock). Returns
     the object's Action. Earlier Actions are kept (fake user); nothing is replaced."""
     import numpy as np
@@ -297,7 +298,7 @@ class MAGIC_MIRROR_OT_track(Operator):
         info = self._info
         take = track.take_from_frames(self._results, info.fps, info.K, info.image_size, str(self._path),
                                       load_head().expression_names)
-        key_take(self._head, take, context, self._label, self._frame0 + self._first * 0)
+        key_take(self._head, take, context, self._label, self._frame0)
         if self.add_camera:
             add_take_camera(take, context, self._label, self._clip)
         context.view_layer.objects.active = self._head

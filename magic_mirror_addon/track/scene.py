@@ -50,5 +50,6 @@ def camera_lens(K: np.ndarray, width: int, height: int) -> dict:
 
 
 def scene_frames(take: Take, frame_start: float, scene_fps: float) -> np.ndarray:
-    """(F,) scene frame of each take frame: the video's time scaled to the scene's frame rate."""
-    return frame_start + (np.asarray(take.frame_index, np.float64) - float(take.frame_index[0])) * scene_fps / take.fps
+    """(F,) scene frame of each take frame: ``frame_start`` is the scene frame of the video's frame 0,
+    the video's frame numbers are scaled to the scene's frame rate."""
+    return frame_start + np.asarray(take.frame_index, np.float64) * scene_fps / take.fps

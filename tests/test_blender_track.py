@@ -1,0 +1,110 @@
+"""The Track button (``magic_mirror.track``) and "Apply ARKit CSV..." in the real, headless bpy: a
+Blender-rendered clip of the template head keyed back onto the template head object, from a Movie
+Clip and from a sequencer movie strip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from track_helpers import N_FRAMES
+from track_helpers import performance as _performance
+
+
+@pytest.fixture(scope="module")
+def performance():
+    return _performance()
+
+
+def _curves(bpy, id_block):
+    """{(data_path, index): fcurve} of the id's assigned Action (layered Actions since 4.4)."""
+    ad = id_block.animation_data
+    assert ad is not None and ad.action is not None
+    action = ad.action
+    if hasattr(action, "layers") and len(action.layers):
+        fcurves = action.layers[0].strips[0].channelbag(ad.action_slot).fcurves
+    else:
+        fcurves = action.fcurves
+    return {(fc.data_path, fc.array_index): fc for fc in fcurves}
+
+
+def _template_head(bpy):
+    assert bpy.ops.magic_mirror.add_template_head() == {"FINISHED"}
+    return bpy.context.active_object
+
+
+def _check_keys(bpy, head, frames: list[float], label: str):
+    curves = _curves(bpy, head)
+    for i in range(3):
+        fc = curves[("location", i)]
+        assert [k.co[0] for k in fc.keyframe_points] == pytest.approx(frames)
+    loc = np.array([[curves[("location", i)].evaluate(f) for i in range(3)] for f in frames])
+    assert 0.3 < np.median(loc[:, 1]) < 1.0  # in front of the camera (+Y), about 0.6 m
+    shape = _curves(bpy, head.data.shape_keys)
+    assert len(shape) == 46
+    jaw = shape[('key_blocks["jawOpen"].value', 0)]
+    values = [k.co[1] for k in jaw.keyframe_points]
+    assert len(values) == len(frames) and 0.0 <= min(values) and max(values) <= 1.0
+    assert head.animation_data.action.name.startswith(label)
+    cam = bpy.context.scene.camera
+    assert cam is not None and cam.name.startswith(label) and cam.data.show_background_images
+    assert cam.data.background_images[0].clip is not None
+
+
+def test_track_from_a_movie_clip_keys_shape_keys_and_transform(magic_mirror, performance):
+    bpy = magic_mirror
+    rendered, truth = performance
+    head = _template_head(bpy)
+    clip = bpy.data.movieclips.load(str(rendered.video))
+    clip.frame_start = 5
+    bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 24, 1.0
+    assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name) == {"FINISHED"}
+    _check_keys(bpy, head, [5.0 + i for i in range(N_FRAMES)], clip.name)
+    # the template head has no enrollment camera: the focal length is estimated from the footage
+    lens_truth = truth["K"][0, 0] * 36.0 / 192
+    assert 0.5 * lens_truth < bpy.context.scene.camera.data.lens < 2.0 * lens_truth
+    assert (bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y) == (192, 192)
+    first = head.animation_data.action
+    # tracking again makes a new Action and keeps the first one
+    assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name) == {"FINISHED"}
+    assert head.animation_data.action != first and first.name in bpy.data.actions and first.use_fake_user
+
+
+def test_track_from_the_active_sequencer_strip(magic_mirror, performance):
+    bpy = magic_mirror
+    rendered, _ = performance
+    head = _template_head(bpy)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 24, 1.0
+    ed = scene.sequence_editor_create()
+    strips = ed.strips if hasattr(ed, "strips") else ed.sequences
+    strip = strips.new_movie("performance", str(rendered.video), channel=1, frame_start=20)
+    strip.frame_offset_start = 3  # the first 3 frames trimmed away
+    strip.frame_final_duration = 8
+    ed.active_strip = strip
+    assert bpy.ops.magic_mirror.track(source="STRIP") == {"FINISHED"}
+    _check_keys(bpy, head, [20.0 + 3 + i for i in range(8)], "performance")
+
+
+def test_apply_arkit_csv(magic_mirror, tmp_path):
+    bpy = magic_mirror
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import Take, write_arkit_csv
+    from magic_mirror_addon.track.arkit_csv import rotation_from_angles
+
+    head_model = load_head()
+    n = 12
+    w = np.zeros((n, 46), np.float32)
+    jaw = head_model.expression_names.index("jawOpen")
+    w[:, jaw] = np.linspace(0, 1, n)
+    R = np.stack([rotation_from_angles(0.3 * np.sin(i / 3), 0.0, 0.0) for i in range(n)])
+    take = Take(fps=30.0, time=np.arange(n) / 30.0, rotation=R, translation=np.tile([0, 0, 0.6], (n, 1)), weights=w,
+                valid=np.ones(n, bool), flagged=np.zeros(n, bool), residual=np.zeros(n),
+                landmarks=np.zeros((n, 468, 2), np.float32), K=np.eye(3), image_size=np.array([0, 0]))
+    path = write_arkit_csv(take, tmp_path / "iphone.csv", head_model.expression_to_arkit, head_model.arkit_names)
+    head = _template_head(bpy)
+    bpy.context.scene.frame_current = 1
+    assert bpy.ops.magic_mirror.apply_arkit_csv(filepath=str(path), fps=30.0) == {"FINISHED"}
+    shape = _curves(bpy, head.data.shape_keys)
+    values = [k.co[1] for k in shape[('key_blocks["jawOpen"].value', 0)].keyframe_points]
+    assert values == pytest.approx(np.linspace(0, 1, n), abs=1e-4)
