@@ -127,4 +127,4 @@ class MAGIC_MIRROR_PT_face_check(Panel):
 
 classes = (MAGIC_MIRROR_PT_workflow, MAGIC_MIRROR_PT_face_check)
 
-ICONS = {step.icon for step in WORKFLOW} | {"FILE_IMAGE", "IMAGE_DATA", "ERROR", "USER"}
+ICONS = {step.icon for step in WORKFLOW} | {"FILE_IMAGE", "IMAGE_DATA", "ERROR", "USER", "IMPORT"}

@@ -18,6 +18,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 from bpy.types import Operator
 
+from . import animation
 from .enroll import ENROLLMENT_PROPERTY
 
 VIDEO_GLOB = "*.mp4;*.mov;*.avi;*.mkv;*.webm;*.m4v;*.mpg;*.mpeg;*.ogv"
@@ -28,39 +29,6 @@ def _engine():
     from ..magic_mirror_addon import track
 
     return track
-
-
-def _fcurves(action, id_block, slot_name: str):
-    """The F-curve collection of ``action`` for ``id_block``, assigned to it: Action.fcurves up to
-    Blender 4.3, the slot's channel bag in the layered Actions of 4.4+ (Action.fcurves is gone in 5.0)."""
-    ad = id_block.animation_data or id_block.animation_data_create()
-    ad.action = action
-    if hasattr(action, "slots") and hasattr(action, "layers"):
-        slot = ad.action_slot
-        if slot is None:
-            id_type = "KEY" if isinstance(id_block, bpy.types.Key) else "OBJECT"
-            slot = action.slots.new(id_type=id_type, name=slot_name)
-            ad.action_slot = slot
-        layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
-        strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
-        return strip.channelbag(slot, ensure=True).fcurves
-    return action.fcurves
-
-
-def _key_curve(fcurves, data_path: str, index: int, frames, values, group: str | None = None) -> None:
-    import numpy as np
-
-    try:
-        fc = fcurves.new(data_path, index=index, group_name=group) if group else fcurves.new(data_path, index=index)
-    except TypeError:  # older signature
-        fc = fcurves.new(data_path, index=index, action_group=group or "")
-    fc.keyframe_points.add(len(frames))
-    co = np.empty((len(frames), 2), np.float32)
-    co[:, 0], co[:, 1] = frames, values
-    fc.keyframe_points.foreach_set("co", co.ravel())
-    interp = [bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value] * len(frames)
-    fc.keyframe_points.foreach_set("interpolation", interp)
-    fc.update()
 
 
 def key_take(head_obj, take, context=None, name: str = "Take", frame_start: float | None = None):
@@ -85,24 +53,14 @@ def key_take(head_obj, take, context=None, name: str = "Take", frame_start: floa
     start = scene.frame_current if frame_start is None else frame_start
     frames = track.scene_frames(take, start, fps)
     loc, rot = track.head_world(take)
-    for block in (head_obj, keys):  # keep what was there before: never destroy an Action
-        ad = block.animation_data
-        if ad is not None and ad.action is not None:
-            ad.action.use_fake_user = True
-    action = bpy.data.actions.new(name)
+    action = animation.new_action(head_obj, name)  # the previous Action is kept (fake user)
     action.use_fake_user = True
-    fcurves = _fcurves(action, head_obj, head_obj.name)
     head_obj.rotation_mode = "XYZ"
-    for i in range(3):
-        _key_curve(fcurves, "location", i, frames, loc[:, i], "Object Transforms")
-        _key_curve(fcurves, "rotation_euler", i, frames, rot[:, i], "Object Transforms")
-    key_action = bpy.data.actions.new(f"{name} Expressions")
+    animation.key_transform(head_obj, frames, location=loc, rotation_euler=rot)
+    key_action = animation.new_action(keys, f"{name} Expressions")
     key_action.use_fake_user = True
-    kcurves = _fcurves(key_action, keys, keys.name)
-    weights = np.asarray(take.weights, np.float32)
-    for k, n in enumerate(names):
-        _key_curve(kcurves, f'key_blocks["{n}"].value', 0, frames, weights[:, k], "Expressions")
-    scene.frame_start = min(scene.frame_start, int(np.floor(frames[0]))) if scene.frame_start > frames[0] else scene.frame_start
+    animation.key_shape_keys(keys, frames, np.asarray(take.weights, np.float32), names)
+    scene.frame_start = min(scene.frame_start, int(np.floor(frames[0])))
     scene.frame_end = max(scene.frame_end, int(np.ceil(frames[-1])))
     return action
 
@@ -187,8 +145,6 @@ class MAGIC_MIRROR_OT_track(Operator):
     filter_movie: BoolProperty(default=True, options={"HIDDEN"})
     filter_folder: BoolProperty(default=True, options={"HIDDEN"})
     clip_name: StringProperty(name="Movie Clip", default="", description="Movie Clip to track (empty: the Clip Editor's)")
-    use_flow: BoolProperty(name="Optical Flow", default=False,
-                           description="Add the texture-to-frame optical flow term (slower)")
     add_camera: BoolProperty(name="Add Camera", default=True,
                              description="Add a camera with the footage's focal length and the clip as background")
 
@@ -238,7 +194,7 @@ class MAGIC_MIRROR_OT_track(Operator):
         self._first = first
         self._total = max((count or (total - first)), 1)
         self._results, self._error = [], None
-        self._gen = track.track_video(path, model, start=start, end=end, info=self._info, flow=self.use_flow)
+        self._gen = track.track_video(path, model, start=start, end=end, info=self._info)
         self._path = path
         wm = context.window_manager
         wm.progress_begin(0, 100)

@@ -108,7 +108,7 @@ def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
 
 def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *, K: np.ndarray | None = None,
                  landmarker: FaceLandmarker | None = None, params: Params | None = None, first_index: int = 0,
-                 info: TrackInfo | None = None, flow: bool = False, should_cancel: Callable[[], bool] | None = None,
+                 info: TrackInfo | None = None, should_cancel: Callable[[], bool] | None = None,
                  focal: float | None = None) -> Iterator[FrameResult]:
     """Track RGB frames in order (a causal stream: each result depends on past frames only, except
     that when K must be estimated the first FOCAL_FRAMES frames are held back until it is)."""
@@ -129,11 +129,6 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         return min(faces, key=identity_residual)
 
     tracker = FaceTracker(lm, choose=choose)
-    flow_term = None
-    if flow:
-        from .flow import FlowTerm
-
-        flow_term = FlowTerm(model)
     pending: list[tuple[int, float, np.ndarray | None, np.ndarray | None, bool]] = []
     last: FrameResult | None = None
 
@@ -147,10 +142,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         if cut:
             solver.reset()
         t0 = _time.perf_counter()
-        targets = None
-        if flow_term is not None and solver.prev is not None and rgb is not None:
-            targets = flow_term.targets(rgb, solver.prev, info.K)
-        sol = solver.solve(face_lm, targets)
+        sol = solver.solve(face_lm)
         ms = 1000.0 * (_time.perf_counter() - t0)
         info.solve_ms.append(ms)
         event = "cut" if cut else ""
@@ -193,8 +185,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         info.cuts += int(cut)
         face_lm = None if face is None else face.landmarks[:, :2].astype(np.float64)
         if info.K is None:
-            keep_rgb = rgb if flow_term is not None else None
-            pending.append((index, t, keep_rgb, face_lm, cut))
+            pending.append((index, t, None, face_lm, cut))
             seen = [p[3] for p in pending if p[3] is not None]
             if len(seen) < FOCAL_FRAMES:
                 continue
@@ -222,7 +213,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
 
 def track_video(path: Path | str, model: TrackModel, *, start: float | None = None, end: float | None = None,
                 K: np.ndarray | None = None, landmarker: FaceLandmarker | None = None, params: Params | None = None,
-                info: TrackInfo | None = None, flow: bool = False, focal: float | None = None,
+                info: TrackInfo | None = None, focal: float | None = None,
                 should_cancel: Callable[[], bool] | None = None) -> Iterator[FrameResult]:
     """Stream a video file's frames (from ``start`` to ``end`` seconds) through :func:`track_frames`.
 
@@ -251,7 +242,7 @@ def track_video(path: Path | str, model: TrackModel, *, start: float | None = No
             index += 1
 
     yield from track_frames(selected(), model, fps, K=K, landmarker=landmarker, params=params, first_index=i0,
-                            info=info, flow=flow, should_cancel=should_cancel, focal=focal)
+                            info=info, should_cancel=should_cancel, focal=focal)
     if info.frames_expected and info.frames_read < info.frames_expected - 1:
         info.stopped_early = (f"{path}: the video stopped at frame {i0 + info.frames_read} of {i0 + info.frames_expected} "
                               "(truncated or damaged); the frames before it were kept")

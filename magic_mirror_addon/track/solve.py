@@ -6,9 +6,9 @@ E_fea (``feature_alignment``): the 468 detected landmarks u_i against the model'
 Pi(R F_i(w) + t), each residual divided by the detected eye-corner distance (so the energy is in
 NME units whatever the resolution), weighted per landmark by the head model's landmark stability
 and by a Huber weight (occlusions by a hand or a microphone become outliers instead of dragging
-the fit). E_flow (``eq:optical_flow``): extra 2D targets for mesh vertices, from the optical flow
-between the enrollment's texture rendered at the previous pose and the frame (flow.py); they enter
-the same least squares with weight mu_flow. ||w||_1 (``eq:sparse``) is linear because the weights
+the fit). E_flow (``eq:optical_flow``) enters as extra 2D targets for mesh vertices (``Targets``,
+weighted by mu_flow) in the same least squares; the pipeline does not compute them yet (no flow
+targets: E_fea + L1 + smoothing only). ||w||_1 (``eq:sparse``) is linear because the weights
 are boxed to [0, 1].
 
 Solver, as in the paper: the rigid pose first (Gauss-Newton on the rotation vector and t, with the
