@@ -111,3 +111,14 @@ def landmarker():
     from magic_mirror_addon.face import FaceLandmarker
 
     return FaceLandmarker()
+
+
+BLENDER_FIXTURES = {"bpy_module", "blender", "extension_zip", "installed_extension", "magic_mirror"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test that uses Blender (one of the fixtures above) ``blender``: ``./mm test`` runs
+    those again on the Blender LTS environment (``-m blender``)."""
+    for item in items:
+        if BLENDER_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.blender)

@@ -9,6 +9,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.blender  # the demo builds the head with the Enroll operator in this Python's bpy
 
 ROOT = Path(__file__).resolve().parent.parent
 
