@@ -9,7 +9,8 @@ replaced with ``overwrite=True``.
 
 Folder: enrollment.npz (neutral (V,3), expression_deltas (46,V,3), expression_names, identity (K,),
 camera_K (N,3,3), camera_R (N,3,3), camera_t (N,3), image_sizes (N,2), sh (N,9,3); extensions:
-coarse_neutral (V,3), view_files (N,)), photo_texture.png, albedo_texture.png, report.json.
+coarse_neutral (V,3), view_files (N,), view_landmarks (N,468,2) px, eyeball_centers (2,3),
+eyeball_radius (2,), iris_rgb (3,) uint8 sRGB), photo_texture.png, albedo_texture.png, report.json.
 """
 
 from __future__ import annotations
@@ -55,6 +56,10 @@ class Enrollment:
     albedo_texture_path: Path
     report: dict
     coarse_neutral: np.ndarray | None = None
+    view_landmarks: np.ndarray | None = None   # (N, 468, 2) detected px per used view
+    eyeball_centers: np.ndarray | None = None  # (2, 3) subject's right, left
+    eyeball_radius: np.ndarray | None = None   # (2,)
+    iris_rgb: np.ndarray | None = None         # (3,) uint8 sRGB
 
 
 def load_enrollment(path: Path | str) -> Enrollment:
@@ -73,7 +78,9 @@ def load_enrollment(path: Path | str) -> Enrollment:
                       expression_names=[str(n) for n in d["expression_names"]], identity=d["identity"],
                       cameras=cams, sh=d["sh"], photo_texture_path=path / "photo_texture.png",
                       albedo_texture_path=path / "albedo_texture.png", report=report,
-                      coarse_neutral=d["coarse_neutral"] if "coarse_neutral" in d.files else None)
+                      coarse_neutral=d["coarse_neutral"] if "coarse_neutral" in d.files else None,
+                      **{k: d[k] for k in ("view_landmarks", "eyeball_centers", "eyeball_radius", "iris_rgb")
+                         if k in d.files})
 
 
 def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
@@ -174,9 +181,10 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                    on_progress: Callable[[float, str], None] | None = None,
                    should_cancel: Callable[[], bool] | None = None, *, overwrite: bool = False,
                    refine: bool = True, texture_size: int = 1024, head=None, landmarker=None,
-                   photo_weight: float = 2.0) -> Enrollment:
+                   photo_weight: float = 2.0, fit_lids: bool = True) -> Enrollment:
     """Enroll one person from N >= 1 photos and/or one video (``views`` frames picked from it).
 
+    ``fit_lids``: fit the eye holes to the detected eye contours (enroll/eyes.py).
     Raises EnrollmentError (message says what to do) when no usable view remains or out_dir is in
     the way; EnrollmentCancelled when ``should_cancel()`` turns True (checked between steps)."""
     out_dir = Path(out_dir)
@@ -284,6 +292,21 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                 warnings.append("the multi-view refinement found no reliable correspondences between the views "
                                 "(blurry, textureless or very different photos?): the shape is the coarse fit")
         check()
+    # 3b. eyes: the lid contours onto the detected eye contours, eyeballs behind them
+    from ..head.complete import place_eyeballs
+    from . import eyes as eyes_mod
+    view_landmarks = np.stack([np.asarray(o.landmarks, np.float32) for o in obs])
+    eyeballs = place_eyeballs(head, neutral)
+    eye_error = {"before": eyes_mod.eye_opening_error_px(head, neutral, cameras, view_landmarks)["mean"]}
+    if fit_lids:
+        with timer.step("lid_fit"):
+            neutral = eyes_mod.fit_lids(head, neutral, cameras, view_landmarks, eyeballs.centers)
+        eye_error["after"] = eyes_mod.eye_opening_error_px(head, neutral, cameras, view_landmarks)["mean"]
+    iris = eyes_mod.iris_color([o.image for o in obs], view_landmarks)
+    if iris is None:
+        warnings.append("no eye is large enough in any view to read the iris colour: the eyes get a default brown")
+        iris = eyes_mod.DEFAULT_IRIS_RGB
+    check()
     nme = reprojection_nme(head, neutral, cameras, obs)
     if len(used) >= 2:
         from .fit import camera_yaw_pitch
@@ -341,6 +364,10 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                 sh=np.asarray(sh, np.float32),
                 coarse_neutral=np.asarray(coarse.vertices, np.float32),
                 view_files=np.array([v.source for v in used]),
+                view_landmarks=view_landmarks,
+                eyeball_centers=np.asarray(eyeballs.centers, np.float32),
+                eyeball_radius=np.asarray(eyeballs.radius, np.float32),
+                iris_rgb=np.asarray(iris, np.uint8),
             )
             write_png(tmp / "photo_texture.png", photo.texture)
             write_png(tmp / "albedo_texture.png", albedo)
@@ -356,6 +383,8 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
             "coarse_reprojection_nme_percent": round(float(np.mean(coarse.nme)), 3),
             "reprojection_nme_percent": round(float(np.mean(nme)), 3),
             "focal_px": [round(float(c.K[0, 0]), 2) for c in cameras],
+            "eye_opening_error_px": {k: round(float(x), 2) for k, x in eye_error.items()},
+            "iris_rgb": [int(x) for x in iris],
             "timings_s": timings,
         }
         write_report(tmp / "report.json", report)
@@ -373,7 +402,9 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                       expression_names=list(head.expression_names), identity=np.asarray(coarse.identity),
                       cameras=cameras, sh=np.asarray(sh), photo_texture_path=out_dir / "photo_texture.png",
                       albedo_texture_path=out_dir / "albedo_texture.png", report=report,
-                      coarse_neutral=np.asarray(coarse.vertices, np.float32))
+                      coarse_neutral=np.asarray(coarse.vertices, np.float32), view_landmarks=view_landmarks,
+                      eyeball_centers=np.asarray(eyeballs.centers, np.float32),
+                      eyeball_radius=np.asarray(eyeballs.radius, np.float32), iris_rgb=np.asarray(iris, np.uint8))
 
 
 __all__ = ["Enrollment", "EnrollmentError", "EnrollmentCancelled", "run_enrollment", "load_enrollment", "summary"]
