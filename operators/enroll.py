@@ -3,7 +3,7 @@
 
 The head object: the person's neutral mesh with the template's hm08 quads and UVs, 47 shape keys
 (Basis + the 46 expressions, named as in the head model), a material "<Name> Photo" with the photo
-texture (packed into the .blend), and the enrollment folder's path in
+texture (packed into the .blend), eyeballs and a mouth interior as children (operators/eyes.py), and the enrollment folder's path in
 ``obj["magic_mirror_enrollment"]`` for Track and Bake. Existing objects, meshes, materials and
 images are never overwritten (Blender gives new datablocks unique ".001" names; the enrollment
 folder gets a "-2", "-3"... suffix when the name is taken).
@@ -199,7 +199,9 @@ def _photo_material(name: str, photo, albedo):
 def build_head_object(enrollment, name: str, context=None, head=None):
     """Create "<name> Head" from an Enrollment: mesh (hm08 quads), UVs, Basis + 46 shape keys, the
     head model's vertex groups, the "<name> Photo" material, the enrollment path as a custom
-    property. Linked into the active collection, selected and made active. Returns the object."""
+    property, and as children the eyeballs (the photos' iris colour) and the mouth interior
+    (operators/eyes.py). Linked into the active collection, selected and made active. Returns the
+    head object."""
     import numpy as np
 
     from ..magic_mirror_addon.head.blender_mesh import head_mesh_data
@@ -230,6 +232,10 @@ def build_head_object(enrollment, name: str, context=None, head=None):
     obj.data.materials.append(_photo_material(f"{label} Photo", photo, albedo))
     obj[ENROLLMENT_PROPERTY] = str(Path(enrollment.path).resolve())
     obj[SUBJECT_PROPERTY] = label
+    from .eyes import add_eyes_and_mouth
+    add_eyes_and_mouth(obj, context, head=head, iris_rgb=getattr(enrollment, "iris_rgb", None),
+                       eyeball_centers=getattr(enrollment, "eyeball_centers", None),
+                       eyeball_radius=getattr(enrollment, "eyeball_radius", None))
     return obj
 
 

@@ -8,20 +8,25 @@ from bpy.types import Operator, Panel
 
 from ..magic_mirror_addon.head import HeadModelError, load_head
 from ..magic_mirror_addon.head.blender_mesh import OBJECT_NAME, template_mesh_data
+from .eyes import add_eyes_and_mouth
 from .head_object import new_head_object
 from .panels import CATEGORY
 
 
 def add_template_head(context, name: str = OBJECT_NAME):
-    """Create and link the template head object; returns it (plain function: tests call it too)."""
-    return new_head_object(template_mesh_data(load_head()), name, context)
+    """Create and link the template head object with its eyeballs and mouth interior (children);
+    returns the head (plain function: tests call it too)."""
+    head = load_head()
+    obj = new_head_object(template_mesh_data(head), name, context)
+    add_eyes_and_mouth(obj, context, head=head)
+    return obj
 
 
 class MAGIC_MIRROR_OT_add_template_head(Operator):
     bl_idname = "magic_mirror.add_template_head"
     bl_label = "Add Template Head"
     bl_description = ("Add the Magic Mirror template head: hm08 quads, UVs, 47 shape keys "
-                      "(Basis + 46 ARKit-named expressions) and vertex groups")
+                      "(Basis + 46 ARKit-named expressions), vertex groups, eyeballs and a mouth interior")
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):

@@ -50,7 +50,8 @@ def test_add_template_head_never_overwrites(magic_mirror):
     first = bpy.data.objects[NAME]
     first.location = (1.0, 2.0, 3.0)
     bpy.ops.magic_mirror.add_template_head()
-    names = sorted(o.name for o in bpy.data.objects)
+    names = sorted(o.name for o in bpy.data.objects if o.parent is None)  # heads; their eyes and mouths are children
     assert names == [NAME, NAME + ".001"]
+    assert len(bpy.data.objects[NAME + ".001"].children) == 3 and len(bpy.data.objects[NAME].children) == 3
     assert tuple(bpy.data.objects[NAME].location) == (1.0, 2.0, 3.0)
     assert bpy.data.objects[NAME].data is not bpy.data.objects[NAME + ".001"].data

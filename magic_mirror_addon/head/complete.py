@@ -172,4 +172,13 @@ def mouth_bag(head: HeadModel, vertices: np.ndarray | None = None,
     return MouthBag(bag, faces, deltas)
 
 
-__all__ = ["Eyeballs", "MouthBag", "place_eyeballs", "gaze_angles", "mouth_bag", "eye_region"]
+
+
+
+def srgb_to_linear(rgb) -> tuple[float, float, float]:
+    """sRGB 0-255 -> linear 0-1 (Blender's colour sockets are linear)."""
+    c = np.asarray(rgb, np.float64) / 255.0
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return tuple(float(x) for x in lin)
+
+__all__ = ["Eyeballs", "MouthBag", "place_eyeballs", "gaze_angles", "mouth_bag", "eye_region", "srgb_to_linear"]

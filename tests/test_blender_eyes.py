@@ -1,0 +1,130 @@
+"""Eyeballs and the mouth interior (operators/eyes.py) on the template head and on an enrolled
+head, in the real headless bpy through the installed extension: they exist, are parented to the
+head with their materials, the eyeballs turn with eyesLookUp / eyesLookDown (drivers) and the mouth
+interior opens with jawOpen."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="session")
+def head():
+    from magic_mirror_addon.head import load_head
+
+    return load_head()
+
+
+def _children(obj):
+    kids = {c.name[len(obj.name) + 1:]: c for c in obj.children}
+    assert set(kids) == {"Eye R", "Eye L", "Mouth Interior"}, list(kids)
+    return kids
+
+
+def _gaze(bpy, eye):
+    """World direction of the eyeball's -Y axis (its gaze) after drivers are evaluated."""
+    dg = bpy.context.evaluated_depsgraph_get()
+    dg.update()
+    m = np.array(eye.evaluated_get(dg).matrix_world)
+    g = m[:3, :3] @ np.array([0.0, -1.0, 0.0])
+    return g / np.linalg.norm(g)
+
+
+def _evaluated_co(bpy, obj):
+    dg = bpy.context.evaluated_depsgraph_get()
+    dg.update()
+    me = obj.evaluated_get(dg).to_mesh()
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    obj.evaluated_get(dg).to_mesh_clear()
+    return co.reshape(-1, 3)
+
+
+def _check_complete_head(bpy, obj, head, centers, iris_linear=None):
+    from magic_mirror_addon.head.renders import mouth_loop
+
+    kids = _children(obj)
+    for tag, side in (("Eye R", 0), ("Eye L", 1)):
+        eye = kids[tag]
+        assert eye.parent == obj and eye.type == "MESH"
+        assert np.allclose(np.array(eye.location), centers[side], atol=1e-5)
+        mat = eye.data.materials[0]
+        ramp = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeValToRGB")
+        colours = [tuple(e.color)[:3] for e in ramp.color_ramp.elements]
+        assert len(colours) == 5 and colours[0][0] > 0.5  # sclera, iris x2, pupil
+        if iris_linear is not None:
+            assert np.allclose(colours[2], iris_linear, atol=1e-4), colours
+    mouth = kids["Mouth Interior"]
+    assert mouth.parent == obj and mouth.data.materials[0].name.endswith("Mouth")
+    assert max(mouth.data.materials[0].diffuse_color[:3]) < 0.1
+
+    keys = obj.data.shape_keys.key_blocks
+    rest = _gaze(bpy, kids["Eye R"])
+    assert rest[1] < -0.99  # looks toward -Y
+    keys["eyesLookDown"].value = 1.0
+    down = _gaze(bpy, kids["Eye R"])
+    keys["eyesLookDown"].value = 0.0
+    keys["eyesLookUp"].value = 1.0
+    up = _gaze(bpy, kids["Eye L"])
+    keys["eyesLookUp"].value = 0.0
+    # the template's lids turn 12.7 / 10.0 degrees about the eyeball centre under these keys
+    assert down[2] < -np.sin(np.radians(8)) and up[2] > np.sin(np.radians(6)), (down, up)
+    assert abs(_gaze(bpy, kids["Eye L"])[2]) < 1e-4
+
+    rim = mouth_loop(head)
+    closed = _evaluated_co(bpy, mouth)
+    keys["jawOpen"].value = 1.0
+    opened = _evaluated_co(bpy, mouth)
+    head_open = _evaluated_co(bpy, obj)
+    keys["jawOpen"].value = 0.0
+    # the pouch's rim stays on the lips' rim and the pouch opens with the jaw
+    assert np.allclose(opened[: len(rim)], head_open[rim], atol=1e-5)
+    assert np.ptp(opened[:, 2]) > np.ptp(closed[:, 2]) + 0.005
+
+
+def test_template_head_has_eyes_and_mouth(magic_mirror, head):
+    bpy = magic_mirror
+    assert bpy.ops.magic_mirror.add_template_head() == {"FINISHED"}
+    obj = bpy.context.view_layer.objects.active
+    assert obj.name == "Magic Mirror Template Head"  # the head stays the active object
+    _check_complete_head(bpy, obj, head, head.extras["eyeball_centers"])
+
+
+def test_enrolled_head_has_eyes_with_the_photos_iris(magic_mirror, installed_extension, head, tmp_path):
+    from PIL import Image
+
+    from magic_mirror_addon.camera import orbit_camera
+    from magic_mirror_addon.enroll.blendshapes import transfer_expressions
+    from magic_mirror_addon.head.complete import place_eyeballs, srgb_to_linear
+
+    bpy = magic_mirror
+    folder = tmp_path / "Iris"
+    folder.mkdir()
+    identity = head.sample_identity(np.random.default_rng(5))
+    neutral = head.shape(identity=identity)
+    deltas = transfer_expressions(head.vertices, head.expression_deltas, neutral, head.triangles)
+    cam = orbit_camera(0.0, 0.0, 0.6, neutral.mean(0), 800.0, 512, 512)
+    eyes = place_eyeballs(head, neutral)
+    blue = (40, 90, 160)
+    np.savez_compressed(
+        folder / "enrollment.npz", neutral=neutral.astype(np.float32), expression_deltas=deltas,
+        expression_names=np.array(head.expression_names), identity=identity.astype(np.float32),
+        camera_K=cam.K[None], camera_R=cam.R[None], camera_t=cam.t[None],
+        image_sizes=np.array([[512, 512]], np.int32), sh=np.zeros((1, 9, 3), np.float32),
+        eyeball_centers=eyes.centers.astype(np.float32), eyeball_radius=eyes.radius.astype(np.float32),
+        iris_rgb=np.array(blue, np.uint8))
+    tex = np.full((64, 64, 3), 150, np.uint8)
+    Image.fromarray(tex).save(folder / "photo_texture.png")
+    Image.fromarray(tex).save(folder / "albedo_texture.png")
+    (folder / "report.json").write_text('{"views": [], "warnings": []}\n')
+
+    enroll_ops = importlib.import_module(f"{installed_extension}.operators.enroll")
+    engine = importlib.import_module(f"{installed_extension}.magic_mirror_addon.enroll")
+    obj = enroll_ops.build_head_object(engine.load_enrollment(folder), "Iris")
+    assert obj.name == "Iris Head"
+    # the enrolled eyeballs sit where the enrollment put them, not at the template's
+    assert np.abs(eyes.centers - head.extras["eyeball_centers"]).max() > 5e-4
+    _check_complete_head(bpy, obj, head, eyes.centers, iris_linear=srgb_to_linear(blue))
