@@ -44,7 +44,7 @@ def _evaluated_co(bpy, obj):
 
 
 def _check_complete_head(bpy, obj, head, centers, iris_linear=None):
-    from magic_mirror_addon.head.renders import mouth_loop
+    from magic_mirror_addon.head.complete import mouth_loop
 
     kids = _children(obj)
     for tag, side in (("Eye R", 0), ("Eye L", 1)):

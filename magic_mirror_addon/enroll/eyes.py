@@ -60,9 +60,8 @@ def rim_arcs(head) -> list[RimArcs]:
     the midline). The margin is the loop one edge outside the eye hole: hm08's lids curl ~3 mm
     back into the socket to the hole's boundary, so the loop one edge out is the lid's front edge,
     the eye opening a camera sees (and it lies on the eyeball, 15-16 mm from its centre)."""
-    from ..head.complete import _ring_distance
-    from ..head.renders import eye_loops
-    from ..head.template import boundary_loops
+    from ..head.complete import _ring_distance, eye_loops
+    from ..mesh.geometry import boundary_loops
 
     out = []
     for hole in eye_loops(head):

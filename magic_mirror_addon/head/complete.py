@@ -48,9 +48,28 @@ class MouthBag:
     deltas: dict[str, np.ndarray]  # key name -> (B, 3) float32 offsets following the head's key
 
 
-def _loops(head: HeadModel):
-    from .renders import eye_loops, mouth_loop
+def hole_loops(head: HeadModel) -> list[np.ndarray]:
+    """The eye and mouth holes of the head (boundary loops, in order; not the neck opening)."""
+    from ..mesh.geometry import boundary_loops
 
+    return [lp for lp in boundary_loops(head.polygons) if len(lp) < 40]
+
+
+def mouth_loop(head: HeadModel) -> np.ndarray:
+    """The mouth hole's boundary loop."""
+    mouth = [lp for lp in hole_loops(head) if abs(head.vertices[lp, 0].mean()) < 0.01 and head.vertices[lp, 1].min() < -0.05]
+    if len(mouth) != 1:
+        raise ValueError("cannot find the mouth hole of the head")
+    return mouth[0]
+
+
+def eye_loops(head: HeadModel) -> list[np.ndarray]:
+    """The two eye holes' boundary loops: [subject's right (-X), left (+X)]."""
+    loops = [lp for lp in hole_loops(head) if abs(head.vertices[lp, 0].mean()) > 0.01]
+    return sorted(loops, key=lambda lp: head.vertices[lp, 0].mean())
+
+
+def _loops(head: HeadModel):
     return eye_loops(head), mouth_loop(head)
 
 
@@ -181,4 +200,4 @@ def srgb_to_linear(rgb) -> tuple[float, float, float]:
     lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
     return tuple(float(x) for x in lin)
 
-__all__ = ["Eyeballs", "MouthBag", "place_eyeballs", "gaze_angles", "mouth_bag", "eye_region", "srgb_to_linear"]
+__all__ = ["Eyeballs", "MouthBag", "hole_loops", "mouth_loop", "eye_loops", "place_eyeballs", "gaze_angles", "mouth_bag", "eye_region", "srgb_to_linear"]

@@ -61,3 +61,27 @@ def connected_components(triangles: np.ndarray, n_vertices: int) -> tuple[int, n
     """(count, labels (V,)) of the edge-connected components; isolated vertices get their own label."""
     n, labels = _cc(vertex_adjacency(triangles, n_vertices), directed=False)
     return int(n), labels.astype(np.int32)
+
+
+def boundary_loops(polygons: np.ndarray) -> list[np.ndarray]:
+    """Vertex index loops of the open boundaries (eye holes, mouth hole, neck), each in order."""
+    edges = []
+    for q in polygons:
+        q = q[q >= 0]
+        edges += [(q[k], q[(k + 1) % len(q)]) for k in range(len(q))]
+    count: dict[tuple[int, int], int] = {}
+    for a, b in edges:
+        key = (min(a, b), max(a, b))
+        count[key] = count.get(key, 0) + 1
+    nxt = {a: b for a, b in edges if count[(min(a, b), max(a, b))] == 1}
+    loops, seen = [], set()
+    for start in sorted(nxt):
+        if start in seen:
+            continue
+        loop, v = [], start
+        while v not in seen:
+            seen.add(v)
+            loop.append(v)
+            v = nxt[v]
+        loops.append(np.array(loop))
+    return loops

@@ -16,6 +16,8 @@ import numpy as np
 
 from magic_mirror_addon.camera import Camera, orbit_camera
 from magic_mirror_addon.paths import CACHE_DIR, ROOT_DIR
+from magic_mirror_addon.head.complete import eye_loops, mouth_loop  # noqa: F401  (re-exported for the head build and benches)
+from magic_mirror_addon.head.complete import hole_loops as rim_loops  # noqa: F401
 from magic_mirror_addon.head.embedding import Observation
 
 RENDER_TOOL = ROOT_DIR / "tools" / "blender_render.py"
@@ -70,35 +72,12 @@ def shape_for(head, spec: RenderSpec) -> np.ndarray:
     return head.shape(identity=ident, expression=w)
 
 
-def mouth_loop(head) -> np.ndarray:
-    from .template import boundary_loops
-
-    loops = boundary_loops(head.polygons)
-    mouth = [lp for lp in loops if abs(head.vertices[lp, 0].mean()) < 0.01 and head.vertices[lp, 1].min() < -0.05]
-    if len(mouth) != 1:
-        raise ValueError("cannot find the mouth hole of the head")
-    return mouth[0]
-
-
-def eye_loops(head) -> list[np.ndarray]:
-    """The two eye holes: [subject's right (-X), left (+X)]."""
-    loops = [lp for lp in rim_loops(head) if abs(head.vertices[lp, 0].mean()) > 0.01]
-    return sorted(loops, key=lambda lp: head.vertices[lp, 0].mean())
-
-
 def eyeball_centers(head, vertices: np.ndarray) -> np.ndarray | None:
     """(2, 3) eyeball centres for a shape: the neutral centres moved with their eye-hole rims."""
     if "eyeball_centers" not in head.extras:
         return None
     base = head.extras["eyeball_centers"].astype(np.float64)
     return np.stack([base[k] + (vertices[lp] - head.vertices[lp]).mean(0) for k, lp in enumerate(eye_loops(head))])
-
-
-def rim_loops(head) -> list[np.ndarray]:
-    """The eye and mouth holes (not the neck opening)."""
-    from .template import boundary_loops
-
-    return [lp for lp in boundary_loops(head.polygons) if len(lp) < 40]
 
 
 def look_version() -> str:

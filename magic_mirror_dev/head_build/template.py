@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magic_mirror_addon.mesh.geometry import boundary_loops  # noqa: F401  (the head build's users import it from here)
+
 from .anny_source import AnnyWheel, BaseMesh
 
 HEAD_LABEL = "head"  # body_parts_segmentation label of the head (eye and mouth cavities excluded)
@@ -81,30 +83,6 @@ def eyeballs(mesh: BaseMesh, cut: HeadCut, wheel: AnnyWheel) -> tuple[np.ndarray
     if not out[0][0][0] < 0 < out[1][0][0]:
         raise ValueError("hm08 eye helpers are not on the expected sides")
     return np.array([c for c, _ in out]), np.array([r for _, r in out])
-
-
-def boundary_loops(polygons: np.ndarray) -> list[np.ndarray]:
-    """Vertex index loops of the open boundaries (eye holes, mouth hole, neck), each in order."""
-    edges = []
-    for q in polygons:
-        q = q[q >= 0]
-        edges += [(q[k], q[(k + 1) % len(q)]) for k in range(len(q))]
-    count: dict[tuple[int, int], int] = {}
-    for a, b in edges:
-        key = (min(a, b), max(a, b))
-        count[key] = count.get(key, 0) + 1
-    nxt = {a: b for a, b in edges if count[(min(a, b), max(a, b))] == 1}
-    loops, seen = [], set()
-    for start in sorted(nxt):
-        if start in seen:
-            continue
-        loop, v = [], start
-        while v not in seen:
-            seen.add(v)
-            loop.append(v)
-            v = nxt[v]
-        loops.append(np.array(loop))
-    return loops
 
 
 def triangulate(polygons: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
