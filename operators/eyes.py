@@ -39,6 +39,8 @@ def eye_material(name: str, iris_rgb=DEFAULT_IRIS_RGB):
     bsdf = nodes.get("Principled BSDF") or nodes.new("ShaderNodeBsdfPrincipled")
     bsdf.inputs["Roughness"].default_value = 0.2
     coords = nodes.new("ShaderNodeTexCoord")
+    unit = nodes.new("ShaderNodeVectorMath")  # the exact direction on the sphere: a round pupil on flat faces
+    unit.operation = "NORMALIZE"
     sep = nodes.new("ShaderNodeSeparateXYZ")
     neg = nodes.new("ShaderNodeMath")
     neg.operation = "MULTIPLY"
@@ -52,7 +54,8 @@ def eye_material(name: str, iris_rgb=DEFAULT_IRIS_RGB):
     cr.elements[1].position, cr.elements[1].color = IRIS_COS - 0.004, (*SCLERA, 1.0)
     for pos, col in ((IRIS_COS, iris), (PUPIL_COS - 0.002, iris), (PUPIL_COS, PUPIL)):
         cr.elements.new(pos).color = (*col, 1.0)
-    links.new(coords.outputs["Object"], sep.inputs["Vector"])
+    links.new(coords.outputs["Object"], unit.inputs[0])
+    links.new(unit.outputs["Vector"], sep.inputs["Vector"])
     links.new(sep.outputs["Y"], neg.inputs[0])
     links.new(neg.outputs["Value"], ramp.inputs["Fac"])
     links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])

@@ -269,6 +269,7 @@ def eye_opening_error_px(head, vertices: np.ndarray, cameras: list[Camera], land
 # ---------------------------------------------------------------------------------- the iris ----
 
 DEFAULT_IRIS_RGB = (84, 56, 38)  # sRGB brown, when no photo shows an iris
+EYE_MASK_GROW = 0.015  # the photo-texture bake leaves out the eye contours grown by this x the eye-corner distance
 
 
 def eye_masks(landmarks: np.ndarray, width: int, height: int, grow_px: float = 0.0) -> np.ndarray:

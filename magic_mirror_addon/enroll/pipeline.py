@@ -29,6 +29,7 @@ import numpy as np
 from ..camera import Camera
 from ..errors import EnrollmentCancelled, EnrollmentError
 from ..face.draw import write_png
+from ..face.metrics import eye_corner_distance
 from ..mesh.geometry import vertex_normals
 from .fit import ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme
 from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
@@ -329,8 +330,12 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
         images = [o.image for o in obs]
         normals = vertex_normals(neutral.astype(np.float64), head.triangles)
         _, sh = estimate_albedo_sh(neutral.astype(np.float64), normals, cameras, images, head)
+        # the photos' eyes (iris, sclera) belong on the eyeballs: lid texels that land inside a
+        # detected eye contour are unseen there and filled from the skin around
+        masks = [~eyes_mod.eye_masks(lm, c.width, c.height, eyes_mod.EYE_MASK_GROW * eye_corner_distance(lm))
+                 for lm, c in zip(view_landmarks, cameras)]
         photo = bake_photo_texture(neutral, head.triangles, head.uv, head.triangle_uv,
-                                   list(zip(images, cameras)), size=texture_size)
+                                   list(zip(images, cameras)), size=texture_size, view_masks=masks)
         albedo = albedo_texture(photo, neutral, head.triangles, head.uv, head.triangle_uv, sh)
     check()
 

@@ -295,10 +295,27 @@ def exposure_gains(samples, sigma_noise: float = 10.0, sigma_gain: float = 0.5) 
     return np.clip(gains, 0.25, 4.0).astype(np.float32)
 
 
-def _project_views(raster, points, normals, vertices, triangles, views, view_weights, power):
-    """Per view None (weight 0) or (texel index, weight, quality, colours) of the texels it sees."""
+def _check_masks(view_masks, views) -> list:
+    if view_masks is None:
+        return [None] * len(views)
+    if len(view_masks) != len(views):
+        raise ValueError(f"view_masks must have one entry per view ({len(views)}); got {len(view_masks)}")
+    out = []
+    for m, (_, camera) in zip(view_masks, views):
+        if m is not None:
+            m = np.asarray(m, bool)
+            if m.shape != (camera.height, camera.width):
+                raise ValueError(f"a view mask of shape {m.shape} does not match its view's {camera.height}x{camera.width}")
+        out.append(m)
+    return out
+
+
+def _project_views(raster, points, normals, vertices, triangles, views, view_weights, power, view_masks=None):
+    """Per view None (weight 0) or (texel index, weight, quality, colours) of the texels it sees
+    (and that land on a True pixel of its mask, when it has one)."""
     samples: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None] = []
-    for (image, camera), view_weight in zip(views, view_weights):
+    masks = _check_masks(view_masks, views)
+    for (image, camera), view_weight, mask in zip(views, view_weights, masks):
         img = np.asarray(image)
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
             raise ValueError(f"views must be RGB uint8 (H, W, 3) images; got {img.dtype} {img.shape}")
@@ -309,6 +326,11 @@ def _project_views(raster, points, normals, vertices, triangles, views, view_wei
             samples.append(None)
             continue
         s = view_samples(points, normals, vertices, triangles, camera, power=power)
+        if mask is not None and s.index.size:
+            ix = np.clip(np.rint(s.x).astype(np.int64), 0, camera.width - 1)
+            iy = np.clip(np.rint(s.y).astype(np.int64), 0, camera.height - 1)
+            k = mask[iy, ix]
+            s = ViewSamples(s.index[k], s.x[k], s.y[k], s.weight[k], s.quality[k])
         colors = _sample_image(img, s.x, s.y, _footprint(raster, s)) if s.index.size else np.zeros((0, 3), np.float32)
         samples.append((s.index, s.weight * float(view_weight), s.quality, colors))
     return samples
@@ -325,14 +347,15 @@ class UVViews:
 
 def project_views_to_uv(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
                         views: Sequence[tuple[np.ndarray, Camera]], size: int = 1024, *, power: float = 3.0,
-                        balance_exposure: bool = True) -> UVViews:
+                        balance_exposure: bool = True, view_masks: Sequence[np.ndarray | None] | None = None) -> UVViews:
     """Each view's colours in the UV atlas with the same visibility and weights as
     :func:`bake_photo_texture` (which is their weighted mean, filled). For texture fusion that
-    chooses between views (the caricature texture's graph-cut labelling) instead of averaging."""
+    chooses between views (the caricature texture's graph-cut labelling) instead of averaging.
+    ``view_masks``: as in :func:`bake_photo_texture`."""
     tri = np.asarray(triangles)
     raster = uv_raster(uv, triangle_uv, size)
     points, normals = surface_samples(raster, vertices, tri)
-    samples = _project_views(raster, points, normals, vertices, tri, views, np.ones(len(views)), power)
+    samples = _project_views(raster, points, normals, vertices, tri, views, np.ones(len(views)), power, view_masks)
     gains = exposure_gains(samples) if balance_exposure else np.ones((len(views), 3), np.float32)
     n, s2 = len(views), size * size
     images = np.zeros((n, s2, 3), np.uint8)
@@ -354,7 +377,8 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
                        views: Sequence[tuple[np.ndarray, Camera]], size: int = 1024,
                        weights: Sequence[float] | None = None, *, power: float = 3.0,
                        keep_view_weights: bool = True, skin_color: np.ndarray | None = None,
-                       fill_falloff: float = 1.0 / 16.0, balance_exposure: bool = True) -> PhotoTexture:
+                       fill_falloff: float = 1.0 / 16.0, balance_exposure: bool = True,
+                       view_masks: Sequence[np.ndarray | None] | None = None) -> PhotoTexture:
     """Bake the views' photos into one S x S RGB texture of the mesh's UV atlas.
 
     vertices (V, 3) metres; triangles (T, 3); uv (U, 2); triangle_uv (T, 3) indices into uv;
@@ -366,6 +390,8 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
     fill_falloff: distance, as a fraction of S, over which the fill goes to skin_color.
     balance_exposure: scale each view's colours by an RGB gain so that views agree where they
     overlap (``exposure_gains``; photos of one person rarely share one exposure / white balance).
+    view_masks: per view None or an (H, W) bool image: texels landing on a False pixel count as
+    unseen by that view (the eyes' interior, which belongs on the eyeball, not on the lids).
     """
     tri = np.asarray(triangles)
     if len(views) == 0:
@@ -379,7 +405,7 @@ def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarr
     points, normals = surface_samples(raster, vertices, tri)
     m = len(raster.texels)
 
-    samples = _project_views(raster, points, normals, vertices, tri, views, vw, power)
+    samples = _project_views(raster, points, normals, vertices, tri, views, vw, power, view_masks)
     gains = exposure_gains(samples) if balance_exposure else np.ones((len(views), 3), np.float32)
     acc = np.zeros((m, 3), np.float32)
     wsum = np.zeros(m, np.float32)
