@@ -242,10 +242,11 @@ def free_form_detail(ops: HeadOps, vertices: np.ndarray, rng: np.random.Generato
     return (rms / max(r, 1e-12)) * smooth[:, None] * n
 
 
-def sparse_expression(rng: np.random.Generator, n_expr: int, strong: bool = False) -> np.ndarray:
-    """(46,) a sparse mix: 1-4 expressions (a left/right twin now and then) at 0.2-1 (strong: 0.6-1)."""
-    from ..head.expressions import EXPRESSION_NAMES
-
+def sparse_expression(rng: np.random.Generator, n_expr: int, strong: bool = False,
+                      names: list[str] | None = None) -> np.ndarray:
+    """(46,) a sparse mix: 1-4 expressions (a left/right twin now and then) at 0.2-1 (strong: 0.6-1).
+    ``names``: the expression names (default: the head model's)."""
+    EXPRESSION_NAMES = list(names) if names is not None else load_head().expression_names
     w = np.zeros(n_expr, np.float32)
     k = int(min(1 + rng.poisson(1.0), 4))
     for i in rng.choice(n_expr, k, replace=False):

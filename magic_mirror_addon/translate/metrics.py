@@ -1,0 +1,100 @@
+"""Measures of a caricature translator (plain numpy; the training report and ``bench translate``
+share them): expression preservation (the paper's Theta of ``L_ang``), identity consistency,
+domain distance (a Frechet distance in a feature space fitted on the caricature domain) and jitter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .theta import theta
+
+
+def theta_error(inputs: np.ndarray, outputs: np.ndarray, head=None) -> float:
+    """Mean absolute difference in degrees between Theta (fig:landmarks (b), ``L_ang``) of each
+    input shape and of its caricature; (N, V, 3) both."""
+    a = theta(np.asarray(inputs, np.float32), head)
+    b = theta(np.asarray(outputs, np.float32), head)
+    return float(np.degrees(np.abs(a - b)).mean())
+
+
+def identity_ratio(codes: np.ndarray, person: np.ndarray) -> float:
+    """Identity consistency: the spread of one person's codes (RMS distance of a person's frames
+    from that person's mean, averaged over people) divided by the spread between people (RMS
+    distance of the people's means from their mean). 0 = every frame of a person has one code."""
+    z = np.asarray(codes, np.float64).reshape(len(codes), -1)
+    p = np.asarray(person)
+    ids = np.unique(p)
+    if len(ids) < 2:
+        raise ValueError("identity_ratio needs frames of at least two people")
+    means = np.stack([z[p == i].mean(0) for i in ids])
+    within = np.mean([np.sqrt(((z[p == i] - means[k]) ** 2).sum(1).mean()) for k, i in enumerate(ids)])
+    between = np.sqrt(((means - means.mean(0)) ** 2).sum(1).mean())
+    return float(within / max(between, 1e-30))
+
+
+def identity_code(vertices: np.ndarray, head=None) -> np.ndarray:
+    """(N, K) a model-independent identity code of any head shapes: the identity coefficients of a
+    joint least-squares fit ``V ~ mean + basis^T c + deltas^T w`` (expression w explained away), in
+    metres along the orthonormal identity basis."""
+    if head is None:
+        from ..head import load_head
+
+        head = load_head()
+    b = head.identity_basis.reshape(len(head.identity_basis), -1).astype(np.float64)
+    d = head.expression_deltas.reshape(len(head.expression_deltas), -1).astype(np.float64)
+    a = np.concatenate([b, d]).T  # (3V, K + 46)
+    r = (np.asarray(vertices, np.float64) - head.vertices.astype(np.float64)).reshape(len(vertices), -1)
+    sol, *_ = np.linalg.lstsq(a, r.T, rcond=None)
+    return sol[: len(b)].T
+
+
+@dataclass
+class FeatureSpace:
+    """A PCA of one domain's shapes: ``features(V)`` are the coefficients of ``(V - mean)``, in mm
+    per vertex (RMS), so a Frechet distance in it reads in mm^2."""
+
+    mean: np.ndarray  # (V*3,)
+    basis: np.ndarray  # (D, V*3) orthonormal rows
+
+    def features(self, vertices: np.ndarray) -> np.ndarray:
+        x = np.asarray(vertices, np.float64).reshape(len(vertices), -1) - self.mean
+        return (x @ self.basis.T) * 1000.0 / np.sqrt(self.mean.size / 3)
+
+
+def fit_feature_space(vertices: np.ndarray, dim: int = 32) -> FeatureSpace:
+    """PCA feature space of (N, V, 3) shapes (fitted on the caricature domain for domain_distance)."""
+    x = np.asarray(vertices, np.float64).reshape(len(vertices), -1)
+    mean = x.mean(0)
+    _, _, vt = np.linalg.svd(x - mean, full_matrices=False)
+    return FeatureSpace(mean, vt[:dim])
+
+
+def frechet_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Frechet distance between Gaussians fitted to feature sets a (N, D) and b (M, D):
+    ``|mu_a - mu_b|^2 + tr(S_a + S_b - 2 (S_a S_b)^(1/2))`` (as in FID)."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    mu = a.mean(0) - b.mean(0)
+    sa, sb = np.cov(a, rowvar=False), np.cov(b, rowvar=False)
+    root = scipy.linalg.sqrtm(sa @ sb)
+    root = np.real(root)
+    return float(mu @ mu + np.trace(sa + sb - 2 * root))
+
+
+def domain_distance(space: FeatureSpace, a: np.ndarray, b: np.ndarray) -> float:
+    """Frechet distance (mm^2) between two sets of shapes (N, V, 3) in ``space``."""
+    return frechet_distance(space.features(a), space.features(b))
+
+
+def jitter(sequence: np.ndarray) -> float:
+    """Mean norm of the per-vertex second difference over time of (F, V, 3) vertices, in mm per
+    frame squared."""
+    v = np.asarray(sequence, np.float64)
+    if len(v) < 3:
+        raise ValueError("jitter needs at least 3 frames")
+    d2 = v[2:] - 2 * v[1:-1] + v[:-2]
+    return float(np.linalg.norm(d2, axis=-1).mean() * 1000.0)
