@@ -10,12 +10,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .theta import theta
-
 
 def theta_error(inputs: np.ndarray, outputs: np.ndarray, head=None) -> float:
     """Mean absolute difference in degrees between Theta (fig:landmarks (b), ``L_ang``) of each
     input shape and of its caricature; (N, V, 3) both."""
+    from .theta import theta  # the definition training's L_ang uses
+
     a = theta(np.asarray(inputs, np.float32), head)
     b = theta(np.asarray(outputs, np.float32), head)
     return float(np.degrees(np.abs(a - b)).mean())
