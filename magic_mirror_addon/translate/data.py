@@ -544,8 +544,13 @@ def _star(a):
     return fn(*j)
 
 
-def synthesize(out_dir: Path | str, spec: DataSpec, workers: int = 1, log=print, head_path: str | None = None) -> dict:
-    """Write X.npz, Y1.npz, Y2.npz (and the held-out sets) into ``out_dir``; returns the manifest."""
+def synthesize(out_dir: Path | str, spec: DataSpec, workers: int = 1, log=print, head_path: str | None = None,
+               only: set[str] | None = None) -> dict:
+    """Write X.npz, Y1.npz, Y2.npz (and the held-out sets) into ``out_dir``; returns the manifest.
+
+    ``only``: write just these sets (e.g. {"Y2"}), keeping the other entries of an existing
+    manifest; every set is a function of (seed, set name, index), so sets made by separate runs of
+    one spec are the same as those of one run."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     head_ops(head_path)  # build the operators once before forking
@@ -553,6 +558,7 @@ def synthesize(out_dir: Path | str, spec: DataSpec, workers: int = 1, log=print,
     times = {}
     manifest = {"format_version": FORMAT_VERSION, "spec": spec.__dict__, "n_vertices": head.n_vertices,
                 "expression_names": list(head.expression_names), "style_fields": list(STYLE_FIELDS), "files": {}}
+    mpath = out / "manifest.json"
 
     def x_set(name: str, n_id: int):
         if n_id <= 0:
@@ -591,14 +597,26 @@ def synthesize(out_dir: Path | str, spec: DataSpec, workers: int = 1, log=print,
         manifest["files"][name] = {"shapes": int(valid.sum()), "identities": n, "rejected": int((~valid).sum())}
 
     def write_manifest():
-        manifest["seconds"] = {k: round(v, 1) for k, v in times.items()}
-        manifest["workers"] = workers
-        (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+        if only is not None and mpath.is_file():  # merge with what other runs of this spec wrote
+            old = json.loads(mpath.read_text())
+            if old.get("spec") != manifest["spec"]:
+                raise DataSynthesisError(f"{mpath} was written for another spec {old.get('spec')}: "
+                                         "use an empty folder or the same options")
+            files = {**old.get("files", {}), **manifest["files"]}
+            secs = {**old.get("seconds", {}), **{k: round(v, 1) for k, v in times.items()}}
+        else:
+            files, secs = manifest["files"], {k: round(v, 1) for k, v in times.items()}
+        manifest["files"], manifest["seconds"], manifest["workers"] = files, secs, workers
+        tmp = mpath.with_suffix(".tmp")
+        tmp.write_text(json.dumps(manifest, indent=1))
+        tmp.replace(mpath)
 
     for fn, name, n in ((x_set, "X", spec.x_identities), (y1_set, "Y1", spec.y1_shapes),
                         (y2_set, "Y2", spec.y2_identities), (x_set, "X_heldout", spec.heldout_x_identities),
                         (y1_set, "Y1_heldout", spec.heldout_y1_shapes),
                         (y2_set, "Y2_heldout", spec.heldout_y2_identities)):
+        if only is not None and name not in only:
+            continue
         fn(name, n)
         write_manifest()  # each file is usable as soon as it is written
     return manifest

@@ -21,6 +21,8 @@ def add_parser(sub) -> None:
     p.add_argument("--heldout-x", type=int, default=d.heldout_x_identities)
     p.add_argument("--heldout-y1", type=int, default=d.heldout_y1_shapes)
     p.add_argument("--heldout-y2", type=int, default=d.heldout_y2_identities)
+    p.add_argument("--only", help="comma-separated sets to write (X,Y1,Y2,X_heldout,Y1_heldout,Y2_heldout); "
+                   "the manifest keeps the others (same options required)")
     p.add_argument("--workers", type=int, default=1, help="processes (the data does not depend on it)")
     p.set_defaults(func=run)
 
@@ -29,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
     spec = DataSpec(args.seed, args.x_identities, args.x_expressions, args.y1, args.y2, args.heldout_x,
                     args.heldout_y1, args.heldout_y2)
     try:
-        m = synthesize(args.output, spec, workers=args.workers, log=lambda s: print(s, flush=True))
+        only = set(args.only.split(",")) if args.only else None
+        m = synthesize(args.output, spec, workers=args.workers, log=lambda s: print(s, flush=True), only=only)
     except DataSynthesisError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
