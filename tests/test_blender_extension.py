@@ -65,7 +65,7 @@ def test_manifest_validator_rejects_a_bad_manifest(tmp_path):
 
 def test_bundled_wheels_are_the_tested_versions():
     pins = build_extension.wheel_pins()
-    assert set(pins) == {"opencv-contrib-python-headless", "scipy", "xatlas", "PyMaxflow", "Pillow"}
+    assert set(pins) == {"opencv-contrib-python-headless", "scipy", "xatlas", "PyMaxflow", "Pillow", "threadpoolctl"}
     for name, version in pins.items():
         assert importlib.metadata.version(name) == version, name
 
@@ -89,7 +89,7 @@ def test_zip_contents(extension_zip):
     assert len(wheels) == len(build_extension.WHEELS)
     for name, version in build_extension.wheel_pins().items():
         assert any(build_extension._wheel_matches(Path(w).name, name, version) for w in wheels), name
-    assert all(w.startswith("wheels/") and ("linux" in w) for w in wheels)
+    assert all(w.startswith("wheels/") and ("linux" in w or w.endswith("-none-any.whl")) for w in wheels)
     assert sorted(f"./{w}" for w in wheels) == sorted(manifest["wheels"])
     assert manifest["platforms"] == ["linux-x64"]
     assert "magic_mirror_addon/errors.py" in names and "magic_mirror_addon/bench.py" in names

@@ -35,7 +35,8 @@ WHEEL_CACHE = ROOT / "build" / "wheels"
 STAGE_DIR = ROOT / "build" / "stage" / EXTENSION_ID
 
 # The wheels Blender's own Python lacks (it ships numpy 1.26 and little else). Pillow is bundled
-# because the engine reads EXIF and writes enrollment images with it. What ships is exactly what
+# because the engine reads EXIF and writes enrollment images with it; threadpoolctl because the
+# engine bounds the BLAS/OpenMP thread pools around its solves (magic_mirror_addon/threads.py). What ships is exactly what
 # the tests ran: the versions installed in the building Python (.venv, resolved under numpy<2, so
 # they work with Blender's numpy 1.26); the pins below are used only where a package is missing.
 WHEELS = {
@@ -44,6 +45,7 @@ WHEELS = {
     "xatlas": "0.0.11",
     "PyMaxflow": "1.3.2",
     "Pillow": "13.0.0",
+    "threadpoolctl": "3.8.0",
 }
 
 

@@ -44,6 +44,7 @@ import scipy.sparse as sp
 
 from ..mesh.geometry import connected_components, triangle_areas
 from ..mesh.laplacian import factorize_spd, gradient_operator
+from ..threads import bounded
 
 
 def _frames(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -70,6 +71,7 @@ def _safe_inv(m: np.ndarray) -> np.ndarray:
     return out
 
 
+@bounded
 def transfer_expressions(source_neutral: np.ndarray, source_deltas: np.ndarray, target_neutral: np.ndarray,
                          triangles: np.ndarray, *, localized: bool = True, delta_prior: float = 0.01,
                          static_tolerance: float = 1e-7, chunk: int = 8) -> np.ndarray:

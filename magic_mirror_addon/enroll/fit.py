@@ -45,6 +45,7 @@ from scipy.optimize import least_squares
 from ..camera import Camera
 from ..face.metrics import eye_corner_distance
 from ..mesh.geometry import vertex_normals
+from ..threads import bounded
 
 # MediaPipe FACEMESH_FACE_OVAL vertex indices (mediapipe/python/solutions/face_mesh_connections.py):
 # the detector slides them along the silhouette, so they get a low weight (notes/embedding.md).
@@ -380,6 +381,7 @@ def base_landmark_weights(head) -> np.ndarray:
     return w
 
 
+@bounded
 def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0, lambda_id: float = 3.0,
                outer_iterations: int = 4, fixed_identity: np.ndarray | None = None,
                init: CoarseFit | None = None, photo_vertices: np.ndarray | None = None,
@@ -481,6 +483,7 @@ def face_photo_vertices(head, max_count: int = 800) -> np.ndarray:
     return ids[:: int(np.ceil(len(ids) / max_count))] if len(ids) > max_count else ids
 
 
+@bounded
 def estimate_albedo_sh(vertices: np.ndarray, normals: np.ndarray, cameras: list[Camera], images: list,
                        head, ids: np.ndarray | None = None, *, iterations: int = 2, return_samples: bool = False):
     """eq:rendering inverted: per-vertex linear RGB albedo (V, 3) (zero where no view sees the

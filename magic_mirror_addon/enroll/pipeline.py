@@ -34,6 +34,7 @@ from ..mesh.geometry import vertex_normals
 from .fit import ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme
 from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
 from .views import View, choose_video_views, load_photo_views, observations
+from ..threads import bounded
 
 # Different-person test: a view's landmarks under another view's identity (its pose refitted) are
 # this much worse (NME points) than under its own. Measured on renders: same person 0.4-1.0 (frontal
@@ -92,6 +93,17 @@ def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
             raise EnrollmentError(f"{out_dir} already exists and is not empty: choose another folder or pass overwrite=True (--overwrite)")
 
 
+def _check_writable(out_dir: Path) -> None:
+    """Fail before any work when the folder cannot be made: its nearest existing ancestor must be a
+    folder this process may write into."""
+    anc = out_dir.absolute().parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
+        raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({anc} is not a folder you can write to): "
+                              "choose another output folder")
+
+
 def _commit(tmp: Path, out_dir: Path, overwrite: bool) -> None:
     """Move the finished temporary folder into place (rename; the old folder only goes at the end)."""
     _check_out_dir(out_dir, overwrite)
@@ -104,6 +116,7 @@ def _commit(tmp: Path, out_dir: Path, overwrite: bool) -> None:
         shutil.rmtree(trash, ignore_errors=True)
 
 
+@bounded
 def identity_check(head, obs: list[ViewObservation]) -> list[dict]:
     """Different-person test from identity residuals (needs >= 3 views).
 
@@ -178,6 +191,7 @@ def albedo_texture(photo, vertices: np.ndarray, triangles: np.ndarray, uv: np.nd
     return out.reshape(photo.texture.shape)
 
 
+@bounded
 def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None, views: int = 5,
                    on_progress: Callable[[float, str], None] | None = None,
                    should_cancel: Callable[[], bool] | None = None, *, overwrite: bool = False,
@@ -193,6 +207,7 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     if not photos and video is None:
         raise EnrollmentError("nothing to enroll: give one or more photos of the person, or a video")
     _check_out_dir(out_dir, overwrite)
+    _check_writable(out_dir)
     timer = Timer()
     warnings: list[str] = []
 

@@ -44,6 +44,7 @@ from scipy.optimize import least_squares
 from ..camera import Camera
 from ..mesh.geometry import vertex_normals
 from .fit import ViewObservation, make_camera, visible_vertices
+from ..threads import bounded
 
 PATCH = 7
 LEVELS = ((2.0, 2.5), (1.0, 1.25))  # (blur sigma px, patch step px) at 1024 px, coarse to fine
@@ -382,6 +383,7 @@ def offset_inliers(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
     return ok
 
 
+@bounded
 def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
            images: list[np.ndarray], phi: np.ndarray, iterations: int = REFINE_ITERATIONS) -> Refinement:
     """``iterations`` rounds of :func:`refine_once`, each starting from the previous mesh and

@@ -13,6 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ..threads import bounded
 from .geometry import connected_components
 
 
@@ -101,6 +102,7 @@ class LaplacianDeformer:
     Repeated handle indices add up.
     """
 
+    @bounded
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray, handle_indices: np.ndarray,
                  handle_weight: float | np.ndarray = 1.0, laplacian: sp.spmatrix | None = None):
         self.rest = np.asarray(vertices)
@@ -126,6 +128,7 @@ class LaplacianDeformer:
         self._lu = factorize_spd(ltl + sp.diags(diag_w + np.where(anchored[labels], 0.0, eps)))
         self._x0 = x0
 
+    @bounded
     def solve(self, handle_positions: np.ndarray) -> np.ndarray:
         """(H, 3) target positions of the handles -> (V, 3) deformed vertices (dtype of the rest mesh)."""
         p = np.asarray(handle_positions, np.float64)

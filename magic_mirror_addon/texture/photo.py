@@ -26,6 +26,7 @@ import numpy as np
 from ..camera import Camera
 from ..mesh.geometry import vertex_normals
 from .raster import rasterize
+from ..threads import bounded
 
 
 @dataclass
@@ -345,6 +346,7 @@ class UVViews:
     gains: np.ndarray  # (N, 3) exposure gains applied to the colours
 
 
+@bounded
 def project_views_to_uv(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
                         views: Sequence[tuple[np.ndarray, Camera]], size: int = 1024, *, power: float = 3.0,
                         balance_exposure: bool = True, view_masks: Sequence[np.ndarray | None] | None = None) -> UVViews:
@@ -373,6 +375,7 @@ def project_views_to_uv(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndar
                    quality.reshape(n, size, size), gains)
 
 
+@bounded
 def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
                        views: Sequence[tuple[np.ndarray, Camera]], size: int = 1024,
                        weights: Sequence[float] | None = None, *, power: float = 3.0,

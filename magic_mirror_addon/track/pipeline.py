@@ -21,6 +21,7 @@ from ..camera import intrinsics
 from ..face import FaceLandmarker, FaceTracker, iter_video_frames
 from ..face.media import video_info
 from ..face.media import MediaError
+from ..threads import bounded
 from .errors import TrackCancelled, TrackError
 from .model import TrackModel
 from .solve import FLAG_NME, OCCLUDED_FRACTION, Params, Solver
@@ -68,6 +69,7 @@ def enrollment_intrinsics(model: TrackModel, width: int, height: int) -> np.ndar
     return None
 
 
+@bounded
 def estimate_intrinsics(model: TrackModel, landmark_sets: list[np.ndarray], width: int, height: int,
                         params: Params | None = None) -> np.ndarray:
     """K with the focal length that explains the first frames' landmarks best (golden-section search
@@ -106,6 +108,7 @@ def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
     return FrameResult(index, t, False, True, R, tr, w, float("nan"), np.full((468, 2), np.nan, np.float32), event)
 
 
+@bounded
 def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *, K: np.ndarray | None = None,
                  landmarker: FaceLandmarker | None = None, params: Params | None = None, first_index: int = 0,
                  info: TrackInfo | None = None, should_cancel: Callable[[], bool] | None = None,

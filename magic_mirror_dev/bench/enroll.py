@@ -4,11 +4,19 @@ Subjects and the surface error: ``magic_mirror_dev/subjects.py`` (3 subjects, 5 
 the 3-view and 1-view variants use subsets of them). The mean head and the coarse (identity-space)
 fit are printed beside the refined result. Also enrolls ../shared/media/mvfnet_{left,front,right}.jpg
 when present (development media, read only, never committed) and prints the per-view reprojection NME.
+
+Sections (``--only a,b``; default all): ``accuracy`` (the above) and ``busy``: the 5-view enrollment
+of subject 0 timed on an idle machine and beside one and two competing busy processes (plain
+``while True: pass`` loops, the stand-in for the user's own renders in Blender), interleaved, median
+of ``--frames`` runs each (default 3). Targets: under 1.3x and under 2x the idle time (one thread's
+fair share of two busy cores is 1.5x). The load average before the section is printed beside them.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -24,13 +32,9 @@ from . import Row
 
 # --------------------------------------------------------------------------------------- run ----
 
-def run(args) -> list[Row]:
+def section_accuracy(args, head, lm) -> list[Row]:
     from magic_mirror_addon.enroll import run_enrollment
-    from magic_mirror_addon.face import FaceLandmarker
-    from magic_mirror_addon.head import load_head
 
-    head = load_head()
-    lm = FaceLandmarker()
     n_subjects = N_SUBJECTS
     res = {k: [] for k in ("mean", "coarse5", "ref5", "ref3", "ref1", "sec5")}
     work = Path(tempfile.mkdtemp(prefix="mm_bench_enroll_"))
@@ -78,3 +82,57 @@ def run(args) -> list[Row]:
         Row("enroll_seconds_5views", m("sec5"), "s", "target <= 30 s; paper ~180 s (GTX 1070)"),
     ]
     return rows + nme_rows
+
+
+def section_busy(args, head, lm) -> list[Row]:
+    from magic_mirror_addon.enroll import run_enrollment
+
+    runs = args.frames or 3
+    _, paths, _ = render_subject(head, 0, landmarker=lm)
+    work = Path(tempfile.mkdtemp(prefix="mm_bench_enroll_busy_"))
+    times: dict[int, list[float]] = {0: [], 1: [], 2: []}
+    load = os.getloadavg()
+    try:
+        run_enrollment(paths, work / "warm", head=head, landmarker=lm)  # imports, caches
+        for r in range(runs):
+            for competing in (0, 1, 2):
+                busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(competing)]
+                try:
+                    time.sleep(0.3)
+                    t = time.perf_counter()
+                    run_enrollment(paths, work / f"r{r}_{competing}", head=head, landmarker=lm)
+                    times[competing].append(time.perf_counter() - t)
+                finally:
+                    for b in busy:
+                        b.kill()
+                        b.wait()
+                print(f"[bench enroll] run {r}: {competing} busy process(es): {times[competing][-1]:.2f} s",
+                      file=sys.stderr, flush=True)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    loaded = f"load average {load[0]:.1f} on {os.cpu_count()} cores before the runs"
+    return [
+        Row("enroll_seconds_5views_idle", med[0], "s", f"subject 0, median of {runs}; {loaded}"),
+        Row("enroll_seconds_5views_busy1", med[1], "s", "beside 1 busy process"),
+        Row("enroll_seconds_5views_busy2", med[2], "s", "beside 2 busy processes"),
+        Row("enroll_busy1_ratio", med[1] / med[0], "x", "target < 1.3"),
+        Row("enroll_busy2_ratio", med[2] / med[0], "x", "target < 2 (fair share of 2 busy cores: 1.5)"),
+        Row("load_average_1min", round(load[0], 2), "", loaded),
+    ]
+
+
+SECTIONS = {"accuracy": section_accuracy, "busy": section_busy}
+
+
+def run(args) -> list[Row]:
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.head import load_head
+
+    head = load_head()
+    lm = FaceLandmarker()
+    only = getattr(args, "only", None)
+    rows: list[Row] = []
+    for name in (only.split(",") if only else SECTIONS):
+        rows += SECTIONS[name](args, head, lm)
+    return rows
