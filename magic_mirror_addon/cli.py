@@ -1,7 +1,9 @@
 """Command line: ``python -m magic_mirror_addon COMMAND ...``.
 
 Each stage owns its sub-command in its own module, which exposes ``add_parser(subparsers)``; the
-parser it adds sets ``func`` (called with the parsed args, returns an exit code).
+parser it adds sets ``func`` (called with the parsed args, returns an exit code). The engine's
+errors (``MagicMirrorError``: bad input, a missing or corrupt model file, an unwritable folder) are
+caught here, once, and printed as ``error: <what to do>`` with exit code 1; Ctrl-C exits with 130.
 """
 
 from __future__ import annotations
@@ -9,6 +11,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+
+from .errors import Cancelled, MagicMirrorError
 
 # command modules, in the order `--help` lists them
 COMMAND_MODULES = [
@@ -37,6 +41,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        print("cancelled", file=sys.stderr)
+    except (KeyboardInterrupt, Cancelled):
+        print("\ncancelled", file=sys.stderr)
         return 130
+    except MagicMirrorError as err:
+        if sys.stderr.isatty():
+            print(file=sys.stderr)  # end a progress line
+        print(f"error: {err}", file=sys.stderr)
+        return 1

@@ -110,8 +110,8 @@ class MAGIC_MIRROR_OT_detect_face(Operator, ImportHelper):
         if not self.filepath:
             return self._fail(check, "No photo chosen: pick the image to check in the file browser")
         try:
-            from ..magic_mirror_addon.face import MediaError, read_image
-            from ..magic_mirror_addon.paths import ModelFileError
+            from ..magic_mirror_addon.errors import MagicMirrorError
+            from ..magic_mirror_addon.face import read_image
         except ImportError as exc:  # a bundled wheel failed to install or load
             return self._fail(check, f"Magic Mirror's engine cannot load ({exc}): reinstall the extension")
         try:
@@ -119,7 +119,7 @@ class MAGIC_MIRROR_OT_detect_face(Operator, ImportHelper):
             rgb = read_image(path)
             faces = _get_landmarker().detect(rgb, refine=self.refine)
             check.elapsed_ms = (time.perf_counter() - start) * 1000.0
-        except (MediaError, ModelFileError) as exc:
+        except MagicMirrorError as exc:  # unreadable photo, missing or corrupt model file
             return self._fail(check, str(exc))
 
         height, width = rgb.shape[:2]

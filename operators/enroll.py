@@ -25,6 +25,7 @@ import bpy
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, StringProperty
 from bpy.types import Operator, OperatorFileListElement
 
+from ..magic_mirror_addon.errors import Cancelled, EnrollmentError, MagicMirrorError
 from .head_object import new_head_object
 
 IMAGE_EXTENSIONS = {".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp", ".jp2", ".pbm", ".pgm", ".ppm"}
@@ -36,7 +37,7 @@ ENROLLMENT_PROPERTY = "magic_mirror_enrollment"  # on the head object: the enrol
 SUBJECT_PROPERTY = "magic_mirror_subject"
 
 
-class EnrollInputError(ValueError):
+class EnrollInputError(MagicMirrorError, ValueError):
     """The chosen files cannot be enrolled; the message says what to pick instead."""
 
 
@@ -160,10 +161,19 @@ class EnrollJob:
 
 def _load_image(path: Path, name: str):
     if not Path(path).is_file():
-        raise FileNotFoundError(f"{path} is missing: the enrollment folder is incomplete, enroll again")
-    image = bpy.data.images.load(str(path), check_existing=False)  # always a new datablock
+        raise EnrollmentError(f"{path} is missing: the enrollment folder is incomplete, enroll again")
+    try:
+        image = bpy.data.images.load(str(path), check_existing=False)  # always a new datablock
+    except RuntimeError as exc:  # Blender cannot read the file
+        raise EnrollmentError(f"{path} cannot be read ({exc}): the enrollment folder is damaged, enroll again") from exc
     image.name = name  # Blender appends .001... if the name is taken: never replaces one
-    image.pack()  # the .blend keeps the texture even if the enrollment folder moves
+    try:
+        if image.size[0] == 0:  # Blender decodes lazily: an undecodable file has no size
+            raise RuntimeError("not an image Blender can decode")
+        image.pack()  # the .blend keeps the texture even if the enrollment folder moves
+    except RuntimeError as exc:
+        bpy.data.images.remove(image)
+        raise EnrollmentError(f"{path} cannot be read ({exc}): the enrollment folder is damaged, enroll again") from exc
     return image
 
 
@@ -201,7 +211,10 @@ def build_head_object(enrollment, name: str, context=None, head=None):
     head model's vertex groups, the "<name> Photo" material, the enrollment path as a custom
     property, and as children the eyeballs (the photos' iris colour) and the mouth interior
     (operators/eyes.py). Linked into the active collection, selected and made active. Returns the
-    head object."""
+    head object.
+
+    What can fail before the object exists (a shape mismatch, a missing or unreadable texture) is
+    checked first; on an error nothing new is left in the file (EnrollmentError)."""
     import numpy as np
 
     from ..magic_mirror_addon.head.blender_mesh import head_mesh_data
@@ -215,27 +228,46 @@ def build_head_object(enrollment, name: str, context=None, head=None):
     names = list(enrollment.expression_names)
     n_vertices = len(head.vertices)
     if neutral.shape != (n_vertices, 3):
-        raise ValueError(f"{enrollment.path}: the neutral has {neutral.shape[0]} vertices, the head model "
+        raise EnrollmentError(f"{enrollment.path}: the neutral has {neutral.shape[0]} vertices, the head model "
                          f"{n_vertices}: this enrollment was made with another head model, enroll again")
     if deltas.shape != (len(names), n_vertices, 3):
-        raise ValueError(f"{enrollment.path}: expression deltas {deltas.shape} do not match "
+        raise EnrollmentError(f"{enrollment.path}: expression deltas {deltas.shape} do not match "
                          f"{len(names)} names and {n_vertices} vertices: enroll again")
     if names != list(head.expression_names):
-        raise ValueError(f"{enrollment.path}: expression names differ from the head model's: enroll again")
+        raise EnrollmentError(f"{enrollment.path}: expression names differ from the head model's: enroll again")
 
     label = name.strip() or "Subject"
     data = head_mesh_data(head, neutral, deltas, names)
-    obj = new_head_object(data, f"{label} Head", context, key_set_name=f"{label} Expressions")
     photo = _load_image(enrollment.photo_texture_path, f"{label} Photo")
-    albedo_path = getattr(enrollment, "albedo_texture_path", None)
-    albedo = _load_image(albedo_path, f"{label} Albedo") if albedo_path and Path(albedo_path).is_file() else None
-    obj.data.materials.append(_photo_material(f"{label} Photo", photo, albedo))
+    albedo = None
+    try:
+        albedo_path = getattr(enrollment, "albedo_texture_path", None)
+        albedo = _load_image(albedo_path, f"{label} Albedo") if albedo_path and Path(albedo_path).is_file() else None
+        material = _photo_material(f"{label} Photo", photo, albedo)
+    except BaseException:
+        for image in (photo, albedo):
+            if image is not None:
+                bpy.data.images.remove(image)
+        raise
+    obj = new_head_object(data, f"{label} Head", context, key_set_name=f"{label} Expressions")
+    obj.data.materials.append(material)
     obj[ENROLLMENT_PROPERTY] = str(Path(enrollment.path).resolve())
     obj[SUBJECT_PROPERTY] = label
     from .eyes import add_eyes_and_mouth
-    add_eyes_and_mouth(obj, context, head=head, iris_rgb=getattr(enrollment, "iris_rgb", None),
-                       eyeball_centers=getattr(enrollment, "eyeball_centers", None),
-                       eyeball_radius=getattr(enrollment, "eyeball_radius", None))
+
+    try:
+        add_eyes_and_mouth(obj, context, head=head, iris_rgb=getattr(enrollment, "iris_rgb", None),
+                           eyeball_centers=getattr(enrollment, "eyeball_centers", None),
+                           eyeball_radius=getattr(enrollment, "eyeball_radius", None))
+    except BaseException:
+        mesh = obj.data
+        bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+        bpy.data.materials.remove(material)
+        for image in (photo, albedo):
+            if image is not None:
+                bpy.data.images.remove(image)
+        raise
     return obj
 
 
@@ -359,27 +391,44 @@ class MAGIC_MIRROR_OT_enroll(Operator):
                                       "Esc to cancel")
         if not self._job.done:
             return {"RUNNING_MODAL"}
-        context.window_manager.event_timer_remove(self._timer)
+        self._end_ui(context)
         return self._finish(context)
 
-    def _finish(self, context):
-        context.window_manager.progress_end()
+    def cancel(self, context):
+        """Blender ends the modal operator (file closed, window gone): stop the worker (it writes
+        nothing once cancelled), remove the timer, clear the status text and the progress bar."""
+        job = getattr(self, "_job", None)
+        if job is not None:
+            job.cancel()
+            job.join(timeout=5.0)
+        self._end_ui(context)
+
+    def _end_ui(self, context) -> None:
+        """Remove the timer, the progress bar and the status text (each once)."""
+        wm = context.window_manager
+        timer = getattr(self, "_timer", None)
+        if timer is not None:
+            wm.event_timer_remove(timer)
+            self._timer = None
+        wm.progress_end()
         workspace = getattr(context, "workspace", None)
         if workspace is not None:
             workspace.status_text_set(None)
-        enroll, _ = _engine()
+
+    def _finish(self, context):
+        self._end_ui(context)
         job = self._job
-        if isinstance(job.error, enroll.EnrollmentCancelled):
+        if isinstance(job.error, Cancelled):
             self.report({"WARNING"}, "Enrollment cancelled; nothing was written")
             return {"CANCELLED"}
         if job.error is not None:
-            if not isinstance(job.error, (enroll.EnrollmentError, EnrollInputError, ValueError, OSError)):
+            if not isinstance(job.error, MagicMirrorError):
                 raise job.error  # a bug: let Blender show the traceback
-            self.report({"ERROR"}, str(job.error))
+            self.report({"ERROR"}, str(job.error))  # says what to do
             return {"CANCELLED"}
         try:
             obj = build_head_object(job.result, self._name, context)
-        except (ValueError, OSError, RuntimeError) as exc:
+        except MagicMirrorError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         for level, message in report_lines(job.result):

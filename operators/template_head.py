@@ -6,7 +6,8 @@ holds the button."""
 import bpy
 from bpy.types import Operator, Panel
 
-from ..magic_mirror_addon.head import HeadModelError, load_head
+from ..magic_mirror_addon.errors import MagicMirrorError
+from ..magic_mirror_addon.head import load_head
 from ..magic_mirror_addon.head.blender_mesh import OBJECT_NAME, template_mesh_data
 from .eyes import add_eyes_and_mouth
 from .head_object import new_head_object
@@ -32,7 +33,7 @@ class MAGIC_MIRROR_OT_add_template_head(Operator):
     def execute(self, context):
         try:
             obj = add_template_head(context)
-        except HeadModelError as exc:
+        except MagicMirrorError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         self.report({"INFO"}, f"Added {obj.name}: {len(obj.data.vertices)} vertices, "

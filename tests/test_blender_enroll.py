@@ -179,7 +179,7 @@ def test_build_head_object_refuses_an_enrollment_of_another_model(magic_mirror, 
     enroll_ops, engine = _engine(installed_extension)
     enrollment = engine.load_enrollment(template_enrollment)
     enrollment.neutral = enrollment.neutral[:-5]
-    with pytest.raises(ValueError, match="another head model"):
+    with pytest.raises(engine.EnrollmentError, match="another head model"):
         enroll_ops.build_head_object(enrollment, "Ada")
     assert len(bpy.data.objects) == 0 and len(bpy.data.meshes) == 0
 

@@ -22,7 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .pipeline import EnrollmentError, run_enrollment
+    from .pipeline import run_enrollment
     from .report import summary
 
     if not args.photos and args.video is None:
@@ -37,14 +37,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(line, file=sys.stderr, flush=True)
 
-    try:
-        e = run_enrollment(args.photos, args.output, video=args.video, views=args.views, on_progress=progress,
-                           overwrite=args.overwrite, refine=not args.no_refine, texture_size=args.texture_size)
-    except EnrollmentError as err:
-        if tty:
-            print(file=sys.stderr)
-        print(f"error: {err}", file=sys.stderr)
-        return 1
+    # errors (EnrollmentError, ModelFileError, ...: MagicMirrorError) are reported by cli.main
+    e = run_enrollment(args.photos, args.output, video=args.video, views=args.views, on_progress=progress,
+                       overwrite=args.overwrite, refine=not args.no_refine, texture_size=args.texture_size)
     if tty:
         print(file=sys.stderr)
     print(f"enrolled {e.report['views_used']} view(s) into {e.path}")

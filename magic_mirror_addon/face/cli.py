@@ -18,7 +18,6 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from ..paths import ModelFileError
 from .draw import draw_faces, write_png
 from .landmarker import Face, FaceLandmarker
 from .media import MediaError, iter_video_frames, media_kind, read_image
@@ -155,11 +154,7 @@ def process(
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        landmarker = FaceLandmarker(threads=args.threads)
-    except ModelFileError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    landmarker = FaceLandmarker(threads=args.threads)  # ModelFileError: reported by cli.main
     overlays = OverlayNamer(args.overlay, args.inputs) if args.overlay else None
     out = JsonStream(args.json)
     failed = 0
