@@ -1,0 +1,201 @@
+"""Inference of the VAE-CycleGAN translator in numpy (never imports torch).
+
+``Translator`` reads ``translator.npz`` (export.py) and runs E_X (regular shape -> 200-d code),
+G (-> 350-d caricature code) and D_Y (-> caricature shape). Shapes are head-coordinate vertices in
+metres (the head template's frame, as the enrollment and the tracker produce); the networks work in
+millimetres about each domain's mean. ``translate`` blends input and caricature with a strength
+s in [0, 2] (0: the input, 1: the translator, above 1: further along the same displacement),
+optionally per region (regions.py); ``translate_sequence`` streams frames with latent smoothing
+(smoothing.py).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from ..paths import MODELS_DIR
+from .errors import TranslatorError
+from .hierarchy import Hierarchy
+from .regions import strength_map
+from .smoothing import SMOOTH_MU, LatentSmoother
+
+TRANSLATOR_DIR = MODELS_DIR / "translator"
+TRANSLATOR_FILE = TRANSLATOR_DIR / "translator.npz"
+MAX_STRENGTH = 2.0
+
+
+def _elu(x: np.ndarray) -> np.ndarray:
+    return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
+
+
+def _sparse_apply(S, x: np.ndarray) -> np.ndarray:
+    b, v, c = x.shape
+    y = S @ x.transpose(1, 0, 2).reshape(v, b * c)
+    return np.ascontiguousarray(y.reshape(S.shape[0], b, c).transpose(1, 0, 2))
+
+
+class _Conv:
+    def __init__(self, spiral: np.ndarray, w: np.ndarray, b: np.ndarray):
+        self.idx = spiral.reshape(-1).astype(np.intp)
+        self.v = spiral.shape[0]
+        self.wt = np.ascontiguousarray(w.T.astype(np.float32))
+        self.b = b.astype(np.float32)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        g = x[:, self.idx].reshape(len(x), self.v, -1)
+        return g @ self.wt + self.b
+
+
+class Translator:
+    """The bundled VAE-CycleGAN: encode_regular, latent_to_caricature, decode_caricature, translate."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], source: str = "translator"):
+        try:
+            self.meta = json.loads(str(arrays["meta"]))
+            h = Hierarchy.from_arrays(arrays)
+            a = {k: np.asarray(v, np.float32) for k, v in arrays.items() if "__" in k}
+            self.x_mean = np.asarray(arrays["x_mean_mm"], np.float32)
+            self.y_mean = np.asarray(arrays["y_mean_mm"], np.float32)
+        except (KeyError, ValueError) as exc:
+            raise TranslatorError(f"{source} is not a translator file ({exc}): rebuild it with "
+                                  "`python -m magic_mirror_addon train-translator` or restore models/translator/") from exc
+        self.source = source
+        self.n_vertices = int(self.meta["n_vertices"])
+        self.latent_x, self.latent_y = int(self.meta["latent_x"]), int(self.meta["latent_y"])
+        n = len(h.positions)
+        self.downs = [m.astype(np.float32) for m in h.down]
+        self.ups = [m.astype(np.float32) for m in h.up]
+        self.enc = [_Conv(h.spirals[i], a[f"ex__enc.{i}.lin.weight"], a[f"ex__enc.{i}.lin.bias"]) for i in range(n - 1)]
+        self.enc_mu_wt = np.ascontiguousarray(a["ex__mu.weight"].T)
+        self.enc_mu_b = a["ex__mu.bias"]
+        self.enc_pca_t = np.ascontiguousarray(a["ex__pca"].T)  # (V*3, k)
+        self.enc_pca_wt = np.ascontiguousarray(a["ex__enc_pca.weight"].T)  # (k, latent)
+        self.g = [(np.ascontiguousarray(a[f"g__{k}.weight"].T), a[f"g__{k}.bias"]) for k in ("skip", "l1", "l2", "l3")]
+        self.dec_in = (np.ascontiguousarray(a["dy__dec_in.weight"].T), a["dy__dec_in.bias"])
+        self.coarse = h.sizes[-1]
+        self.dec = [_Conv(h.spirals[n - 2 - i], a[f"dy__dec.{i}.lin.weight"], a[f"dy__dec.{i}.lin.bias"]) for i in range(n - 1)]
+        self.dec_pca_wt = np.ascontiguousarray(a["dy__dec_pca.weight"].T)  # (latent, k)
+        self.dec_pca = np.ascontiguousarray(a["dy__pca"])  # (k, V*3)
+        self._head = None
+
+    # ---- the three stages
+    def _vertices(self, V: np.ndarray) -> np.ndarray:
+        V = np.asarray(V, np.float32)
+        if V.ndim == 2:
+            V = V[None]
+        if V.ndim != 3 or V.shape[1:] != (self.n_vertices, 3):
+            raise TranslatorError(f"the translator takes head vertices (N, {self.n_vertices}, 3) in the head "
+                                  f"template's topology, got {V.shape}")
+        return V
+
+    def encode_regular(self, V: np.ndarray) -> np.ndarray:
+        """(N, V, 3) or (V, 3) regular head vertices (metres) -> (N, 200) codes E_X(x) (the VAE mean)."""
+        V = self._vertices(V)
+        u = V.reshape(len(V), -1) * 1000.0 - self.x_mean
+        h = u.reshape(len(V), -1, 3)
+        for i, conv in enumerate(self.enc):
+            h = _sparse_apply(self.downs[i], _elu(conv(h)))
+        return (h.reshape(len(V), -1) @ self.enc_mu_wt + self.enc_mu_b + (u @ self.enc_pca_t) @ self.enc_pca_wt).astype(np.float32)
+
+    def latent_to_caricature(self, z: np.ndarray) -> np.ndarray:
+        """(N, 200) regular codes -> (N, 350) caricature codes G(z)."""
+        z = np.atleast_2d(np.asarray(z, np.float32))
+        (ws, bs), (w1, b1), (w2, b2), (w3, b3) = self.g
+        return (z @ ws + bs + _elu(_elu(z @ w1 + b1) @ w2 + b2) @ w3 + b3).astype(np.float32)
+
+    def decode_caricature(self, zc: np.ndarray) -> np.ndarray:
+        """(N, 350) caricature codes -> (N, V, 3) caricature vertices D_Y(zc) (metres)."""
+        zc = np.atleast_2d(np.asarray(zc, np.float32))
+        w, b = self.dec_in
+        h = (zc @ w + b).reshape(len(zc), self.coarse, -1)
+        n = len(self.dec)
+        for i, conv in enumerate(self.dec):
+            h = conv(_sparse_apply(self.ups[n - 1 - i], h))
+            if i < n - 1:
+                h = _elu(h)
+        out = h.reshape(len(zc), -1) + (zc @ self.dec_pca_wt) @ self.dec_pca + self.y_mean
+        return (out / 1000.0).reshape(len(zc), -1, 3).astype(np.float32)
+
+    def caricature(self, V: np.ndarray) -> np.ndarray:
+        """(N, V, 3) -> (N, V, 3): D_Y(G(E_X(x))), strength 1 everywhere."""
+        return self.decode_caricature(self.latent_to_caricature(self.encode_regular(V)))
+
+    # ---- strength
+    @property
+    def head(self):
+        if self._head is None:
+            from ..head import load_head
+
+            self._head = load_head()
+        return self._head
+
+    def strengths(self, strength: float = 1.0, region_strengths: dict[str, float] | None = None):
+        for s in [strength] + list((region_strengths or {}).values()):
+            if not 0.0 <= float(s) <= MAX_STRENGTH:
+                raise TranslatorError(f"strength {s} is outside [0, {MAX_STRENGTH}] (0: the input face, 1: the translator)")
+        s = strength_map(self.head, strength, region_strengths)
+        return s if np.isscalar(s) else s[None, :, None]
+
+    def blend(self, V: np.ndarray, C: np.ndarray, s) -> np.ndarray:
+        return (V + s * (C - V)).astype(np.float32)
+
+    def translate(self, V: np.ndarray, strength: float = 1.0, region_strengths: dict[str, float] | None = None) -> np.ndarray:
+        """(N, V, 3) or (V, 3) regular vertices -> caricature vertices of the same shape: the input moved
+        by ``s`` times its displacement to D_Y(G(E_X(x))), s per vertex from the (region) strengths."""
+        single = np.asarray(V).ndim == 2
+        Vb = self._vertices(V)
+        s = self.strengths(strength, region_strengths)
+        out = Vb.copy() if np.isscalar(s) and s == 0 else self.blend(Vb, self.caricature(Vb), s)
+        return out[0] if single else out
+
+    def translate_sequence(self, frames: Iterable[np.ndarray], mu: float = SMOOTH_MU, strength: float = 1.0,
+                           region_strengths: dict[str, float] | None = None) -> Iterator[np.ndarray]:
+        return translate_sequence(self, frames, mu, strength, region_strengths)
+
+
+def translate_sequence(translator: Translator, frames: Iterable[np.ndarray], mu: float = SMOOTH_MU, strength: float = 1.0,
+                       region_strengths: dict[str, float] | None = None) -> Iterator[np.ndarray]:
+    """Stream frames (each (V, 3) or a chunk (n, V, 3)) to caricatures of the same shape, smoothing the
+    caricature codes over time (smoothing.py, carried across chunks; mu = 0: no smoothing)."""
+    s = translator.strengths(strength, region_strengths)
+    smoother = LatentSmoother(mu)
+    for chunk in frames:
+        single = np.asarray(chunk).ndim == 2
+        V = translator._vertices(chunk)
+        zc = translator.latent_to_caricature(translator.encode_regular(V))
+        zs = np.stack([smoother(z) for z in zc])
+        out = translator.blend(V, translator.decode_caricature(zs), s)
+        yield out[0] if single else out
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def read_translator(path: Path | str) -> Translator:
+    path = Path(path)
+    if not path.is_file():
+        raise TranslatorError(f"translator {path} is missing: restore models/translator/translator.npz from the "
+                              "repository or rebuild it with `python -m magic_mirror_addon train-translator`")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as exc:  # zip / npy errors: say which file and what to do
+        raise TranslatorError(f"translator {path} cannot be read ({exc}): restore or rebuild it") from exc
+    return Translator(arrays, str(path))
+
+
+_CACHE: dict[str, Translator] = {}
+
+
+def load_translator(path: Path | str | None = None) -> Translator:
+    """The translator at ``path`` (default: the bundled models/translator/translator.npz), cached."""
+    key = str(Path(path) if path else TRANSLATOR_FILE)
+    if key not in _CACHE:
+        _CACHE[key] = read_translator(key)
+    return _CACHE[key]

@@ -1,0 +1,524 @@
+"""Training of the VAE-CycleGAN translator (torch, imported lazily by ``train-translator``).
+
+Phases (each gets a share of the time budget, each checkpoints and resumes):
+  1. VAE_X on the regular shapes X (L_VAE* = L_rec + mu_KL L_KL + mu_exp L_exp + mu_id L_id);
+  2. VAE_Y on the caricatures Y1 (L_VAE) and Y2 (L_VAE + mu_id L_id), its convolutions started from VAE_X's;
+  3. latent codes of every shape precomputed with the frozen encoders;
+  4. the latent CycleGAN G: X->Y, F: Y->X with mesh discriminators on decoded shapes (L_adv),
+     mu_cyc L_cyc, mu_ang L_ang (Theta), mu_pair L_pair (cosine contrastive with margin tau);
+  5. export (translator.npz: plain arrays), a report (report.json, loss curves PNG).
+The constants and their rescaling to our units are in docs/translator.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as Fn
+
+from ..head import load_head
+from .hierarchy import build_hierarchy
+from .theta import landmark_matrix, loop_indices
+from .train_nets import (IdentityHead, Mapper, MeshDiscriminator, MeshVAE, csr, init_mapper_as_identity)
+
+# loss weights (paper, Implementation Details) for shapes in millimetres, see docs/translator.md
+MU_KL = 1e-5
+MU_EXP = 5.0
+MU_ID = 1.0
+MU_CENTRE = 0.01  # mu_c of the centre loss (not given by the paper)
+MU_CYC = 10.0
+MU_ANG = 5.0
+MU_PAIR = 1.0
+TAU = 0.5  # contrastive margin on the cosine distance (not given by the paper)
+LATENT_X, LATENT_Y = 200, 350
+PCA_K = 128
+BATCH = 16
+LR_VAE, LR_GAN = 1e-3, 2e-4
+PHASE_SHARE = {"vae_x": 0.32, "vae_y": 0.38, "gan": 0.24}  # the rest: latents, export, report
+
+
+@dataclass
+class Domain:
+    name: str
+    u: np.ndarray  # (N, V, 3) float16 mm about the template
+    ids: np.ndarray  # (N,) int, -1 = unlabelled
+    held: np.ndarray  # (N,) bool held out of training
+
+
+@dataclass
+class Progress:
+    phase: str = "vae_x"
+    step: int = 0
+    elapsed: dict = field(default_factory=dict)
+    history: dict = field(default_factory=dict)
+
+
+def log(msg: str) -> None:
+    print(time.strftime("%H:%M:%S"), msg, flush=True)
+
+
+# ---------------------------------------------------------------- data
+
+def _read_domain(path: Path, template: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A domain file: npz with ``vertices`` (N,V,3) metres or ``deltas`` (N,V,3) about the template,
+    optional ``identity`` (N,) int labels."""
+    with np.load(path, allow_pickle=False) as z:
+        if "vertices" in z.files:
+            v = z["vertices"]
+            u = ((v.astype(np.float32) - template) * 1000.0).astype(np.float16)
+        else:
+            u = (z["deltas"].astype(np.float32) * 1000.0).astype(np.float16)
+        ids = z["identity"].astype(np.int64) if "identity" in z.files else np.full(len(u), -1, np.int64)
+    return u, ids
+
+
+def held_out_mask(ids: np.ndarray, frac: float, rng: np.random.Generator) -> np.ndarray:
+    """Hold out whole identities (labelled) or single shapes (unlabelled)."""
+    held = np.zeros(len(ids), bool)
+    lab = ids >= 0
+    if lab.any():
+        u = np.unique(ids[lab])
+        pick = rng.choice(u, max(1, int(round(frac * len(u)))), replace=False)
+        held |= np.isin(ids, pick) & lab
+    n = int((~lab).sum())
+    if n:
+        idx = np.nonzero(~lab)[0]
+        held[rng.choice(idx, max(1, int(round(frac * n))), replace=False)] = True
+    return held
+
+
+def load_data(data_dir: Path, head, seed: int = 0) -> dict[str, Domain]:
+    from .data_format import find_domain_files
+
+    files = find_domain_files(data_dir)
+    rng = np.random.default_rng(seed)
+    out = {}
+    for name, path in files.items():
+        u, ids = _read_domain(path, head.vertices)
+        out[name] = Domain(name, u, ids, held_out_mask(ids, 0.05, rng))
+        log(f"data {name}: {len(u)} shapes from {path}, {len(np.unique(ids[ids >= 0]))} identities")
+    return out
+
+
+def quick_data(head, out_dir: Path, n_ids: int = 30, n_exp: int = 12, n_y1: int = 300, seed: int = 0) -> Path:
+    """A small synthetic data set from the identity space (for smoke runs and tests)."""
+    rng = np.random.default_rng(seed)
+
+    def expr() -> np.ndarray:
+        w = np.zeros(46, np.float32)
+        k = rng.integers(1, 4)
+        w[rng.choice(46, k, replace=False)] = rng.uniform(0.2, 1.0, k)
+        return w
+
+    def shapes(ids_coef, n_e):
+        v, lab = [], []
+        for i, c in enumerate(ids_coef):
+            for j in range(n_e):
+                v.append(head.shape(c, expr() if j else None)), lab.append(i)
+        return np.stack(v).astype(np.float32), np.array(lab)
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    xc = [head.sample_identity(rng) for _ in range(n_ids)]
+    v, lab = shapes(xc, n_exp)
+    np.savez(out_dir / "x.npz", vertices=v, identity=lab)
+    yc = [head.sample_identity(rng) * rng.uniform(1.8, 2.6) for _ in range(n_y1)]
+    v1 = np.stack([head.shape(c, expr() if rng.random() < 0.3 else None) for c in yc]).astype(np.float32)
+    np.savez(out_dir / "y1.npz", vertices=v1)
+    v2, lab2 = shapes([head.sample_identity(rng) * rng.uniform(1.8, 2.6) for _ in range(n_ids)], n_exp)
+    np.savez(out_dir / "y2.npz", vertices=v2, identity=lab2)
+    return out_dir
+
+
+def pca(u: np.ndarray, k: int, rng: np.random.Generator, max_rows: int = 6000):
+    """Mean (V*3,) and k orthonormal components with their std, of (N, V, 3) mm shapes."""
+    idx = rng.choice(len(u), min(len(u), max_rows), replace=False)
+    a = u[idx].reshape(len(idx), -1).astype(np.float64)
+    mean = a.mean(0)
+    _, s, vt = np.linalg.svd(a - mean, full_matrices=False)
+    k = min(k, len(s))
+    std = s[:k] / math.sqrt(max(len(a) - 1, 1))
+    std = np.maximum(std, max(1e-2, 1e-3 * std[0]))  # near-null directions: no huge latent values
+    return mean.astype(np.float32), vt[:k].astype(np.float32), std.astype(np.float32)
+
+
+class Batcher:
+    """Batches of P identities x K shapes each (labelled) or random shapes (unlabelled)."""
+
+    def __init__(self, dom: Domain, rng: np.random.Generator, mean: np.ndarray):
+        self.dom, self.rng, self.mean = dom, rng, mean.reshape(1, -1, 3)
+        train = ~dom.held
+        self.idx = np.nonzero(train)[0]
+        self.by_id: dict[int, np.ndarray] = {}
+        lab = train & (dom.ids >= 0)
+        if lab.any():
+            order = np.argsort(dom.ids[lab], kind="stable")
+            li = np.nonzero(lab)[0][order]
+            u, start = np.unique(dom.ids[li], return_index=True)
+            for i, s, e in zip(u, start, list(start[1:]) + [len(li)]):
+                self.by_id[int(i)] = li[s:e]
+        self.id_keys = np.array(sorted(self.by_id))
+        self.unlabelled = np.nonzero(train & (dom.ids < 0))[0]
+
+    def labelled(self, p: int, k: int) -> np.ndarray:
+        ids = self.rng.choice(self.id_keys, p, replace=len(self.id_keys) < p)
+        return np.concatenate([self.rng.choice(self.by_id[int(i)], k, replace=len(self.by_id[int(i)]) < k) for i in ids])
+
+    def random(self, n: int) -> np.ndarray:
+        pool = self.unlabelled if len(self.unlabelled) else self.idx
+        return self.rng.choice(pool, n)
+
+    def tensor(self, idx: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(self.dom.u[idx].astype(np.float32) - self.mean)
+
+
+# ---------------------------------------------------------------- losses
+
+def kl_loss(mu, lv):  # eq L_KL
+    return 0.5 * torch.mean(torch.sum(mu ** 2 + lv.exp() - 1.0 - lv, 1))
+
+
+def id_loss(head: IdentityHead, mu, labels):  # eq L_id: softmax + centre loss
+    f = head(mu)
+    ce = Fn.cross_entropy(head.cls(f), labels)
+    centre = 0.5 * MU_CENTRE * torch.mean(torch.sum((f - head.centres[labels]) ** 2, 1))
+    return ce + centre
+
+
+def theta_torch(u_abs: torch.Tensor, L: torch.Tensor, p, c, n) -> torch.Tensor:
+    """(B, V, 3) mm -> (B, 52) Theta angles (theta.py)."""
+    b, v, _ = u_abs.shape
+    lm = (L @ u_abs.permute(1, 0, 2).reshape(v, b * 3)).reshape(-1, b, 3).permute(1, 0, 2)
+    a = lm[:, p] - lm[:, c]
+    q = lm[:, n] - lm[:, c]
+    return torch.atan2(torch.linalg.norm(torch.cross(a, q, dim=-1), dim=-1) + 1e-12, (a * q).sum(-1))
+
+
+def pair_loss(z: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:  # eq L_pair
+    zn = Fn.normalize(z, dim=1)
+    d = 1.0 - zn @ zn.T
+    same = (labels[:, None] == labels[None, :]).float()
+    iu = torch.triu_indices(len(z), len(z), 1)
+    d, same = d[iu[0], iu[1]], same[iu[0], iu[1]]
+    return torch.mean(same * d + (1 - same) * torch.clamp(TAU - d, min=0.0))
+
+
+# ---------------------------------------------------------------- trainer
+
+class Trainer:
+    def __init__(self, data: dict[str, Domain], out: Path, minutes: float, seed: int = 0, init: Path | None = None):
+        self.data, self.out, self.budget = data, out, minutes * 60.0
+        self.head = load_head()
+        self.rng = np.random.default_rng(seed)
+        torch.manual_seed(seed)
+        self.hier = build_hierarchy(self.head.vertices, self.head.triangles)
+        L = landmark_matrix(self.head)
+        self.L = csr(L)
+        self.Lnp = L
+        self.tp, self.tc, self.tn = [torch.from_numpy(a) for a in loop_indices()]
+        self.template_mm = self.head.vertices.reshape(1, -1, 3).astype(np.float32) * 1000.0
+        x = data["x"]
+        ys = [data[k] for k in ("y1", "y2") if k in data]
+        yu = np.concatenate([d.u[~d.held] for d in ys])
+        self.mx, self.Px, self.sx = pca(x.u[~x.held], PCA_K, self.rng)
+        self.my, self.Py, self.sy = pca(yu, PCA_K, self.rng)
+        n_idx = int(x.ids.max()) + 1 if (x.ids >= 0).any() else 1
+        y2 = data.get("y2")
+        n_idy = int(y2.ids.max()) + 1 if y2 is not None and (y2.ids >= 0).any() else 1
+        self.vae_x = MeshVAE(self.hier, LATENT_X, self.Px, self.sx)
+        self.vae_y = MeshVAE(self.hier, LATENT_Y, self.Py, self.sy)
+        self.id_x, self.id_y = IdentityHead(LATENT_X, n_idx), IdentityHead(LATENT_Y, n_idy)
+        self.G, self.F = Mapper(LATENT_X, LATENT_Y), Mapper(LATENT_Y, LATENT_X)
+        init_mapper_as_identity(self.G, self.Px, self.sx, self.mx, self.Py, self.sy, self.my, LATENT_X, LATENT_Y)
+        init_mapper_as_identity(self.F, self.Py, self.sy, self.my, self.Px, self.sx, self.mx, LATENT_Y, LATENT_X)
+        self.D_x, self.D_y = MeshDiscriminator(self.Px, self.sx), MeshDiscriminator(self.Py, self.sy)
+        self.opt = {
+            "vae_x": torch.optim.Adam(list(self.vae_x.parameters()) + list(self.id_x.parameters()), LR_VAE),
+            "vae_y": torch.optim.Adam(list(self.vae_y.parameters()) + list(self.id_y.parameters()), LR_VAE),
+            "gan": torch.optim.Adam(list(self.G.parameters()) + list(self.F.parameters()), LR_GAN, betas=(0.5, 0.999)),
+            "disc": torch.optim.Adam(list(self.D_x.parameters()) + list(self.D_y.parameters()), LR_GAN, betas=(0.5, 0.999)),
+        }
+        self.prog = Progress()
+        self.init = init
+        self.ckpt = out / "checkpoint.pt"
+
+    # -- persistence
+    def modules(self):
+        return {"vae_x": self.vae_x, "vae_y": self.vae_y, "id_x": self.id_x, "id_y": self.id_y,
+                "G": self.G, "F": self.F, "D_x": self.D_x, "D_y": self.D_y}
+
+    def save(self) -> None:
+        state = {k: m.state_dict() for k, m in self.modules().items()}
+        state["opt"] = {k: o.state_dict() for k, o in self.opt.items()}
+        state["prog"] = asdict(self.prog)
+        state["pca"] = [self.mx, self.Px, self.sx, self.my, self.Py, self.sy]
+        tmp = self.ckpt.with_suffix(".tmp")
+        torch.save(state, tmp)
+        os.replace(tmp, self.ckpt)
+
+    def load(self, path: Path, modules_only: bool = False) -> None:
+        state = torch.load(path, weights_only=False)
+        self.mx, self.Px, self.sx, self.my, self.Py, self.sy = state["pca"]
+        for k, m in self.modules().items():
+            sd = state[k]
+            own = m.state_dict()
+            ok = {n: t for n, t in sd.items() if n in own and own[n].shape == t.shape}
+            m.load_state_dict(ok, strict=False)
+        if not modules_only:
+            for k, o in self.opt.items():
+                o.load_state_dict(state["opt"][k])
+            self.prog = Progress(**state["prog"])
+
+    def record(self, phase: str, step: int, losses: dict) -> None:
+        h = self.prog.history.setdefault(phase, [])
+        h.append([step, self.prog.elapsed.get(phase, 0.0)] + [float(v) for v in losses.values()])
+        self.prog.history.setdefault(phase + "_keys", list(losses.keys()))
+
+    # -- phases
+    def run(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        order = ["vae_x", "vae_y", "latents", "gan", "done"]
+        last_save = time.time()
+        while self.prog.phase != "done":
+            ph = self.prog.phase
+            if ph == "latents":
+                self.compute_latents()
+                self.prog.phase, self.prog.step = "gan", 0
+                self.save()
+                continue
+            limit = PHASE_SHARE[ph] * self.budget
+            if ph == "vae_y" and self.prog.step == 0:
+                self.copy_convs()
+            if ph == "gan" and not hasattr(self, "zx"):
+                self.compute_latents()
+            t_phase = self.prog.elapsed.get(ph, 0.0)
+            lr0 = LR_VAE if ph.startswith("vae") else LR_GAN
+            while t_phase < limit:
+                t0 = time.time()
+                frac = t_phase / limit
+                for g in self.opt[ph].param_groups:
+                    g["lr"] = lr0 * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * frac)))
+                losses = self.vae_step(ph) if ph.startswith("vae") else self.gan_step()
+                t_phase += time.time() - t0
+                self.prog.elapsed[ph] = t_phase
+                self.prog.step += 1
+                if self.prog.step % 25 == 0:
+                    self.record(ph, self.prog.step, losses)
+                if self.prog.step % 200 == 0:
+                    log(f"{ph} step {self.prog.step} {t_phase / 60:.1f}/{limit / 60:.1f} min " +
+                        " ".join(f"{k}={float(v):.4g}" for k, v in losses.items()))
+                if time.time() - last_save > 120:
+                    self.save()
+                    last_save = time.time()
+                    if ph == "gan" or ph == "vae_y":
+                        self.export_early()
+            self.prog.phase, self.prog.step = order[order.index(ph) + 1], 0
+            self.save()
+        self.report()
+
+    def copy_convs(self) -> None:
+        """VAE_Y starts from VAE_X's convolutions (same hierarchy and channels)."""
+        if self.init is not None:
+            return
+        own = self.vae_y.state_dict()
+        last = f"dec.{len(self.vae_y.dec) - 1}."  # kept at zero: VAE_Y starts at its PCA reconstruction
+        src = {k: v for k, v in self.vae_x.state_dict().items() if (k.startswith("enc.") or k.startswith("dec."))
+               and not k.startswith(last) and k in own and own[k].shape == v.shape}
+        self.vae_y.load_state_dict(src, strict=False)
+
+    def vae_step(self, ph: str) -> dict:
+        vae, idh, opt = (self.vae_x, self.id_x, self.opt["vae_x"]) if ph == "vae_x" else (self.vae_y, self.id_y, self.opt["vae_y"])
+        if ph == "vae_x":
+            b = Batcher_for(self, "x")
+            idx = b.labelled(4, BATCH // 4) if len(b.id_keys) else b.random(BATCH)
+            u, lab = b.tensor(idx), torch.from_numpy(self.data["x"].ids[idx])
+            n_lab = len(idx) if len(b.id_keys) else 0
+        else:
+            parts, labs = [], []
+            b1 = Batcher_for(self, "y1") if "y1" in self.data else None
+            b2 = Batcher_for(self, "y2") if "y2" in self.data else None
+            n2 = BATCH // 2 if b2 is not None and len(b2.id_keys) else 0
+            idx2 = b2.labelled(2, n2 // 2) if n2 else np.zeros(0, int)
+            idx1 = b1.random(BATCH - n2) if b1 is not None else b2.random(BATCH - n2)
+            bb = b1 if b1 is not None else b2
+            u = torch.cat([bb.tensor(idx1)] + ([b2.tensor(idx2)] if n2 else []))
+            lab = torch.from_numpy(self.data["y2"].ids[idx2]) if n2 else torch.zeros(0, dtype=torch.long)
+            # labelled shapes last: the identity loss reads the tail of the batch
+            n_lab = n2
+        mu, lv = vae.encode(u)
+        z = mu + torch.randn_like(mu) * torch.exp(0.5 * lv)
+        out = vae.decode(z)
+        rec = torch.mean(torch.abs(out - u))  # eq L_rec (mean |.| per coordinate, mm)
+        kl = kl_loss(mu, lv)
+        d = out - u
+        lm = (self.L @ d.permute(1, 0, 2).reshape(d.shape[1], -1)).reshape(-1, len(u), 3)
+        exp = torch.mean(torch.sum(lm ** 2, -1))  # eq L_exp (mm^2)
+        loss = rec + MU_KL * kl + MU_EXP * exp
+        lid = torch.zeros(())
+        if n_lab:
+            lid = id_loss(idh, mu[-n_lab:], lab.long())
+            loss = loss + MU_ID * lid
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return {"loss": loss.item(), "rec": rec.item(), "kl": kl.item(), "exp": exp.item(), "id": lid.item()}
+
+    @torch.no_grad()
+    def encode_all(self, vae: MeshVAE, dom: Domain, mean: np.ndarray) -> np.ndarray:
+        out = []
+        for s in range(0, len(dom.u), 256):
+            u = torch.from_numpy(dom.u[s:s + 256].astype(np.float32) - mean.reshape(1, -1, 3))
+            out.append(vae.encode(u)[0].numpy())
+        return np.concatenate(out)
+
+    @torch.no_grad()
+    def compute_latents(self) -> None:
+        t = time.time()
+        self.vae_x.eval(), self.vae_y.eval()
+        x = self.data["x"]
+        self.zx = self.encode_all(self.vae_x, x, self.mx)
+        self.theta_x = self.theta_np(x.u)
+        self.zy, self.theta_y, self.ylab, self.yheld = [], [], [], []
+        for k in ("y1", "y2"):
+            if k in self.data:
+                d = self.data[k]
+                self.zy.append(self.encode_all(self.vae_y, d, self.my))
+                self.theta_y.append(self.theta_np(d.u))
+                self.ylab.append(d.ids if k == "y2" else np.full(len(d.u), -1))
+                self.yheld.append(d.held)
+        self.zy, self.theta_y = np.concatenate(self.zy), np.concatenate(self.theta_y)
+        self.ylab, self.yheld = np.concatenate(self.ylab), np.concatenate(self.yheld)
+        # real samples for the discriminators: decoded codes of real shapes (the paper's y-hat)
+        self.real_fx = self.decoded_features(self.vae_x, self.D_x, self.zx[~x.held])
+        self.real_fy = self.decoded_features(self.vae_y, self.D_y, self.zy[~self.yheld])
+        self.gan_rng = np.random.default_rng(1)
+        self.xb = Batcher(x, self.gan_rng, self.mx)
+        self.y2lab = self.ylab
+        log(f"latents: {len(self.zx)} X, {len(self.zy)} Y codes in {time.time() - t:.0f} s")
+
+    def theta_np(self, u16: np.ndarray) -> np.ndarray:
+        from .theta import theta_from_landmarks
+
+        out = []
+        for s in range(0, len(u16), 512):
+            a = u16[s:s + 512].astype(np.float32) + self.template_mm
+            n, v, _ = a.shape
+            lm = (self.Lnp @ a.transpose(1, 0, 2).reshape(v, n * 3)).reshape(-1, n, 3).transpose(1, 0, 2)
+            out.append(theta_from_landmarks(lm))
+        return np.concatenate(out)
+
+    @torch.no_grad()
+    def decoded_features(self, vae, D, z: np.ndarray, n: int = 6000) -> torch.Tensor:
+        idx = self.rng.choice(len(z), min(n, len(z)), replace=False)
+        feats = [D.features(vae.decode(torch.from_numpy(z[idx[s:s + 256]]))) for s in range(0, len(idx), 256)]
+        return torch.cat(feats)
+
+    def gan_step(self) -> dict:
+        rng = self.gan_rng
+        xi = self.xb.labelled(4, BATCH // 4) if len(self.xb.id_keys) else self.xb.random(BATCH)
+        xl = torch.from_numpy(self.data["x"].ids[xi])
+        ytrain = np.nonzero(~self.yheld)[0]
+        lab_pool = ytrain[self.ylab[ytrain] >= 0]
+        unl_pool = ytrain[self.ylab[ytrain] < 0]
+        yi2 = np.zeros(0, int)
+        if len(lab_pool):
+            ids = rng.choice(np.unique(self.ylab[lab_pool]), 2, replace=False)
+            yi2 = np.concatenate([rng.choice(lab_pool[self.ylab[lab_pool] == i], BATCH // 4) for i in ids])
+        yi1 = rng.choice(unl_pool if len(unl_pool) else ytrain, BATCH - len(yi2))
+        yi = np.concatenate([yi1, yi2])
+        zx = torch.from_numpy(self.zx[xi])
+        zy = torch.from_numpy(self.zy[yi])
+        tx = torch.from_numpy(self.theta_x[xi])
+        ty = torch.from_numpy(self.theta_y[yi])
+        gy, fx = self.G(zx), self.F(zy)
+        my = torch.from_numpy(self.my).reshape(1, -1, 3)
+        mx = torch.from_numpy(self.mx).reshape(1, -1, 3)
+        mesh_y = self.vae_y.decode(gy)
+        mesh_x = self.vae_x.decode(fx)
+        tmpl = torch.from_numpy(self.template_mm)
+        th_gy = theta_torch(mesh_y + my + tmpl, self.L, self.tp, self.tc, self.tn)
+        th_fx = theta_torch(mesh_x + mx + tmpl, self.L, self.tp, self.tc, self.tn)
+        feat_y, feat_x = self.D_y.features(mesh_y), self.D_x.features(mesh_x)
+        adv = torch.mean((self.D_y(feat_y) - 1) ** 2) + torch.mean((self.D_x(feat_x) - 1) ** 2)  # eq L_adv (least squares)
+        cyc = torch.mean(torch.abs(self.F(gy) - zx)) + torch.mean(torch.abs(self.G(fx) - zy))  # eq L_cyc
+        ang = torch.mean(torch.sum((th_gy - tx) ** 2, 1)) + torch.mean(torch.sum((th_fx - ty) ** 2, 1))  # eq L_ang
+        pair = pair_loss(gy, xl) if len(self.xb.id_keys) else torch.zeros(())
+        if len(yi2):
+            pair = pair + pair_loss(fx[-len(yi2):], torch.from_numpy(self.ylab[yi2]))  # eq L_pair on Y2
+        loss = adv + MU_CYC * cyc + MU_ANG * ang + MU_PAIR * pair
+        self.opt["gan"].zero_grad()
+        loss.backward()
+        self.opt["gan"].step()
+        # discriminators
+        ry = self.real_fy[torch.from_numpy(rng.integers(0, len(self.real_fy), BATCH))]
+        rx = self.real_fx[torch.from_numpy(rng.integers(0, len(self.real_fx), BATCH))]
+        dl = 0.5 * (torch.mean((self.D_y(ry) - 1) ** 2) + torch.mean(self.D_y(feat_y.detach()) ** 2)
+                    + torch.mean((self.D_x(rx) - 1) ** 2) + torch.mean(self.D_x(feat_x.detach()) ** 2))
+        self.opt["disc"].zero_grad()
+        dl.backward()
+        self.opt["disc"].step()
+        return {"loss": loss.item(), "adv": adv.item(), "cyc": cyc.item(), "ang": ang.item(), "pair": pair.item(), "disc": dl.item()}
+
+    def export(self, path: Path, note: str) -> None:
+        from .export import export_translator
+
+        export_translator(self, path, note)
+
+    def export_early(self) -> None:
+        self.export(self.out / "translator_latest.npz", f"checkpoint at {self.prog.phase} step {self.prog.step}")
+
+    def report(self) -> None:
+        from .report import write_report
+
+        if not hasattr(self, "zx"):
+            self.compute_latents()
+        self.export(self.out / "translator.npz", "final")
+        write_report(self)
+
+
+_BATCHERS: dict = {}
+
+
+def Batcher_for(tr: Trainer, name: str) -> Batcher:
+    key = (id(tr), name)
+    if key not in _BATCHERS:
+        mean = tr.mx if name == "x" else tr.my
+        _BATCHERS[key] = Batcher(tr.data[name], tr.rng, mean)
+    return _BATCHERS[key]
+
+
+def main(data_dir: Path | None, out: Path, minutes: float, resume: bool, quick: bool, caricatures: Path | None = None,
+         init: Path | None = None, seed: int = 0) -> Path:
+    torch.set_num_threads(1)
+    head = load_head()
+    if quick:
+        data_dir = quick_data(head, out / "quick_data", seed=seed)
+    if data_dir is None:
+        from .data_format import DEFAULT_DATA_DIR
+
+        data_dir = DEFAULT_DATA_DIR
+    data = load_data(Path(data_dir), head, seed)
+    if caricatures is not None:
+        from .data_format import read_obj_folder
+
+        v = read_obj_folder(caricatures, head)
+        u = ((v - head.vertices) * 1000.0).astype(np.float16)
+        data["y1"] = Domain("y1", u, np.full(len(u), -1), np.zeros(len(u), bool))
+        data.pop("y2", None)
+        log(f"caricatures: {len(u)} meshes from {caricatures}")
+    tr = Trainer(data, out, minutes, seed, init)
+    if resume and tr.ckpt.is_file():
+        tr.load(tr.ckpt)
+        log(f"resumed at {tr.prog.phase} step {tr.prog.step}")
+    elif init is not None:
+        tr.load(init, modules_only=True)
+        tr.prog.phase = "vae_y"  # a user's caricatures: VAE_X kept, VAE_Y fine-tuned, CycleGAN retrained
+        log(f"started from {init}")
+    tr.run()
+    return out / "translator.npz"
