@@ -18,14 +18,56 @@ DEFAULT_DATA_DIR = Path("/work/coord/translator_data")
 DOMAINS = ("x", "y1", "y2")
 
 
+def _find(data_dir: Path, name: str) -> Path | None:
+    for cand in (name, name.upper()):
+        if (data_dir / f"{cand}.npz").is_file():
+            return data_dir / f"{cand}.npz"
+    return None
+
+
 def find_domain_files(data_dir: Path) -> dict[str, Path]:
+    """Domain name -> file; ``x_heldout`` / ``y1_heldout`` too where present (held out of training)."""
     data_dir = Path(data_dir)
-    found = {d: data_dir / f"{d}.npz" for d in DOMAINS if (data_dir / f"{d}.npz").is_file()}
+    found = {d: p for d in DOMAINS + ("x_heldout", "y1_heldout") if (p := _find(data_dir, d)) is not None}
     if "x" not in found or not ({"y1", "y2"} & set(found)):
         raise TranslatorDataError(f"{data_dir} needs x.npz and y1.npz and/or y2.npz (see "
                                   "magic_mirror_addon/translate/data_format.py): make the data set first, "
                                   "or pass --quick for a small synthetic one")
     return found
+
+
+def read_domain(path: Path, template: np.ndarray, labelled: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(N, V, 3) float16 millimetres about the template and (N,) identity labels (-1: none) of a domain
+    file: ``vertices`` (N, V, 3) metres or ``deltas`` about the template, optional ``identity``; or the
+    caricature-identity layout ``neutral`` (I, V, 3), ``deltas`` (I, E, V, 3) expression deltas about each
+    neutral, ``valid`` (I, E + 1) and ``identity`` (I,)."""
+    tmpl = np.asarray(template, np.float32)
+    with np.load(path, allow_pickle=False) as z:
+        files = set(z.files)
+        if "neutral" in files:
+            neutral = z["neutral"].astype(np.float32)
+            deltas = z["deltas"]
+            valid = z["valid"] if "valid" in files else np.ones((len(neutral), deltas.shape[1] + 1), bool)
+            ident = z["identity"].astype(np.int64) if "identity" in files else np.arange(len(neutral))
+            n = int(valid.sum())
+            u = np.empty((n, tmpl.shape[0], 3), np.float16)
+            ids = np.empty(n, np.int64)
+            k = 0
+            for i in range(len(neutral)):
+                base = (neutral[i] - tmpl) * 1000.0
+                for e in np.nonzero(valid[i])[0]:
+                    u[k] = base if e == 0 else base + deltas[i, e - 1].astype(np.float32) * 1000.0
+                    ids[k] = ident[i]
+                    k += 1
+        else:
+            if "vertices" in files:
+                u = ((z["vertices"].astype(np.float32) - tmpl) * 1000.0).astype(np.float16)
+            else:
+                u = (z["deltas"].astype(np.float32) * 1000.0).astype(np.float16)
+            ids = z["identity"].astype(np.int64) if "identity" in files else np.full(len(u), -1, np.int64)
+    if not labelled:
+        ids = np.full(len(u), -1, np.int64)
+    return u, ids
 
 
 def read_obj_vertices(path: Path) -> np.ndarray:

@@ -29,8 +29,11 @@ def translator_arrays(tr, note: str) -> dict[str, np.ndarray]:
     tmpl = tr.template_mm.reshape(-1)
     a["x_mean_mm"] = (tmpl + tr.mx).astype(np.float32)
     a["y_mean_mm"] = (tmpl + tr.my).astype(np.float32)
-    for pre, sd in (("ex__", _select(tr.vae_x.state_dict(), ENC_KEYS)), ("dy__", _select(tr.vae_y.state_dict(), DEC_KEYS)),
-                    ("g__", _select(tr.G.state_dict(), ("",)))):
+    ex = _select(tr.vae_x.state_dict(), ENC_KEYS)
+    ex["enc_pca.weight"] = ex["enc_pca.weight"] / ex.pop("pca_std")[None, :]  # folded: acts on raw coefficients
+    dy = _select(tr.vae_y.state_dict(), DEC_KEYS)
+    dy["dec_pca.weight"] = dy["dec_pca.weight"] * dy.pop("pca_std")[:, None]
+    for pre, sd in (("ex__", ex), ("dy__", dy), ("g__", _select(tr.G.state_dict(), ("",)))):
         for k, v in sd.items():
             a[pre + k] = v
     meta = {"format": "magic-mirror-translator/1", "latent_x": LATENT_X, "latent_y": LATENT_Y, "pca_k": PCA_K,

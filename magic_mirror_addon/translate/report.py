@@ -33,8 +33,10 @@ def plot_curves(history: dict, path, width: int = 900, panel_h: int = 150) -> No
             cv2.putText(img, f"{10 ** hi:.3g}", (2, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (80, 80, 80), 1)
             cv2.putText(img, f"{10 ** lo:.3g}", (2, panel_h - 20), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (80, 80, 80), 1)
             rows.append(img)
-    if rows:
-        cv2.imwrite(str(path), np.concatenate(rows, 0))
+    if not rows:
+        rows = [np.full((panel_h, width, 3), 255, np.uint8)]
+        cv2.putText(rows[0], "no steps recorded", (60, 70), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1)
+    cv2.imwrite(str(path), np.concatenate(rows, 0))
 
 
 def pca_error(train: np.ndarray, test: np.ndarray, k: int, rng, max_rows: int = 6000) -> float:

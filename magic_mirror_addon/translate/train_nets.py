@@ -7,12 +7,16 @@ twin in ``network.py`` that reads the exported arrays; ``tests/test_translate.py
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import torch
 from torch import nn
 import torch.nn.functional as Fn
 
 from .hierarchy import Hierarchy
+
+warnings.filterwarnings("ignore", message="Sparse (CSR tensor support|invariant checks)")
 
 ENC_CHANNELS = (8, 16, 32, 64)
 DEC_CHANNELS = (64, 32, 16, 8)
@@ -75,14 +79,15 @@ class MeshVAE(nn.Module):
         self.dec = nn.ModuleList([SpiralConv(hier.spirals[n - 2 - i], DEC_CHANNELS[i], outs[i]) for i in range(n - 1)])
         k = len(pca_std)
         self.register_buffer("pca", torch.from_numpy(pca_basis.astype(np.float32)))  # (k, V*3) orthonormal rows
+        # the PCA maps act on coefficients divided by their std, so Adam's steps are relative to O(1) weights
+        self.register_buffer("pca_std", torch.from_numpy(pca_std.astype(np.float32)))
         self.enc_pca = nn.Linear(k, latent, bias=False)
         self.dec_pca = nn.Linear(latent, k, bias=False)
         with torch.no_grad():
-            s = torch.from_numpy(pca_std.astype(np.float32))
             self.enc_pca.weight.zero_()
-            self.enc_pca.weight[:k, :k] = torch.diag(1.0 / s)
+            self.enc_pca.weight[:k, :k] = torch.eye(k)
             self.dec_pca.weight.zero_()
-            self.dec_pca.weight[:k, :k] = torch.diag(s)
+            self.dec_pca.weight[:k, :k] = torch.eye(k)
             self.mu.weight.zero_()
             self.mu.bias.zero_()
             self.logvar.weight.zero_()
@@ -96,7 +101,7 @@ class MeshVAE(nn.Module):
         for i, conv in enumerate(self.enc):
             h = sparse_apply(self.downs[i], Fn.elu(conv(h)))
         flat = h.reshape(len(u), -1)
-        lin = self.enc_pca(u.reshape(len(u), -1) @ self.pca.T)
+        lin = self.enc_pca((u.reshape(len(u), -1) @ self.pca.T) / self.pca_std)
         return self.mu(flat) + lin, self.logvar(flat)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
@@ -107,7 +112,7 @@ class MeshVAE(nn.Module):
             h = conv(h)
             if i < n - 1:
                 h = Fn.elu(h)
-        lin = self.dec_pca(z) @ self.pca
+        lin = (self.dec_pca(z) * self.pca_std) @ self.pca
         return h + lin.reshape(h.shape)
 
 

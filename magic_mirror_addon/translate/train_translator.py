@@ -66,19 +66,6 @@ def log(msg: str) -> None:
 
 # ---------------------------------------------------------------- data
 
-def _read_domain(path: Path, template: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A domain file: npz with ``vertices`` (N,V,3) metres or ``deltas`` (N,V,3) about the template,
-    optional ``identity`` (N,) int labels."""
-    with np.load(path, allow_pickle=False) as z:
-        if "vertices" in z.files:
-            v = z["vertices"]
-            u = ((v.astype(np.float32) - template) * 1000.0).astype(np.float16)
-        else:
-            u = (z["deltas"].astype(np.float32) * 1000.0).astype(np.float16)
-        ids = z["identity"].astype(np.int64) if "identity" in z.files else np.full(len(u), -1, np.int64)
-    return u, ids
-
-
 def held_out_mask(ids: np.ndarray, frac: float, rng: np.random.Generator) -> np.ndarray:
     """Hold out whole identities (labelled) or single shapes (unlabelled)."""
     held = np.zeros(len(ids), bool)
@@ -95,15 +82,29 @@ def held_out_mask(ids: np.ndarray, frac: float, rng: np.random.Generator) -> np.
 
 
 def load_data(data_dir: Path, head, seed: int = 0) -> dict[str, Domain]:
-    from .data_format import find_domain_files
+    """The domains of a data folder (data_format.py). Y1 shapes are unlabelled (L_VAE only). Shapes of
+    ``x_heldout`` / ``y1_heldout`` join their domain as held out; without them 5 % are held out."""
+    from .data_format import find_domain_files, read_domain
 
     files = find_domain_files(data_dir)
     rng = np.random.default_rng(seed)
     out = {}
-    for name, path in files.items():
-        u, ids = _read_domain(path, head.vertices)
-        out[name] = Domain(name, u, ids, held_out_mask(ids, 0.05, rng))
-        log(f"data {name}: {len(u)} shapes from {path}, {len(np.unique(ids[ids >= 0]))} identities")
+    for name in ("x", "y1", "y2"):
+        if name not in files:
+            continue
+        t = time.time()
+        u, ids = read_domain(files[name], head.vertices, labelled=name != "y1")
+        extra = files.get(name + "_heldout")
+        if extra is not None:
+            hu, hids = read_domain(extra, head.vertices, labelled=name != "y1")
+            hids = np.where(hids >= 0, hids + (ids.max() + 1 if len(ids) else 0), -1)
+            held = np.concatenate([np.zeros(len(u), bool), np.ones(len(hu), bool)])
+            u, ids = np.concatenate([u, hu]), np.concatenate([ids, hids])
+        else:
+            held = held_out_mask(ids, 0.05, rng)
+        out[name] = Domain(name, u, ids, held)
+        log(f"data {name}: {len(u)} shapes ({held.sum()} held out) from {files[name]}, "
+            f"{len(np.unique(ids[ids >= 0]))} identities, {time.time() - t:.0f} s")
     return out
 
 
@@ -225,7 +226,8 @@ class Trainer:
         self.template_mm = self.head.vertices.reshape(1, -1, 3).astype(np.float32) * 1000.0
         x = data["x"]
         ys = [data[k] for k in ("y1", "y2") if k in data]
-        yu = np.concatenate([d.u[~d.held] for d in ys])
+        yu = np.concatenate([d.u[self.rng.choice(np.nonzero(~d.held)[0], min(3000, int((~d.held).sum())), replace=False)]
+                             for d in ys])
         self.mx, self.Px, self.sx = pca(x.u[~x.held], PCA_K, self.rng)
         self.my, self.Py, self.sy = pca(yu, PCA_K, self.rng)
         n_idx = int(x.ids.max()) + 1 if (x.ids >= 0).any() else 1
@@ -308,7 +310,7 @@ class Trainer:
                 t_phase += time.time() - t0
                 self.prog.elapsed[ph] = t_phase
                 self.prog.step += 1
-                if self.prog.step % 25 == 0:
+                if self.prog.step % 25 == 0 or self.prog.step == 1:
                     self.record(ph, self.prog.step, losses)
                 if self.prog.step % 200 == 0:
                     log(f"{ph} step {self.prog.step} {t_phase / 60:.1f}/{limit / 60:.1f} min " +
