@@ -77,7 +77,9 @@ PLATFORM_TAGS = {
 # the MediaPipe oracle, synthetic renders, the head rebuild), .venv, dist/ and build/ never go in.
 PACKAGE_PATHS = ["__init__.py", "magic_mirror_addon", "operators", "models"]
 DEV_ONLY = ("magic_mirror_dev", "tests", "tools", "docs")
-SKIP_DIRS = {"__pycache__", "cache"}  # models/cache holds downloads; the two model files are added below
+# models/cache holds downloads (the two model files are added below); models/bench_data holds models
+# only the benchmarks use (the comparisons of `bench translate`)
+SKIP_DIRS = {"__pycache__", "cache", "bench_data"}
 SKIP_SUFFIXES = (".pyc", ".pyo", ".blend1")
 
 

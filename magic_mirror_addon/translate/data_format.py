@@ -25,11 +25,28 @@ def _find(data_dir: Path, name: str) -> Path | None:
     return None
 
 
-def find_domain_files(data_dir: Path) -> dict[str, Path]:
-    """Domain name -> file; ``x_heldout`` / ``y1_heldout`` too where present (held out of training)."""
+def _complete(data_dir: Path) -> set[str] | None:
+    """Names (lower case) the folder's manifest.json lists as written; None without a manifest."""
+    import json
+
+    m = Path(data_dir) / "manifest.json"
+    if not m.is_file():
+        return None
+    try:
+        files = json.loads(m.read_text()).get("files", {})
+    except (OSError, ValueError):
+        return set()
+    return {Path(str(k)).stem.lower() for k in files}
+
+
+def find_domain_files(data_dir: Path, need_y: bool = True) -> dict[str, Path]:
+    """Domain name -> file; ``x_heldout`` / ``y1_heldout`` too where present (held out of training).
+    Where the folder has a manifest.json (a data set being written), only the files it lists count."""
     data_dir = Path(data_dir)
-    found = {d: p for d in DOMAINS + ("x_heldout", "y1_heldout") if (p := _find(data_dir, d)) is not None}
-    if "x" not in found or not ({"y1", "y2"} & set(found)):
+    done = _complete(data_dir)
+    found = {d: p for d in DOMAINS + ("x_heldout", "y1_heldout")
+             if (p := _find(data_dir, d)) is not None and (done is None or d in done)}
+    if "x" not in found or (need_y and not ({"y1", "y2"} & set(found))):
         raise TranslatorDataError(f"{data_dir} needs x.npz and y1.npz and/or y2.npz (see "
                                   "magic_mirror_addon/translate/data_format.py): make the data set first, "
                                   "or pass --quick for a small synthetic one")
@@ -68,6 +85,14 @@ def read_domain(path: Path, template: np.ndarray, labelled: bool = True) -> tupl
     if not labelled:
         ids = np.full(len(u), -1, np.int64)
     return u, ids
+
+
+def y_files_complete(data_dir: Path) -> bool:
+    """Both caricature domains written (or, without a manifest, present)."""
+    data_dir = Path(data_dir)
+    done = _complete(data_dir)
+    have = {d for d in ("y1", "y2") if _find(data_dir, d) is not None and (done is None or d in done)}
+    return have == {"y1", "y2"}
 
 
 def read_obj_vertices(path: Path) -> np.ndarray:

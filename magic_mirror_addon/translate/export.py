@@ -38,8 +38,8 @@ def translator_arrays(tr, note: str) -> dict[str, np.ndarray]:
             a[pre + k] = v
     meta = {"format": "magic-mirror-translator/1", "latent_x": LATENT_X, "latent_y": LATENT_Y, "pca_k": PCA_K,
             "n_vertices": int(len(tr.head.vertices)), "note": note,
-            "steps": {k: len(v) * 25 for k, v in tr.prog.history.items() if not k.endswith("_keys")},
-            "minutes": {k: round(v / 60, 2) for k, v in tr.prog.elapsed.items()}}
+            "steps": {k: int(v[-1][0]) for k, v in tr.prog.history.items() if not k.endswith("_keys") and v},
+            "minutes": {k: round(v / 60, 2) for k, v in tr.prog.elapsed.items() if not k.startswith("_limit")}}
     a["meta"] = np.array(json.dumps(meta))
     return a
 

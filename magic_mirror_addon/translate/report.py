@@ -72,7 +72,7 @@ def write_report(tr) -> dict:
     out = tr.out
     plot_curves(tr.prog.history, out / "loss_curves.png")
     rep: dict = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                 "minutes": {k: round(v / 60, 2) for k, v in tr.prog.elapsed.items()},
+                 "minutes": {k: round(v / 60, 2) for k, v in tr.prog.elapsed.items() if not k.startswith("_limit")},
                  "final_losses": {}}
     for ph in ("vae_x", "vae_y", "gan"):
         if tr.prog.history.get(ph):

@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as Fn
 
 from ..head import load_head
+from .errors import TranslatorDataError
 from .hierarchy import build_hierarchy
 from .theta import landmark_matrix, loop_indices
 from .train_nets import (IdentityHead, Mapper, MeshDiscriminator, MeshVAE, csr, init_mapper_as_identity)
@@ -81,15 +82,15 @@ def held_out_mask(ids: np.ndarray, frac: float, rng: np.random.Generator) -> np.
     return held
 
 
-def load_data(data_dir: Path, head, seed: int = 0) -> dict[str, Domain]:
+def load_data(data_dir: Path, head, seed: int = 0, names=("x", "y1", "y2")) -> dict[str, Domain]:
     """The domains of a data folder (data_format.py). Y1 shapes are unlabelled (L_VAE only). Shapes of
     ``x_heldout`` / ``y1_heldout`` join their domain as held out; without them 5 % are held out."""
     from .data_format import find_domain_files, read_domain
 
-    files = find_domain_files(data_dir)
-    rng = np.random.default_rng(seed)
+    files = find_domain_files(data_dir, need_y="y1" in names or "y2" in names)
+    rng = np.random.default_rng(seed + len(names))
     out = {}
-    for name in ("x", "y1", "y2"):
+    for name in names:
         if name not in files:
             continue
         t = time.time()
@@ -213,8 +214,13 @@ def pair_loss(z: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:  # eq L_pa
 # ---------------------------------------------------------------- trainer
 
 class Trainer:
-    def __init__(self, data: dict[str, Domain], out: Path, minutes: float, seed: int = 0, init: Path | None = None):
+    """The whole run. X is needed at the start; Y1 / Y2 are read when VAE_Y begins (``ensure_y``), so a
+    data set still being written can be used: until Y is complete VAE_X keeps training."""
+
+    def __init__(self, data: dict[str, Domain], out: Path, minutes: float, seed: int = 0, init: Path | None = None,
+                 data_dir: Path | None = None, wait_y: bool = True):
         self.data, self.out, self.budget = data, out, minutes * 60.0
+        self.data_dir, self.wait_y, self.seed = data_dir, wait_y, seed
         self.head = load_head()
         self.rng = np.random.default_rng(seed)
         torch.manual_seed(seed)
@@ -225,56 +231,82 @@ class Trainer:
         self.tp, self.tc, self.tn = [torch.from_numpy(a) for a in loop_indices()]
         self.template_mm = self.head.vertices.reshape(1, -1, 3).astype(np.float32) * 1000.0
         x = data["x"]
-        ys = [data[k] for k in ("y1", "y2") if k in data]
-        yu = np.concatenate([d.u[self.rng.choice(np.nonzero(~d.held)[0], min(3000, int((~d.held).sum())), replace=False)]
-                             for d in ys])
         self.mx, self.Px, self.sx = pca(x.u[~x.held], PCA_K, self.rng)
-        self.my, self.Py, self.sy = pca(yu, PCA_K, self.rng)
         n_idx = int(x.ids.max()) + 1 if (x.ids >= 0).any() else 1
-        y2 = data.get("y2")
-        n_idy = int(y2.ids.max()) + 1 if y2 is not None and (y2.ids >= 0).any() else 1
         self.vae_x = MeshVAE(self.hier, LATENT_X, self.Px, self.sx)
+        self.id_x = IdentityHead(LATENT_X, n_idx)
+        self.opt = {"vae_x": torch.optim.Adam(list(self.vae_x.parameters()) + list(self.id_x.parameters()), LR_VAE)}
+        self.y_ready = False
+        self.prog = Progress()
+        self.init = init
+        self.ckpt = out / "checkpoint.pt"
+        self.t_start = time.time()
+
+    def y_available(self) -> bool:
+        if any(k in self.data for k in ("y1", "y2")):
+            return True
+        from .data_format import y_files_complete
+
+        return self.data_dir is not None and y_files_complete(self.data_dir)
+
+    def ensure_y(self, pca_y=None) -> None:
+        """Read Y1 / Y2 (if not given) and build VAE_Y, G, F and the discriminators."""
+        if self.y_ready:
+            return
+        if not any(k in self.data for k in ("y1", "y2")):
+            self.data.update(load_data(self.data_dir, self.head, self.seed, names=("y1", "y2")))
+        ys = [self.data[k] for k in ("y1", "y2") if k in self.data]
+        if pca_y is None:
+            yu = np.concatenate([d.u[self.rng.choice(np.nonzero(~d.held)[0], min(3000, int((~d.held).sum())), replace=False)]
+                                 for d in ys])
+            pca_y = pca(yu, PCA_K, self.rng)
+        self.my, self.Py, self.sy = pca_y
+        y2 = self.data.get("y2")
+        n_idy = int(y2.ids.max()) + 1 if y2 is not None and (y2.ids >= 0).any() else 1
         self.vae_y = MeshVAE(self.hier, LATENT_Y, self.Py, self.sy)
-        self.id_x, self.id_y = IdentityHead(LATENT_X, n_idx), IdentityHead(LATENT_Y, n_idy)
+        self.id_y = IdentityHead(LATENT_Y, n_idy)
         self.G, self.F = Mapper(LATENT_X, LATENT_Y), Mapper(LATENT_Y, LATENT_X)
         init_mapper_as_identity(self.G, self.Px, self.sx, self.mx, self.Py, self.sy, self.my, LATENT_X, LATENT_Y)
         init_mapper_as_identity(self.F, self.Py, self.sy, self.my, self.Px, self.sx, self.mx, LATENT_Y, LATENT_X)
         self.D_x, self.D_y = MeshDiscriminator(self.Px, self.sx), MeshDiscriminator(self.Py, self.sy)
-        self.opt = {
-            "vae_x": torch.optim.Adam(list(self.vae_x.parameters()) + list(self.id_x.parameters()), LR_VAE),
+        self.opt.update({
             "vae_y": torch.optim.Adam(list(self.vae_y.parameters()) + list(self.id_y.parameters()), LR_VAE),
             "gan": torch.optim.Adam(list(self.G.parameters()) + list(self.F.parameters()), LR_GAN, betas=(0.5, 0.999)),
             "disc": torch.optim.Adam(list(self.D_x.parameters()) + list(self.D_y.parameters()), LR_GAN, betas=(0.5, 0.999)),
-        }
-        self.prog = Progress()
-        self.init = init
-        self.ckpt = out / "checkpoint.pt"
+        })
+        self.y_ready = True
 
     # -- persistence
     def modules(self):
-        return {"vae_x": self.vae_x, "vae_y": self.vae_y, "id_x": self.id_x, "id_y": self.id_y,
-                "G": self.G, "F": self.F, "D_x": self.D_x, "D_y": self.D_y}
+        m = {"vae_x": self.vae_x, "id_x": self.id_x}
+        if self.y_ready:
+            m.update({"vae_y": self.vae_y, "id_y": self.id_y, "G": self.G, "F": self.F, "D_x": self.D_x, "D_y": self.D_y})
+        return m
 
     def save(self) -> None:
         state = {k: m.state_dict() for k, m in self.modules().items()}
         state["opt"] = {k: o.state_dict() for k, o in self.opt.items()}
         state["prog"] = asdict(self.prog)
-        state["pca"] = [self.mx, self.Px, self.sx, self.my, self.Py, self.sy]
+        state["pca"] = [self.mx, self.Px, self.sx] + ([self.my, self.Py, self.sy] if self.y_ready else [])
         tmp = self.ckpt.with_suffix(".tmp")
         torch.save(state, tmp)
         os.replace(tmp, self.ckpt)
 
     def load(self, path: Path, modules_only: bool = False) -> None:
         state = torch.load(path, weights_only=False)
-        self.mx, self.Px, self.sx, self.my, self.Py, self.sy = state["pca"]
+        self.mx, self.Px, self.sx = state["pca"][:3]
+        if len(state["pca"]) > 3 and not modules_only:
+            self.ensure_y(tuple(state["pca"][3:]))
         for k, m in self.modules().items():
-            sd = state[k]
+            if k not in state:
+                continue
             own = m.state_dict()
-            ok = {n: t for n, t in sd.items() if n in own and own[n].shape == t.shape}
+            ok = {n: t for n, t in state[k].items() if n in own and own[n].shape == t.shape}
             m.load_state_dict(ok, strict=False)
         if not modules_only:
             for k, o in self.opt.items():
-                o.load_state_dict(state["opt"][k])
+                if k in state["opt"]:
+                    o.load_state_dict(state["opt"][k])
             self.prog = Progress(**state["prog"])
 
     def record(self, phase: str, step: int, losses: dict) -> None:
@@ -282,11 +314,31 @@ class Trainer:
         h.append([step, self.prog.elapsed.get(phase, 0.0)] + [float(v) for v in losses.values()])
         self.prog.history.setdefault(phase + "_keys", list(losses.keys()))
 
+    def total_elapsed(self) -> float:
+        return self.prog.elapsed.get("_total", 0.0) + time.time() - self.t_start
+
+    def phase_limit(self, ph: str) -> float:
+        """Seconds for a phase, fixed when it starts: VAE_X its share; VAE_Y and the CycleGAN split what
+        is left of the budget (less the final 6 %) in proportion to their shares."""
+        key = "_limit_" + ph
+        if key not in self.prog.elapsed:
+            left = 0.94 * self.budget - self.total_elapsed()
+            if ph == "vae_x":
+                lim = PHASE_SHARE["vae_x"] * self.budget
+            elif ph == "vae_y":
+                lim = left * PHASE_SHARE["vae_y"] / (PHASE_SHARE["vae_y"] + PHASE_SHARE["gan"])
+            else:
+                lim = left
+            self.prog.elapsed[key] = max(lim, 5.0)
+        return self.prog.elapsed[key]
+
     # -- phases
     def run(self) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
         order = ["vae_x", "vae_y", "latents", "gan", "done"]
-        last_save = time.time()
+        last_save, last_poll = time.time(), 0.0
+        if self.prog.phase != "vae_x":
+            self.ensure_y()
         while self.prog.phase != "done":
             ph = self.prog.phase
             if ph == "latents":
@@ -294,16 +346,29 @@ class Trainer:
                 self.prog.phase, self.prog.step = "gan", 0
                 self.save()
                 continue
-            limit = PHASE_SHARE[ph] * self.budget
             if ph == "vae_y" and self.prog.step == 0:
+                self.ensure_y()
                 self.copy_convs()
             if ph == "gan" and not hasattr(self, "zx"):
                 self.compute_latents()
+            limit = self.phase_limit(ph)
             t_phase = self.prog.elapsed.get(ph, 0.0)
             lr0 = LR_VAE if ph.startswith("vae") else LR_GAN
-            while t_phase < limit:
+            while True:
+                if t_phase >= limit:
+                    if ph != "vae_x" or self.y_ready or not self.wait_y:
+                        break
+                    # VAE_X trains on (at the final learning rate) until the caricature data is complete
+                    if time.time() - last_poll > 30:
+                        last_poll = time.time()
+                        if self.y_available():
+                            break
+                        if self.total_elapsed() > 0.6 * self.budget:
+                            raise TranslatorDataError(f"no complete Y1 / Y2 in {self.data_dir} after "
+                                                      f"{self.total_elapsed() / 60:.0f} min: write the caricature data, then --resume")
+                        log("waiting for Y1 / Y2: VAE_X goes on")
                 t0 = time.time()
-                frac = t_phase / limit
+                frac = min(t_phase / limit, 1.0)
                 for g in self.opt[ph].param_groups:
                     g["lr"] = lr0 * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * frac)))
                 losses = self.vae_step(ph) if ph.startswith("vae") else self.gan_step()
@@ -316,11 +381,17 @@ class Trainer:
                     log(f"{ph} step {self.prog.step} {t_phase / 60:.1f}/{limit / 60:.1f} min " +
                         " ".join(f"{k}={float(v):.4g}" for k, v in losses.items()))
                 if time.time() - last_save > 120:
+                    self.prog.elapsed["_total"] = self.total_elapsed()
+                    self.t_start = time.time()
                     self.save()
                     last_save = time.time()
                     if ph == "gan" or ph == "vae_y":
                         self.export_early()
             self.prog.phase, self.prog.step = order[order.index(ph) + 1], 0
+            self.prog.elapsed["_total"] = self.total_elapsed()
+            self.t_start = time.time()
+            if self.prog.phase == "vae_y":
+                self.ensure_y()
             self.save()
         self.report()
 
@@ -505,16 +576,18 @@ def main(data_dir: Path | None, out: Path, minutes: float, resume: bool, quick: 
         from .data_format import DEFAULT_DATA_DIR
 
         data_dir = DEFAULT_DATA_DIR
-    data = load_data(Path(data_dir), head, seed)
+    y_obj = None
     if caricatures is not None:
         from .data_format import read_obj_folder
 
-        v = read_obj_folder(caricatures, head)
+        v = read_obj_folder(caricatures, head)  # checked first: a bad folder stops the run at once
         u = ((v - head.vertices) * 1000.0).astype(np.float16)
-        data["y1"] = Domain("y1", u, np.full(len(u), -1), np.zeros(len(u), bool))
-        data.pop("y2", None)
+        y_obj = Domain("y1", u, np.full(len(u), -1), np.zeros(len(u), bool))
         log(f"caricatures: {len(u)} meshes from {caricatures}")
-    tr = Trainer(data, out, minutes, seed, init)
+    data = load_data(Path(data_dir), head, seed, names=("x",))
+    if y_obj is not None:
+        data["y1"] = y_obj
+    tr = Trainer(data, out, minutes, seed, init, data_dir=Path(data_dir))
     if resume and tr.ckpt.is_file():
         tr.load(tr.ckpt)
         log(f"resumed at {tr.prog.phase} step {tr.prog.step}")

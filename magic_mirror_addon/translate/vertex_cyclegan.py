@@ -9,9 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from .errors import TranslatorError
-from .network import TRANSLATOR_DIR, _elu
+from ..paths import MODELS_DIR
+from .network import _elu
 
-VERTEX_CYCLEGAN_FILE = TRANSLATOR_DIR / "vertex_cyclegan.npz"
+# benchmark-only data: not shipped in the extension (tools/build_extension.py skips models/bench_data)
+VERTEX_CYCLEGAN_FILE = MODELS_DIR / "bench_data" / "vertex_cyclegan.npz"
 
 
 class VertexCycleGAN:
@@ -36,6 +38,6 @@ def load_vertex_cyclegan(path: Path | str | None = None) -> VertexCycleGAN:
     path = Path(path or VERTEX_CYCLEGAN_FILE)
     if not path.is_file():
         raise TranslatorError(f"{path} is missing: train it with `python -m magic_mirror_addon.translate.train_vertex_cyclegan "
-                              "--data DATA_DIR -o models/translator/vertex_cyclegan.npz`")
+                              "--data DATA_DIR -o models/bench_data/vertex_cyclegan.npz`")
     with np.load(path, allow_pickle=False) as z:
         return VertexCycleGAN({k: z[k] for k in z.files})
