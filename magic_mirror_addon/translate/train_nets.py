@@ -33,11 +33,31 @@ def csr(m) -> torch.Tensor:
                                    torch.from_numpy(m.data.astype(np.float32)), size=m.shape)
 
 
-def sparse_apply(S: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """(B, V, C) -> (B, V', C) with a (V', V) sparse matrix."""
+class SparseOp:
+    """A fixed sparse matrix with its transpose precomputed (backward multiplies by it directly)."""
+
+    def __init__(self, m):
+        m = m.tocsr()
+        self.S, self.T, self.shape = csr(m), csr(m.T.tocsr()), m.shape
+
+
+class _SparseMM(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, op):
+        ctx.op = op
+        return op.S @ x
+
+    @staticmethod
+    def backward(ctx, g):
+        return ctx.op.T @ g.contiguous(), None
+
+
+def sparse_apply(op, x: torch.Tensor) -> torch.Tensor:
+    """(B, V, C) -> (B, V', C) with a (V', V) sparse matrix (a SparseOp or a torch CSR tensor)."""
     b, v, c = x.shape
-    y = S @ x.permute(1, 0, 2).reshape(v, b * c)
-    return y.reshape(S.shape[0], b, c).permute(1, 0, 2)
+    flat = x.permute(1, 0, 2).reshape(v, b * c)
+    y = _SparseMM.apply(flat, op) if isinstance(op, SparseOp) else op @ flat
+    return y.reshape(op.shape[0], b, c).permute(1, 0, 2)
 
 
 class SpiralConv(nn.Module):
@@ -65,8 +85,8 @@ class MeshVAE(nn.Module):
     def __init__(self, hier: Hierarchy, latent: int, pca_basis: np.ndarray, pca_std: np.ndarray):
         super().__init__()
         self.latent = latent
-        self.downs = [csr(m) for m in hier.down]
-        self.ups = [csr(m) for m in hier.up]
+        self.downs = [SparseOp(m) for m in hier.down]
+        self.ups = [SparseOp(m) for m in hier.up]
         n = len(hier.positions)
         ch_in = (3,) + ENC_CHANNELS[:-1]
         self.enc = nn.ModuleList([SpiralConv(hier.spirals[i], ch_in[i], ENC_CHANNELS[i]) for i in range(n - 1)])
