@@ -40,6 +40,8 @@ def translator_arrays(tr, note: str) -> dict[str, np.ndarray]:
             "n_vertices": int(len(tr.head.vertices)), "note": note,
             "steps": {k: int(v[-1][0]) for k, v in tr.prog.history.items() if not k.endswith("_keys") and v},
             "minutes": {k: round(v / 60, 2) for k, v in tr.prog.elapsed.items() if not k.startswith("_limit")}}
+    if getattr(tr, "report_meta", None):
+        meta["report"] = tr.report_meta
     a["meta"] = np.array(json.dumps(meta))
     return a
 
@@ -63,7 +65,21 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def extra_arrays(tr) -> dict[str, np.ndarray]:
+    """The two VAE halves inference does not need (VAE_X decoder ``dx__``, VAE_Y encoder ``ey__``), for
+    the benchmark's reconstruction figures; same layout as translator.npz."""
+    dx = _select(tr.vae_x.state_dict(), DEC_KEYS)
+    dx["dec_pca.weight"] = dx["dec_pca.weight"] * dx.pop("pca_std")[:, None]
+    ey = _select(tr.vae_y.state_dict(), ENC_KEYS)
+    ey["enc_pca.weight"] = ey["enc_pca.weight"] / ey.pop("pca_std")[None, :]
+    a = {"dx__" + k: v for k, v in dx.items()}
+    a.update({"ey__" + k: v for k, v in ey.items()})
+    return a
+
+
 def export_translator(tr, path: Path, note: str) -> str:
+    """translator.npz at ``path`` and, beside it, translator_vae_extra.npz (``extra_arrays``)."""
+    write_npz(Path(path).with_name(Path(path).stem + "_vae_extra.npz"), extra_arrays(tr))
     return write_npz(path, translator_arrays(tr, note))
 
 

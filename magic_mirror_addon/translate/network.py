@@ -26,6 +26,8 @@ from .smoothing import SMOOTH_MU, LatentSmoother
 
 TRANSLATOR_DIR = MODELS_DIR / "translator"
 TRANSLATOR_FILE = TRANSLATOR_DIR / "translator.npz"
+# the VAE halves only the benchmark uses (not shipped: tools/build_extension.py skips models/bench_data)
+EXTRA_FILE = MODELS_DIR / "bench_data" / "translator_vae_extra.npz"
 MAX_STRENGTH = 2.0
 
 
@@ -67,6 +69,7 @@ class Translator:
         self.source = source
         self.n_vertices = int(self.meta["n_vertices"])
         self.latent_x, self.latent_y = int(self.meta["latent_x"]), int(self.meta["latent_y"])
+        self._hier = h
         n = len(h.positions)
         self.downs = [m.astype(np.float32) for m in h.down]
         self.ups = [m.astype(np.float32) for m in h.up]
@@ -82,6 +85,41 @@ class Translator:
         self.dec_pca_wt = np.ascontiguousarray(a["dy__dec_pca.weight"].T)  # (latent, k)
         self.dec_pca = np.ascontiguousarray(a["dy__pca"])  # (k, V*3)
         self._head = None
+        self._extra = None
+        self.encoder_x = (self.enc, self.enc_mu_wt, self.enc_mu_b, self.enc_pca_t, self.enc_pca_wt)
+        self.decoder_y = (self.dec_in, self.dec, self.dec_pca_wt, self.dec_pca, self.y_mean)
+
+    # ---- the two VAE halves outside inference (bench only; translator_vae_extra.npz)
+    def load_extra(self, path: Path | str | None = None) -> None:
+        """Read the VAE_X decoder and VAE_Y encoder (``decode_regular``, ``encode_caricature``)."""
+        path = Path(path) if path else EXTRA_FILE
+        if not path.is_file():
+            raise TranslatorError(f"{path} is missing: it is written beside translator.npz by train-translator "
+                                  "(copy it to models/bench_data/)")
+        with np.load(path, allow_pickle=False) as z:
+            a = {k: np.asarray(z[k], np.float32) for k in z.files}
+        h = self._hier
+        n = len(h.positions)
+        self._extra = {
+            "enc": ([_Conv(h.spirals[i], a[f"ey__enc.{i}.lin.weight"], a[f"ey__enc.{i}.lin.bias"]) for i in range(n - 1)],
+                    np.ascontiguousarray(a["ey__mu.weight"].T), a["ey__mu.bias"], np.ascontiguousarray(a["ey__pca"].T),
+                    np.ascontiguousarray(a["ey__enc_pca.weight"].T)),
+            "dec": ((np.ascontiguousarray(a["dx__dec_in.weight"].T), a["dx__dec_in.bias"]),
+                    [_Conv(h.spirals[n - 2 - i], a[f"dx__dec.{i}.lin.weight"], a[f"dx__dec.{i}.lin.bias"]) for i in range(n - 1)],
+                    np.ascontiguousarray(a["dx__dec_pca.weight"].T), np.ascontiguousarray(a["dx__pca"]), self.x_mean),
+        }
+
+    def decode_regular(self, z: np.ndarray) -> np.ndarray:
+        """(N, 200) -> (N, V, 3) regular shapes D_X(z) (needs ``load_extra``)."""
+        if self._extra is None:
+            self.load_extra()
+        return self._decode(np.atleast_2d(np.asarray(z, np.float32)), self._extra["dec"])
+
+    def encode_caricature(self, V: np.ndarray) -> np.ndarray:
+        """(N, V, 3) caricatures -> (N, 350) codes E_Y(y) (the VAE mean; needs ``load_extra``)."""
+        if self._extra is None:
+            self.load_extra()
+        return self._encode(self._vertices(V), self._extra["enc"], self.y_mean)
 
     # ---- the three stages
     def _vertices(self, V: np.ndarray) -> np.ndarray:
@@ -93,14 +131,28 @@ class Translator:
                                   f"template's topology, got {V.shape}")
         return V
 
+    def _encode(self, V: np.ndarray, enc, mean: np.ndarray) -> np.ndarray:
+        convs, mu_wt, mu_b, pca_t, pca_wt = enc
+        u = V.reshape(len(V), -1) * 1000.0 - mean
+        h = u.reshape(len(V), -1, 3)
+        for i, conv in enumerate(convs):
+            h = _sparse_apply(self.downs[i], _elu(conv(h)))
+        return (h.reshape(len(V), -1) @ mu_wt + mu_b + (u @ pca_t) @ pca_wt).astype(np.float32)
+
+    def _decode(self, zc: np.ndarray, dec) -> np.ndarray:
+        (w, b), convs, pca_wt, pca, mean = dec
+        h = (zc @ w + b).reshape(len(zc), self.coarse, -1)
+        n = len(convs)
+        for i, conv in enumerate(convs):
+            h = conv(_sparse_apply(self.ups[n - 1 - i], h))
+            if i < n - 1:
+                h = _elu(h)
+        out = h.reshape(len(zc), -1) + (zc @ pca_wt) @ pca + mean
+        return (out / 1000.0).reshape(len(zc), -1, 3).astype(np.float32)
+
     def encode_regular(self, V: np.ndarray) -> np.ndarray:
         """(N, V, 3) or (V, 3) regular head vertices (metres) -> (N, 200) codes E_X(x) (the VAE mean)."""
-        V = self._vertices(V)
-        u = V.reshape(len(V), -1) * 1000.0 - self.x_mean
-        h = u.reshape(len(V), -1, 3)
-        for i, conv in enumerate(self.enc):
-            h = _sparse_apply(self.downs[i], _elu(conv(h)))
-        return (h.reshape(len(V), -1) @ self.enc_mu_wt + self.enc_mu_b + (u @ self.enc_pca_t) @ self.enc_pca_wt).astype(np.float32)
+        return self._encode(self._vertices(V), self.encoder_x, self.x_mean)
 
     def latent_to_caricature(self, z: np.ndarray) -> np.ndarray:
         """(N, 200) regular codes -> (N, 350) caricature codes G(z)."""
@@ -110,16 +162,7 @@ class Translator:
 
     def decode_caricature(self, zc: np.ndarray) -> np.ndarray:
         """(N, 350) caricature codes -> (N, V, 3) caricature vertices D_Y(zc) (metres)."""
-        zc = np.atleast_2d(np.asarray(zc, np.float32))
-        w, b = self.dec_in
-        h = (zc @ w + b).reshape(len(zc), self.coarse, -1)
-        n = len(self.dec)
-        for i, conv in enumerate(self.dec):
-            h = conv(_sparse_apply(self.ups[n - 1 - i], h))
-            if i < n - 1:
-                h = _elu(h)
-        out = h.reshape(len(zc), -1) + (zc @ self.dec_pca_wt) @ self.dec_pca + self.y_mean
-        return (out / 1000.0).reshape(len(zc), -1, 3).astype(np.float32)
+        return self._decode(np.atleast_2d(np.asarray(zc, np.float32)), self.decoder_y)
 
     def caricature(self, V: np.ndarray) -> np.ndarray:
         """(N, V, 3) -> (N, V, 3): D_Y(G(E_X(x))), strength 1 everywhere."""

@@ -105,8 +105,11 @@ def write_report(tr) -> dict:
         rep["caricature_displacement_mm"] = round(float(np.linalg.norm(C - V, axis=2).mean() * 1000), 3)
         ids = x.ids[sel]
         if len(np.unique(ids)) > 1:
-            rep["identity_ratio_input"] = round(identity_ratio(V, ids), 4)
-            rep["identity_ratio"] = round(identity_ratio(C, ids), 4)
+            from .metrics import identity_code, identity_ratio as code_ratio
+
+            rep["identity_ratio_input"] = round(code_ratio(identity_code(V, tr.head), ids), 4)
+            rep["identity_ratio"] = round(code_ratio(identity_code(C, tr.head), ids), 4)
+            rep["vertex_distance_ratio"] = round(identity_ratio(C, ids), 4)
         t0 = time.perf_counter()
         for i in range(20):
             t.caricature(V[i % len(V)])

@@ -552,7 +552,9 @@ class Trainer:
         if not hasattr(self, "zx"):
             self.compute_latents()
         self.export(self.out / "translator.npz", "final")
-        write_report(self)
+        rep = write_report(self)
+        self.report_meta = rep
+        self.export(self.out / "translator.npz", "final")  # again, with the report in its meta
 
 
 _BATCHERS: dict = {}
