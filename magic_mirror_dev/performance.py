@@ -158,20 +158,11 @@ def cached_performance(perf: Performance, subject: Path | str | None = None, siz
                        cache_dir: Path | None = None) -> RenderedPerformance:
     """:func:`render_performance` into a cache folder keyed by everything that defines the frames
     (the script, the subject's files, size, samples, the render tool's look); reused when complete."""
-    import hashlib
     import shutil
     import tempfile
 
-    from magic_mirror_addon.paths import CACHE_DIR
-
-    h = hashlib.sha1()
-    for a in (perf.weights, perf.yaw_pitch_roll, perf.shift):
-        h.update(np.ascontiguousarray(a, np.float64).round(6).tobytes())
-    h.update(f"{perf.fps} {size} {samples} {LENS_MM} {_look_version()}".encode())
-    if subject is not None:
-        h.update((Path(subject) / "enrollment.npz").read_bytes())
-    root = cache_dir or CACHE_DIR / "performances"
-    out = root / h.hexdigest()[:16]
+    out = performance_dir(perf, subject, size, samples, cache_dir)
+    root = out.parent
     if (out / "truth.npz").is_file() and (out / "performance.mp4").is_file():
         frames = sorted(out.glob("frame_*.png"))
         return RenderedPerformance(out, frames, out / "performance.mp4", out / "truth.npz")
@@ -185,6 +176,22 @@ def cached_performance(perf: Performance, subject: Path | str | None = None, siz
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return RenderedPerformance(out, sorted(out.glob("frame_*.png")), out / "performance.mp4", out / "truth.npz")
+
+
+def performance_dir(perf: Performance, subject: Path | str | None = None, size: int = 256, samples: int = 4,
+                    cache_dir: Path | None = None) -> Path:
+    """The cache folder of a performance render (a hash of everything that defines its frames)."""
+    import hashlib
+
+    from magic_mirror_addon.paths import CACHE_DIR
+
+    h = hashlib.sha1()
+    for a in (perf.weights, perf.yaw_pitch_roll, perf.shift):
+        h.update(np.ascontiguousarray(a, np.float64).round(6).tobytes())
+    h.update(f"{perf.fps} {size} {samples} {LENS_MM} {_look_version()}".encode())
+    if subject is not None:
+        h.update((Path(subject) / "enrollment.npz").read_bytes())
+    return (cache_dir or CACHE_DIR / "performances") / h.hexdigest()[:16]
 
 
 def _look_version() -> str:

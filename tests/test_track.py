@@ -146,3 +146,20 @@ def test_unreadable_and_truncated_videos(tmp_path, frames, model, landmarker, pe
         for r in track_video(cut, model, K=truth["K"], landmarker=landmarker):
             got.append(r)
     assert 0 < len(got) < len(frames)  # what was read is kept
+
+
+def test_optical_flow_term_tracks_the_clip(performance, landmarker):
+    """E_flow with the subject's texture (here the astronaut's face in the template's UV atlas):
+    the take stays valid and its pose is no worse than from the landmarks alone."""
+    from magic_mirror_dev.subjects import astronaut_texture
+
+    rendered, truth = performance
+    with pytest.raises(TrackError, match="texture"):
+        next(track_video(rendered.video, template_model(), K=truth["K"], landmarker=landmarker, flow=True))
+    model = template_model(texture=astronaut_texture(load_head(), 512))
+    errors = {}
+    for flow in (False, True):
+        res = list(track_video(rendered.video, model, K=truth["K"], landmarker=landmarker, flow=flow))
+        assert len(res) == len(truth["weights"]) and all(r.valid for r in res)
+        errors[flow] = np.mean([rotation_angle_deg(r.rotation, R) for r, R in zip(res, truth["rotation"])])
+    assert errors[True] < errors[False] + 0.5

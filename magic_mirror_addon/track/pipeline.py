@@ -108,10 +108,30 @@ def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
     return FrameResult(index, t, False, True, R, tr, w, float("nan"), np.full((468, 2), np.nan, np.float32), event)
 
 
+FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
+
+
+def _solve_with_flow(solver: Solver, flow_term, u: np.ndarray, rgb: np.ndarray, K: np.ndarray):
+    """E_flow: the landmarks alone first (a trial), the texture rendered at that pose and weights,
+    its flow into the frame as extra targets, then the full solve from the trial. Rendering at the
+    trial rather than at the previous frame keeps the flow small under fast head turns; a flow
+    solution that explains the landmarks clearly worse than the trial is not used."""
+    trial = solver.solve(u, commit=False)
+    targets = flow_term.targets(rgb, trial, K)
+    if targets is None:
+        solver.commit(trial)
+        return trial
+    sol = solver.solve(u, targets, init=trial, commit=False)
+    if sol.residual > FLOW_GUARD * trial.residual + 0.002:
+        sol = trial
+    solver.commit(sol)
+    return sol
+
+
 @bounded
 def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *, K: np.ndarray | None = None,
                  landmarker: FaceLandmarker | None = None, params: Params | None = None, first_index: int = 0,
-                 info: TrackInfo | None = None, should_cancel: Callable[[], bool] | None = None,
+                 info: TrackInfo | None = None, flow: bool = False, should_cancel: Callable[[], bool] | None = None,
                  focal: float | None = None) -> Iterator[FrameResult]:
     """Track RGB frames in order (a causal stream: each result depends on past frames only, except
     that when K must be estimated the first FOCAL_FRAMES frames are held back until it is)."""
@@ -132,6 +152,14 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         return min(faces, key=identity_residual)
 
     tracker = FaceTracker(lm, choose=choose)
+    flow_term = None
+    if flow:
+        if model.texture is None:
+            raise TrackError(f"{model.source}: the optical flow term needs the subject's texture: track an "
+                             "enrolled head (its albedo_texture.png), or leave the flow term off")
+        from .flow import FlowTerm
+
+        flow_term = FlowTerm(model, model.texture)
     pending: list[tuple[int, float, np.ndarray | None, np.ndarray | None, bool]] = []
     last: FrameResult | None = None
 
@@ -145,7 +173,10 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         if cut:
             solver.reset()
         t0 = _time.perf_counter()
-        sol = solver.solve(face_lm)
+        if flow_term is not None and solver.prev is not None and rgb is not None:
+            sol = _solve_with_flow(solver, flow_term, face_lm, rgb, info.K)
+        else:
+            sol = solver.solve(face_lm)
         ms = 1000.0 * (_time.perf_counter() - t0)
         info.solve_ms.append(ms)
         event = "cut" if cut else ""
@@ -188,7 +219,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         info.cuts += int(cut)
         face_lm = None if face is None else face.landmarks[:, :2].astype(np.float64)
         if info.K is None:
-            pending.append((index, t, None, face_lm, cut))
+            pending.append((index, t, rgb if flow_term is not None else None, face_lm, cut))
             seen = [p[3] for p in pending if p[3] is not None]
             if len(seen) < FOCAL_FRAMES:
                 continue
@@ -216,7 +247,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
 
 def track_video(path: Path | str, model: TrackModel, *, start: float | None = None, end: float | None = None,
                 K: np.ndarray | None = None, landmarker: FaceLandmarker | None = None, params: Params | None = None,
-                info: TrackInfo | None = None, focal: float | None = None,
+                info: TrackInfo | None = None, flow: bool = False, focal: float | None = None,
                 should_cancel: Callable[[], bool] | None = None) -> Iterator[FrameResult]:
     """Stream a video file's frames (from ``start`` to ``end`` seconds) through :func:`track_frames`.
 
@@ -245,7 +276,7 @@ def track_video(path: Path | str, model: TrackModel, *, start: float | None = No
             index += 1
 
     yield from track_frames(selected(), model, fps, K=K, landmarker=landmarker, params=params, first_index=i0,
-                            info=info, should_cancel=should_cancel, focal=focal)
+                            info=info, flow=flow, should_cancel=should_cancel, focal=focal)
     if info.frames_expected and info.frames_read < info.frames_expected - 1:
         info.stopped_early = (f"{path}: the video stopped at frame {i0 + info.frames_read} of {i0 + info.frames_expected} "
                               "(truncated or damaged); the frames before it were kept")

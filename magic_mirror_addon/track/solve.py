@@ -6,9 +6,10 @@ E_fea (``feature_alignment``): the 468 detected landmarks u_i against the model'
 Pi(R F_i(w) + t), each residual divided by the detected eye-corner distance (so the energy is in
 NME units whatever the resolution), weighted per landmark by the head model's landmark stability
 and by a Huber weight (occlusions by a hand or a microphone become outliers instead of dragging
-the fit). E_flow (``eq:optical_flow``) enters as extra 2D targets for mesh vertices (``Targets``,
-weighted by mu_flow) in the same least squares; the pipeline does not compute them yet (no flow
-targets: E_fea + L1 + smoothing only). ||w||_1 (``eq:sparse``) is linear because the weights
+the fit). E_flow (``eq:optical_flow``): extra 2D targets for mesh points, from the optical flow
+between the subject's texture rendered at the previous pose and the frame (flow.py); they enter
+the same least squares with weight mu_flow (the targets together weigh as much as half the
+landmarks at mu_flow 1). ||w||_1 (``eq:sparse``) is linear because the weights
 are boxed to [0, 1].
 
 Solver, as in the paper: the rigid pose first (Gauss-Newton on the rotation vector and t, with the
@@ -53,7 +54,7 @@ class Params:
     mu_sm: float = MU_SM
     mu_flow: float = MU_FLOW
     outer: int = 3  # pose / weights alternations (the paper's 3)
-    pose_iterations: int = 2
+    pose_iterations: int = 1  # Gauss-Newton steps per alternation (2 measured no better)
     sweeps: int = 12  # projected Newton iterations at most per weight solve
     huber: float = HUBER
 
@@ -136,22 +137,26 @@ class Solver:
         self.prev: Solution | None = None
         self.history: list[np.ndarray] = []  # last two solved weights, newest last
 
-    def solve(self, u: np.ndarray, targets: Targets | None = None) -> Solution:
-        """Pose and weights for detected landmarks ``u`` (468, 2) px on this frame."""
+    def solve(self, u: np.ndarray, targets: Targets | None = None, init: Solution | None = None,
+              commit: bool = True) -> Solution:
+        """Pose and weights for detected landmarks ``u`` (468, 2) px on this frame, starting from
+        ``init`` (default: the previous frame). ``commit=False`` leaves the solver's past as it was
+        (a trial solve)."""
         p = self.params
         m = self.model
         u = np.asarray(u[:, :2], np.float64)
         scale = max(float(np.linalg.norm(u[EYE_CORNERS[0]] - u[EYE_CORNERS[1]])), 1.0)
         w = self.history[-1].copy() if self.history else np.zeros(self.n)
-        if self.prev is None:
+        start = init if init is not None else self.prev
+        if start is None:
             R, t = initial_pose(m.landmarks(w, np.eye(3)), u, self.K)
         else:
-            R, t = self.prev.R.copy(), self.prev.t.copy()
-        a = m.base + m.head.landmark_view_offsets(R, t)  # view offsets at the previous pose
+            R, t = start.R.copy(), start.t.copy()
+            if init is not None:
+                w = init.w.copy()
         b = m.basis
         lw = m.weights.copy()
         if targets is not None and len(targets.u):
-            a = np.concatenate([a, targets.a])
             b = np.concatenate([b, targets.b])
             u_all = np.concatenate([u, targets.u])
             lw = np.concatenate([lw, p.mu_flow * targets.weight])
@@ -159,18 +164,27 @@ class Solver:
             u_all = u
         n_lm = len(u)
         robust = np.ones(len(u_all))
+        b32 = b.astype(np.float32)
         for _ in range(p.outer):
+            a = m.base + m.head.landmark_view_offsets(R, t)  # where the detector puts them from this view
+            if targets is not None and len(targets.u):
+                a = np.concatenate([a, targets.a])
             P = a + b @ w
             for _ in range(p.pose_iterations):
                 R, t, robust = self._pose_step(P, u_all, R, t, lw, scale, robust)
-            w = self._weights(a, b, u_all, R, t, w, lw * robust, scale)
+            w = self._weights(P, b32, u_all, R, t, w, lw * robust, scale)
         X = (a[:n_lm] + b[:n_lm] @ w) @ R.T + t
         proj = _project(X, self.K)
         err = np.linalg.norm(proj - u, axis=1) / scale
         sol = Solution(R, t, w, float(err.mean()), float((err > OUTLIER).mean()), proj)
-        self.prev = sol
-        self.history = (self.history + [w])[-2:]
+        if commit:
+            self.commit(sol)
         return sol
+
+    def commit(self, sol: Solution) -> None:
+        """Make ``sol`` this frame's result (the next frame starts from it and smooths toward it)."""
+        self.prev = sol
+        self.history = (self.history + [sol.w])[-2:]
 
     def _pose_step(self, P, u, R, t, lw, scale, robust):
         a = P @ R.T
@@ -189,20 +203,22 @@ class Solver:
         R = cv2.Rodrigues(d[:3])[0] @ R
         return R, t + d[3:], robust
 
-    def _weights(self, a, b, u, R, t, w0, lw, scale) -> np.ndarray:
+    def _weights(self, P, b, u, R, t, w0, lw, scale) -> np.ndarray:
+        """The weight step at the current pose; P = the model points at w0, b (n, 3, 46) float32
+        (the Jacobian and its normal matrix in single precision: half the time, ample accuracy)."""
         p = self.params
-        X = (a + b @ w0) @ R.T + t
+        X = P @ R.T + t
         r0 = ((_project(X, self.K) - u) / scale).reshape(-1)
-        JR = (_projection_jacobian(X, self.K) / scale) @ R  # (n, 2, 3)
-        J = np.empty((len(X), 2, self.n))
+        JR = ((_projection_jacobian(X, self.K) / scale) @ R).astype(np.float32)  # (n, 2, 3)
+        J = np.empty((len(X), 2, self.n), np.float32)
         for i in range(2):  # (n, 2, 46) = JR (n, 2, 3) x b (n, 3, 46), as 3 broadcast products
             J[:, i] = JR[:, i, 0:1] * b[:, 0] + JR[:, i, 1:2] * b[:, 1] + JR[:, i, 2:3] * b[:, 2]
         J = J.reshape(-1, self.n)
-        sw = np.repeat(lw, 2)
+        sw = np.repeat(lw, 2).astype(np.float32)
         Jw = J * sw[:, None]
-        H = 2.0 * (Jw.T @ J)
-        c = r0 - J @ w0
-        g = 2.0 * (Jw.T @ c) + p.mu_spa
+        H = 2.0 * (Jw.T @ J).astype(np.float64)
+        c = (r0 - J @ w0).astype(np.float32)
+        g = 2.0 * (Jw.T @ c).astype(np.float64) + p.mu_spa
         if len(self.history) == 2 and p.mu_sm > 0:  # E_sm: w(k) near 2 w(k-1) - w(k-2)
             pred = 2.0 * self.history[-1] - self.history[-2]
             H[np.diag_indices(self.n)] += 2.0 * p.mu_sm
