@@ -155,13 +155,13 @@ def _eyeballs(head, shapes: np.ndarray) -> dict:
 
 
 def cached_performance(perf: Performance, subject: Path | str | None = None, size: int = 256, samples: int = 4,
-                       cache_dir: Path | None = None) -> RenderedPerformance:
+                       cache_dir: Path | None = None, shape: tuple | None = None) -> RenderedPerformance:
     """:func:`render_performance` into a cache folder keyed by everything that defines the frames
     (the script, the subject's files, size, samples, the render tool's look); reused when complete."""
     import shutil
     import tempfile
 
-    out = performance_dir(perf, subject, size, samples, cache_dir)
+    out = performance_dir(perf, subject, size, samples, cache_dir, shape)
     root = out.parent
     if (out / "truth.npz").is_file() and (out / "performance.mp4").is_file():
         frames = sorted(out.glob("frame_*.png"))
@@ -169,7 +169,7 @@ def cached_performance(perf: Performance, subject: Path | str | None = None, siz
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=out.name + ".tmp", dir=root))
     try:
-        render_performance(perf, tmp, subject, size, samples)
+        render_performance(perf, tmp, subject, size, samples, shape=shape)
         if out.exists():
             shutil.rmtree(out)
         tmp.rename(out)
@@ -179,7 +179,7 @@ def cached_performance(perf: Performance, subject: Path | str | None = None, siz
 
 
 def performance_dir(perf: Performance, subject: Path | str | None = None, size: int = 256, samples: int = 4,
-                    cache_dir: Path | None = None) -> Path:
+                    cache_dir: Path | None = None, shape: tuple | None = None) -> Path:
     """The cache folder of a performance render (a hash of everything that defines its frames)."""
     import hashlib
 
@@ -191,6 +191,8 @@ def performance_dir(perf: Performance, subject: Path | str | None = None, size: 
     h.update(f"{perf.fps} {size} {samples} {LENS_MM} {_look_version()}".encode())
     if subject is not None:
         h.update((Path(subject) / "enrollment.npz").read_bytes())
+    for a in shape or ():
+        h.update(np.ascontiguousarray(a).tobytes())
     return (cache_dir or CACHE_DIR / "performances") / h.hexdigest()[:16]
 
 
@@ -203,10 +205,12 @@ def _look_version() -> str:
 
 
 def render_performance(perf: Performance, out_dir: Path | str, subject: Path | str | None = None, size: int = 256,
-                       samples: int = 4, threads: int = 2, video: bool = True, head=None) -> RenderedPerformance:
+                       samples: int = 4, threads: int = 2, video: bool = True, head=None,
+                       shape: tuple | None = None) -> RenderedPerformance:
     """Render every frame of ``perf`` (PNG ``frame_000000.png``..., an MP4 ``performance.mp4`` at
     perf.fps when ``video``) and write ``truth.npz``. ``subject``: an enrollment folder (its neutral,
-    expressions and photo texture) or None (the template head with the astronaut's face)."""
+    expressions and photo texture) or None (the template head with the astronaut's face);
+    ``shape`` = (neutral (V, 3), deltas (46, V, 3), texture RGB) overrides both (a synthetic subject)."""
     sys.path.insert(0, str(ROOT_DIR / "tools"))
     from blender_render import render_views
 
@@ -215,7 +219,7 @@ def render_performance(perf: Performance, out_dir: Path | str, subject: Path | s
     head = head or load_head()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    neutral, deltas, texture = _subject(subject, head)
+    neutral, deltas, texture = shape if shape is not None else _subject(subject, head)
     shapes = neutral[None] + np.tensordot(perf.weights, deltas, axes=1).astype(np.float32)
     pivot = face_pivot(neutral, head)
     K, R, t = camera_poses(perf, pivot, size)

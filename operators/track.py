@@ -145,6 +145,8 @@ class MAGIC_MIRROR_OT_track(Operator):
     filter_movie: BoolProperty(default=True, options={"HIDDEN"})
     filter_folder: BoolProperty(default=True, options={"HIDDEN"})
     clip_name: StringProperty(name="Movie Clip", default="", description="Movie Clip to track (empty: the Clip Editor's)")
+    use_flow: BoolProperty(name="Optical Flow", default=False,
+                           description="Also match the head's texture to the footage (E_flow): steadier pose, slower")
     add_camera: BoolProperty(name="Add Camera", default=True,
                              description="Add a camera with the footage's focal length and the clip as background")
 
@@ -194,7 +196,8 @@ class MAGIC_MIRROR_OT_track(Operator):
         self._first = first
         self._total = max((count or (total - first)), 1)
         self._results, self._error = [], None
-        self._gen = track.track_video(path, model, start=start, end=end, info=self._info)
+        self._gen = track.track_video(path, model, start=start, end=end, info=self._info,
+                                      flow=self.use_flow and model.texture is not None)
         self._path = path
         wm = context.window_manager
         wm.progress_begin(0, 100)

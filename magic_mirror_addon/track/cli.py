@@ -26,6 +26,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                            "without VIDEO: read it")
     p.add_argument("--start", type=float, default=None, help="start time in seconds")
     p.add_argument("--end", type=float, default=None, help="end time in seconds")
+    p.add_argument("--flow", action="store_true", help="add the texture-to-frame optical flow term (E_flow; "
+                                                     "needs an enrolled --subject, about 3x slower)")
     p.add_argument("--focal", type=float, default=None, help="focal length in pixels (default: from the "
                                                            "enrollment if same image size, else estimated)")
     p.add_argument("--fps", type=float, default=None, help="reading --csv: its frame rate (default: from the "
@@ -75,7 +77,7 @@ def _track(args, head) -> int:
     t0 = time.perf_counter()
     try:
         gen = track_video(args.video, model, start=args.start, end=args.end, landmarker=lm, info=info,
-                          focal=args.focal)
+                          flow=args.flow, focal=args.focal)
         for r in gen:
             results.append(r)
             if len(results) % 25 == 0:

@@ -10,13 +10,11 @@ cheap: no mesh is evaluated while tracking.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from ..head import HeadModel, load_head
-from ..paths import MODELS_DIR
 from .errors import TrackError
 
 
@@ -42,9 +40,6 @@ class TrackModel:
         return self.neutral + np.tensordot(np.asarray(w, np.float32), self.deltas, axes=1)
 
 
-RESPONSE_FILE = MODELS_DIR / "track" / "detector_response.npz"
-
-
 def geometric_basis(head: HeadModel, deltas: np.ndarray) -> np.ndarray:
     """(468, 3, 46) motion of the embedded landmarks per unit weight (the fixed embedding)."""
     tri = head.triangles[head.landmark_triangles]  # (468, 3) vertex ids
@@ -52,22 +47,11 @@ def geometric_basis(head: HeadModel, deltas: np.ndarray) -> np.ndarray:
     return np.einsum("lk,elkc->lce", bary, np.asarray(deltas)[:, tri].astype(np.float64))
 
 
-@lru_cache(maxsize=2)
-def detector_correction(path: str = str(RESPONSE_FILE)) -> np.ndarray | None:
-    """(468, 3, 46) how the detector's landmark motion differs from the template's geometric motion
-    (models/track/detector_response.npz, see its README), or None when the file is absent."""
-    if not Path(path).is_file():
-        return None
-    with np.load(path, allow_pickle=False) as z:
-        measured = z["basis"].astype(np.float64)
-    return measured - geometric_basis(load_head(), load_head().expression_deltas)
+def _landmark_basis(head: HeadModel, neutral: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shrunk neutral landmarks and the (468, 3, 46) basis (linear in the embedding and the shrink).
 
-
-def _landmark_basis(head: HeadModel, neutral: np.ndarray, deltas: np.ndarray,
-                    response: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Shrunk neutral landmarks and the (468, 3, 46) basis: the subject's geometric landmark motion
-    (linear in the embedding and the shrink), or with ``response`` that motion plus the detector's
-    measured deviation from it on the template's expressions (detector_correction)."""
+    (Replacing the geometric motion by the detector's measured motion on renders of other
+    identities was tried and tracked worse: 0.044 vs 0.039 weight MAE on the synthetic bench.)"""
     mean = head.landmarks().astype(np.float64)
     base = head.landmarks(neutral).astype(np.float64)
     basis = geometric_basis(head, deltas)
@@ -75,33 +59,28 @@ def _landmark_basis(head: HeadModel, neutral: np.ndarray, deltas: np.ndarray,
     if s is not None:
         s = s.astype(np.float64)
         base = base - s * (base - mean)
-    correction = detector_correction() if response else None
-    if correction is not None and correction.shape == basis.shape:
-        basis = basis + correction  # measured on the detector's own output: no shrink on top
-    elif s is not None:
         basis = basis * (1.0 - s)[:, :, None]
     return base, basis
 
 
 def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None = None, cameras=None,
-               source: str = "", texture: np.ndarray | None = None, response: bool = True) -> TrackModel:
+               source: str = "", texture: np.ndarray | None = None) -> TrackModel:
     head = head or load_head()
     neutral = np.asarray(neutral, np.float32)
     deltas = np.asarray(deltas, np.float32)
     if neutral.shape != head.vertices.shape or deltas.shape != head.expression_deltas.shape:
         raise TrackError(f"{source or 'the subject'} does not have the head model's topology "
                          f"({neutral.shape} / {deltas.shape}): enroll it again with this version")
-    base, basis = _landmark_basis(head, neutral, deltas, response)
+    base, basis = _landmark_basis(head, neutral, deltas)
     lw = head.landmark_weights.astype(np.float64) if head.landmark_weights is not None else np.ones(468)
     return TrackModel(head, neutral, deltas, base, basis, lw, list(head.expression_names), list(cameras or []), source,
                       texture)
 
 
-def template_model(head: HeadModel | None = None, texture: np.ndarray | None = None, response: bool = True) -> TrackModel:
+def template_model(head: HeadModel | None = None, texture: np.ndarray | None = None) -> TrackModel:
     """The template head as the subject (no enrollment; ``texture`` in its UV atlas for E_flow)."""
     head = head or load_head()
-    return make_model(head.vertices, head.expression_deltas, head, source="template", texture=texture,
-                      response=response)
+    return make_model(head.vertices, head.expression_deltas, head, source="template", texture=texture)
 
 
 def subject_model(subject_dir: Path | str, head: HeadModel | None = None) -> TrackModel:

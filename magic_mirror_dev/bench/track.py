@@ -94,48 +94,95 @@ def _vertex_error_mm(model, results, truth) -> float:
     return float(1000 * np.linalg.norm(s * est @ R.T + t - gt, axis=1).mean())
 
 
-def section_synthetic(args, log) -> list[Row]:
-    """The template head with the astronaut's face, rendered by Blender (magic_mirror_dev.performance)
-    performing the scripted sequence, tracked with the true K."""
-    import time
+def _synthetic_subject(head, log):
+    """(shape for the renderer, the tracker's model) of enroll-bench subject 0: its true neutral
+    with the template's 46 expressions and the astronaut texture performs; the tracker uses its
+    enrollment from its own 5 neutral views (magic_mirror_dev.subjects, cached)."""
+    from magic_mirror_addon.enroll import run_enrollment
+    from magic_mirror_addon.paths import CACHE_DIR
+    from magic_mirror_addon.track import subject_model
 
-    from magic_mirror_addon.track import TrackInfo, template_model, track_video
+    from .. import subjects
+
+    verts, paths, _ = subjects.render_subject(head, 0)
+    out = CACHE_DIR / "track_bench" / f"enroll_subject0_{paths[0].parent.name}"
+    if not (out / "enrollment.npz").is_file():
+        log(f"enrolling synthetic subject 0 from its 5 views into {out}")
+        run_enrollment(list(paths), out, overwrite=True)
+    tex = subjects.astronaut_texture(head, 1024)
+    return (verts, head.expression_deltas, tex), subject_model(out)
+
+
+def _track_synthetic(model, rendered, truth, flow: bool) -> tuple[dict, list]:
+    from magic_mirror_addon.track import TrackInfo, track_video
     from magic_mirror_addon.track.solve import rotation_angle_deg
 
-    from ..performance import cached_performance, load_truth, scripted_performance
-
-    rendered = cached_performance(scripted_performance(SYNTH_FRAMES, 24.0), size=256, samples=4)
-    truth = load_truth(rendered.truth)
-    model = template_model()
     info = TrackInfo()
-    results = list(track_video(rendered.video, model, K=truth["K"], landmarker=FaceLandmarker(threads=1), info=info))
+    results = list(track_video(rendered.video, model, K=truth["K"], landmarker=FaceLandmarker(threads=1), info=info,
+                               flow=flow))
     W = np.stack([r.weights for r in results])
     gt = truth["weights"]
     moving = gt.max(0) > 0.05
-    mae = float(np.abs(W - gt)[:, moving].mean())
-    floor = float(gt[:, moving].mean())
-    pose = float(np.mean([rotation_angle_deg(r.rotation, R) for r, R in zip(results, truth["rotation"])]))
-    # the solve alone, timed again on the cached landmarks (best of 3 passes: the cores are shared)
-    from magic_mirror_addon.track import Solver
+    return {
+        "mae": float(np.abs(W - gt)[:, moving].mean()),
+        "floor": float(gt[:, moving].mean()),
+        "moving": int(moving.sum()),
+        "pose": float(np.mean([rotation_angle_deg(r.rotation, R) for r, R in zip(results, truth["rotation"])])),
+        "vertex": _vertex_error_mm(model, results, truth),
+        "solve_ms": float(np.median(info.solve_ms)),
+    }, results
 
-    lms = [r.landmarks for r in results]
+
+def section_synthetic(args, log) -> list[Row]:
+    """Two synthetic subjects rendered by Blender performing the scripted sequence (48 frames,
+    256 x 256, tracked with the true K): enroll-bench subject 0 tracked with its own 5-view
+    enrollment (the figures), and the template head tracked with itself (model error excluded)."""
+    import time
+
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import Solver, template_model
+
+    from .. import subjects
+    from ..performance import cached_performance, load_truth, scripted_performance
+
+    head = load_head()
+    perf = scripted_performance(SYNTH_FRAMES, 24.0)
+    shape, enrolled_model = _synthetic_subject(head, log)
+    r_sub = cached_performance(perf, size=256, samples=4, shape=shape)
+    r_tpl = cached_performance(perf, size=256, samples=4)
+    t_sub, t_tpl = load_truth(r_sub.truth), load_truth(r_tpl.truth)
+    tpl_model = template_model(texture=subjects.astronaut_texture(head, 1024))
+    sub, res_sub = _track_synthetic(enrolled_model, r_sub, t_sub, False)
+    sub_f, _ = _track_synthetic(enrolled_model, r_sub, t_sub, True)
+    tpl, _ = _track_synthetic(tpl_model, r_tpl, t_tpl, False)
+    tpl_f, _ = _track_synthetic(tpl_model, r_tpl, t_tpl, True)
+    log(f"synthetic: subject {sub} / flow {sub_f}; template {tpl} / flow {tpl_f}")
+    # the solve alone, timed again on the same landmarks (best of 3 passes: the cores are shared)
+    lms = [r.landmarks for r in res_sub]
     best = []
     for _ in range(3):
-        solver = Solver(model, truth["K"])
+        solver = Solver(enrolled_model, t_sub["K"])
         ms = []
         for u in lms:
             t0 = time.perf_counter()
             solver.solve(u)
             ms.append(1000 * (time.perf_counter() - t0))
         best.append(float(np.median(ms)))
-    src = f"{len(results)} frames 256x256, template head, Blender Cycles"
+    src = f"{SYNTH_FRAMES} frames 256x256 rendered by Blender, subject enrolled from its own 5 views"
     return [
-        Row("weight_mae", mae, "", f"target <= 0.05; all-zero weights {floor:.4f}; {int(moving.sum())} moving units; {src}"),
-        Row("weight_mae_zero_floor", floor, "", "MAE of all-zero weights over the same units"),
-        Row("vertex_error_mm", _vertex_error_mm(model, results, truth), "mm", "face region, one similarity for the take"),
-        Row("pose_error_deg", pose, "deg", "mean rotation error; head turns up to 40 deg"),
-        Row("solve_ms", min(best), "ms", "target <= 3 ms per frame; 1 thread, median, best of 3"),
-        Row("flow_term_gain", None, "", "not measured: the E_flow targets are not computed in this version"),
+        Row("weight_mae", sub["mae"], "", f"target <= 0.05; all-zero weights {sub['floor']:.4f} over the "
+            f"{sub['moving']} moving units; with E_flow {sub_f['mae']:.4f}; {src}"),
+        Row("weight_mae_zero_floor", sub["floor"], "", "MAE of all-zero weights over the same units"),
+        Row("weight_mae_template", tpl["mae"], "", f"template head tracked with itself (no enrollment error); "
+            f"with E_flow {tpl_f['mae']:.4f}; floor {tpl['floor']:.4f}"),
+        Row("vertex_error_mm", sub["vertex"], "mm", f"face region, one similarity for the take; with E_flow "
+            f"{sub_f['vertex']:.3f}; template {tpl['vertex']:.3f}"),
+        Row("pose_error_deg", sub["pose"], "deg", f"mean rotation error, head turns up to 40 deg; with E_flow "
+            f"{sub_f['pose']:.3f}; template {tpl['pose']:.3f} / {tpl_f['pose']:.3f}"),
+        Row("flow_term_gain", sub["mae"] - sub_f["mae"], "", f"weight MAE without E_flow minus with it "
+            f"(template: {tpl['mae'] - tpl_f['mae']:+.4f})"),
+        Row("solve_ms", min(best), "ms", f"target <= 3 ms per frame; 1 thread, median, best of 3; with E_flow "
+            f"(render + flow + 2 solves) {sub_f['solve_ms']:.2f} ms"),
     ]
 
 
@@ -146,50 +193,95 @@ def _jitter_mm(model, results) -> float:
     return float(1000 * np.linalg.norm(V[:-2] - 2 * V[1:-1] + V[2:], axis=2).mean())
 
 
+def enrolled(clip: Path, log) -> Path:
+    """The clip's person enrolled from its own frames (``enroll --video``, 5 views), cached under
+    models/cache/track_bench/ by the clip's size and modification time."""
+    from magic_mirror_addon.enroll import run_enrollment
+    from magic_mirror_addon.paths import CACHE_DIR
+
+    st = clip.stat()
+    out = CACHE_DIR / "track_bench" / f"enroll_{clip.stem}_{st.st_size}_{int(st.st_mtime)}"
+    if not (out / "enrollment.npz").is_file():
+        log(f"enrolling {clip.name} from its own frames into {out}")
+        run_enrollment([], out, video=clip, views=5, overwrite=True)
+    return out
+
+
 def section_real(args, log) -> list[Row]:
-    """lp_*.mp4 tracked with the template head (K estimated): reprojection NME and jitter."""
-    from magic_mirror_addon.track import TrackInfo, template_model, track_video
+    """lp_*.mp4, each tracked with its person enrolled from its own frames (the enrollment's camera
+    has the clip's size, so its K is used): reprojection NME and jitter, with and without E_flow."""
+    from magic_mirror_addon.track import TrackInfo, subject_model, track_video
 
     clips = media_clips()
     if not clips:
         return [Row("reprojection_nme_pct_median", None, "%", "not measured: no ../shared/media clips")]
-    model = template_model()
     lm = FaceLandmarker(threads=1)
-    nmes, jit = [], []
+    nmes = {False: [], True: []}
+    jit = {False: [], True: []}
+    sources = set()
     for clip in clips:
-        info = TrackInfo()
-        res = []
-        for r in track_video(clip, model, landmarker=lm, info=info):
-            res.append(r)
-            if len(res) >= REAL_FRAMES:
-                break
-        nmes += [100 * r.residual for r in res if r.valid]
-        jit.append(_jitter_mm(model, res))
-        log(f"real {clip.name}: {len(res)} frames, NME median {np.median([100 * r.residual for r in res if r.valid]):.3f} %, "
-            f"K {info.intrinsics_source} {info.K[0, 0]:.0f} px")
+        model = subject_model(enrolled(clip, log))
+        for flow in (False, True):
+            info = TrackInfo()
+            res = []
+            for r in track_video(clip, model, landmarker=lm, info=info, flow=flow):
+                res.append(r)
+                if len(res) >= REAL_FRAMES:
+                    break
+            sources.add(info.intrinsics_source)
+            nmes[flow] += [100 * r.residual for r in res if r.valid]
+            jit[flow].append(_jitter_mm(model, res))
+            log(f"real {clip.name} flow={flow}: {len(res)} frames, NME median "
+                f"{np.median([100 * r.residual for r in res if r.valid]):.3f} %, K {info.intrinsics_source}")
     return [
-        Row("reprojection_nme_pct_median", float(np.median(nmes)), "%",
-            f"target <= 2 %; {len(clips)} lp clips x {REAL_FRAMES} frames, template head (not enrolled), K estimated"),
-        Row("jitter", float(np.nanmean(jit)), "mm/frame^2", "mean second difference of the face vertices (whole clips)"),
+        Row("reprojection_nme_pct_median", float(np.median(nmes[False])), "%",
+            f"target <= 2 %; with E_flow {np.median(nmes[True]):.3f}; {len(clips)} lp clips x <= {REAL_FRAMES} frames, "
+            f"each enrolled from its own frames; intrinsics {'/'.join(sorted(sources))}"),
+        Row("jitter", float(np.nanmean(jit[False])), "mm/frame^2",
+            f"with E_flow {np.nanmean(jit[True]):.4f}; mean second difference of the face vertices, whole clips"),
     ]
 
 
+HAMILTON_CLOSEUP = (82, 211)  # the performer's close-up shot (between the clip's 2nd and 3rd cut)
+HAMILTON_AUDIENCE = 211  # from here on: the audience, the performer is not in the picture (checked by eye)
+
+
 def section_hamilton(args, log) -> list[Row]:
-    from magic_mirror_addon.track import TrackInfo, template_model, track_video
+    """The Hamilton clip (tiny faces, profile close-ups, cuts, an audience): the performer enrolled
+    from his close-up shot; lost frames inside that shot, and frames after the cut to the audience
+    that still follow someone (wrongly followed: he is not there)."""
+    from magic_mirror_addon.enroll import run_enrollment
+    from magic_mirror_addon.paths import CACHE_DIR
+    from magic_mirror_addon.track import TrackInfo, subject_model, track_video
+
+    from ..performance import write_mp4
 
     clip = MEDIA / "fr_short_hamilton_clip.mp4"
     if not clip.is_file():
         return [Row("hamilton_lost_frames", None, "", "not measured: no Hamilton clip")]
+    out = CACHE_DIR / "track_bench" / f"enroll_hamilton_{clip.stat().st_size}"
+    if not (out / "enrollment.npz").is_file():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        seg = out.parent / "hamilton_closeup.mp4"
+        frames = read_frames(clip)
+        write_mp4(seg, frames[HAMILTON_CLOSEUP[0]:HAMILTON_CLOSEUP[1]], 29.97)
+        log(f"enrolling the performer from frames {HAMILTON_CLOSEUP} into {out}")
+        run_enrollment([], out, video=seg, views=5, overwrite=True)
     info = TrackInfo()
-    res = list(track_video(clip, template_model(), landmarker=FaceLandmarker(threads=1), info=info))
+    res = list(track_video(clip, subject_model(out), landmarker=FaceLandmarker(threads=1), info=info))
     events = {}
     for r in res:
         events[r.event or "ok"] = events.get(r.event or "ok", 0) + 1
+    a, b = HAMILTON_CLOSEUP
+    lost = sum(not r.valid for r in res if a <= r.index < b)
+    wrong = sum(r.valid for r in res if r.index >= HAMILTON_AUDIENCE)
+    early = sum(r.valid for r in res if r.index < a)
     return [
-        Row("hamilton_lost_frames", int(sum(not r.valid for r in res)), "frames", f"of {len(res)}; events {events}"),
-        Row("hamilton_other_person_frames", int(events.get("other person", 0)), "frames", "residual above OTHER_PERSON_NME"),
-        Row("hamilton_cuts", int(info.cuts), "", "scene cuts seen (the clip has 3)"),
-        Row("hamilton_wrongly_followed", None, "", "not measured: no per-frame identity labels; template head"),
+        Row("hamilton_lost_frames", int(lost), "frames", f"of {b - a} in the performer's close-up; all events {events}"),
+        Row("hamilton_wrongly_followed", int(wrong), "frames", f"of {len(res) - HAMILTON_AUDIENCE} after the cut to "
+            "the audience (the performer is not there)"),
+        Row("hamilton_early_tracked", int(early), "frames", f"of {a} before the close-up (tiny faces, profiles)"),
+        Row("hamilton_cuts", int(info.cuts), "", "scene cuts seen"),
     ]
 
 
@@ -210,7 +302,10 @@ def section_speed(args, log) -> list[Row]:
         full = n / (time.perf_counter() - t0)
         tracker = FaceTracker(lm)
         t0 = time.perf_counter()
-        m = sum(1 for rgb in iter_video_frames(clip) if tracker.update(rgb) is not None or True)
+        m = 0
+        for rgb in iter_video_frames(clip):
+            tracker.update(rgb)
+            m += 1
         ref = m / (time.perf_counter() - t0)
         target = 100 if threads == 2 else 60
         rows.append(Row(f"end_to_end_fps_{threads}t", full, "fps",
