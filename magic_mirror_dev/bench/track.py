@@ -295,7 +295,10 @@ def section_speed(args, log) -> list[Row]:
         return [Row("end_to_end_fps", None, "", "not measured: no lp_d18.mp4")]
     rows = []
     model = template_model()
+    import os
+
     for threads in (1, 2):
+        os.environ["MM_THREADS"] = str(threads)  # the engine bounds its pools to this (threads.py)
         lm = FaceLandmarker(threads=threads)
         t0 = time.perf_counter()
         n = sum(1 for _ in track_video(clip, model, landmarker=lm, info=TrackInfo()))
@@ -308,6 +311,7 @@ def section_speed(args, log) -> list[Row]:
             m += 1
         ref = m / (time.perf_counter() - t0)
         target = 100 if threads == 2 else 60
+        os.environ.pop("MM_THREADS", None)
         rows.append(Row(f"end_to_end_fps_{threads}t", full, "fps",
                         f"target >= {target}; decode + landmarks alone {ref:.1f} fps; lp_d18 480x480, {n} frames"))
     return rows
