@@ -1,4 +1,4 @@
-"""``enroll PHOTO... [--video V --views K] -o SUBJECT_DIR [--overwrite]``"""
+"""``enroll PHOTO... [--video V --views K] -o SUBJECT_DIR [--overwrite] [--no-refine] [--no-lid-fit]``"""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", type=Path, required=True, metavar="SUBJECT_DIR", help="enrollment folder to write")
     p.add_argument("--overwrite", action="store_true", help="replace SUBJECT_DIR if it exists")
     p.add_argument("--no-refine", action="store_true", help="coarse fit only (skip the multi-view refinement)")
+    p.add_argument("--no-lid-fit", action="store_true",
+                   help="keep the head model's eye openings (skip fitting the lids to the eye landmarks)")
     p.add_argument("--texture-size", type=int, default=1024)
     p.set_defaults(func=run)
 
@@ -39,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
 
     # errors (EnrollmentError, ModelFileError, ...: MagicMirrorError) are reported by cli.main
     e = run_enrollment(args.photos, args.output, video=args.video, views=args.views, on_progress=progress,
-                       overwrite=args.overwrite, refine=not args.no_refine, texture_size=args.texture_size)
+                       overwrite=args.overwrite, refine=not args.no_refine, texture_size=args.texture_size,
+                       fit_lids=not args.no_lid_fit)
     if tty:
         print(file=sys.stderr)
     print(f"enrolled {e.report['views_used']} view(s) into {e.path}")

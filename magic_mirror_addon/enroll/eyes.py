@@ -31,13 +31,13 @@ import cv2
 import numpy as np
 
 from ..camera import Camera
+from ..head.complete import LID_RINGS  # the deformation reaches this far from the hole (fewer folds the lower lid: its first rings lie within 2 mm)
 
 RIGHT_LOWER = (33, 7, 163, 144, 145, 153, 154, 155, 133)   # outer corner -> inner corner
 RIGHT_UPPER = (33, 246, 161, 160, 159, 158, 157, 173, 133)
 LEFT_LOWER = (263, 249, 390, 373, 374, 380, 381, 382, 362)
 LEFT_UPPER = (263, 466, 388, 387, 386, 385, 384, 398, 362)
 EYE_ARCS = ((RIGHT_UPPER, RIGHT_LOWER), (LEFT_UPPER, LEFT_LOWER))  # side 0 = subject's right (-X)
-LID_RINGS = 14         # the deformation reaches this many edges from the hole (fewer folds the lower lid: its first rings lie within 2 mm)
 HANDLE_WEIGHT = 1e3    # nearly hard handles (mesh.laplacian units)
 MIN_VIEW_COS = 0.5     # an eye seen more than 60 degrees from its front does not count
 ITERATIONS = 2

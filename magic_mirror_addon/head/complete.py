@@ -4,9 +4,9 @@ topology, for any head of it (template, enrolled person, caricature); the Blende
 (operators/eyes.py) only writes these arrays into objects.
 
 Eyeballs: hm08's eyeballs (``eyeball_centers``, ``eyeball_radius`` of the head file) carried onto
-another shape by the similarity (Umeyama) that maps the template's eye region onto that shape's
-eye region, leaving out the vertices next to the eye hole (the lids are refitted per person,
-enroll/eyes.py, and must not drag the eyeball with them).
+another shape by the similarity (Umeyama) that maps a band of the template around each eye onto
+the shape's, just outside the lids (the lids are refitted per person, enroll/eyes.py, and must
+not drag the eyeball with them; the band also carries a caricature's eye size).
 
 Gaze: the eyeballs turn about their centre's X axis with the ``eyesLookUp`` / ``eyesLookDown``
 keys; the angle at weight 1 is how far the template's lid margin turns about the eyeball centre
@@ -25,7 +25,8 @@ import numpy as np
 
 from .model import HeadModel
 
-EYE_CLEARANCE_RINGS = 3  # eye-region vertices this many edges or fewer from the hole are left out of the fit
+LID_RINGS = 14  # the lids: the vertices this many edges or fewer from an eye hole (the enrollment refits them)
+EYE_BAND_RINGS = 5  # the eyeball placement fits the band of this many rings just outside the lids
 # mouth bag rings: (depth behind the rim's centroid m, width factor, half height m, delta fraction)
 BAG_RINGS = ((0.006, 0.95, 0.007, 0.85), (0.016, 0.85, 0.013, 0.6), (0.026, 0.7, 0.014, 0.4),
              (0.034, 0.45, 0.010, 0.25))
@@ -96,13 +97,12 @@ def _ring_distance(head: HeadModel, seeds: np.ndarray, max_rings: int) -> np.nda
 
 
 def eye_region(head: HeadModel, side: int) -> np.ndarray:
-    """Vertex ids of one eye's region (eyes group on that side) away from its hole: the vertices the
-    eyeball placement fits (side 0 = subject's right, -X)."""
+    """Vertex ids the eyeball placement fits for one eye (side 0 = subject's right, -X): the band of
+    EYE_BAND_RINGS rings around the eye just outside the lids (socket rim, brow, cheek, nose side),
+    which the lid fit leaves in place."""
     loops, _ = _loops(head)
-    d = _ring_distance(head, loops[side], EYE_CLEARANCE_RINGS)
-    x = head.vertices[:, 0]
-    on_side = x < 0 if side == 0 else x > 0
-    return np.flatnonzero(head.groups["eyes"] & on_side & (d > EYE_CLEARANCE_RINGS))
+    d = _ring_distance(head, loops[side], LID_RINGS + EYE_BAND_RINGS)
+    return np.flatnonzero((d > LID_RINGS) & (d <= LID_RINGS + EYE_BAND_RINGS))
 
 
 def gaze_angles(head: HeadModel) -> tuple[float, float]:
