@@ -287,8 +287,10 @@ def eye_masks(landmarks: np.ndarray, width: int, height: int, grow_px: float = 0
 def iris_color(images: list[np.ndarray], landmarks: np.ndarray) -> tuple[int, int, int] | None:
     """sRGB iris colour from the photos: inside each detected eye contour (shrunk by 15 % of the eye
     height, away from lashes and lid margins), the pixels of the middle lightness band (between the
-    15th and 45th percentile of L*: darker than the sclera, lighter than pupil and lashes), median
-    over all eyes and views. None when no eye is large enough (< 6 px tall)."""
+    30th and 60th percentile of L*: darker than the sclera, lighter than pupil and lashes), median
+    over all eyes and views. None when no eye is large enough (< 6 px tall). On the enroll tests'
+    rendered subject (384 px, 3 views): (152, 125, 103) against the rendered iris's (153, 122, 99);
+    the 15-45 band read (124, 101, 83), mixing in pupil and lid shadow."""
     pix = []
     for img, lm in zip(images, landmarks):
         img = np.asarray(img)
@@ -307,7 +309,7 @@ def iris_color(images: list[np.ndarray], landmarks: np.ndarray) -> tuple[int, in
             if sel.sum() < 8:
                 continue
             L = lab[..., 0][sel].astype(np.float64)
-            lo, hi = np.percentile(L, [15, 45])
+            lo, hi = np.percentile(L, [30, 60])
             band = (L >= lo) & (L <= hi)
             pix.append(img[sel][band])
     if not pix:
