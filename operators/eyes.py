@@ -138,11 +138,27 @@ def add_eyes_and_mouth(head_obj, context=None, *, iris_rgb=None, eyeball_centers
     key = head_obj.data.shape_keys
     key_names = set(deltas)
 
+    bag = mouth_bag(head, basis, deltas)   # all the engine work first: nothing is created if it fails
+    created = []
+    try:
+        return _build(head_obj, context, label, key, key_names, eyes, centers, radius, iris_rgb, bag, created)
+    except BaseException:
+        for block in reversed(created):   # newest first: each object goes before its mesh
+            coll = bpy.data.objects if isinstance(block, bpy.types.Object) else (
+                bpy.data.meshes if isinstance(block, bpy.types.Mesh) else bpy.data.materials)
+            coll.remove(block)
+        raise
+
+
+def _build(head_obj, context, label, key, key_names, eyes, centers, radius, iris_rgb, bag, created) -> dict:
     out = {}
     sphere = _sphere_mesh(f"{label} Eyeball")
-    sphere.materials.append(eye_material(f"{label} Eyes", DEFAULT_IRIS_RGB if iris_rgb is None else iris_rgb))
+    created.append(sphere)
+    created.append(eye_material(f"{label} Eyes", DEFAULT_IRIS_RGB if iris_rgb is None else iris_rgb))
+    sphere.materials.append(created[-1])
     for side, tag in ((0, "R"), (1, "L")):
         eye = bpy.data.objects.new(f"{label} Eye {tag}", sphere)
+        created.append(eye)
         _link_like(eye, head_obj, context)
         eye.location = tuple(float(x) for x in centers[side])
         eye.scale = (float(radius[side]),) * 3
@@ -156,12 +172,14 @@ def add_eyes_and_mouth(head_obj, context=None, *, iris_rgb=None, eyeball_centers
             drv.expression = f"{eyes.look_down_rad:.5f} * down - {eyes.look_up_rad:.5f} * up"
         out["eye_right" if side == 0 else "eye_left"] = eye
 
-    bag = mouth_bag(head, basis, deltas)
     mesh = bpy.data.meshes.new(f"{label} Mouth Interior")
+    created.append(mesh)
     mesh.from_pydata(bag.vertices.astype(np.float64).tolist(), [], bag.faces)
     mesh.update()
-    mesh.materials.append(mouth_material(f"{label} Mouth"))
+    created.append(mouth_material(f"{label} Mouth"))
+    mesh.materials.append(created[-1])
     mouth = bpy.data.objects.new(f"{label} Mouth Interior", mesh)
+    created.append(mouth)
     _link_like(mouth, head_obj, context)
     if key is not None and bag.deltas:
         mouth.shape_key_add(name="Basis", from_mix=False)

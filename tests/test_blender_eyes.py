@@ -128,3 +128,16 @@ def test_enrolled_head_has_eyes_with_the_photos_iris(magic_mirror, installed_ext
     # the enrolled eyeballs sit where the enrollment put them, not at the template's
     assert np.abs(eyes.centers - head.extras["eyeball_centers"]).max() > 5e-4
     _check_complete_head(bpy, obj, head, eyes.centers, iris_linear=srgb_to_linear(blue))
+
+
+def test_a_mesh_that_is_not_a_head_gets_a_clear_error_and_nothing_is_added(magic_mirror, installed_extension):
+    bpy = magic_mirror
+    eyes_ops = importlib.import_module(f"{installed_extension}.operators.eyes")
+    mesh = bpy.data.meshes.new("Cube")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
+    obj = bpy.data.objects.new("Cube", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    before = (len(bpy.data.objects), len(bpy.data.meshes), len(bpy.data.materials))
+    with pytest.raises(ValueError, match="Magic Mirror head"):
+        eyes_ops.add_eyes_and_mouth(obj)
+    assert (len(bpy.data.objects), len(bpy.data.meshes), len(bpy.data.materials)) == before
