@@ -87,12 +87,12 @@ def read_domain(path: Path, template: np.ndarray, labelled: bool = True) -> tupl
     return u, ids
 
 
-def y_files_complete(data_dir: Path) -> bool:
-    """Both caricature domains written (or, without a manifest, present)."""
+def complete_domains(data_dir: Path) -> set[str]:
+    """The domains of a folder whose files are written (listed in its manifest.json, or present)."""
     data_dir = Path(data_dir)
     done = _complete(data_dir)
-    have = {d for d in ("y1", "y2") if _find(data_dir, d) is not None and (done is None or d in done)}
-    return have == {"y1", "y2"}
+    return {d for d in DOMAINS + ("x_heldout", "y1_heldout")
+            if _find(data_dir, d) is not None and (done is None or d in done)}
 
 
 def read_obj_vertices(path: Path) -> np.ndarray:

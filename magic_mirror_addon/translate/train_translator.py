@@ -40,6 +40,7 @@ MU_PAIR = 1.0
 TAU = 0.5  # contrastive margin on the cosine distance (not given by the paper)
 LATENT_X, LATENT_Y = 200, 350
 PCA_K = 128
+ID_CAPACITY_Y = 2048  # classes of the Y identity head (Y2 may be read after VAE_Y has started)
 BATCH = 16
 LR_VAE, LR_GAN = 1e-3, 2e-4
 PHASE_SHARE = {"vae_x": 0.32, "vae_y": 0.38, "gan": 0.24}  # the rest: latents, export, report
@@ -243,28 +244,51 @@ class Trainer:
         self.t_start = time.time()
 
     def y_available(self) -> bool:
+        """A caricature domain can be read (Y1 or Y2; the other joins VAE_Y when it is written)."""
         if any(k in self.data for k in ("y1", "y2")):
             return True
-        from .data_format import y_files_complete
+        from .data_format import complete_domains
 
-        return self.data_dir is not None and y_files_complete(self.data_dir)
+        return self.data_dir is not None and bool({"y1", "y2"} & complete_domains(self.data_dir))
+
+    def load_new_y(self) -> bool:
+        """Read a caricature domain that has been written since (during VAE_Y); True if one was."""
+        if self.data_dir is None or self.prog.phase != "vae_y":
+            return False
+        from .data_format import complete_domains
+
+        new = [k for k in ("y1", "y2") if k not in self.data and k in complete_domains(self.data_dir)]
+        if new:
+            self.data.update(load_data(self.data_dir, self.head, self.seed, names=tuple(new)))
+        return bool(new)
 
     def ensure_y(self, pca_y=None) -> None:
-        """Read Y1 / Y2 (if not given) and build VAE_Y, G, F and the discriminators."""
+        """Read the written caricature domains (if not given) and build VAE_Y, G, F, discriminators."""
         if self.y_ready:
             return
         if not any(k in self.data for k in ("y1", "y2")):
-            self.data.update(load_data(self.data_dir, self.head, self.seed, names=("y1", "y2")))
+            from .data_format import complete_domains
+
+            names = tuple(k for k in ("y1", "y2") if k in complete_domains(self.data_dir))
+            self.data.update(load_data(self.data_dir, self.head, self.seed, names=names))
         ys = [self.data[k] for k in ("y1", "y2") if k in self.data]
         if pca_y is None:
             yu = np.concatenate([d.u[self.rng.choice(np.nonzero(~d.held)[0], min(3000, int((~d.held).sum())), replace=False)]
-                                 for d in ys])
+                                 for d in ys]).astype(np.float32)
+            if "y2" not in self.data:
+                # no expressive caricatures yet: the PCA also sees Y1 shapes plus sparse expression mixes
+                w = np.zeros((len(yu), 46), np.float32)
+                for row in w:
+                    k = self.rng.choice(46, 3, replace=False)
+                    row[k] = self.rng.uniform(0.2, 1.0, 3)
+                expr = np.tensordot(w, self.head.expression_deltas, 1) * 1000.0
+                yu = np.concatenate([yu, yu + expr])
             pca_y = pca(yu, PCA_K, self.rng)
         self.my, self.Py, self.sy = pca_y
         y2 = self.data.get("y2")
         n_idy = int(y2.ids.max()) + 1 if y2 is not None and (y2.ids >= 0).any() else 1
         self.vae_y = MeshVAE(self.hier, LATENT_Y, self.Py, self.sy)
-        self.id_y = IdentityHead(LATENT_Y, n_idy)
+        self.id_y = IdentityHead(LATENT_Y, max(n_idy, ID_CAPACITY_Y))
         self.G, self.F = Mapper(LATENT_X, LATENT_Y), Mapper(LATENT_Y, LATENT_X)
         init_mapper_as_identity(self.G, self.Px, self.sx, self.mx, self.Py, self.sy, self.my, LATENT_X, LATENT_Y)
         init_mapper_as_identity(self.F, self.Py, self.sy, self.my, self.Px, self.sx, self.mx, LATENT_Y, LATENT_X)
@@ -367,6 +391,10 @@ class Trainer:
                             raise TranslatorDataError(f"no complete Y1 / Y2 in {self.data_dir} after "
                                                       f"{self.total_elapsed() / 60:.0f} min: write the caricature data, then --resume")
                         log("waiting for Y1 / Y2: VAE_X goes on")
+                if ph == "vae_y" and time.time() - last_poll > 30 and not {"y1", "y2"} <= set(self.data):
+                    last_poll = time.time()
+                    if self.load_new_y():
+                        log(f"VAE_Y now also trains on {sorted({'y1', 'y2'} & set(self.data))}")
                 t0 = time.time()
                 frac = min(t_phase / limit, 1.0)
                 for g in self.opt[ph].param_groups:
