@@ -10,7 +10,9 @@ replaced with ``overwrite=True``.
 Folder: enrollment.npz (neutral (V,3), expression_deltas (46,V,3), expression_names, identity (K,),
 camera_K (N,3,3), camera_R (N,3,3), camera_t (N,3), image_sizes (N,2), sh (N,9,3); extensions:
 coarse_neutral (V,3), view_files (N,), view_landmarks (N,468,2) px, eyeball_centers (2,3),
-eyeball_radius (2,), iris_rgb (3,) uint8 sRGB), photo_texture.png, albedo_texture.png, report.json.
+eyeball_radius (2,), iris_rgb (3,) uint8 sRGB), photo_texture.png, albedo_texture.png, report.json, and
+views/view_00.png ... (the N used views as fitted, RGB, upright: the caricature texture restyles
+and fuses them again without the original files).
 """
 
 from __future__ import annotations
@@ -62,6 +64,16 @@ class Enrollment:
     eyeball_centers: np.ndarray | None = None  # (2, 3) subject's right, left
     eyeball_radius: np.ndarray | None = None   # (2,)
     iris_rgb: np.ndarray | None = None         # (3,) uint8 sRGB
+    view_paths: list[Path] | None = None  # views/view_KK.png, one per camera (None: an older folder)
+
+
+VIEWS_DIR = "views"
+
+
+def view_image_paths(path: Path, n_views: int) -> list[Path] | None:
+    """views/view_00.png ... of an enrollment folder, or None when any is missing."""
+    paths = [Path(path) / VIEWS_DIR / f"view_{k:02d}.png" for k in range(n_views)]
+    return paths if all(p.is_file() for p in paths) else None
 
 
 def load_enrollment(path: Path | str) -> Enrollment:
@@ -82,7 +94,8 @@ def load_enrollment(path: Path | str) -> Enrollment:
                       albedo_texture_path=path / "albedo_texture.png", report=report,
                       coarse_neutral=d["coarse_neutral"] if "coarse_neutral" in d.files else None,
                       **{k: d[k] for k in ("view_landmarks", "eyeball_centers", "eyeball_radius", "iris_rgb")
-                         if k in d.files})
+                         if k in d.files},
+                      view_paths=view_image_paths(path, len(cams)))
 
 
 def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
@@ -389,6 +402,9 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                 eyeball_radius=np.asarray(eyeballs.radius, np.float32),
                 iris_rgb=np.asarray(iris, np.uint8),
             )
+            (tmp / VIEWS_DIR).mkdir()
+            for k, image in enumerate(images):
+                write_png(tmp / VIEWS_DIR / f"view_{k:02d}.png", image)
             write_png(tmp / "photo_texture.png", photo.texture)
             write_png(tmp / "albedo_texture.png", albedo)
         timings = dict(timer.steps)
@@ -424,7 +440,8 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                       albedo_texture_path=out_dir / "albedo_texture.png", report=report,
                       coarse_neutral=np.asarray(coarse.vertices, np.float32), view_landmarks=view_landmarks,
                       eyeball_centers=np.asarray(eyeballs.centers, np.float32),
-                      eyeball_radius=np.asarray(eyeballs.radius, np.float32), iris_rgb=np.asarray(iris, np.uint8))
+                      eyeball_radius=np.asarray(eyeballs.radius, np.float32), iris_rgb=np.asarray(iris, np.uint8),
+                      view_paths=view_image_paths(out_dir, len(cameras)))
 
 
 __all__ = ["Enrollment", "EnrollmentError", "EnrollmentCancelled", "run_enrollment", "load_enrollment", "summary"]

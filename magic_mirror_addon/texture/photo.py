@@ -375,6 +375,79 @@ def project_views_to_uv(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndar
                    quality.reshape(n, size, size), gains)
 
 
+def mask_samples(s: ViewSamples, mask: np.ndarray | None) -> ViewSamples:
+    """Only the samples that land on a True pixel of ``mask`` (H, W) bool (None: all)."""
+    if mask is None or s.index.size == 0:
+        return s
+    m = np.asarray(mask, bool)
+    ix = np.clip(np.rint(s.x), 0, m.shape[1] - 1).astype(np.int64)
+    iy = np.clip(np.rint(s.y), 0, m.shape[0] - 1).astype(np.int64)
+    keep = m[iy, ix]
+    return ViewSamples(s.index[keep], s.x[keep], s.y[keep], s.weight[keep], s.quality[keep])
+
+
+@dataclass
+class ViewProjection:
+    """Where every view lands in the UV atlas (visibility, weights, pixel positions), computed once
+    and reused for every set of per-view images of the same views (the photos, stylized views)."""
+    raster: UVRaster
+    normals: np.ndarray  # (M, 3) unit normals of the covered texels
+    samples: list  # per view ViewSamples
+    footprints: list  # per view photo pixels per texel step
+    sizes: list  # per view (width, height) of its camera
+
+
+def project_views(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
+                  cameras: Sequence[Camera], size: int = 1024, *, power: float = 3.0,
+                  view_masks: Sequence[np.ndarray | None] | None = None) -> ViewProjection:
+    """Visibility and weights of every covered texel in every camera (see :func:`view_samples`);
+    ``view_masks``: as in :func:`bake_photo_texture` (False pixels: unseen)."""
+    tri = np.asarray(triangles)
+    raster = uv_raster(uv, triangle_uv, size)
+    points, normals = surface_samples(raster, vertices, tri)
+    masks = _check_masks(view_masks, [(None, c) for c in cameras])
+    samples, footprints = [], []
+    for camera, mask in zip(cameras, masks):
+        s = mask_samples(view_samples(points, normals, vertices, tri, camera, power=power), mask)
+        samples.append(s)
+        footprints.append(_footprint(raster, s))
+    return ViewProjection(raster, normals, samples, footprints, [(c.width, c.height) for c in cameras])
+
+
+def unwrap_views(projection: ViewProjection, images: Sequence[np.ndarray], *, balance_exposure: bool = True,
+                 gains: np.ndarray | None = None) -> UVViews:
+    """Per-view images (pixel-aligned with the projection's cameras: photos or stylized views) in
+    the UV atlas. ``gains``: fixed (N, 3) exposure gains (default: solved from the overlaps when
+    ``balance_exposure``, see :func:`exposure_gains`)."""
+    if len(images) != len(projection.samples):
+        raise ValueError(f"{len(images)} images for {len(projection.samples)} views")
+    samples = []
+    for img, s, fp, (w, h) in zip(images, projection.samples, projection.footprints, projection.sizes):
+        img = np.asarray(img)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"views must be RGB uint8 (H, W, 3) images; got {img.dtype} {img.shape}")
+        if (img.shape[1], img.shape[0]) != (w, h):
+            raise ValueError(f"image size {img.shape[1]}x{img.shape[0]} differs from its camera's {w}x{h}")
+        colors = _sample_image(img, s.x, s.y, fp) if s.index.size else np.zeros((0, 3), np.float32)
+        samples.append((s.index, s.weight, s.quality, colors))
+    n, size = len(samples), projection.raster.size
+    if gains is None:
+        gains = exposure_gains(samples) if balance_exposure else np.ones((n, 3), np.float32)
+    s2 = size * size
+    out = np.zeros((n, s2, 3), np.uint8)
+    weights = np.zeros((n, s2), np.float32)
+    quality = np.zeros((n, s2), np.float32)
+    for k, (index, wk, qk, colors) in enumerate(samples):
+        if index.size == 0:
+            continue
+        texels = projection.raster.texels[index]
+        out[k, texels] = np.clip(np.rint(colors * gains[k]), 0, 255).astype(np.uint8)
+        weights[k, texels] = wk
+        quality[k, texels] = qk
+    return UVViews(out.reshape(n, size, size, 3), weights.reshape(n, size, size),
+                   quality.reshape(n, size, size), np.asarray(gains, np.float32))
+
+
 @bounded
 def bake_photo_texture(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,
                        views: Sequence[tuple[np.ndarray, Camera]], size: int = 1024,

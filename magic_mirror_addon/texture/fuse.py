@@ -1,0 +1,321 @@
+"""Fusing per-view textures into one: graph-cut labelling, mirror and skin fill of what no view
+saw, Poisson integration (paper, "Caricature Texture Map").
+
+    views in the UV atlas (photo.unwrap_views)
+      -> one view label per seen texel: data term eq:viewsimilarity x 1.2 + smoothness
+         eq:mathcingcost, alpha-expansion (graphcut.py), at a working resolution W
+      -> the texels no view saw: the mirror texel's colour (head.mirror) where that one was
+         seen, else a skin tone (the median of the seen face)
+      -> Poisson integration (poisson.py) of the labelled sources (views, mirror, skin) at W,
+         with the chart-boundary seams tied, giving a correction c = f - composite
+      -> at the full size S: composite + c upsampled per label (c is smooth inside a label
+         region and jumps only at its boundary), the UV gutters filled by push-pull.
+
+Labelling at 512 and solving the Poisson problem at 256 (defaults), then adding the correction,
+keeps every texel's own detail at S while the seams are removed at the scale the correction lives
+on (a sixteenth of the atlas).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from .atlas import mirror_texel_coords, texel_graph
+from .graphcut import alpha_expansion, view_similarity_cost
+from .photo import UVViews, push_pull_fill, surface_samples, uv_raster
+from .poisson import guidance
+
+WORK_SIZE = 512  # graph-cut labelling
+POISSON_SIZE = 256  # Poisson integration (one direct sparse solve)
+SCREEN = 4e-3  # at 256: a seam's correction spreads over ~1 / sqrt(SCREEN) = 16 texels (1/16 of the atlas)
+METHODS = ("graphcut", "best_view", "single_view")
+MIN_QUALITY = 0.05  # cos * feather below which a view's texel counts as unseen (grazing, silhouette)
+
+
+@dataclass
+class TextureGeometry:
+    """The mesh and atlas the textures live on; ``symmetric_vertices`` (the template head) and
+    ``mirror`` (its left/right vertex involution) give the mirror texels; None: no mirror fill."""
+    vertices: np.ndarray
+    triangles: np.ndarray
+    uv: np.ndarray
+    triangle_uv: np.ndarray
+    mirror: np.ndarray | None = None
+    symmetric_vertices: np.ndarray | None = None
+    face: np.ndarray | None = None  # (V,) bool face vertices: where the skin tone is measured
+
+    @classmethod
+    def from_head(cls, head, vertices: np.ndarray | None = None) -> "TextureGeometry":
+        return cls(np.asarray(head.vertices if vertices is None else vertices, np.float32), head.triangles,
+                   head.uv, head.triangle_uv, head.mirror, head.vertices, head.groups.get("face"))
+
+
+@dataclass
+class FusedTexture:
+    texture: np.ndarray  # (S, S, 3) uint8
+    labels: np.ndarray  # (S, S) int16: view index; N mirror fill, N + 1 skin; -1 outside the atlas
+    seen: np.ndarray  # (S, S) bool: some view saw the texel
+    timings: dict = field(default_factory=dict)
+
+
+def _down(values: np.ndarray, weight: np.ndarray, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted area downsampling of (S, S, C) values to (w, w, C); returns (values, weight)."""
+    wt = cv2.resize(weight.astype(np.float32), (w, w), interpolation=cv2.INTER_AREA)
+    num = cv2.resize((values * weight[..., None]).astype(np.float32), (w, w), interpolation=cv2.INTER_AREA)
+    num = num.reshape(w, w, -1)
+    return num / np.maximum(wt, 1e-12)[..., None], wt
+
+
+def face_texels(geometry: TextureGeometry, size: int) -> np.ndarray:
+    """(S, S) bool texels on triangles with all three vertices in the face group."""
+    raster = uv_raster(geometry.uv, geometry.triangle_uv, size)
+    out = np.zeros(size * size, bool)
+    if geometry.face is None:
+        out[raster.texels] = True
+    else:
+        out[raster.texels] = np.asarray(geometry.face)[np.asarray(geometry.triangles)[raster.triangle]].all(1)
+    return out.reshape(size, size)
+
+
+def skin_tone(composite: np.ndarray, seen: np.ndarray, face: np.ndarray) -> np.ndarray:
+    """(3,) the median colour of the seen face texels (of any seen texel if none)."""
+    sel = seen & face
+    if sel.sum() < 50:
+        sel = seen
+    if not sel.any():
+        return np.array([180.0, 140.0, 120.0], np.float32)
+    return np.median(composite[sel], axis=0).astype(np.float32)
+
+
+def mirror_source(composite: np.ndarray, seen: np.ndarray, geometry: TextureGeometry,
+                  max_size: int = 1024) -> tuple[np.ndarray, np.ndarray]:
+    """(S, S, 3) colours of every texel's mirror texel and (S, S) how much of it was seen (0..1);
+    computed at min(S, max_size) and upsampled (it only fills what no view saw)."""
+    full = composite.shape[0]
+    if full > max_size:
+        c, w = mirror_source(*_down(composite, seen.astype(np.float32), max_size), geometry, max_size)
+        up = lambda a: cv2.resize(a, (full, full), interpolation=cv2.INTER_LINEAR)
+        return up(c), up(w)
+    size = full
+    colors = np.zeros_like(composite, np.float32)
+    weight = np.zeros((size, size), np.float32)
+    if geometry.mirror is None:
+        return colors, weight
+    sym = geometry.symmetric_vertices if geometry.symmetric_vertices is not None else geometry.vertices
+    coords = mirror_texel_coords(sym, geometry.triangles, geometry.uv, geometry.triangle_uv, geometry.mirror, size)
+    raster = uv_raster(geometry.uv, geometry.triangle_uv, size)
+    ok = np.isfinite(coords[:, 0])
+    texels = raster.texels[ok]
+    n = int(ok.sum())
+    side = int(np.ceil(np.sqrt(max(n, 1))))
+    pad = side * side - n
+    mx = np.concatenate([coords[ok, 0], np.full(pad, -10, np.float32)]).reshape(side, side)
+    my = np.concatenate([coords[ok, 1], np.full(pad, -10, np.float32)]).reshape(side, side)
+    seen = np.asarray(seen, np.float32)
+    c = cv2.remap(composite.astype(np.float32) * seen[..., None], mx, my, cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    w = cv2.remap(seen, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    c = c.reshape(-1, 3)[:n]
+    w = w.reshape(-1)[:n]
+    colors.reshape(-1, 3)[texels] = c / np.maximum(w, 1e-6)[:, None]
+    weight.reshape(-1)[texels] = w
+    return colors, weight
+
+
+def _correction(n: int, edges: np.ndarray, seams: np.ndarray, sources: np.ndarray, valid: np.ndarray,
+                labels: np.ndarray, screen: float) -> np.ndarray:
+    """(n, 3) c = f - composite of the screened Poisson problem of poisson.py, solved for c:
+    (B^T B + screen I) c = B^T (g - B a), one sparse LU factorization for the three channels."""
+    a = sources[labels, np.arange(n)]
+    t = guidance(sources, valid, labels, edges)
+    e = np.concatenate([edges, seams]) if len(seams) else edges
+    t = np.concatenate([t, np.zeros((len(seams), t.shape[1]))]) if len(seams) else t
+    m = len(e)
+    B = sp.csr_matrix((np.tile([1.0, -1.0], m), (np.repeat(np.arange(m), 2), e.reshape(-1))), shape=(m, n))
+    A = (B.T @ B + screen * sp.identity(n, format="csr")).tocsr()
+    r = B.T @ (t - B @ a)
+    lu = splu(A.tocsc())
+    return np.stack([lu.solve(np.ascontiguousarray(r[:, ch])) for ch in range(r.shape[1])], 1)
+
+
+def _upsample_per_label(c_img: np.ndarray, lab_w: np.ndarray, lab_s: np.ndarray, covered_w: np.ndarray) -> np.ndarray:
+    """(S, S, 3) the correction at S: inside each label region, normalised bilinear upsampling of
+    that label's own correction (so its jump at the region's boundary stays sharp)."""
+    s = lab_s.shape[0]
+    out = np.zeros((s, s, 3), np.float32)
+    done = np.zeros((s, s), bool)
+    for label in np.unique(lab_s[lab_s >= 0]):
+        m = (lab_w == label).astype(np.float32)
+        if not m.any():
+            continue
+        num = cv2.resize(c_img * m[..., None], (s, s), interpolation=cv2.INTER_LINEAR)
+        den = cv2.resize(m, (s, s), interpolation=cv2.INTER_LINEAR)
+        sel = (lab_s == label) & (den > 1e-3)
+        out[sel] = num[sel] / den[sel][:, None]
+        done |= sel
+    rest = (lab_s >= 0) & ~done
+    if rest.any():
+        m = covered_w.astype(np.float32)
+        num = cv2.resize(c_img * m[..., None], (s, s), interpolation=cv2.INTER_LINEAR)
+        den = cv2.resize(m, (s, s), interpolation=cv2.INTER_LINEAR)
+        out[rest] = num[rest] / np.maximum(den[rest], 1e-3)[:, None]
+    return out
+
+
+def complete_texture(sources: np.ndarray, valid: np.ndarray, labels: np.ndarray, geometry: TextureGeometry, *,
+                     poisson_size: int = POISSON_SIZE, poisson: bool = True, screen: float = SCREEN,
+                     timings: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The labelled composite, its unseen texels filled (mirror, then skin) and Poisson-integrated.
+
+    sources (K, S, S, 3) float32 per-source colours; valid (K, S, S) bool; labels (S, S) int, the
+    source of each seen texel (-1: seen by none). Returns ((S, S, 3) uint8 texture, (S, S) int16 labels
+    with K = mirror fill, K + 1 = skin, -1 outside the atlas)."""
+    timings = {} if timings is None else timings
+    t0 = time.perf_counter()
+    k_src, s = sources.shape[0], sources.shape[1]
+    raster = uv_raster(geometry.uv, geometry.triangle_uv, s)
+    covered = np.zeros(s * s, bool)
+    covered[raster.texels] = True
+    covered = covered.reshape(s, s)
+    seen = labels >= 0
+    composite = np.zeros((s, s, 3), np.float32)
+    flat_lab = np.where(seen, labels, 0)
+    rows, cols = np.nonzero(seen)
+    composite[rows, cols] = sources[flat_lab[rows, cols], rows, cols]
+    face = face_texels(geometry, s)
+    skin = skin_tone(composite, seen, face)
+    mirror_c, mirror_w = mirror_source(composite, seen, geometry)
+    MIRROR, SKIN = k_src, k_src + 1
+    lab = np.where(seen, labels, np.where(mirror_w >= 0.5, MIRROR, SKIN)).astype(np.int16)
+    lab[~covered] = -1
+    all_src = np.concatenate([sources, mirror_c[None], np.broadcast_to(skin, (1, s, s, 3))]).astype(np.float32)
+    all_valid = np.concatenate([valid, (mirror_w >= 0.5)[None], covered[None]])
+    fill = lab >= MIRROR
+    composite[fill] = all_src[lab[fill].astype(np.int64), *np.nonzero(fill)]
+    timings["fill_s"] = round(time.perf_counter() - t0, 3)
+
+    out = composite
+    if poisson:
+        t0 = time.perf_counter()
+        w = min(poisson_size, s)
+        g = texel_graph(geometry.triangles, geometry.uv, geometry.triangle_uv, w)
+        kk = len(all_src)
+        src_w = np.zeros((kk, w * w, 3), np.float32)
+        val_w = np.zeros((kk, w * w), bool)
+        for k in range(kk):
+            v, wt = _down(all_src[k], all_valid[k].astype(np.float32), w)
+            src_w[k] = v.reshape(-1, 3)
+            val_w[k] = wt.reshape(-1) >= 0.999
+        # labels at W: the S label at each W texel's centre
+        lw = cv2.resize(lab.astype(np.int32), (w, w), interpolation=cv2.INTER_NEAREST).reshape(-1).astype(np.int64)
+        nodes = g.texels
+        ln = lw[nodes]
+        ok = (ln >= 0) & val_w[np.maximum(ln, 0), nodes]
+        # a node whose label's source is not valid at W (thin regions): the first valid view, else skin
+        if not ok.all():
+            bad = np.flatnonzero(~ok)
+            vv = val_w[:k_src, nodes[bad]]
+            ln[bad] = np.where(vv.any(0), np.argmax(vv, 0), SKIN)
+        sources_n = src_w[:, nodes].astype(np.float64)
+        valid_n = val_w[:, nodes]
+        c = _correction(g.n, g.edges, g.seams, sources_n, valid_n, ln, screen * (POISSON_SIZE / w) ** 2)
+        c_img = np.zeros((w * w, 3), np.float32)
+        c_img[nodes] = c
+        lab_img = -np.ones(w * w, np.int64)
+        lab_img[nodes] = ln
+        cov_w = np.zeros(w * w, bool)
+        cov_w[nodes] = True
+        c_full = _upsample_per_label(c_img.reshape(w, w, 3), lab_img.reshape(w, w), lab.astype(np.int64),
+                                     cov_w.reshape(w, w))
+        out = composite + c_full
+        timings["poisson_s"] = round(time.perf_counter() - t0, 3)
+    t0 = time.perf_counter()
+    out = np.where(covered[..., None], out, 0.0)
+    out = push_pull_fill(out, covered.astype(np.float32))
+    timings["gutter_s"] = round(time.perf_counter() - t0, 3)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8), lab
+
+
+def view_directions(cameras) -> np.ndarray:
+    """(N, 3) unit directions the cameras look along, in world coordinates (the d_i of
+    eq:viewsimilarity: a surface facing camera i has n = -d_i, data cost 0)."""
+    return np.stack([np.asarray(c.R, np.float64)[2] for c in cameras]).astype(np.float32)
+
+
+def label_views(views: UVViews, directions: np.ndarray, geometry: TextureGeometry, method: str = "graphcut",
+                work_size: int = WORK_SIZE, single_view: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """View labels at the working size W: ((W, W) int labels, -1 where no view sees the texel,
+    (N, W, W, 3) float32 colours, (N, W, W) bool validity of each view at W).
+
+    method "graphcut": the paper's labelling; "best_view": the data term alone (the view most
+    facing the surface, eq:viewsimilarity only); "single_view": view ``single_view`` wherever it sees."""
+    if method not in METHODS:
+        raise ValueError(f"unknown fusion method {method!r}; choose one of {', '.join(METHODS)}")
+    n, s = views.images.shape[:2]
+    w = min(work_size, s)
+    cols = np.zeros((n, w, w, 3), np.float32)
+    valid = np.zeros((n, w, w), bool)
+    for k in range(n):
+        v, wt = _down(views.images[k].astype(np.float32), (views.quality[k] > MIN_QUALITY).astype(np.float32), w)
+        cols[k], valid[k] = v, wt >= 0.999
+    g = texel_graph(geometry.triangles, geometry.uv, geometry.triangle_uv, w)
+    raster = uv_raster(geometry.uv, geometry.triangle_uv, w)
+    _, normals = surface_samples(raster, geometry.vertices, geometry.triangles)
+    vn = valid.reshape(n, -1)[:, g.texels]
+    if method == "single_view":
+        vn = vn[[single_view]]
+    anyv = vn.any(0)
+    data = view_similarity_cost(normals, directions if method != "single_view" else directions[[single_view]], vn)
+    lab_nodes = -np.ones(g.n, np.int64)
+    if method == "graphcut":
+        ids = np.flatnonzero(anyv)
+        local = -np.ones(g.n, np.int64)
+        local[ids] = np.arange(len(ids))
+        e = np.concatenate([g.edges, g.seams]) if len(g.seams) else g.edges
+        e = e[anyv[e[:, 0]] & anyv[e[:, 1]]]
+        colors = cols.reshape(n, -1, 3)[:, g.texels][:, ids] / 255.0
+        lab_nodes[ids] = alpha_expansion(data[ids], local[e], colors)
+    elif method == "best_view":
+        lab_nodes[anyv] = np.argmin(data[anyv], axis=1)
+    else:
+        lab_nodes[anyv] = single_view
+    lab = -np.ones(w * w, np.int64)
+    lab[g.texels] = lab_nodes
+    return lab.reshape(w, w), cols, valid
+
+
+def upsample_labels(lab_w: np.ndarray, views: UVViews, only: int | None = None) -> np.ndarray:
+    """(S, S) labels at the views' size: nearest W label where that view sees the S texel, else
+    the view that sees it best (``only``: that view or none)."""
+    s = views.images.shape[1]
+    lab = cv2.resize(lab_w.astype(np.int32), (s, s), interpolation=cv2.INTER_NEAREST).astype(np.int64)
+    seen = views.quality > MIN_QUALITY
+    if only is not None:
+        return np.where(seen[only], only, -1)
+    best = np.argmax(views.quality, axis=0)
+    any_seen = seen.any(0)
+    ok = (lab >= 0) & np.take_along_axis(seen, np.maximum(lab, 0)[None], 0)[0]
+    return np.where(ok, lab, np.where(any_seen, best, -1))
+
+
+def fuse_views(views: UVViews, directions: np.ndarray, geometry: TextureGeometry, *, method: str = "graphcut",
+               poisson: bool = True, work_size: int = WORK_SIZE, single_view: int = 0,
+               screen: float = SCREEN) -> FusedTexture:
+    """One texture from the views (module docstring). views: photo.unwrap_views of the (stylized)
+    views at the output size S; directions: view_directions(cameras)."""
+    timings: dict = {}
+    t0 = time.perf_counter()
+    lab_w, _, _ = label_views(views, directions, geometry, method, work_size, single_view)
+    timings["labels_s"] = round(time.perf_counter() - t0, 3)
+    lab_s = upsample_labels(lab_w, views, only=single_view if method == "single_view" else None)
+    sources = views.images.astype(np.float32)
+    valid = views.quality > MIN_QUALITY
+    texture, lab = complete_texture(sources, valid, lab_s, geometry, poisson=poisson, screen=screen,
+                                    timings=timings)
+    return FusedTexture(texture, lab, lab_s >= 0, timings)

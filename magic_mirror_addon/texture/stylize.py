@@ -1,0 +1,312 @@
+"""Per-view 2D stylizers (the paper's "2D Caricature Generation" step, pluggable).
+
+The paper styles every view with CariStyGAN, which changes the appearance but not the geometry;
+the fusion only needs that property: a stylized view must stay pixel-aligned with its photo, so
+that the cameras fitted to the photos still map it onto the mesh. Every stylizer here is a
+filter that moves no pixel:
+
+- built-in styles made with OpenCV (contrib): ``cartoon`` (edge-preserving smoothing, colour
+  quantization, ink lines), ``oil`` (xphoto.oilPainting), ``pencil`` (pencilSketch), ``watercolour``
+  (stylization: edge-preserving flattening plus a paper grain); ``photo`` leaves the view as it is;
+- ``reference_style``: the look of one picture the user gives, as Lab colour statistics transfer
+  (Reinhard et al. 2001) followed by the built-in style whose image statistics are closest to it;
+- ``check_own_images``: views the user stylized with any 2D tool, checked for size and alignment;
+- learned styles (``learned.py``): feed-forward painting networks run through cv2.dnn.
+
+``strength`` in [0, 1] blends the stylized view with the photo (0: the photo).
+Sizes of the filters scale with the image (parameters are given for a 512-pixel image).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import cv2
+import numpy as np
+
+from ..errors import MagicMirrorError
+
+
+class StyleError(MagicMirrorError):
+    """A style cannot be applied (unknown name, bad parameter, own images that do not fit)."""
+
+
+def _scale(img: np.ndarray) -> float:
+    return max(img.shape[:2]) / 512.0
+
+
+def _odd(x: float) -> int:
+    k = max(1, int(round(x)))
+    return k if k % 2 else k + 1
+
+
+def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 8, line_width: float = 1.5,
+            line_strength: float = 1.0) -> np.ndarray:
+    """Flat colours and ink lines: repeated bilateral filtering, uniform quantization of each
+    channel into ``levels`` steps, and dark lines where an adaptive threshold of the blurred
+    luminance finds edges (``line_width`` pixels at 512, ``line_strength`` 0 turns them off)."""
+    s = _scale(img)
+    small = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if s > 1.5 else img
+    f = small.copy()
+    for _ in range(max(1, int(round(3 * smoothing)))):
+        f = cv2.bilateralFilter(f, d=_odd(5 * _scale(small)), sigmaColor=40 * smoothing, sigmaSpace=6 * _scale(small))
+    if f.shape != img.shape:
+        f = cv2.resize(f, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_LINEAR)
+    levels = int(np.clip(levels, 2, 64))
+    step = 256.0 / levels
+    q = np.clip(np.floor(f.astype(np.float32) / step) * step + step / 2, 0, 255)
+    if line_strength > 0:
+        gray = cv2.medianBlur(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), _odd(5 * s))
+        block = _odd(9 * s * max(line_width, 0.5))
+        edges = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, 4)
+        ink = 1.0 - (255 - edges).astype(np.float32) / 255.0 * float(np.clip(line_strength, 0, 1))
+        q = q * ink[..., None]
+    return np.clip(q, 0, 255).astype(np.uint8)
+
+
+def oil(img: np.ndarray, brush: float = 1.0, dynamics: int = 1) -> np.ndarray:
+    """Oil paint (cv2.xphoto.oilPainting, a neighbourhood's most frequent intensity), at half
+    resolution for large images (its cost grows with the brush area)."""
+    s = _scale(img)
+    work = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if s > 1.5 else img
+    size = max(2, int(round(4 * brush * _scale(work))))
+    out = cv2.xphoto.oilPainting(cv2.cvtColor(work, cv2.COLOR_RGB2BGR), size, max(1, int(dynamics)),
+                                 cv2.COLOR_BGR2Lab)
+    out = cv2.cvtColor(out, cv2.COLOR_BGR2RGB)
+    if out.shape != img.shape:
+        out = cv2.resize(out, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_CUBIC)
+    return out
+
+
+def pencil(img: np.ndarray, detail: float = 1.0, shade: float = 0.04, color: bool = False) -> np.ndarray:
+    """Pencil sketch (cv2.pencilSketch): grey strokes on paper, or coloured pencil."""
+    s = _scale(img)
+    gray, colour = cv2.pencilSketch(cv2.cvtColor(img, cv2.COLOR_RGB2BGR), sigma_s=float(np.clip(30 * s * detail, 1, 200)),
+                                    sigma_r=0.08, shade_factor=float(np.clip(shade, 0.0, 0.1)))
+    if color:
+        return cv2.cvtColor(colour, cv2.COLOR_BGR2RGB)
+    return cv2.cvtColor(gray, cv2.COLOR_GRAY2RGB)
+
+
+def watercolour(img: np.ndarray, flatness: float = 1.0, wash: float = 0.45, grain: float = 0.5) -> np.ndarray:
+    """Watercolour: cv2.stylization (edge-preserving flattening) plus a soft paper grain (a fixed
+    seed, so every view of one subject gets the same kind of grain)."""
+    s = _scale(img)
+    out = cv2.stylization(cv2.cvtColor(img, cv2.COLOR_RGB2BGR), sigma_s=float(np.clip(40 * s * flatness, 1, 200)),
+                          sigma_r=float(np.clip(wash, 0.01, 1.0)))
+    out = cv2.cvtColor(out, cv2.COLOR_BGR2RGB).astype(np.float32)
+    if grain > 0:
+        rng = np.random.default_rng(7)
+        noise = cv2.GaussianBlur(rng.normal(0, 1, img.shape[:2]).astype(np.float32), (0, 0), 1.2 * s)
+        noise /= max(float(noise.std()), 1e-6)
+        out = out * (1.0 + 0.04 * grain * noise[..., None])
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def photo(img: np.ndarray) -> np.ndarray:
+    """No stylization: the photo itself."""
+    return img.copy()
+
+
+@dataclass(frozen=True)
+class Style:
+    name: str
+    label: str
+    description: str
+    apply: Callable[..., np.ndarray]
+    params: dict = field(default_factory=dict)  # defaults of the parameters ``apply`` takes
+
+
+BUILTIN_STYLES: dict[str, Style] = {
+    s.name: s for s in (
+        Style("cartoon", "Cartoon", "flat colours and ink lines", cartoon,
+              {"smoothing": 1.0, "levels": 8, "line_width": 1.5, "line_strength": 1.0}),
+        Style("oil", "Oil Paint", "oil paint strokes", oil, {"brush": 1.0, "dynamics": 1}),
+        Style("pencil", "Pencil Sketch", "pencil strokes on paper", pencil, {"detail": 1.0, "shade": 0.04, "color": False}),
+        Style("watercolour", "Watercolour", "flat washes on grainy paper", watercolour,
+              {"flatness": 1.0, "wash": 0.45, "grain": 0.5}),
+        Style("photo", "Photo", "the photos themselves (no stylization)", photo, {}),
+    )
+}
+REFERENCE = "reference"
+OWN = "images"
+
+
+def available_styles() -> dict[str, Style]:
+    """Built-in and learned styles by name (learned ones only where their model files exist)."""
+    from .learned import learned_styles
+
+    out = dict(BUILTIN_STYLES)
+    out.update(learned_styles())
+    return out
+
+
+def style_names() -> list[str]:
+    return list(available_styles()) + [REFERENCE, OWN]
+
+
+def blend(photo_img: np.ndarray, styled: np.ndarray, strength: float) -> np.ndarray:
+    """(1 - strength) * photo + strength * styled."""
+    s = float(np.clip(strength, 0.0, 1.0))
+    if s >= 1.0:
+        return styled
+    if s <= 0.0:
+        return photo_img.copy()
+    return cv2.addWeighted(photo_img, 1.0 - s, styled, s, 0.0)
+
+
+def stylize(img: np.ndarray, style: str | Style, strength: float = 1.0, **params) -> np.ndarray:
+    """One view in a style; same size and pixel grid as ``img`` (RGB uint8)."""
+    img = np.asarray(img)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise StyleError(f"stylize needs an RGB uint8 image (H, W, 3); got {img.dtype} {img.shape}")
+    st = style if isinstance(style, Style) else available_styles().get(style)
+    if st is None:
+        raise StyleError(f"unknown style {style!r}; choose one of {', '.join(style_names())}")
+    unknown = set(params) - set(st.params)
+    if unknown:
+        raise StyleError(f"style {st.name!r} has no parameter {', '.join(sorted(unknown))}; "
+                         f"its parameters: {', '.join(st.params) or 'none'}")
+    out = st.apply(img, **{**st.params, **params})
+    return blend(img, out, strength)
+
+
+# ---------------------------------------------------------------------------- reference style ----
+
+def lab_statistics(images: Sequence[np.ndarray], masks: Sequence[np.ndarray | None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(mean (3,), std (3,)) of the pixels in CIE Lab (OpenCV float Lab), pooled over the images
+    (only where the mask is >= 0.5 when given)."""
+    vals = []
+    masks = masks if masks is not None else [None] * len(images)
+    for img, m in zip(images, masks):
+        lab = cv2.cvtColor(img.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab).reshape(-1, 3)
+        if m is not None:
+            sel = np.asarray(m).reshape(-1) >= 0.5
+            if sel.sum() > 100:
+                lab = lab[sel]
+        vals.append(lab[:: max(1, len(lab) // 200_000)])
+    v = np.concatenate(vals)
+    return v.mean(0), np.maximum(v.std(0), 1e-3)
+
+
+def transfer_colour(img: np.ndarray, source_stats, target_stats) -> np.ndarray:
+    """Reinhard et al. (2001) colour transfer in Lab: (x - mean_s) / std_s * std_t + mean_t."""
+    (ms, ss), (mt, st) = source_stats, target_stats
+    lab = cv2.cvtColor(img.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
+    lab = (lab - ms) / ss * st + mt
+    lab[..., 0] = np.clip(lab[..., 0], 0, 100)
+    rgb = cv2.cvtColor(lab.astype(np.float32), cv2.COLOR_Lab2RGB)
+    return np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+
+
+def style_descriptor(img: np.ndarray) -> np.ndarray:
+    """A few scale-free image statistics that tell the built-in styles apart: edge density,
+    mean gradient, colourfulness (Hasler and Suesstrunk 2003), share of flat pixels, darkness
+    of the darkest tenth, saturation. Computed at 256 pixels."""
+    small = cv2.resize(img, (256, int(round(256 * img.shape[0] / img.shape[1]))), interpolation=cv2.INTER_AREA)
+    gray = cv2.cvtColor(small, cv2.COLOR_RGB2GRAY)
+    edges = cv2.Canny(gray, 60, 150).mean() / 255.0
+    gx, gy = cv2.Sobel(gray, cv2.CV_32F, 1, 0), cv2.Sobel(gray, cv2.CV_32F, 0, 1)
+    mag = np.sqrt(gx * gx + gy * gy)
+    f = small.astype(np.float32)
+    rg, yb = f[..., 0] - f[..., 1], 0.5 * (f[..., 0] + f[..., 1]) - f[..., 2]
+    colourful = (np.sqrt(rg.std() ** 2 + yb.std() ** 2) + 0.3 * np.sqrt(rg.mean() ** 2 + yb.mean() ** 2)) / 100.0
+    flat = float((mag < 8).mean())
+    dark = float(np.percentile(gray, 10)) / 255.0
+    sat = cv2.cvtColor(small, cv2.COLOR_RGB2HSV)[..., 1].mean() / 255.0
+    return np.array([edges * 4, mag.mean() / 50.0, colourful, flat, dark, sat], np.float64)
+
+
+def nearest_builtin_style(reference: np.ndarray, probe: np.ndarray) -> tuple[str, dict[str, float]]:
+    """The built-in style (photo excluded) whose rendering of ``probe`` (a view, colour-transferred)
+    has the image statistics closest to ``reference``; also every style's distance."""
+    ref = style_descriptor(reference)
+    dist = {}
+    small = cv2.resize(probe, (384, int(round(384 * probe.shape[0] / probe.shape[1]))), interpolation=cv2.INTER_AREA)
+    for name, st in BUILTIN_STYLES.items():
+        if name == "photo":
+            continue
+        dist[name] = float(np.linalg.norm(style_descriptor(stylize(small, st)) - ref))
+    return min(dist, key=dist.get), dist
+
+
+def reference_style(images: Sequence[np.ndarray], reference: np.ndarray, strength: float = 1.0,
+                    masks: Sequence[np.ndarray | None] | None = None) -> tuple[list[np.ndarray], dict]:
+    """The views in the look of ``reference`` (a caricature or painting, RGB uint8): the views'
+    pooled Lab statistics (inside the person masks) are moved to the reference's, then the
+    nearest built-in style is applied. Returns (stylized views, info {style, distances})."""
+    reference = np.asarray(reference)
+    if reference.ndim != 3 or reference.shape[2] != 3 or reference.dtype != np.uint8:
+        raise StyleError(f"the reference image must be RGB uint8; got {reference.dtype} {reference.shape}")
+    src = lab_statistics(images, masks)
+    tgt = lab_statistics([reference])
+    moved = [transfer_colour(img, src, tgt) for img in images]
+    name, dist = nearest_builtin_style(reference, moved[0])
+    out = [blend(img, stylize(m, name), strength) for img, m in zip(images, moved)]
+    return out, {"style": name, "distances": dist}
+
+
+# ------------------------------------------------------------------------------- own images ----
+
+def alignment(view: np.ndarray, image: np.ndarray) -> tuple[float, float, float]:
+    """(dx, dy, correlation) of ``image`` against ``view`` at 256 pixels: phase-correlation shift
+    of the edge maps (pixels of the view) and the normalised correlation of the edge maps after
+    undoing nothing (a stylized view keeps the photo's edges where they were)."""
+    h, w = view.shape[:2]
+    sc = 256.0 / max(h, w)
+    size = (max(8, int(round(w * sc))), max(8, int(round(h * sc))))
+
+    def edges(img):
+        g = cv2.cvtColor(cv2.resize(img, size, interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2GRAY).astype(np.float32)
+        g = cv2.GaussianBlur(g, (0, 0), 1.5)
+        mag = cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
+        mag = cv2.GaussianBlur(mag, (0, 0), 2.0)
+        return (mag - mag.mean()) / max(float(mag.std()), 1e-6)
+
+    a, b = edges(view), edges(image)
+    win = cv2.createHanningWindow((a.shape[1], a.shape[0]), cv2.CV_32F)
+    (dx, dy), _ = cv2.phaseCorrelate(a, b, win)
+    corr = float((a * b).mean())
+    return dx / sc, dy / sc, corr
+
+
+MAX_SHIFT_FRACTION = 0.02  # of the image diagonal
+MIN_EDGE_CORRELATION = 0.25
+
+
+def check_own_images(views: Sequence[np.ndarray], images: Sequence[np.ndarray], names: Sequence[str] | None = None) -> list[np.ndarray]:
+    """The user's stylized views, one per enrollment view in the same order, each the size of its
+    view (an image with the same aspect ratio at another resolution is resized), checked to be
+    aligned with its view; StyleError names the first image that does not fit and why."""
+    names = list(names) if names is not None else [f"image {k + 1}" for k in range(len(images))]
+    if len(images) != len(views):
+        raise StyleError(f"{len(images)} own images for {len(views)} enrollment views: give one stylized image per "
+                         "view, in the order of the enrollment's views/view_00.png, view_01.png, ...")
+    out = []
+    for k, (view, img, name) in enumerate(zip(views, images, names)):
+        img = np.asarray(img)
+        if img.ndim == 2:
+            img = np.repeat(img[..., None], 3, 2)
+        if img.ndim != 3 or img.shape[2] not in (3, 4):
+            raise StyleError(f"{name}: not an RGB image ({img.shape})")
+        img = np.ascontiguousarray(img[..., :3])
+        if img.dtype != np.uint8:
+            raise StyleError(f"{name}: 8-bit images only (got {img.dtype})")
+        vh, vw = view.shape[:2]
+        if img.shape[:2] != (vh, vw):
+            if abs(img.shape[1] / img.shape[0] - vw / vh) > 0.01:
+                raise StyleError(f"{name} is {img.shape[1]}x{img.shape[0]} but view {k} is {vw}x{vh}: stylize the "
+                                 "view without cropping or padding it (same size, or the same aspect ratio)")
+            img = cv2.resize(img, (vw, vh), interpolation=cv2.INTER_AREA if img.shape[0] > vh else cv2.INTER_CUBIC)
+        dx, dy, corr = alignment(view, img)
+        diag = float(np.hypot(vw, vh))
+        if np.hypot(dx, dy) > MAX_SHIFT_FRACTION * diag:
+            raise StyleError(f"{name} is shifted by ({dx:+.0f}, {dy:+.0f}) px against view {k}: the stylizer must not "
+                             "move, crop or warp the picture (the texture fusion needs it aligned with the photo)")
+        if corr < MIN_EDGE_CORRELATION:
+            raise StyleError(f"{name} does not line up with view {k} (edge correlation {corr:.2f} < "
+                             f"{MIN_EDGE_CORRELATION}): is it made from another view, or in another order? Give the "
+                             "images in the order of views/view_00.png, view_01.png, ...")
+        out.append(img)
+    return out
