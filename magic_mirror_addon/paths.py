@@ -18,7 +18,7 @@ CACHE_DIR = MODELS_DIR / "cache"  # git-ignored: files the setup step downloads 
 
 SETUP_HINT = "run `./mm setup` (or `python -m magic_mirror_addon.setup_models`) from the project root"
 
-# The two MediaPipe files inside the mediapipe==0.10.14 wheel (Apache-2.0), with their md5 (BRIEF section 4).
+# The MediaPipe files inside the mediapipe==0.10.14 wheel (Apache-2.0), with their md5 (BRIEF section 4).
 MEDIAPIPE_VERSION = "0.10.14"
 MEDIAPIPE_MODELS = {
     "face_detection_short_range.tflite": (
@@ -28,6 +28,10 @@ MEDIAPIPE_MODELS = {
     "face_landmark.tflite": (
         "mediapipe/modules/face_landmark/face_landmark.tflite",
         "a2f063148e9ea5ac92e01c4734181a5e",
+    ),
+    "selfie_segmentation.tflite": (  # the person mask of the textures (texture/segment.py)
+        "mediapipe/modules/selfie_segmentation/selfie_segmentation.tflite",
+        "16db9d4b2d1b11a174af22cb5040817a",
     ),
 }
 

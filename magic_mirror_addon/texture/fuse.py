@@ -133,9 +133,8 @@ def _correction(n: int, edges: np.ndarray, seams: np.ndarray, sources: np.ndarra
     """(n, 3) c = f - composite of the screened Poisson problem of poisson.py, solved for c:
     (B^T B + screen I) c = B^T (g - B a), one sparse LU factorization for the three channels."""
     a = sources[labels, np.arange(n)]
-    t = guidance(sources, valid, labels, edges)
     e = np.concatenate([edges, seams]) if len(seams) else edges
-    t = np.concatenate([t, np.zeros((len(seams), t.shape[1]))]) if len(seams) else t
+    t = guidance(sources, valid, labels, e)  # across a chart seam: the sources' own difference there
     m = len(e)
     B = sp.csr_matrix((np.tile([1.0, -1.0], m), (np.repeat(np.arange(m), 2), e.reshape(-1))), shape=(m, n))
     A = (B.T @ B + screen * sp.identity(n, format="csr")).tocsr()

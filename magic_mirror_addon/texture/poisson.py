@@ -3,12 +3,12 @@
 
 Unknown colours f over the texel graph minimise
 
-    sum_{(p, q) in edges} (f_p - f_q - g_pq)^2 + sum_{(p, q) in seams} (f_p - f_q)^2
-        + screen * sum_p (f_p - a_p)^2
+    sum_{(p, q) in edges and seams} (f_p - f_q - g_pq)^2 + screen * sum_p (f_p - a_p)^2
 
 where g_pq is the gradient of the source chosen at p and q (the mean of both sources' gradients
 across a label boundary, so the jump between two views is not part of the guidance), the seam
-pairs tie texels that are neighbours on the surface across a UV chart boundary, and a_p is the
+pairs are texels that are neighbours on the surface across a UV chart boundary (their target is
+the sources' own difference between the two, so the charts meet without a seam), and a_p is the
 composite (a weak screening term: it fixes the free constant of a pure Poisson problem and keeps
 the correction local to about 1 / sqrt(screen) texels). The normal equations (B^T B + screen I) f
 = B^T g + screen a are sparse symmetric positive definite; one factorization serves the three
@@ -57,7 +57,7 @@ def poisson_integrate(sources: np.ndarray, valid: np.ndarray, labels: np.ndarray
 
     sources (K, n, C) colours of each source at every node; valid (K, n) bool where a source has a
     colour; labels (n,) the source of every node (valid there); edges (E, 2) grid neighbours;
-    seams (P, 2) surface neighbours across chart boundaries (target difference 0)."""
+    seams (P, 2) surface neighbours across chart boundaries."""
     sources = np.asarray(sources, np.float64)
     valid = np.asarray(valid, bool)
     labels = np.asarray(labels, np.int64)
@@ -65,9 +65,5 @@ def poisson_integrate(sources: np.ndarray, valid: np.ndarray, labels: np.ndarray
     if not valid[labels, np.arange(n)].all():
         raise ValueError("every node's label must be a source that is valid there")
     anchor = sources[labels, np.arange(n)]
-    t = guidance(sources, valid, labels, edges)
-    all_edges, targets = edges, t
-    if seams is not None and len(seams):
-        all_edges = np.concatenate([edges, seams])
-        targets = np.concatenate([t, np.zeros((len(seams), t.shape[1]))])
-    return solve_screened_poisson(n, all_edges, targets, anchor, screen)
+    all_edges = np.concatenate([edges, seams]) if seams is not None and len(seams) else edges
+    return solve_screened_poisson(n, all_edges, guidance(sources, valid, labels, all_edges), anchor, screen)

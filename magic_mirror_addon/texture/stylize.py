@@ -8,8 +8,8 @@ filter that moves no pixel:
 - built-in styles made with OpenCV (contrib): ``cartoon`` (edge-preserving smoothing, colour
   quantization, ink lines), ``oil`` (xphoto.oilPainting), ``pencil`` (pencilSketch), ``watercolour``
   (stylization: edge-preserving flattening plus a paper grain); ``photo`` leaves the view as it is;
-- ``reference_style``: the look of one picture the user gives, as Lab colour statistics transfer
-  (Reinhard et al. 2001) followed by the built-in style whose image statistics are closest to it;
+- ``reference_style``: the look of one picture the user gives: the built-in style whose image
+  statistics are closest to it, then Lab colour statistics transfer (Reinhard et al. 2001);
 - ``check_own_images``: views the user stylized with any 2D tool, checked for size and alignment;
 - learned styles (``learned.py``): feed-forward painting networks run through cv2.dnn.
 
@@ -219,60 +219,68 @@ def style_descriptor(img: np.ndarray) -> np.ndarray:
 
 
 def nearest_builtin_style(reference: np.ndarray, probe: np.ndarray) -> tuple[str, dict[str, float]]:
-    """The built-in style (photo excluded) whose rendering of ``probe`` (a view, colour-transferred)
-    has the image statistics closest to ``reference``; also every style's distance."""
+    """The built-in style (photo excluded) whose rendering of ``probe`` (a view), brought to the
+    reference's colour statistics, has the image statistics closest to ``reference``; also every
+    style's distance."""
     ref = style_descriptor(reference)
+    target = lab_statistics([reference])
     dist = {}
     small = cv2.resize(probe, (384, int(round(384 * probe.shape[0] / probe.shape[1]))), interpolation=cv2.INTER_AREA)
-    for name, st in BUILTIN_STYLES.items():
+    for name, style in BUILTIN_STYLES.items():
         if name == "photo":
             continue
-        dist[name] = float(np.linalg.norm(style_descriptor(stylize(small, st)) - ref))
+        styled = stylize(small, style)
+        styled = transfer_colour(styled, lab_statistics([styled]), target)
+        dist[name] = float(np.linalg.norm(style_descriptor(styled) - ref))
     return min(dist, key=dist.get), dist
 
 
 def reference_style(images: Sequence[np.ndarray], reference: np.ndarray, strength: float = 1.0,
                     masks: Sequence[np.ndarray | None] | None = None) -> tuple[list[np.ndarray], dict]:
-    """The views in the look of ``reference`` (a caricature or painting, RGB uint8): the views'
-    pooled Lab statistics (inside the person masks) are moved to the reference's, then the
-    nearest built-in style is applied. Returns (stylized views, info {style, distances})."""
+    """The views in the look of ``reference`` (a caricature or painting, RGB uint8): the nearest
+    built-in style (``nearest_builtin_style``) applied to every view, then the views' pooled Lab
+    statistics (inside the person masks) moved to the reference's. The same transfer for all
+    views keeps them consistent with each other. Returns (stylized views, info {style, distances})."""
     reference = np.asarray(reference)
     if reference.ndim != 3 or reference.shape[2] != 3 or reference.dtype != np.uint8:
         raise StyleError(f"the reference image must be RGB uint8; got {reference.dtype} {reference.shape}")
-    src = lab_statistics(images, masks)
+    name, dist = nearest_builtin_style(reference, images[0])
+    styled = [stylize(img, name) for img in images]
+    src = lab_statistics(styled, masks)
     tgt = lab_statistics([reference])
-    moved = [transfer_colour(img, src, tgt) for img in images]
-    name, dist = nearest_builtin_style(reference, moved[0])
-    out = [blend(img, stylize(m, name), strength) for img, m in zip(images, moved)]
+    out = [blend(img, transfer_colour(s_img, src, tgt), strength) for img, s_img in zip(images, styled)]
     return out, {"style": name, "distances": dist}
 
 
 # ------------------------------------------------------------------------------- own images ----
 
+def _structure(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Where the picture has structure, whatever its colours or polarity (a pencil sketch inverts
+    the photo's tones): |Laplacian| of the blurred luminance, blurred, normalised; at 256 pixels."""
+    g = cv2.cvtColor(cv2.resize(img, size, interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2GRAY).astype(np.float32)
+    g = cv2.GaussianBlur(g, (0, 0), 3.0)
+    lap = cv2.GaussianBlur(np.abs(cv2.Laplacian(g, cv2.CV_32F)), (0, 0), 3.0)
+    return (lap - lap.mean()) / max(float(lap.std()), 1e-6)
+
+
 def alignment(view: np.ndarray, image: np.ndarray) -> tuple[float, float, float]:
-    """(dx, dy, correlation) of ``image`` against ``view`` at 256 pixels: phase-correlation shift
-    of the edge maps (pixels of the view) and the normalised correlation of the edge maps after
-    undoing nothing (a stylized view keeps the photo's edges where they were)."""
+    """(dx, dy, correlation) of ``image`` against ``view``: the phase-correlation shift (pixels of
+    the view) and the normalised correlation of their structure maps (``_structure``), measured at
+    256 pixels. A stylized view keeps its photo's structure where it was: measured on the four
+    built-in styles, correlation 0.54-0.98 with the own view, < 0 with a mirrored one."""
     h, w = view.shape[:2]
     sc = 256.0 / max(h, w)
     size = (max(8, int(round(w * sc))), max(8, int(round(h * sc))))
-
-    def edges(img):
-        g = cv2.cvtColor(cv2.resize(img, size, interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2GRAY).astype(np.float32)
-        g = cv2.GaussianBlur(g, (0, 0), 1.5)
-        mag = cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
-        mag = cv2.GaussianBlur(mag, (0, 0), 2.0)
-        return (mag - mag.mean()) / max(float(mag.std()), 1e-6)
-
-    a, b = edges(view), edges(image)
-    win = cv2.createHanningWindow((a.shape[1], a.shape[0]), cv2.CV_32F)
-    (dx, dy), _ = cv2.phaseCorrelate(a, b, win)
+    a, b = _structure(view, size), _structure(image, size)
     corr = float((a * b).mean())
+    win = cv2.createHanningWindow((a.shape[1], a.shape[0]), cv2.CV_32F)
+    (dx, dy), _ = cv2.phaseCorrelate(a.copy(), b.copy(), win)  # (it may write into its inputs)
     return dx / sc, dy / sc, corr
 
 
 MAX_SHIFT_FRACTION = 0.02  # of the image diagonal
-MIN_EDGE_CORRELATION = 0.25
+MIN_EDGE_CORRELATION = 0.35
+ORDER_MARGIN = 0.02  # another view matching better by this much: the images are in the wrong order
 
 
 def check_own_images(views: Sequence[np.ndarray], images: Sequence[np.ndarray], names: Sequence[str] | None = None) -> list[np.ndarray]:
@@ -305,8 +313,13 @@ def check_own_images(views: Sequence[np.ndarray], images: Sequence[np.ndarray], 
             raise StyleError(f"{name} is shifted by ({dx:+.0f}, {dy:+.0f}) px against view {k}: the stylizer must not "
                              "move, crop or warp the picture (the texture fusion needs it aligned with the photo)")
         if corr < MIN_EDGE_CORRELATION:
-            raise StyleError(f"{name} does not line up with view {k} (edge correlation {corr:.2f} < "
+            raise StyleError(f"{name} does not line up with view {k} (structure correlation {corr:.2f} < "
                              f"{MIN_EDGE_CORRELATION}): is it made from another view, or in another order? Give the "
                              "images in the order of views/view_00.png, view_01.png, ...")
+        others = [(alignment(v, img)[2], j) for j, v in enumerate(views) if j != k and v.shape == view.shape]
+        if others and max(others)[0] > corr + ORDER_MARGIN:
+            j = max(others)[1]
+            raise StyleError(f"{name} looks like view {j}, not view {k} (structure correlation {max(others)[0]:.2f} "
+                             f"against {corr:.2f}): give the images in the order of views/view_00.png, view_01.png, ...")
         out.append(img)
     return out

@@ -1,0 +1,215 @@
+"""The caricature texture of an enrollment: its views stylized, fused by graph cut and Poisson
+integration (fuse.py), what no view saw filled from the mirror side and the skin tone.
+
+    views/view_KK.png of the enrollment -> person masks (segment.py), eye masks
+      -> per-view stylization (stylize.py: a built-in, learned or reference style, or the
+         user's own stylized images) -> unwrapped into the UV atlas with the enrollment's cameras
+      -> fuse.fuse_views -> caricature_texture.png in the enrollment folder
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import cv2
+import numpy as np
+
+from ..errors import Cancelled, MagicMirrorError
+from . import stylize as st
+from .fuse import METHODS, FusedTexture, TextureGeometry, complete_texture, fuse_views, view_directions
+from .photo import project_views, unwrap_views
+
+TEXTURE_FILE = "caricature_texture.png"
+SAMPLE_SIZE = 1024  # views are unwrapped at most at this size, then upsampled to the output size
+
+
+class CaricatureTextureError(MagicMirrorError):
+    """The caricature texture cannot be made; the message says what to do."""
+
+
+class CaricatureTextureCancelled(CaricatureTextureError, Cancelled):
+    """``should_cancel`` returned True; nothing was written."""
+
+
+@dataclass
+class CaricatureTexture:
+    texture: np.ndarray  # (S, S, 3) uint8
+    fused: FusedTexture
+    stylized: list  # the stylized views (RGB uint8, aligned with the enrollment's views)
+    style: str  # the style applied (for a reference: the built-in one it chose)
+    info: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+
+def read_rgb(path: Path | str) -> np.ndarray:
+    """RGB uint8 image from a file (any OpenCV format, 8/16 bit, grey or alpha)."""
+    data = np.fromfile(str(path), np.uint8) if Path(path).is_file() else None
+    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data is not None and data.size else None
+    if img is None:
+        raise CaricatureTextureError(f"cannot read the image {path}: give a PNG or JPEG file")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def enrollment_views(enrollment) -> list[np.ndarray]:
+    """The enrollment's views (views/view_KK.png) as RGB uint8 images."""
+    if not enrollment.view_paths:
+        raise CaricatureTextureError(f"{enrollment.path} has no views/ folder (it was made by an older version): "
+                                     "enroll the person again to make a caricature texture")
+    return [read_rgb(p) for p in enrollment.view_paths]
+
+
+def view_masks(enrollment, images: Sequence[np.ndarray], person: bool = True) -> list[np.ndarray]:
+    """Per view (H, W) bool: the person (selfie segmentation) minus the detected eyes (the iris
+    and sclera belong on the eyeballs, not on the lids)."""
+    masks = []
+    lms = getattr(enrollment, "view_landmarks", None)
+    for k, img in enumerate(images):
+        h, w = img.shape[:2]
+        m = np.ones((h, w), bool)
+        if person:
+            from .segment import person_mask
+            m &= person_mask(img)
+        if lms is not None and k < len(lms):
+            from ..enroll import eyes as eyes_mod
+            from ..face.metrics import eye_corner_distance
+            lm = np.asarray(lms[k])
+            m &= ~eyes_mod.eye_masks(lm, w, h, eyes_mod.EYE_MASK_GROW * eye_corner_distance(lm))
+        masks.append(m)
+    return masks
+
+
+def stylize_views(images: Sequence[np.ndarray], style: str, strength: float = 1.0, *, reference=None,
+                  own_images=None, params: dict | None = None, masks=None,
+                  should_cancel: Callable[[], bool] | None = None) -> tuple[list[np.ndarray], str, dict]:
+    """(stylized views, style applied, info). ``style``: a name of ``stylize.style_names()``;
+    "reference" needs ``reference`` (path or RGB array), "images" needs ``own_images`` (paths or
+    arrays, one per view)."""
+    params = params or {}
+    if style == st.OWN or own_images is not None:
+        if own_images is None:
+            raise CaricatureTextureError("style 'images' needs your stylized images, one per view (--images)")
+        names = [str(p) if isinstance(p, (str, Path)) else f"image {k + 1}" for k, p in enumerate(own_images)]
+        imgs = [read_rgb(p) if isinstance(p, (str, Path)) else np.asarray(p) for p in own_images]
+        out = st.check_own_images(images, imgs, names)
+        return [st.blend(v, o, strength) for v, o in zip(images, out)], st.OWN, {}
+    if style == st.REFERENCE or reference is not None:
+        if reference is None:
+            raise CaricatureTextureError("style 'reference' needs a reference image (--reference)")
+        ref = read_rgb(reference) if isinstance(reference, (str, Path)) else np.asarray(reference)
+        out, info = st.reference_style(images, ref, strength, masks=masks)
+        return out, info["style"], info
+    out = []
+    for img in images:
+        if should_cancel is not None and should_cancel():
+            raise CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
+        out.append(st.stylize(img, style, strength, **params))
+    return out, style, {}
+
+
+def fill_unseen(texture: np.ndarray, seen: np.ndarray, geometry: TextureGeometry) -> np.ndarray:
+    """A texture whose unseen texels are filled from the mirror texel where that one was seen,
+    else from the skin tone of the seen face, blended in the gradient domain (fuse.complete_texture).
+    Used on the enrollment's photo texture."""
+    src = np.asarray(texture, np.float32)[None]
+    seen = np.asarray(seen, bool)
+    out, _ = complete_texture(src, seen[None], np.where(seen, 0, -1), geometry)
+    return out
+
+
+def _write_png_atomic(path: Path, rgb: np.ndarray) -> None:
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise CaricatureTextureError(f"could not encode {path}")
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        buf.tofile(str(tmp))
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise CaricatureTextureError(f"cannot write {path} ({e}): choose a folder you can write to") from e
+
+
+def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: float = 1.0, reference=None,
+                             images=None, size: int = 2048, *, params: dict | None = None, method: str = "graphcut",
+                             person_masks: bool = True, head=None, enrollment=None,
+                             on_progress: Callable[[float, str], None] | None = None,
+                             should_cancel: Callable[[], bool] | None = None) -> CaricatureTexture:
+    """Stylize the enrollment's views and fuse them into one (size, size) texture (nothing written)."""
+    from ..enroll import load_enrollment
+    from ..head import load_head
+
+    if size not in (256, 512, 1024, 2048, 4096):
+        raise CaricatureTextureError(f"texture size {size}: choose 512, 1024, 2048 or 4096")
+    if method not in METHODS:
+        raise CaricatureTextureError(f"unknown fusion method {method!r}; choose one of {', '.join(METHODS)}")
+    names = st.style_names()
+    if style not in names:
+        raise CaricatureTextureError(f"unknown style {style!r}; choose one of {', '.join(names)}")
+
+    def progress(f, msg):
+        if on_progress is not None:
+            on_progress(float(f), msg)
+
+    def check():
+        if should_cancel is not None and should_cancel():
+            raise CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
+
+    timings: dict = {}
+    t0 = time.perf_counter()
+    enrollment = enrollment or load_enrollment(enrollment_dir)
+    head = head or load_head()
+    views = enrollment_views(enrollment)
+    for k, (v, c) in enumerate(zip(views, enrollment.cameras)):
+        if (v.shape[1], v.shape[0]) != (c.width, c.height):
+            raise CaricatureTextureError(f"{enrollment.view_paths[k]} is {v.shape[1]}x{v.shape[0]}, its camera "
+                                         f"{c.width}x{c.height}: the enrollment folder is damaged, enroll again")
+    progress(0.05, "finding the person in each view")
+    masks = view_masks(enrollment, views, person=person_masks)
+    timings["masks_s"] = round(time.perf_counter() - t0, 3)
+    check()
+    t = time.perf_counter()
+    progress(0.15, f"stylizing {len(views)} views ({style})")
+    stylized, applied, info = stylize_views(views, style, strength, reference=reference, own_images=images,
+                                            params=params, masks=masks, should_cancel=should_cancel)
+    timings["stylize_s"] = round(time.perf_counter() - t, 3)
+    check()
+    t = time.perf_counter()
+    progress(0.4, "projecting the views into the UV atlas")
+    sample = min(size, SAMPLE_SIZE)
+    proj = project_views(enrollment.neutral, head.triangles, head.uv, head.triangle_uv, enrollment.cameras, sample,
+                         view_masks=masks)
+    # exposure gains from the photos (a style may change colours on purpose; the photos tell the
+    # cameras' exposure apart)
+    gains = unwrap_views(proj, views).gains
+    uvv = unwrap_views(proj, stylized, gains=gains)
+    if size > sample:
+        from .photo import UVViews
+        up = lambda a, interp: np.stack([cv2.resize(x, (size, size), interpolation=interp) for x in a])
+        uvv = UVViews(up(uvv.images, cv2.INTER_LINEAR), up(uvv.weights, cv2.INTER_LINEAR),
+                      up(uvv.quality, cv2.INTER_NEAREST), uvv.gains)
+    timings["project_s"] = round(time.perf_counter() - t, 3)
+    check()
+    t = time.perf_counter()
+    progress(0.6, "fusing the views (graph cut, Poisson)")
+    geometry = TextureGeometry.from_head(head, enrollment.neutral)
+    fused = fuse_views(uvv, view_directions(enrollment.cameras), geometry, method=method)
+    timings["fuse_s"] = round(time.perf_counter() - t, 3)
+    timings.update({f"fuse_{k}": v for k, v in fused.timings.items()})
+    timings["total_s"] = round(time.perf_counter() - t0, 3)
+    progress(0.95, "done fusing")
+    return CaricatureTexture(fused.texture, fused, stylized, applied, info, timings)
+
+
+def make_caricature_texture(enrollment_dir, style: str = "cartoon", strength: float = 1.0, reference=None,
+                            images=None, size: int = 2048, *, output: Path | str | None = None, **kwargs) -> np.ndarray:
+    """The caricature texture of an enrollment folder: (size, size, 3) RGB uint8, also written to
+    ``caricature_texture.png`` in the folder (or to ``output``), atomically."""
+    result = build_caricature_texture(enrollment_dir, style, strength, reference, images, size, **kwargs)
+    path = Path(output) if output is not None else Path(enrollment_dir) / TEXTURE_FILE
+    _write_png_atomic(path, result.texture)
+    return result.texture

@@ -1,0 +1,89 @@
+"""Per-view stylizers (texture/stylize.py), the person mask (texture/segment.py) and the
+caricature texture of a small real enrollment (texture/caricature.py, the `texture` CLI), on the
+scikit-image astronaut (public domain) and on small renders made with the engine's rasterizer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from magic_mirror_addon.texture import stylize as st
+
+
+@pytest.fixture(scope="module")
+def photo():
+    import cv2
+    from skimage import data
+
+    return cv2.resize(data.astronaut(), (384, 384), interpolation=cv2.INTER_AREA)
+
+
+@pytest.mark.parametrize("name", ["cartoon", "oil", "pencil", "watercolour"])
+def test_builtin_styles_keep_the_geometry(photo, name):
+    """Every built-in style changes the look but stays aligned with the photo, as the own-images
+    check measures it (the phase-correlation estimate is within its 2 % limit: under 1.5 px for
+    the colour styles, up to ~7 px of estimation noise on the tone-inverted pencil sketch; the
+    structure correlates), so that check accepts it; strength 0 is the photo."""
+    out = st.stylize(photo, name)
+    assert out.shape == photo.shape and out.dtype == np.uint8
+    assert np.abs(out.astype(int) - photo.astype(int)).mean() > 5
+    dx, dy, corr = st.alignment(photo, out)
+    limit = 1.5 if name != "pencil" else st.MAX_SHIFT_FRACTION * np.hypot(*photo.shape[:2])
+    assert np.hypot(dx, dy) < limit and corr > st.MIN_EDGE_CORRELATION
+    np.testing.assert_array_equal(st.stylize(photo, name, strength=0.0), photo)
+    half = st.stylize(photo, name, strength=0.5).astype(int)
+    assert np.abs(half - (photo.astype(int) + out.astype(int)) / 2).max() <= 1
+
+
+def test_style_parameters_and_errors(photo):
+    few = st.stylize(photo, "cartoon", levels=3, line_strength=0.0)
+    assert len(np.unique(few.reshape(-1, 3), axis=0)) <= 27
+    with pytest.raises(st.StyleError, match="no parameter"):
+        st.stylize(photo, "cartoon", brush=2)
+    with pytest.raises(st.StyleError, match="unknown style"):
+        st.stylize(photo, "anime")
+
+
+def test_own_images_are_checked(photo):
+    """Own stylized views: the right count, size (or aspect ratio) and alignment, else a clear error."""
+    import cv2
+
+    views = [photo, np.ascontiguousarray(photo[:, ::-1])]
+    good = [st.stylize(v, "oil") for v in views]
+    out = st.check_own_images(views, [good[0], cv2.resize(good[1], (768, 768))])
+    assert out[1].shape == photo.shape
+    with pytest.raises(st.StyleError, match="one stylized image per"):
+        st.check_own_images(views, good[:1])
+    with pytest.raises(st.StyleError, match="aspect ratio"):
+        st.check_own_images(views, [good[0], good[1][:300]])
+    shifted = np.roll(good[1], 30, axis=1)
+    with pytest.raises(st.StyleError, match="shifted"):
+        st.check_own_images(views, [good[0], shifted])
+    with pytest.raises(st.StyleError, match="line up|shifted"):
+        st.check_own_images(views, [good[1], good[0]])  # swapped order
+
+
+def test_reference_style_moves_colours_and_picks_a_style(photo):
+    """A bluish pencil drawing as the reference: the views' Lab statistics move to it and the
+    nearest built-in style is the pencil."""
+    import cv2
+
+    ref = st.pencil(cv2.flip(photo, 1)).astype(np.float32)
+    ref = np.clip(ref * np.array([0.8, 0.9, 1.1]), 0, 255).astype(np.uint8)
+    out, info = st.reference_style([photo], ref)
+    assert info["style"] == "pencil"
+    mean_out = st.lab_statistics(out)[0]
+    mean_ref = st.lab_statistics([ref])[0]
+    mean_in = st.lab_statistics([photo])[0]
+    assert np.linalg.norm(mean_out - mean_ref) < 0.5 * np.linalg.norm(mean_in - mean_ref)
+
+
+def test_person_mask(photo):
+    """MediaPipe selfie segmentation through cv2.dnn: the astronaut is a person, a flat grey
+    picture is not."""
+    from magic_mirror_addon.texture.segment import person_mask
+
+    m = person_mask(photo)
+    assert m.shape == photo.shape[:2] and 0.4 < m.mean() < 0.8
+    assert m[60:130, 130:210].mean() > 0.95  # her face
+    assert person_mask(np.full_like(photo, 128)).mean() < 0.05
