@@ -30,6 +30,7 @@ SUBMODULES = [
     "detect_face",
     "enroll",
     "track",
+    "caricature_texture",
     "template_head",
     "panels",
 ]

@@ -65,7 +65,10 @@ def test_end_to_end_three_views_with_bad_inputs(tmp_path, head, landmarker, rend
                        texture_size=256, on_progress=lambda f, m: progress.append((f, m)))
     V = len(head.vertices)
     # folder and shapes (contract in the team notes)
-    assert sorted(p.name for p in out.iterdir()) == ["albedo_texture.png", "enrollment.npz", "photo_texture.png", "report.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["albedo_texture.png", "enrollment.npz", "photo_texture.png",
+                                                     "report.json", "views"]
+    # the used views as fitted, for restyling (caricature texture) without the original files
+    assert [p.name for p in e.view_paths] == ["view_00.png", "view_01.png", "view_02.png"]
     d = np.load(out / "enrollment.npz")
     assert d["neutral"].shape == (V, 3) and d["neutral"].dtype == np.float32
     assert d["expression_deltas"].shape == (46, V, 3)

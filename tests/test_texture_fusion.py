@@ -16,7 +16,9 @@ from magic_mirror_addon.texture.atlas import mirror_texel_coords, texel_graph
 from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels, fuse_views, view_directions
 from magic_mirror_addon.texture.photo import UVViews, project_views, unwrap_views, uv_raster
 from magic_mirror_addon.texture.poisson import poisson_integrate
-from magic_mirror_addon.texture.raster import rasterize
+from magic_mirror_addon.texture.raster import rasterize  # noqa: F401
+
+from texture_helpers import cameras_for, render_view, symmetric_texture
 
 
 def grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
@@ -140,42 +142,6 @@ def test_chart_seams_and_mirror(head):
 
 
 # ---------------------------------------------------------------------------------- fusion ----
-
-def render_view(head, vertices, texture, camera):
-    """The mesh with ``texture`` seen by ``camera`` (engine rasterizer, nearest texel), grey background."""
-    pc = camera.to_camera(vertices.astype(np.float64))
-    pix = pc @ camera.K.T
-    pix = pix[:, :2] / pix[:, 2:3]
-    r = rasterize(pix[head.triangles], camera.width, camera.height, depth=pc[:, 2][head.triangles],
-                  barycentrics=True, cull_back_faces=True)
-    img = np.full((camera.height, camera.width, 3), 128, np.uint8)
-    hit = r.triangle >= 0
-    t = r.triangle[hit]
-    uv = np.einsum("mk,mkc->mc", r.barycentric[hit], head.uv[head.triangle_uv[t]])
-    s = texture.shape[0]
-    col = np.clip((uv[:, 0] * s).astype(int), 0, s - 1)
-    row = np.clip(((1 - uv[:, 1]) * s).astype(int), 0, s - 1)
-    img[hit] = texture[row, col]
-    return img
-
-
-def symmetric_texture(head, size):
-    """A texture that is a function of |x| and z of the template's surface (left/right symmetric)."""
-    from magic_mirror_addon.texture.photo import surface_samples
-
-    r = uv_raster(head.uv, head.triangle_uv, size)
-    p, _ = surface_samples(r, head.vertices, head.triangles)
-    x, z = np.abs(p[:, 0]) * 100, p[:, 2] * 100  # cm
-    c = np.stack([128 + 90 * np.sin(x * 1.3), 128 + 90 * np.cos(z * 1.1), 128 + 60 * np.sin(x + z)], 1)
-    tex = np.full((size * size, 3), 128, np.uint8)
-    tex[r.texels] = np.clip(c, 0, 255).astype(np.uint8)
-    return tex.reshape(size, size, 3), r
-
-
-def cameras_for(head, yaws, size=320):
-    pivot = head.landmarks(head.vertices)[[33, 263]].mean(0) + np.array([0.0, 0.09, -0.02])
-    return [orbit_camera(y, 0.0, 0.6, pivot, 1.4 * size, size, size) for y in yaws]
-
 
 def test_identical_views_reproduce_the_view(head):
     """Five views that carry the same texture fuse back to that texture wherever a view sees it."""

@@ -87,3 +87,48 @@ def test_person_mask(photo):
     assert m.shape == photo.shape[:2] and 0.4 < m.mean() < 0.8
     assert m[60:130, 130:210].mean() > 0.95  # her face
     assert person_mask(np.full_like(photo, 128)).mean() < 0.05
+
+
+# ------------------------------------------------------------------------- caricature texture ----
+
+@pytest.fixture(scope="module")
+def enrollment_dir(tmp_path_factory):
+    from magic_mirror_addon.head import load_head
+    from texture_helpers import make_enrollment
+
+    return make_enrollment(tmp_path_factory.mktemp("enrollments") / "Cara", load_head(), yaws=(0.0, -35.0, 35.0))
+
+
+def test_texture_cli_fuses_the_enrollment(enrollment_dir, tmp_path):
+    """`texture --style photo` on an enrollment rendered from a known texture gives that texture
+    back on the face; a style changes it; the file is written where asked."""
+    import cv2
+
+    from magic_mirror_addon.cli import main
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+    from texture_helpers import symmetric_texture
+
+    out = tmp_path / "photo.png"
+    assert main(["texture", "--subject", str(enrollment_dir), "--style", "photo", "--size", "512", "-o", str(out)]) == 0
+    tex = cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB)
+    truth, _ = symmetric_texture(load_head(), 512)
+    face = face_texels(TextureGeometry.from_head(load_head()), 512)
+    err = np.abs(tex.astype(float) - truth.astype(float))[face].mean()
+    assert err < 20.0, err
+    assert main(["texture", "--subject", str(enrollment_dir), "--style", "cartoon", "--size", "512"]) == 0
+    cartoon = cv2.imread(str(enrollment_dir / "caricature_texture.png"))
+    assert cartoon.shape == (512, 512, 3)
+    assert np.abs(cartoon.astype(float) - cv2.imread(str(out)).astype(float))[face].mean() > 5
+
+
+def test_texture_errors(enrollment_dir, tmp_path, capsys):
+    from magic_mirror_addon.cli import main
+
+    assert main(["texture", "--subject", str(tmp_path), "--style", "cartoon"]) == 1
+    assert "enrollment" in capsys.readouterr().err
+    view = enrollment_dir / "views" / "view_00.png"
+    assert main(["texture", "--subject", str(enrollment_dir), "--images", str(view), "--size", "512"]) == 1
+    assert "one stylized image per" in capsys.readouterr().err
+    assert main(["texture", "--subject", str(enrollment_dir), "--style", "reference", "--size", "512"]) == 1
+    assert "reference image" in capsys.readouterr().err

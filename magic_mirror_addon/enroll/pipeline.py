@@ -209,7 +209,7 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                    on_progress: Callable[[float, str], None] | None = None,
                    should_cancel: Callable[[], bool] | None = None, *, overwrite: bool = False,
                    refine: bool = True, texture_size: int = 1024, head=None, landmarker=None,
-                   photo_weight: float = 2.0, fit_lids: bool = True) -> Enrollment:
+                   photo_weight: float = 2.0, person_masks: bool = True, fit_lids: bool = True) -> Enrollment:
     """Enroll one person from N >= 1 photos and/or one video (``views`` frames picked from it).
 
     ``fit_lids``: fit the eye holes to the detected eye contours (enroll/eyes.py).
@@ -362,8 +362,16 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
         # detected eye contour are unseen there and filled from the skin around
         masks = [~eyes_mod.eye_masks(lm, c.width, c.height, eyes_mod.EYE_MASK_GROW * eye_corner_distance(lm))
                  for lm, c in zip(view_landmarks, cameras)]
+        if person_masks:  # only the person goes into the texture (not the wall behind an ear)
+            from ..texture.segment import person_mask
+            masks = [m & person_mask(img) for m, img in zip(masks, images)]
         photo = bake_photo_texture(neutral, head.triangles, head.uv, head.triangle_uv,
                                    list(zip(images, cameras)), size=texture_size, view_masks=masks)
+        # what no view saw: the mirror texel where that one was seen, else the skin tone, blended
+        # in the gradient domain
+        from ..texture.caricature import fill_unseen
+        from ..texture.fuse import TextureGeometry
+        photo.texture = fill_unseen(photo.texture, photo.coverage > 0, TextureGeometry.from_head(head, neutral))
         albedo = albedo_texture(photo, neutral, head.triangles, head.uv, head.triangle_uv, sh)
     check()
 

@@ -94,7 +94,7 @@ def skin_tone(composite: np.ndarray, seen: np.ndarray, face: np.ndarray) -> np.n
 
 
 def mirror_source(composite: np.ndarray, seen: np.ndarray, geometry: TextureGeometry,
-                  max_size: int = 1024) -> tuple[np.ndarray, np.ndarray]:
+                  max_size: int = 512) -> tuple[np.ndarray, np.ndarray]:
     """(S, S, 3) colours of every texel's mirror texel and (S, S) how much of it was seen (0..1);
     computed at min(S, max_size) and upsampled (it only fills what no view saw)."""
     full = composite.shape[0]

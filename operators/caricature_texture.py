@@ -1,0 +1,284 @@
+"""``magic_mirror.caricature_texture`` and the sidebar's **Style** panel: re-style the enrolled
+head's views and fuse them into the caricature texture (engine:
+``magic_mirror_addon.texture.caricature``), without enrolling again.
+
+The result is the material "<Name> Caricature" on the head (the texture packed into the .blend),
+added as a new material slot and assigned to every face; the photo material stays in its slot, so
+switching back is one click in the material slots. Every run makes new datablocks (".001" names):
+nothing existing is replaced. In the UI the work runs in a worker thread (engine only) while a
+timer-driven modal handler shows the progress; Esc cancels and nothing changes. Without an event
+loop (scripts, tests) it runs in the calling thread. One run is one undo step.
+"""
+
+import threading
+from pathlib import Path
+
+import bpy
+from bpy.props import EnumProperty, FloatProperty, PointerProperty, StringProperty
+from bpy.types import Operator, Panel, PropertyGroup
+
+from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
+from .panels import CATEGORY
+
+STYLE_SETTINGS = "magic_mirror_style"
+IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp"}
+
+
+def _engine():
+    from ..magic_mirror_addon.texture import caricature, stylize
+
+    return caricature, stylize
+
+
+def _style_items(self, context):
+    try:
+        _, stylize = _engine()
+        styles = stylize.available_styles()
+    except Exception:  # the engine cannot load: the operator reports why
+        styles = {}
+    items = [(name, s.label, s.description) for name, s in styles.items()]
+    items.append(("reference", "Reference Image", "the look of a caricature or painting you pick (colour "
+                  "statistics and the nearest built-in style)"))
+    items.append(("images", "Own Images", "your own stylized views (any 2D tool), one per enrollment view, "
+                  "in the order of the enrollment's views/ folder"))
+    _style_items.cache = items  # Blender needs the strings kept alive
+    return items
+
+
+class MagicMirrorStyleSettings(PropertyGroup):
+    """The Style panel's settings (``scene.magic_mirror_style``)."""
+
+    style: EnumProperty(name="Style", items=_style_items, description="How each view is stylized before fusing")
+    strength: FloatProperty(name="Strength", default=1.0, min=0.0, max=1.0, subtype="FACTOR",
+                            description="0: the photos, 1: the full style")
+    reference: StringProperty(name="Reference", subtype="FILE_PATH",
+                              description="A caricature or painting whose look the texture takes")
+    images_dir: StringProperty(name="Own Images", subtype="DIR_PATH",
+                               description="Folder with your stylized views, one per enrollment view, sorted by "
+                               "name in the order of the enrollment's views/ (same size as the views)")
+    size: EnumProperty(name="Size", items=[("1024", "1024", ""), ("2048", "2048", ""), ("4096", "4096", "")],
+                       default="2048", description="Width and height of the caricature texture")
+
+
+def own_images(folder: str) -> list[Path]:
+    """The image files of a folder, sorted by name."""
+    root = Path(bpy.path.abspath(folder)) if folder else None
+    if root is None or not root.is_dir():
+        raise ValueError("pick the folder with your stylized views (Own Images)")
+    files = sorted(p for p in root.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS)
+    if not files:
+        raise ValueError(f"{root} has no images ({', '.join(sorted(IMAGE_EXTENSIONS))})")
+    return files
+
+
+def caricature_material(name: str, image):
+    """A Principled material whose base colour is ``image`` through the "UVMap" UVs."""
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender 4.x; 5.0 materials always have a node tree
+        mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
+    if bsdf is None:
+        bsdf = nodes.new("ShaderNodeBsdfPrincipled")
+        out = next((n for n in nodes if n.type == "OUTPUT_MATERIAL"), None) or nodes.new("ShaderNodeOutputMaterial")
+        links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    bsdf.inputs["Roughness"].default_value = 0.6
+    uv = nodes.new("ShaderNodeUVMap")
+    uv.uv_map = "UVMap"
+    uv.location = (-700, 300)
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.name = tex.label = "Caricature"
+    tex.image = image
+    tex.location = (-450, 300)
+    links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    return mat
+
+
+def apply_caricature_texture(obj, texture_path: Path, label: str):
+    """Add "<label> Caricature" (the texture packed) as a new material slot of ``obj`` and assign it
+    to every face; the other slots (the photo material) stay. Returns the material."""
+    image = _load_image(texture_path, f"{label} Caricature")
+    mat = caricature_material(f"{label} Caricature", image)
+    obj.data.materials.append(mat)
+    index = len(obj.data.materials) - 1
+    polys = obj.data.polygons
+    polys.foreach_set("material_index", [index] * len(polys))
+    obj.active_material_index = index
+    obj.data.update()
+    return mat
+
+
+def enrollment_of(obj) -> Path | None:
+    path = obj.get(ENROLLMENT_PROPERTY) if obj is not None else None
+    return Path(path) if path else None
+
+
+class CaricatureJob:
+    """One caricature texture (engine only, no Blender data) that a modal operator polls."""
+
+    def __init__(self, enrollment_dir: Path, **kwargs):
+        self.enrollment_dir = Path(enrollment_dir)
+        self.kwargs = kwargs
+        self.progress, self.message = 0.0, "starting"
+        self.result, self.error = None, None
+        self._cancel = threading.Event()
+        self._thread = None
+
+    def _on_progress(self, fraction, message):
+        self.progress, self.message = float(fraction), str(message)
+
+    def run(self) -> None:
+        caricature, _ = _engine()
+        try:
+            result = caricature.build_caricature_texture(self.enrollment_dir, on_progress=self._on_progress,
+                                                         should_cancel=self._cancel.is_set, **self.kwargs)
+            if self._cancel.is_set():
+                raise caricature.CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
+            path = self.enrollment_dir / caricature.TEXTURE_FILE
+            caricature._write_png_atomic(path, result.texture)
+            self.result = (path, result)
+            self.progress, self.message = 1.0, "done"
+        except BaseException as exc:  # handed to the main thread
+            self.error = exc
+
+    def start(self):
+        self._thread = threading.Thread(target=self.run, name="magic-mirror-caricature", daemon=True)
+        self._thread.start()
+        return self
+
+    def cancel(self):
+        self._cancel.set()
+
+    @property
+    def done(self) -> bool:
+        return self._thread is None or not self._thread.is_alive()
+
+
+class MAGIC_MIRROR_OT_caricature_texture(Operator):
+    """Stylize the enrolled views and fuse them (graph cut + Poisson) into the "<Name> Caricature"
+    material on the active head, without enrolling again"""
+
+    bl_idname = "magic_mirror.caricature_texture"
+    bl_label = "Make Caricature Texture"
+    bl_description = ("Stylize the enrolled views and fuse them into a caricature texture (graph cut, Poisson "
+                      "integration): a new \"<Name> Caricature\" material on the active head")
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if obj is None or enrollment_of(obj) is None:
+            cls.poll_message_set("Select an enrolled head (made by Enroll)")
+            return False
+        return True
+
+    def execute(self, context):
+        obj = context.active_object
+        folder = enrollment_of(obj)
+        if folder is None or not (folder / "enrollment.npz").is_file():
+            self.report({"ERROR"}, f"the enrollment folder {folder} of {obj.name} is missing: enroll again")
+            return {"CANCELLED"}
+        settings = getattr(context.scene, STYLE_SETTINGS)
+        kwargs = {"style": settings.style, "strength": settings.strength, "size": int(settings.size)}
+        try:
+            _engine()
+            if settings.style == "reference":
+                if not settings.reference:
+                    raise ValueError("pick a reference image (a caricature or painting) in the Style panel")
+                kwargs["reference"] = Path(bpy.path.abspath(settings.reference))
+            elif settings.style == "images":
+                kwargs["images"] = own_images(settings.images_dir)
+        except ImportError as exc:
+            self.report({"ERROR"}, f"Magic Mirror's engine cannot load ({exc}): reinstall the extension")
+            return {"CANCELLED"}
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self._object_name = obj.name
+        self._label = obj.get(SUBJECT_PROPERTY) or obj.name.removesuffix(" Head")
+        self._job = CaricatureJob(folder, **kwargs)
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        if bpy.app.background or context.window is None:
+            self._job.run()
+            return self._finish(context)
+        self._job.start()
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC" and event.value == "PRESS":
+            self._job.cancel()
+            return {"RUNNING_MODAL"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        context.window_manager.progress_update(int(round(100 * self._job.progress)))
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(f"Magic Mirror: {self._job.message} ({100 * self._job.progress:.0f}%), Esc to cancel")
+        if not self._job.done:
+            return {"RUNNING_MODAL"}
+        context.window_manager.event_timer_remove(self._timer)
+        return self._finish(context)
+
+    def _finish(self, context):
+        context.window_manager.progress_end()
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(None)
+        from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
+
+        job = self._job
+        if isinstance(job.error, Cancelled):
+            self.report({"WARNING"}, "Caricature texture cancelled; nothing changed")
+            return {"CANCELLED"}
+        if job.error is not None:
+            if not isinstance(job.error, (MagicMirrorError, ValueError, OSError)):
+                raise job.error
+            self.report({"ERROR"}, str(job.error))
+            return {"CANCELLED"}
+        obj = bpy.data.objects.get(self._object_name)
+        if obj is None:
+            self.report({"ERROR"}, f"{self._object_name} was removed while the texture was being made")
+            return {"CANCELLED"}
+        path, result = job.result
+        mat = apply_caricature_texture(obj, path, self._label)
+        chosen = f" (nearest built-in style: {result.style})" if job.kwargs["style"] == "reference" else ""
+        self.report({"INFO"}, f'"{mat.name}" on {obj.name}: style {job.kwargs["style"]}{chosen}, '
+                              f'{result.texture.shape[0]} px, {result.timings.get("total_s", 0):.1f} s; saved {path}')
+        return {"FINISHED"}
+
+
+class MAGIC_MIRROR_PT_style(Panel):
+    bl_idname = "MAGIC_MIRROR_PT_style"
+    bl_label = "Style"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = CATEGORY
+    bl_order = 10  # below the workflow
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        settings = getattr(context.scene, STYLE_SETTINGS)
+        layout.prop(settings, "style")
+        layout.prop(settings, "strength")
+        if settings.style == "reference":
+            layout.prop(settings, "reference")
+        elif settings.style == "images":
+            layout.prop(settings, "images_dir")
+        layout.prop(settings, "size")
+        layout.operator(MAGIC_MIRROR_OT_caricature_texture.bl_idname, icon="IMAGE_DATA")
+
+
+classes = (MagicMirrorStyleSettings, MAGIC_MIRROR_OT_caricature_texture, MAGIC_MIRROR_PT_style)
+
+
+def register() -> None:
+    setattr(bpy.types.Scene, STYLE_SETTINGS, PointerProperty(type=MagicMirrorStyleSettings, name="Magic Mirror Style"))
+
+
+def unregister() -> None:
+    delattr(bpy.types.Scene, STYLE_SETTINGS)
