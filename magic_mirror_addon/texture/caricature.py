@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from ..errors import Cancelled, MagicMirrorError
+from ..threads import bounded
 from . import stylize as st
 from .fuse import METHODS, FusedTexture, TextureGeometry, complete_texture, fuse_views, view_directions
 from .photo import project_views, unwrap_views
@@ -134,6 +135,7 @@ def _write_png_atomic(path: Path, rgb: np.ndarray) -> None:
         raise CaricatureTextureError(f"cannot write {path} ({e}): choose a folder you can write to") from e
 
 
+@bounded
 def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: float = 1.0, reference=None,
                              images=None, size: int = 2048, *, params: dict | None = None, method: str = "graphcut",
                              person_masks: bool = True, head=None, enrollment=None,
