@@ -282,7 +282,7 @@ class Trainer:
                     k = self.rng.choice(46, 3, replace=False)
                     row[k] = self.rng.uniform(0.2, 1.0, 3)
                 expr = np.tensordot(w, self.head.expression_deltas, 1) * 1000.0
-                yu = np.concatenate([yu, yu + expr])
+                yu = np.concatenate([yu, yu + expr, yu - expr])  # +-: the mean stays Y's own
             pca_y = pca(yu, PCA_K, self.rng)
         self.my, self.Py, self.sy = pca_y
         y2 = self.data.get("y2")
