@@ -182,9 +182,11 @@ def _flips(ops: HeadOps, vertices: np.ndarray, reference: np.ndarray) -> int:
     return normal_flips(vertices, reference, ops.check_triangles)
 
 
-def shape_ok(ops: HeadOps, vertices: np.ndarray, reference: np.ndarray, moving: np.ndarray | None = None) -> bool:
-    """No self-intersection outside the seams, <= MAX_FLIPS flipped normals and no collapsed
-    triangle against ``reference`` (the same person and expression, unexaggerated)."""
+def shape_ok(ops: HeadOps, vertices: np.ndarray, reference: np.ndarray, moving: np.ndarray | None = None,
+             intersections: bool = True) -> bool:
+    """No self-intersection outside the seams (unless ``intersections`` is False), <= MAX_FLIPS
+    flipped normals and no collapsed triangle against ``reference`` (the same person and
+    expression, unexaggerated)."""
     tri = ops.head.triangles
     if not np.all(np.isfinite(vertices)):
         return False
@@ -192,7 +194,7 @@ def shape_ok(ops: HeadOps, vertices: np.ndarray, reference: np.ndarray, moving: 
         return False
     if min_area_ratio(vertices, reference, tri) < MIN_AREA_RATIO:
         return False
-    return ops.checker.count(vertices, moving) == 0
+    return not intersections or ops.checker.count(vertices, moving) == 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -437,9 +439,15 @@ DOMAINS = {"X": 1, "Y1": 2, "Y2": 3, "X_heldout": 11, "Y1_heldout": 12, "Y2_held
 
 
 def make_x_identity(seed: int, domain: str, index: int, n_expressions: int, detail_mm: float = 1.0,
-                    head_path: str | None = None) -> dict:
+                    head_path: str | None = None, check_all: bool | None = None) -> dict:
     """One regular identity: ``n_expressions`` shapes (the first is the neutral), its expression
-    rig by deformation transfer of the head model's 46 onto the person."""
+    rig by deformation transfer of the head model's 46 onto the person.
+
+    Every shape is checked for flips and collapsed triangles; the self-intersection test (the
+    costly part) runs on the neutral and on the strong mixes, and on every mix with ``check_all``
+    (default: the held-out sets)."""
+    if check_all is None:
+        check_all = domain.endswith("_heldout")
     ops = head_ops(head_path)
     rng = _rng(seed, DOMAINS[domain], index)
     head = ops.head
@@ -452,12 +460,13 @@ def make_x_identity(seed: int, domain: str, index: int, n_expressions: int, deta
     shapes = [neutral]
     weights = [np.zeros(len(rig), np.float32)]
     while len(shapes) < n_expressions:
-        w = sparse_expression(rng, len(rig), strong=rng.random() < 0.2)
+        strong = rng.random() < 0.2
+        w = sparse_expression(rng, len(rig), strong=strong)
         moving = ops.expr_moving[w > 0].any(0)
         for t in BACKOFF:
             v = neutral + np.tensordot(w * t, rig, 1)
             ref = head.vertices + np.tensordot(w * t, ops.source_deltas, 1)
-            if shape_ok(ops, v, ref + (neutral - head.vertices), moving):
+            if shape_ok(ops, v, ref + (neutral - head.vertices), moving, intersections=check_all or strong):
                 shapes.append(v)
                 weights.append((w * t).astype(np.float32))
                 break
