@@ -216,18 +216,20 @@ def calm_ears(ops: HeadOps, coef: np.ndarray, beta: float) -> np.ndarray:
 
 
 def sample_clean_identity(ops: HeadOps, rng: np.random.Generator, scale: float = 1.0,
-                          tries: int = 20) -> tuple[np.ndarray, np.ndarray]:
+                          tries: int = 20, ears_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(coefficients (K,), vertices (V, 3)) of an identity from the prior that does not
     self-intersect. The ear sliders of the identity space push the ear into the head or fold it for
     about a third of the 1-sigma draws; such a draw keeps each ear's mean displacement but bends its
     ears less (``calm_ears`` at 0.5, 0.75, 1) before it is redrawn, so the ears stay varied but
-    never cut the skull. The returned vertices are the shape to use (not basis @ coefficients)."""
+    never cut the skull. The returned vertices are the shape to use (not basis @ coefficients).
+    ``ears_only``: test only the ears against the rest (for a shape that is checked whole later)."""
     head = ops.head
+    moving = ops.ear_w > 0 if ears_only else None
     for _ in range(tries):
         c = head.sample_identity(rng, scale)
         for beta in (0.0, 0.5, 0.75, 1.0):
             v = calm_ears(ops, c, beta) if beta else head.shape(c).astype(np.float64)
-            if _flips(ops, v, head.vertices) <= MAX_FLIPS and ops.checker.count(v) == 0:
+            if _flips(ops, v, head.vertices) <= MAX_FLIPS and ops.checker.count(v, moving) == 0:
                 return c.astype(np.float32), v
     raise DataSynthesisError("no clean identity in 20 draws: the head model's identity space looks broken; "
                              "rebuild it with `python tools/rebuild_head.py`")
@@ -418,7 +420,7 @@ def exaggerate(ops: HeadOps, coef: np.ndarray, plain: np.ndarray, style: Caricat
 def caricature_neutral(ops: HeadOps, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, CaricatureStyle]:
     """(coefficients, caricature neutral vertices, style) of one new caricature identity."""
     while True:
-        coef, plain = sample_clean_identity(ops, rng, rng.uniform(0.8, 1.2))
+        coef, plain = sample_clean_identity(ops, rng, rng.uniform(0.8, 1.2), ears_only=True)
         style = sample_style(rng)
         for t in BACKOFF:
             st = style.scaled(t)
@@ -481,7 +483,7 @@ def make_y1_shape(seed: int, domain: str, index: int, head_path: str | None = No
     rng = _rng(seed, DOMAINS[domain], index)
     head = ops.head
     while True:
-        coef, plain = sample_clean_identity(ops, rng, rng.uniform(0.8, 1.2))
+        coef, plain = sample_clean_identity(ops, rng, rng.uniform(0.8, 1.2), ears_only=True)
         style = sample_style(rng)
         w = np.zeros(len(head.expression_names), np.float32)
         if rng.random() < 0.6:
@@ -495,9 +497,21 @@ def make_y1_shape(seed: int, domain: str, index: int, head_path: str | None = No
                 return {"vertices": v.astype(np.float32), "weights": w, "coef": coef, "style": st.vector()}
 
 
-def make_y2_identity(seed: int, domain: str, index: int, head_path: str | None = None) -> dict:
+# expressions that press one region against another (cheek into the lower lid, the nose wing into
+# the cheek, the upper lip toward the nose): the ones the Y2 self-intersection test runs on
+CONTACT_EXPRESSIONS = ("cheekPuff", "cheekSquintLeft", "cheekSquintRight", "eyeSquintLeft", "eyeSquintRight",
+                       "noseSneerLeft", "noseSneerRight", "mouthSmileLeft", "mouthSmileRight", "mouthUpperUpLeft",
+                       "mouthUpperUpRight", "jawOpen", "mouthClose", "mouthPucker", "mouthFunnel")
+
+
+def make_y2_identity(seed: int, domain: str, index: int, head_path: str | None = None,
+                     check_all: bool | None = None) -> dict:
     """One caricature identity with its 47 expressions (neutral + the 46 at weight 1) by deformation
-    transfer; ``valid`` marks the expressions that passed the checks (the neutral always does)."""
+    transfer; ``valid`` marks the expressions that passed the checks (the neutral always does).
+    Flips and collapsed triangles are checked on all; self-intersection on the neutral and on the
+    CONTACT_EXPRESSIONS (every expression with ``check_all``, default: the held-out sets)."""
+    if check_all is None:
+        check_all = domain.endswith("_heldout")
     ops = head_ops(head_path)
     rng = _rng(seed, DOMAINS[domain], index)
     head = ops.head
@@ -507,7 +521,8 @@ def make_y2_identity(seed: int, domain: str, index: int, head_path: str | None =
     for e in range(len(deltas)):
         v = neutral + deltas[e]
         ref = neutral + ops.source_deltas[e]
-        valid[e + 1] = shape_ok(ops, v, ref, ops.expr_moving[e])
+        contact = check_all or head.expression_names[e] in CONTACT_EXPRESSIONS
+        valid[e + 1] = shape_ok(ops, v, ref, ops.expr_moving[e], intersections=contact)
     return {"neutral": neutral.astype(np.float32), "deltas": deltas.astype(np.float16), "valid": valid,
             "coef": coef, "style": st.vector()}
 
