@@ -33,6 +33,7 @@ SUBMODULES = [
     "caricature_texture",
     "template_head",
     "panels",
+    "bake",  # after panels: its panel is a sub-panel of the Workflow panel
 ]
 
 _registered: list[type] = []  # classes registered by register(), for unregister()

@@ -37,7 +37,8 @@ def new_head_object(data, name: str, context, key_set_name: str | None = None):
     view_layer = getattr(context, "view_layer", None)
     if view_layer is not None:
         for other in view_layer.objects.selected:
-            other.select_set(False)
+            if other is not None:  # an object removed earlier in the same operator call
+                other.select_set(False)
         obj.select_set(True)
         view_layer.objects.active = obj
     return obj

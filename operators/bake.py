@@ -1,0 +1,521 @@
+"""``magic_mirror.bake_caricature``: the sidebar's Bake Caricature button. A tracked head (the
+enrolled "<Name> Head" with the take keyed on its shape keys and transform) -> "<Name> Caricature".
+
+What the bake makes (every datablock tagged with ``obj["magic_mirror_bake_id"]``):
+
+- the object "<Name> Caricature": the caricature's own mesh (the head's topology and UVs) with 47
+  shape keys (Basis = the translated neutral, 46 = the translated expressions, engine
+  ``bake.rig.make_rig``), its own Action "<Name> Caricature Take" keying the 46 values per scene
+  frame (copied from the head's keyed values at bake time: the caricature is self-contained and
+  exports as it is), and its transform keyed per frame as the head's (same parent as the head);
+- the corrective: a Mesh Cache modifier "Magic Mirror Corrective" (a PC2 file of the exact
+  translator result per frame) over the rig; its Factor f gives rig + f (exact - rig): 1 the exact
+  result, 0 the rig alone (hand-edit the shape keys there), linear in between;
+- the material "<Name> Caricature" with the enrollment's caricature texture (when the enrollment
+  has none yet: the head's photo material, with a warning), and eyeballs when available.
+
+Re-baking the same head removes only what the earlier bake made (objects and datablocks with its
+tag that nothing else uses, its PC2 file) and builds the new one. Nothing else is changed.
+The engine part (the rig and the streamed corrective, no Blender data) runs in a worker thread in
+the UI (``BakeJob``; progress bar, Esc cancels and nothing is created) and in the calling thread
+headless (scripts, tests). ``bake_caricature()`` is the same as a plain function.
+"""
+
+import threading
+import uuid
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, FloatProperty, PointerProperty
+from bpy.types import Operator, Panel, PropertyGroup
+
+from . import anim
+from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
+from .head_object import new_head_object
+
+BAKE_ID = "magic_mirror_bake_id"  # on every datablock a bake made
+BAKE_SOURCE = "magic_mirror_bake_source"  # on the caricature: the head object it was baked from
+BAKE_CACHE = "magic_mirror_bake_cache"  # on the caricature: the PC2 file (absolute path)
+BAKE_STATS = "magic_mirror_rig_vs_exact_mm"  # on the caricature: mean distance rig alone vs exact
+CORRECTIVE = "Magic Mirror Corrective"
+CARICATURE_TEXTURE = "caricature_texture.png"
+REGIONS = ("nose", "chin_jaw", "forehead", "ears", "eyes", "mouth")  # the translator's per-region strengths
+
+
+class BakeError(RuntimeError):
+    """The bake cannot run; the message says what to do."""
+
+
+def _engine():
+    from ..magic_mirror_addon import enroll, head
+    from ..magic_mirror_addon.bake import rig
+    from ..magic_mirror_addon.translate import load_translator
+
+    return enroll, head, rig, load_translator
+
+
+# ---- reading the tracked head ----------------------------------------------------------------
+
+def tracked_head(obj):
+    """The enrolled head ``obj`` is, or was baked from (a caricature), or None."""
+    if obj is None:
+        return None
+    source = obj.get(BAKE_SOURCE)
+    if source is not None and getattr(source, "type", None) == "MESH":
+        obj = source
+    if obj.type == "MESH" and obj.get(ENROLLMENT_PROPERTY) and obj.data.shape_keys is not None:
+        return obj
+    return None
+
+
+def keyed_frames(head) -> tuple[int, int]:
+    """First and last scene frame keyed on the head's shape keys (the take's range)."""
+    curves = [fc for fc in anim.fcurves(head.data.shape_keys) if fc.data_path.startswith("key_blocks[")]
+    if not curves:
+        raise BakeError(f'"{head.name}" has no keyed expressions: track a video onto it first (Track)')
+    lo = min(fc.range()[0] for fc in curves)
+    hi = max(fc.range()[1] for fc in curves)
+    return int(np.floor(lo + 1e-6)), int(np.ceil(hi - 1e-6))
+
+
+def sample_weights(head, names: list[str], frames: np.ndarray) -> np.ndarray:
+    """(F, 46) the head's shape-key values at the given frames (keyed curves; unkeyed keys keep
+    their current value)."""
+    keys = head.data.shape_keys.key_blocks
+    out = np.zeros((len(frames), len(names)), np.float32)
+    curves = {fc.data_path: fc for fc in anim.fcurves(head.data.shape_keys)}
+    for j, name in enumerate(names):
+        fc = curves.get(f'key_blocks["{name}"].value')
+        if fc is not None:
+            out[:, j] = [fc.evaluate(float(f)) for f in frames]
+        elif name in keys:
+            out[:, j] = keys[name].value
+    return out
+
+
+def sample_transform(obj, frames: np.ndarray) -> dict[str, np.ndarray]:
+    """data path -> (F, n) values of the object's keyed transform channels at the frames."""
+    curves = {(fc.data_path, fc.array_index): fc for fc in anim.fcurves(obj)}
+    paths = ["location", "scale", {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
+             .get(obj.rotation_mode, "rotation_euler")]
+    out = {}
+    for path in paths:
+        current = list(getattr(obj, path))
+        cols = []
+        for i, value in enumerate(current):
+            fc = curves.get((path, i))
+            cols.append([fc.evaluate(float(f)) for f in frames] if fc is not None else [value] * len(frames))
+        out[path] = np.asarray(cols, np.float32).T
+    return out
+
+
+# ---- the engine part -------------------------------------------------------------------------
+
+class BakeJob:
+    """The rig and the streamed corrective for one head's take (engine only, no Blender data).
+
+    ``progress``/``message`` for the UI, ``result`` (rig, stats) or ``error`` when done;
+    ``cancel()`` stops after the current chunk and removes the partial cache file."""
+
+    def __init__(self, enrollment_dir: Path, weights: np.ndarray, first_frame: int, cache_path: Path,
+                 strength: float = 1.0, region_strengths: dict | None = None, mu: float | None = None):
+        self.enrollment_dir = Path(enrollment_dir)
+        self.weights = weights
+        self.first_frame = first_frame
+        self.cache_path = Path(cache_path)
+        self.strength = strength
+        self.region_strengths = region_strengths
+        self.mu = mu
+        self.progress = 0.0
+        self.message = "starting"
+        self.result = None
+        self.error = None
+        self._cancel = threading.Event()
+        self._thread = None
+
+    def run(self) -> None:
+        try:
+            enroll, head_module, rig, load_translator = _engine()
+            self.message = "loading the translator"
+            e = enroll.load_enrollment(self.enrollment_dir)
+            translator = load_translator()
+            self.message = "translating the neutral and the 46 expressions"
+            caric = rig.make_rig(translator, e.neutral, e.expression_deltas, e.expression_names,
+                                 self.strength, self.region_strengths)
+            self.progress = 0.05
+            total = max(len(self.weights), 1)
+
+            def chunks():
+                for w in rig.weight_chunks(self.weights):
+                    if self._cancel.is_set():
+                        raise KeyboardInterrupt
+                    yield w
+
+            def on_frame(done):
+                self.progress = 0.05 + 0.95 * done / total
+                self.message = f"translating frame {done}/{total}"
+
+            frames = rig.caricature_frames(translator, e.neutral, e.expression_deltas, chunks(), mu=self.mu,
+                                           strength=self.strength, region_strengths=self.region_strengths)
+            stats = rig.write_corrective(self.cache_path, caric, frames, self.first_frame, on_frame)
+            self.result = (e, caric, stats)
+            self.progress, self.message = 1.0, "done"
+        except BaseException as exc:  # handed to the main thread
+            self.error = exc
+
+    def start(self) -> "BakeJob":
+        self._thread = threading.Thread(target=self.run, name="magic-mirror-bake", daemon=True)
+        self._thread.start()
+        return self
+
+    def cancel(self) -> None:
+        self._cancel.set()
+
+    @property
+    def done(self) -> bool:
+        return self._thread is None or not self._thread.is_alive()
+
+
+def _engine_error() -> type:
+    try:
+        from ..magic_mirror_addon.errors import MagicMirrorError
+    except ImportError:
+        return RuntimeError
+    return MagicMirrorError
+
+
+# ---- the Blender part ------------------------------------------------------------------------
+
+def _tag(idblock, bake_id: str):
+    idblock[BAKE_ID] = bake_id
+    return idblock
+
+
+def previous_bakes(head) -> list:
+    """Caricature objects baked from ``head``."""
+    return [o for o in bpy.data.objects if o.get(BAKE_SOURCE) is not None and o.get(BAKE_SOURCE) == head]
+
+
+def remove_bake(caricature) -> None:
+    """Remove what the bake of ``caricature`` made: its tagged objects, then its tagged datablocks
+    that nothing uses any more, and its PC2 file. Untagged data is never touched."""
+    bake_id = caricature.get(BAKE_ID)
+    cache = caricature.get(BAKE_CACHE)
+    if not bake_id:
+        return
+    for obj in [o for o in bpy.data.objects if o.get(BAKE_ID) == bake_id]:
+        bpy.data.objects.remove(obj, do_unlink=True)
+    for collection in (bpy.data.meshes, bpy.data.actions, bpy.data.materials, bpy.data.images):
+        for block in [b for b in collection if b.get(BAKE_ID) == bake_id and b.users == 0]:
+            collection.remove(block)
+    if cache and not any(o.get(BAKE_CACHE) == cache for o in bpy.data.objects):
+        Path(cache).unlink(missing_ok=True)
+
+
+def cache_folder(head) -> Path:
+    """Where the corrective's PC2 file goes: "Magic Mirror/<Name>" beside the saved .blend, else
+    the enrollment folder."""
+    if bpy.data.filepath:
+        return Path(bpy.path.abspath("//")) / "Magic Mirror" / bpy.path.clean_name(head.get(SUBJECT_PROPERTY, head.name))
+    return Path(head[ENROLLMENT_PROPERTY])
+
+
+def _key_series(id_data, paths: dict[str, np.ndarray], frames: np.ndarray, action_name: str, bake_id: str):
+    """Key ``id_data``'s properties (data path -> (F,) or (F, n) values) on every frame, in a new
+    Action named ``action_name``."""
+    frames = np.asarray(frames, np.float32)
+    for path, values in paths.items():
+        values = np.asarray(values, np.float32)
+        if values.ndim == 1:
+            values = values[:, None]
+        anim.key_series(id_data, path, frames, values)
+    action = id_data.animation_data.action
+    action.name = action_name
+    _tag(action, bake_id)
+    return action
+
+
+def _caricature_material(label: str, enrollment_dir: Path, head, bake_id: str):
+    """(material, warning or None): a new "<label> Caricature" material with the enrollment's
+    caricature texture, else the head's own photo material."""
+    path = Path(enrollment_dir) / CARICATURE_TEXTURE
+    if not path.is_file():
+        photo = head.active_material
+        return photo, (f"{enrollment_dir} has no caricature texture yet: the caricature uses the photo "
+                       f"material {photo.name!r} (make the caricature texture, then bake again)" if photo else
+                       f"{enrollment_dir} has no caricature texture: the caricature has no material")
+    image = _tag(_load_image(path, f"{label} Caricature"), bake_id)
+    mat = _tag(bpy.data.materials.new(f"{label} Caricature"), bake_id)
+    if mat.node_tree is None:  # Blender 4.x
+        mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
+    if bsdf is None:
+        bsdf = nodes.new("ShaderNodeBsdfPrincipled")
+        out = next((n for n in nodes if n.type == "OUTPUT_MATERIAL"), None) or nodes.new("ShaderNodeOutputMaterial")
+        links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    bsdf.inputs["Roughness"].default_value = 0.6
+    uv = nodes.new("ShaderNodeUVMap")
+    uv.uv_map = "UVMap"
+    uv.location = (-700, 300)
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.name = tex.label = "Caricature"
+    tex.image = image
+    tex.location = (-450, 300)
+    links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    return mat, None
+
+
+def _add_eyes(obj, context, bake_id: str) -> tuple[list, str | None]:
+    try:
+        from .eyes import add_eyes_and_mouth
+    except ImportError:
+        return [], None
+    parts = add_eyes_and_mouth(obj, context)
+    for part in parts:
+        _tag(part, bake_id)
+        data = getattr(part, "data", None)
+        if data is not None:
+            _tag(data, bake_id)
+    return parts, None
+
+
+def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: str) -> tuple[object, list[str]]:
+    """Write the finished job into Blender: the object, its rig, keys, corrective, material, eyes.
+    Returns (object, warnings)."""
+    from ..magic_mirror_addon.head import load_head
+    from ..magic_mirror_addon.head.blender_mesh import head_mesh_data
+
+    e, caric, stats = job.result
+    label = head.get(SUBJECT_PROPERTY) or head.name.removesuffix(" Head")
+    warnings = []
+    data = head_mesh_data(load_head(), caric.neutral, caric.deltas, caric.names)
+    obj = new_head_object(data, f"{label} Caricature", context, key_set_name=f"{label} Caricature Expressions")
+    _tag(obj, bake_id)
+    _tag(obj.data, bake_id)
+    obj[BAKE_SOURCE] = head
+    obj[BAKE_CACHE] = str(stats.path)
+    obj[BAKE_STATS] = stats.rig_vs_exact_mm
+    obj["magic_mirror_strength"] = caric.strength
+    obj["magic_mirror_region_strengths"] = dict(caric.region_strengths or {})
+    obj[SUBJECT_PROPERTY] = label
+    obj[ENROLLMENT_PROPERTY] = head[ENROLLMENT_PROPERTY]
+
+    # the take: shape-key values and the transform, keyed per frame as on the head
+    key_paths = {f'key_blocks["{n}"].value': job.weights[:, j] for j, n in enumerate(caric.names)}
+    _key_series(obj.data.shape_keys, key_paths, frames, f"{label} Caricature Take", bake_id)
+    obj.parent = head.parent
+    obj.parent_type = head.parent_type
+    obj.matrix_parent_inverse = head.matrix_parent_inverse.copy()
+    obj.rotation_mode = head.rotation_mode
+    transform = sample_transform(head, frames)
+    for path, values in transform.items():
+        setattr(obj, path, values[0].tolist())
+    if any(fc for fc in anim.fcurves(head)):
+        _key_series(obj, transform, frames, f"{label} Caricature Take", bake_id)  # 4.4+: the same Action, its own slot
+
+    # the corrective: rig + factor * (exact - rig)
+    mod = obj.modifiers.new(CORRECTIVE, "MESH_CACHE")
+    mod.cache_format = "PC2"
+    mod.filepath = bpy.path.relpath(str(stats.path)) if bpy.data.filepath else str(stats.path)
+    mod.deform_mode = "OVERWRITE"
+    mod.time_mode = "FRAME"
+    mod.play_mode = "SCENE"
+    mod.frame_start = float(frames[0])
+    mod.interpolation = "LINEAR"
+    mod.factor = 1.0
+
+    mat, warning = _caricature_material(label, e.path, head, bake_id)
+    if mat is not None:
+        obj.data.materials.append(mat)
+    if warning:
+        warnings.append(warning)
+    _add_eyes(obj, context, bake_id)
+    return obj, warnings
+
+
+def prepare(head, strength: float = 1.0, region_strengths: dict | None = None, mu: float | None = None):
+    """(job, frames, bake_id) for ``head``: the keyed weights read, the cache path chosen."""
+    _, head_module, _, _ = _engine()
+    names = list(head_module.load_head().expression_names)
+    first, last = keyed_frames(head)
+    frames = np.arange(first, last + 1)
+    weights = sample_weights(head, names, frames)
+    bake_id = uuid.uuid4().hex[:12]
+    cache = cache_folder(head) / f"{bpy.path.clean_name(head.name)}-caricature-{bake_id}.pc2"
+    job = BakeJob(Path(head[ENROLLMENT_PROPERTY]), weights, first, cache, strength, region_strengths, mu)
+    return job, frames, bake_id
+
+
+def finish(context, head, job: BakeJob, frames, bake_id):
+    """Replace the earlier bakes of ``head`` with the finished job's result -> (object, warnings)."""
+    for old in previous_bakes(head):
+        remove_bake(old)
+    try:
+        return build_caricature(context, head, job, frames, bake_id)
+    except BaseException:
+        Path(job.result[2].path).unlink(missing_ok=True)
+        raise
+
+
+def bake_caricature(context, head, strength: float = 1.0, region_strengths: dict | None = None,
+                    mu: float | None = None):
+    """Bake in the calling thread (scripts, tests) -> (object, warnings, stats)."""
+    job, frames, bake_id = prepare(head, strength, region_strengths, mu)
+    job.run()
+    if job.error is not None:
+        raise job.error
+    obj, warnings = finish(context, head, job, frames, bake_id)
+    return obj, warnings, job.result[2]
+
+
+def region_strengths_of(settings) -> dict[str, float]:
+    return {r: float(getattr(settings, f"region_{r}")) for r in REGIONS if abs(getattr(settings, f"region_{r}") - 1.0) > 1e-6}
+
+
+class MagicMirrorBakeSettings(PropertyGroup):
+    """The bake's exaggeration settings (``scene.magic_mirror_bake``), shown in the Bake panel."""
+
+    strength: FloatProperty(name="Strength", default=1.0, min=0.0, max=2.0,
+                            description="Exaggeration: 0 the person's own face, 1 the translator, above 1 stronger")
+    smoothing: FloatProperty(name="Smoothing", default=0.001, min=0.0, max=10.0, precision=4,
+                             description="Temporal smoothing of the caricature in the translator's latent space")
+    show_regions: BoolProperty(name="Regions", default=False)
+    region_nose: FloatProperty(name="Nose", default=1.0, min=0.0, max=2.0)
+    region_chin_jaw: FloatProperty(name="Chin and Jaw", default=1.0, min=0.0, max=2.0)
+    region_forehead: FloatProperty(name="Forehead", default=1.0, min=0.0, max=2.0)
+    region_ears: FloatProperty(name="Ears", default=1.0, min=0.0, max=2.0)
+    region_eyes: FloatProperty(name="Eyes", default=1.0, min=0.0, max=2.0)
+    region_mouth: FloatProperty(name="Mouth", default=1.0, min=0.0, max=2.0)
+
+
+class MAGIC_MIRROR_OT_bake_caricature(Operator):
+    """Bake the tracked performance to an animated caricature object you can edit and render"""
+
+    bl_idname = "magic_mirror.bake_caricature"
+    bl_label = "Bake Caricature"
+    bl_description = "Bake the tracked performance to an animated caricature object you can edit and render"
+    bl_options = {"REGISTER", "UNDO"}
+
+    strength: FloatProperty(name="Strength", default=-1.0, min=-1.0, max=2.0,
+                            description="Exaggeration (negative: the scene's Bake settings)")
+
+    @classmethod
+    def poll(cls, context):
+        if tracked_head(context.active_object) is None:
+            cls.poll_message_set("Select an enrolled, tracked head (Enroll, then Track)")
+            return False
+        return True
+
+    def execute(self, context):
+        head = tracked_head(context.active_object)
+        settings = context.scene.magic_mirror_bake
+        strength = settings.strength if self.strength < 0 else self.strength
+        try:
+            self._job, self._frames, self._bake_id = prepare(head, strength, region_strengths_of(settings),
+                                                             settings.smoothing)
+        except BakeError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        except ImportError as exc:
+            self.report({"ERROR"}, f"Magic Mirror's engine cannot load ({exc}): reinstall the extension")
+            return {"CANCELLED"}
+        self._head_name = head.name
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        if bpy.app.background or context.window is None:
+            self._job.run()
+            return self._finish(context)
+        self._job.start()
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC" and event.value == "PRESS":
+            self._job.cancel()
+            return {"RUNNING_MODAL"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        context.window_manager.progress_update(int(round(100 * self._job.progress)))
+        if context.workspace is not None:
+            context.workspace.status_text_set(
+                f"Magic Mirror: {self._job.message} ({100 * self._job.progress:.0f}%), Esc to cancel")
+        if not self._job.done:
+            return {"RUNNING_MODAL"}
+        context.window_manager.event_timer_remove(self._timer)
+        return self._finish(context)
+
+    def _finish(self, context):
+        context.window_manager.progress_end()
+        if getattr(context, "workspace", None) is not None:
+            context.workspace.status_text_set(None)
+        job = self._job
+        if isinstance(job.error, KeyboardInterrupt):
+            self.report({"WARNING"}, "Bake cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if job.error is not None:
+            if not isinstance(job.error, (_engine_error(), BakeError, ValueError, OSError)):
+                raise job.error
+            self.report({"ERROR"}, str(job.error))
+            return {"CANCELLED"}
+        head = bpy.data.objects.get(self._head_name)
+        if head is None:
+            Path(job.result[2].path).unlink(missing_ok=True)
+            self.report({"ERROR"}, "The head was deleted during the bake; nothing was made")
+            return {"CANCELLED"}
+        obj, warnings = finish(context, head, job, self._frames, self._bake_id)
+        for w in warnings:
+            self.report({"WARNING"}, w)
+        stats = job.result[2]
+        self.report({"INFO"}, f'Baked "{obj.name}": {stats.frames} frames, rig alone vs exact '
+                              f'{stats.rig_vs_exact_mm:.2f} mm mean (the corrective adds the difference)')
+        return {"FINISHED"}
+
+
+class MAGIC_MIRROR_PT_bake(Panel):
+    bl_idname = "MAGIC_MIRROR_PT_bake"
+    bl_label = "Bake Caricature"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Magic Mirror"
+    bl_parent_id = "MAGIC_MIRROR_PT_workflow"
+
+    def draw(self, context):
+        layout = self.layout
+        settings = context.scene.magic_mirror_bake
+        col = layout.column(align=True)
+        col.prop(settings, "strength", slider=True)
+        col.prop(settings, "smoothing")
+        box = layout.box()
+        box.prop(settings, "show_regions", icon="TRIA_DOWN" if settings.show_regions else "TRIA_RIGHT", emboss=False)
+        if settings.show_regions:
+            sub = box.column(align=True)
+            for r in REGIONS:
+                sub.prop(settings, f"region_{r}", slider=True)
+        layout.operator("magic_mirror.bake_caricature", text="Bake Again" if _active_caricature(context) else "Bake",
+                        icon="SHAPEKEY_DATA")
+        obj = _active_caricature(context)
+        if obj is not None:
+            mod = obj.modifiers.get(CORRECTIVE)
+            if mod is not None:
+                layout.prop(mod, "factor", text="Corrective", slider=True)
+            layout.label(text=f"Rig alone vs exact: {obj.get(BAKE_STATS, 0.0):.2f} mm", icon="INFO")
+
+
+def _active_caricature(context):
+    obj = context.active_object
+    return obj if obj is not None and obj.get(BAKE_ID) and obj.get(BAKE_SOURCE) is not None else None
+
+
+classes = (MagicMirrorBakeSettings, MAGIC_MIRROR_OT_bake_caricature, MAGIC_MIRROR_PT_bake)
+
+
+def register() -> None:
+    bpy.types.Scene.magic_mirror_bake = PointerProperty(type=MagicMirrorBakeSettings, name="Magic Mirror Bake")
+
+
+def unregister() -> None:
+    del bpy.types.Scene.magic_mirror_bake
