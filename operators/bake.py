@@ -30,7 +30,7 @@ import numpy as np
 from bpy.props import BoolProperty, FloatProperty, PointerProperty
 from bpy.types import Operator, Panel, PropertyGroup
 
-from . import anim
+from . import animation
 from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
 from .head_object import new_head_object
 
@@ -43,7 +43,10 @@ CARICATURE_TEXTURE = "caricature_texture.png"
 REGIONS = ("nose", "chin_jaw", "forehead", "ears", "eyes", "mouth")  # the translator's per-region strengths
 
 
-class BakeError(RuntimeError):
+from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
+
+
+class BakeError(MagicMirrorError, RuntimeError):
     """The bake cannot run; the message says what to do."""
 
 
@@ -71,7 +74,7 @@ def tracked_head(obj):
 
 def keyed_frames(head) -> tuple[int, int]:
     """First and last scene frame keyed on the head's shape keys (the take's range)."""
-    curves = [fc for fc in anim.fcurves(head.data.shape_keys) if fc.data_path.startswith("key_blocks[")]
+    curves = [fc for fc in animation.fcurves(head.data.shape_keys) if fc.data_path.startswith("key_blocks[")]
     if not curves:
         raise BakeError(f'"{head.name}" has no keyed expressions: track a video onto it first (Track)')
     lo = min(fc.range()[0] for fc in curves)
@@ -84,9 +87,9 @@ def sample_weights(head, names: list[str], frames: np.ndarray) -> np.ndarray:
     their current value)."""
     keys = head.data.shape_keys.key_blocks
     out = np.zeros((len(frames), len(names)), np.float32)
-    curves = {fc.data_path: fc for fc in anim.fcurves(head.data.shape_keys)}
+    curves = {fc.data_path: fc for fc in animation.fcurves(head.data.shape_keys)}
     for j, name in enumerate(names):
-        fc = curves.get(f'key_blocks["{name}"].value')
+        fc = curves.get(animation.shape_key_path(name))
         if fc is not None:
             out[:, j] = [fc.evaluate(float(f)) for f in frames]
         elif name in keys:
@@ -96,7 +99,7 @@ def sample_weights(head, names: list[str], frames: np.ndarray) -> np.ndarray:
 
 def sample_transform(obj, frames: np.ndarray) -> dict[str, np.ndarray]:
     """data path -> (F, n) values of the object's keyed transform channels at the frames."""
-    curves = {(fc.data_path, fc.array_index): fc for fc in anim.fcurves(obj)}
+    curves = {(fc.data_path, fc.array_index): fc for fc in animation.fcurves(obj)}
     paths = ["location", "scale", {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
              .get(obj.rotation_mode, "rotation_euler")]
     out = {}
@@ -149,7 +152,7 @@ class BakeJob:
             def chunks():
                 for w in rig.weight_chunks(self.weights):
                     if self._cancel.is_set():
-                        raise KeyboardInterrupt
+                        raise Cancelled("the bake was cancelled; nothing was changed")
                     yield w
 
             def on_frame(done):
@@ -175,14 +178,6 @@ class BakeJob:
     @property
     def done(self) -> bool:
         return self._thread is None or not self._thread.is_alive()
-
-
-def _engine_error() -> type:
-    try:
-        from ..magic_mirror_addon.errors import MagicMirrorError
-    except ImportError:
-        return RuntimeError
-    return MagicMirrorError
 
 
 # ---- the Blender part ------------------------------------------------------------------------
@@ -224,15 +219,10 @@ def cache_folder(head) -> Path:
 def _key_series(id_data, paths: dict[str, np.ndarray], frames: np.ndarray, action_name: str, bake_id: str):
     """Key ``id_data``'s properties (data path -> (F,) or (F, n) values) on every frame, in a new
     Action named ``action_name``."""
+    action = _tag(animation.new_action(id_data, action_name), bake_id)
     frames = np.asarray(frames, np.float32)
     for path, values in paths.items():
-        values = np.asarray(values, np.float32)
-        if values.ndim == 1:
-            values = values[:, None]
-        anim.key_series(id_data, path, frames, values)
-    action = id_data.animation_data.action
-    action.name = action_name
-    _tag(action, bake_id)
+        animation.key_values(id_data, path, frames, np.asarray(values, np.float32))
     return action
 
 
@@ -304,7 +294,7 @@ def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: s
     obj[ENROLLMENT_PROPERTY] = head[ENROLLMENT_PROPERTY]
 
     # the take: shape-key values and the transform, keyed per frame as on the head
-    key_paths = {f'key_blocks["{n}"].value': job.weights[:, j] for j, n in enumerate(caric.names)}
+    key_paths = {animation.shape_key_path(n): job.weights[:, j] for j, n in enumerate(caric.names)}
     _key_series(obj.data.shape_keys, key_paths, frames, f"{label} Caricature Take", bake_id)
     obj.parent = head.parent
     obj.parent_type = head.parent_type
@@ -313,8 +303,8 @@ def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: s
     transform = sample_transform(head, frames)
     for path, values in transform.items():
         setattr(obj, path, values[0].tolist())
-    if any(fc for fc in anim.fcurves(head)):
-        _key_series(obj, transform, frames, f"{label} Caricature Take", bake_id)  # 4.4+: the same Action, its own slot
+    if any(fc for fc in animation.fcurves(head)):
+        _key_series(obj, transform, frames, f"{label} Caricature Motion", bake_id)
 
     # the corrective: rig + factor * (exact - rig)
     mod = obj.modifiers.new(CORRECTIVE, "MESH_CACHE")
@@ -453,11 +443,11 @@ class MAGIC_MIRROR_OT_bake_caricature(Operator):
         if getattr(context, "workspace", None) is not None:
             context.workspace.status_text_set(None)
         job = self._job
-        if isinstance(job.error, KeyboardInterrupt):
+        if isinstance(job.error, Cancelled):
             self.report({"WARNING"}, "Bake cancelled; nothing was changed")
             return {"CANCELLED"}
         if job.error is not None:
-            if not isinstance(job.error, (_engine_error(), BakeError, ValueError, OSError)):
+            if not isinstance(job.error, (MagicMirrorError, ValueError, OSError)):
                 raise job.error
             self.report({"ERROR"}, str(job.error))
             return {"CANCELLED"}
