@@ -23,6 +23,7 @@ COMMAND_MODULES = [
     "magic_mirror_addon.texture.cli",  # texture --subject SUBJECT_DIR --style NAME -o TEXTURE.png
     "magic_mirror_addon.translate.data_cli",  # synthesize-caricature-data -o DIR --seed S
     "magic_mirror_addon.translate.cli",  # caricature, train-translator
+    "magic_mirror_addon.bake.cli",  # bake --subject --take -o SCENE.blend; export SCENE.blend
     "magic_mirror_addon.bench",  # bench STAGE
     "magic_mirror_addon.demo",  # demo
 ]

@@ -1,26 +1,38 @@
-"""``demo``: the main job end to end on the embedded default input.
+"""``demo``: the whole workflow end to end on media that may be redistributed.
 
-The embedded default is the public-domain astronaut portrait that ships inside scikit-image (no
-downloads, nothing from the development media). The demo runs every stage that has landed and
-writes its results under ``out/demo/`` (or ``--out``):
+The person is the public-domain astronaut portrait that ships inside scikit-image; the footage is
+rendered here from her enrolled head performing a scripted sequence (``performance.py``: blinks,
+jaw, smiles, brows, pucker, speech-like lips, head turns). Nothing is downloaded and nothing from
+the development media is used. Steps, each timed (``[demo] ...`` lines), results under ``out/demo/``
+(or ``-o``):
 
-1. ``landmarks``: faces and 468 landmarks (``landmarks.json``, ``overlay/``);
-2. ``enroll``: the person's head from that one photo (``astronaut/``; one view, so depth is guessed);
-3. Blender (the real bpy, headless, in a subprocess): the add-on's Enroll operator builds
-   "Astronaut Head" with 47 shape keys and the photo material; saved as ``astronaut.blend`` with a
-   preview render ``astronaut_preview.png``.
+1. ``landmarks``: faces and 468 landmarks of the photo (``landmarks.json``, ``overlay/``);
+2. ``enroll``: her head from that one photo (``astronaut/``; one view, so depth is guessed);
+3. footage: headless Blender renders the head performing the script (``footage/frame_*.png``,
+   ``footage.mp4``; the scripted truth in ``performance_truth.npz``);
+4. ``track``: the footage back into a take (``take.npz``, ``take.csv``, ``take_report.json``);
+5. the caricature texture of the enrollment (``astronaut/caricature_texture.png``), when the
+   texture stage is installed;
+6. ``bake`` (headless Blender, the add-on's own operators): "Astronaut Head" tracked,
+   "Astronaut Caricature" baked (rig + corrective), saved as ``demo.blend`` with its ``.pc2``
+   cache beside it, and the preview ``preview/preview_*.png`` + ``preview/preview.mp4`` (made by
+   Blender): input frame | tracked head | textured caricature.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .paths import ROOT_DIR
+
+NAME = "Astronaut"
+FRAMES, FPS, SIZE = 72, 24.0, 320  # 3 seconds of footage at 320 x 320
 
 
 def astronaut_path(out_dir: Path) -> Path:
@@ -35,41 +47,129 @@ def astronaut_path(out_dir: Path) -> Path:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="run the pipeline end to end on the embedded default (the astronaut photo)")
-    p.add_argument("--out", type=Path, default=ROOT_DIR / "out" / "demo", help="output folder (default out/demo)")
+    p = sub.add_parser("demo", help="the whole workflow on the embedded default (the astronaut photo): "
+                                    "enroll, footage, track, texture, bake, preview")
+    p.add_argument("-o", "--out", type=Path, default=ROOT_DIR / "out" / "demo", help="output folder (default out/demo)")
+    p.add_argument("--frames", type=int, default=FRAMES, help=f"frames of footage (default {FRAMES})")
     p.set_defaults(func=run)
+
+
+def performance_take(enrollment_dir: Path, n_frames: int, fps: float, size: int):
+    """The scripted performance as a take (the truth the footage is rendered from)."""
+    from .enroll import load_enrollment
+    from .head import load_head
+    from .performance import camera_poses, face_pivot, scripted_performance
+    from .track.take import Take
+
+    head = load_head()
+    e = load_enrollment(enrollment_dir)
+    perf = scripted_performance(n_frames=n_frames, fps=fps, names=list(head.expression_names))
+    K, R, t = camera_poses(perf, face_pivot(e.neutral, head), size)
+    n = len(R)
+    return Take(fps=float(fps), time=np.arange(n) / fps, rotation=R, translation=t, weights=perf.weights,
+                valid=np.ones(n, bool), flagged=np.zeros(n, bool), residual=np.zeros(n),
+                landmarks=np.full((n, 468, 2), np.nan, np.float32), K=K, image_size=np.array([size, size]),
+                source="scripted performance", frame_index=np.arange(n), expression_names=list(head.expression_names))
+
+
+def write_mp4(path: Path, frames: list[Path], fps: float) -> Path:
+    """PNG frames -> an MP4 for the tracker (OpenCV's mp4v encoder)."""
+    import cv2
+
+    first = cv2.imread(str(frames[0]))
+    h, w = first.shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+    if not writer.isOpened():
+        raise RuntimeError(f"cannot write {path} with OpenCV's mp4v encoder")
+    try:
+        for f in frames:
+            writer.write(cv2.imread(str(f)))
+    finally:
+        writer.release()
+    return path
+
+
+def _headless(args: list[str]) -> dict:
+    from .bake.cli import run_headless
+
+    return run_headless(args)
+
+
+def _caricature_texture(enrollment: Path) -> str:
+    """Make the enrollment's caricature texture if the texture stage is installed -> what happened."""
+    try:
+        from .texture import make_caricature_texture
+    except ImportError:
+        return "skipped (the caricature texture stage is not installed: the caricature uses the photo)"
+    make_caricature_texture(enrollment, style="cartoon")
+    return str(enrollment / "caricature_texture.png")
 
 
 def run(args: argparse.Namespace) -> int:
     from .cli import main as cli_main
+    from .errors import MagicMirrorError
 
-    out: Path = args.out
+    out: Path = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
-    photo = astronaut_path(out)
-    t0 = time.perf_counter()
-    rc = cli_main(["landmarks", str(photo), "--json", str(out / "landmarks.json"), "--overlay", str(out / "overlay")])
-    if rc != 0:
-        return rc
-    faces = json.loads((out / "landmarks.json").read_text())["inputs"][0]["frames"][0]["faces"]
-    print(f"[demo] landmarks: {len(faces)} face(s) in {photo.name} ({time.perf_counter() - t0:.2f} s)")
-    if not faces:
-        print("error: the demo photo gave no face; the landmark models may be damaged: run ./mm setup", file=sys.stderr)
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    def step(name: str, t0: float, what: str) -> None:
+        timings[name] = time.perf_counter() - t0
+        print(f"[demo] {name}: {what} ({timings[name]:.1f} s, {time.perf_counter() - t_all:.0f} s total)", flush=True)
+
+    try:
+        photo = astronaut_path(out)
+        t0 = time.perf_counter()
+        rc = cli_main(["landmarks", str(photo), "--json", str(out / "landmarks.json"), "--overlay", str(out / "overlay")])
+        if rc != 0:
+            return rc
+        faces = json.loads((out / "landmarks.json").read_text())["inputs"][0]["frames"][0]["faces"]
+        if not faces:
+            print("error: the demo photo gave no face; the landmark models may be damaged: run ./mm setup", file=sys.stderr)
+            return 1
+        step("landmarks", t0, f"{len(faces)} face(s) in {photo.name}")
+
+        t0 = time.perf_counter()
+        enrollment = out / "astronaut"
+        rc = cli_main(["enroll", str(photo), "-o", str(enrollment), "--overwrite"])
+        if rc != 0:
+            return rc
+        step("enroll", t0, str(enrollment))
+
+        t0 = time.perf_counter()
+        from .track.take import save_take
+
+        truth = save_take(performance_take(enrollment, args.frames, FPS, SIZE), out / "performance_truth.npz")
+        footage = out / "footage"
+        for old in footage.glob("frame_*.png"):
+            old.unlink()
+        made = _headless(["render-take", str(enrollment), str(truth), str(footage), "--name", NAME])
+        frames = sorted(footage.glob("frame_*.png"))
+        video = write_mp4(out / "footage.mp4", frames, FPS)
+        step("footage", t0, f"{made['frames']} frames of the scripted performance rendered by Blender -> {video.name}")
+
+        t0 = time.perf_counter()
+        take = out / "take.npz"
+        rc = cli_main(["track", str(video), "--subject", str(enrollment), "-o", str(take), "--csv", str(out / "take.csv")])
+        if rc != 0:
+            return rc
+        step("track", t0, f"{take.name}, {(out / 'take.csv').name}")
+
+        t0 = time.perf_counter()
+        step("texture", t0, _caricature_texture(enrollment))
+
+        t0 = time.perf_counter()
+        blend = out / "demo.blend"
+        made = _headless(["bake", str(enrollment), str(take), str(blend), "--name", NAME,
+                          "--preview", str(out / "preview"), "--footage", str(footage)])
+        step("bake", t0, f"{made['caricature']!r}: {made.get('frames')} frames, rig alone vs exact "
+                         f"{made.get('rig_vs_exact_mm', float('nan')):.2f} mm; preview {made.get('preview_mp4')}")
+    except (MagicMirrorError, RuntimeError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 1
-
-    t0 = time.perf_counter()
-    enrollment = out / "astronaut"
-    rc = cli_main(["enroll", str(photo), "-o", str(enrollment), "--overwrite"])
-    if rc != 0:
-        return rc
-    print(f"[demo] enroll: {enrollment} ({time.perf_counter() - t0:.1f} s)")
-
-    t0 = time.perf_counter()
-    blend, preview = out / "astronaut.blend", out / "astronaut_preview.png"
-    script = ROOT_DIR / "tools" / "demo_blend.py"
-    rc = subprocess.run([sys.executable, str(script), str(enrollment), str(blend), str(preview), "Astronaut"]).returncode
-    if rc != 0:
-        print("error: the Blender step of the demo failed (see above)", file=sys.stderr)
-        return rc
-    print(f"[demo] Blender: {blend} ({time.perf_counter() - t0:.1f} s)")
-    print(f"[demo] results in {out}")
+    total = time.perf_counter() - t_all
+    (out / "timings.json").write_text(json.dumps({**timings, "total": total}, indent=1))
+    print(f"[demo] done in {total:.0f} s: {blend} and {out / 'preview' / 'preview.mp4'}")
     return 0
+

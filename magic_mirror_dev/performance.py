@@ -24,99 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from magic_mirror_addon.camera import Camera, intrinsics, orbit_camera
+from magic_mirror_addon.camera import Camera
+from magic_mirror_addon.performance import (  # noqa: F401  (re-exported)
+    DISTANCE, EVENTS, LENS_MM, MAX_PITCH, MAX_ROLL, MAX_YAW, SENSOR_MM, SPEECH, Performance, camera_poses,
+    face_pivot, head_rotation, scripted_performance)
 from magic_mirror_addon.paths import ROOT_DIR
-
-LENS_MM, SENSOR_MM, DISTANCE = 85.0, 36.0, 0.60  # the face fills about half the frame
-MAX_YAW, MAX_PITCH, MAX_ROLL = 40.0, 12.0, 8.0  # degrees reached by the scripted head turns
-
-# (expression names, centre, half-width, amplitude) over normalized time u in [0, 1]
-EVENTS: tuple[tuple[tuple[str, ...], float, float, float], ...] = (
-    (("eyeBlinkLeft", "eyeBlinkRight"), 0.08, 0.025, 1.0),
-    (("jawOpen",), 0.18, 0.06, 0.7),
-    (("mouthSmileLeft", "mouthSmileRight"), 0.30, 0.07, 0.8),
-    (("eyeBlinkLeft", "eyeBlinkRight"), 0.40, 0.025, 1.0),
-    (("browInnerUpLeft", "browInnerUpRight", "browOuterUpLeft", "browOuterUpRight"), 0.48, 0.06, 0.8),
-    (("browDownLeft", "browDownRight"), 0.60, 0.05, 0.7),
-    (("mouthPucker",), 0.70, 0.05, 0.8),
-    (("eyeBlinkLeft",), 0.76, 0.025, 1.0),
-    (("mouthSmileLeft",), 0.62, 0.05, 0.5),
-    (("eyeWideLeft", "eyeWideRight"), 0.25, 0.05, 0.5),
-)
-SPEECH = (0.80, 0.98)  # speech-like lips: jaw, funnel, lower lip, press alternate at ~4 Hz of u*F/fps
-
-
-@dataclass
-class Performance:
-    weights: np.ndarray  # (F, 46) float32 in [0, 1], head-model expression order
-    yaw_pitch_roll: np.ndarray  # (F, 3) degrees
-    shift: np.ndarray  # (F, 3) metres, head translation in head (Blender) axes
-    fps: float
-    names: list[str]
-
-
-def _bump(u: np.ndarray, centre: float, half: float) -> np.ndarray:
-    x = np.clip((u - centre) / half, -1.0, 1.0)
-    return 0.5 * (1.0 + np.cos(np.pi * x))  # smooth raised cosine, 0 outside [centre +- half]
-
-
-def scripted_performance(n_frames: int = 48, fps: float = 24.0, names: list[str] | None = None,
-                         pose: bool = True) -> Performance:
-    """The scripted sequence: blinks, jaw, smiles, brows, pucker, wide eyes, speech-like lips, and head
-    turns up to 40 degrees of yaw (plus some pitch, roll and a small drift)."""
-    if names is None:
-        from magic_mirror_addon.head import load_head
-
-        names = list(load_head().expression_names)
-    u = np.linspace(0.0, 1.0, n_frames)
-    w = np.zeros((n_frames, len(names)), np.float64)
-    for keys, centre, half, amp in EVENTS:
-        for k in keys:
-            w[:, names.index(k)] = np.maximum(w[:, names.index(k)], amp * _bump(u, centre, half))
-    inside = (u >= SPEECH[0]) & (u <= SPEECH[1])
-    phase = 2 * np.pi * (u - SPEECH[0]) / (SPEECH[1] - SPEECH[0]) * 3.0
-    env = _bump(u, sum(SPEECH) / 2, (SPEECH[1] - SPEECH[0]) / 2) * inside
-    for k, amp, off in (("jawOpen", 0.35, 0.0), ("mouthFunnel", 0.4, 1.6), ("mouthLowerDownLeft", 0.3, 3.1),
-                        ("mouthLowerDownRight", 0.3, 3.1), ("mouthPressLeft", 0.3, 4.4), ("mouthPressRight", 0.3, 4.4)):
-        w[:, names.index(k)] = np.maximum(w[:, names.index(k)], amp * env * 0.5 * (1 + np.sin(phase + off)))
-    ypr = np.zeros((n_frames, 3))
-    shift = np.zeros((n_frames, 3))
-    if pose:
-        ypr[:, 0] = MAX_YAW * np.sin(2 * np.pi * u)
-        ypr[:, 1] = MAX_PITCH * np.sin(2 * np.pi * 1.5 * u + 0.5)
-        ypr[:, 2] = MAX_ROLL * np.sin(2 * np.pi * 0.7 * u + 1.0)
-        shift[:, 0] = 0.01 * np.sin(2 * np.pi * 0.5 * u)
-        shift[:, 2] = 0.008 * np.sin(2 * np.pi * 0.8 * u)
-    return Performance(np.clip(w, 0, 1).astype(np.float32), ypr, shift, float(fps), list(names))
-
-
-def head_rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:
-    """Head rotation in head (Blender) axes: yaw about +Z (up; positive turns the face toward +X,
-    the subject's left), pitch about +X (positive looks up), roll about -Y (the face axis)."""
-    y, p, r = np.radians([yaw, pitch, roll])
-    cz, sz, cx, sx, cy, sy = np.cos(y), np.sin(y), np.cos(p), np.sin(p), np.cos(r), np.sin(r)
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    return Rz @ Rx @ Ry
-
-
-def face_pivot(vertices: np.ndarray, head) -> np.ndarray:
-    """The head turns about a point 9 cm behind and 2 cm below the eyes (about the neck's top)."""
-    lm = head.landmarks(vertices)
-    return lm[[33, 133, 263, 362]].mean(0) + np.array([0.0, 0.09, -0.02])
-
-
-def camera_poses(perf: Performance, pivot: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(K, R (F, 3, 3), t (F, 3)): the head pose in the fixed camera for every frame."""
-    f = LENS_MM / SENSOR_MM * size
-    cam0 = orbit_camera(0.0, 0.0, DISTANCE, pivot, f, size, size)
-    Rs, ts = [], []
-    for ypr, d in zip(perf.yaw_pitch_roll, perf.shift):
-        Rp = head_rotation(*ypr)
-        Rs.append(cam0.R @ Rp)
-        ts.append(cam0.R @ (pivot - Rp @ pivot + d) + cam0.t)
-    return intrinsics(f, size, size), np.stack(Rs), np.stack(ts)
 
 
 @dataclass

@@ -34,6 +34,7 @@ SUBMODULES = [
     "template_head",
     "panels",
     "bake",  # after panels: its panel is a sub-panel of the Workflow panel
+    "export",
 ]
 
 _registered: list[type] = []  # classes registered by register(), for unregister()

@@ -288,6 +288,7 @@ def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: s
     obj[BAKE_SOURCE] = head
     obj[BAKE_CACHE] = str(stats.path)
     obj[BAKE_STATS] = stats.rig_vs_exact_mm
+    obj["magic_mirror_frames"] = stats.frames
     obj["magic_mirror_strength"] = caric.strength
     obj["magic_mirror_region_strengths"] = dict(caric.region_strengths or {})
     obj[SUBJECT_PROPERTY] = label

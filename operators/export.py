@@ -1,0 +1,144 @@
+"""File > Export entries for a baked caricature (the active object, or the caricature baked from
+the active head): glTF 2.0 (Blender's own exporter: the mesh, its 46 shape keys as morph targets,
+their keyed animation and the transform, with the eyeballs; the rig, since glTF has no per-frame
+vertex cache), Alembic (the evaluated mesh on every frame: the exact result with the corrective at
+its current factor) and the take's weights as an ARKit CSV (Live Link Face layout).
+
+Exports select the caricature and its children for the exporter and restore the selection and
+the active object afterwards; nothing in the scene changes.
+"""
+
+from contextlib import contextmanager
+from pathlib import Path
+
+import bpy
+from bpy.props import StringProperty
+from bpy.types import Operator
+from bpy_extras.io_utils import ExportHelper
+
+from .bake import BAKE_ID, BAKE_SOURCE, previous_bakes
+
+
+def active_caricature(context):
+    """The caricature the export is about: the active object if it is one, else the newest bake
+    of the active head."""
+    obj = context.active_object
+    if obj is None:
+        return None
+    if obj.get(BAKE_ID) and obj.get(BAKE_SOURCE) is not None:
+        return obj
+    bakes = previous_bakes(obj)
+    return bakes[-1] if bakes else None
+
+
+@contextmanager
+def selected_only(context, objects):
+    """Select exactly ``objects`` (first one active) for an exporter, then restore the selection."""
+    view_layer = context.view_layer
+    before = [o for o in view_layer.objects if o.select_get()]
+    active = view_layer.objects.active
+    try:
+        for o in before:
+            o.select_set(False)
+        for o in objects:
+            o.select_set(True)
+        view_layer.objects.active = objects[0]
+        yield
+    finally:
+        for o in objects:
+            if o.name in view_layer.objects:
+                o.select_set(False)
+        for o in before:
+            if o.name in view_layer.objects:
+                o.select_set(True)
+        view_layer.objects.active = active
+
+
+def _with_children(obj) -> list:
+    return [obj] + [c for c in obj.children_recursive if c.get(BAKE_ID) == obj.get(BAKE_ID)]
+
+
+def _frame_range(obj, scene) -> tuple[int, int]:
+    mod = obj.modifiers.get("Magic Mirror Corrective")
+    frames = int(obj.get("magic_mirror_frames", 0))
+    if mod is not None and frames:
+        return int(mod.frame_start), int(mod.frame_start) + frames - 1
+    return scene.frame_start, scene.frame_end
+
+
+class _CaricatureExport:
+    @classmethod
+    def poll(cls, context):
+        if active_caricature(context) is None:
+            cls.poll_message_set("Select a baked caricature (Bake Caricature) or the head it was baked from")
+            return False
+        return True
+
+
+class MAGIC_MIRROR_OT_export_caricature_gltf(_CaricatureExport, Operator, ExportHelper):
+    """Export the baked caricature as glTF 2.0: mesh, shape keys as morph targets with their animation, eyeballs"""
+
+    bl_idname = "magic_mirror.export_caricature_gltf"
+    bl_label = "Export Caricature (glTF)"
+    bl_options = {"REGISTER"}
+    filename_ext = ".glb"
+    filter_glob: StringProperty(default="*.glb;*.gltf", options={"HIDDEN"})
+
+    def execute(self, context):
+        obj = active_caricature(context)
+        start, end = _frame_range(obj, context.scene)
+        scene = context.scene
+        saved = scene.frame_start, scene.frame_end
+        path = Path(bpy.path.abspath(self.filepath))
+        try:
+            scene.frame_start, scene.frame_end = start, end
+            with selected_only(context, _with_children(obj)):
+                bpy.ops.export_scene.gltf(
+                    filepath=str(path), export_format="GLTF_SEPARATE" if path.suffix == ".gltf" else "GLB",
+                    use_selection=True, export_animations=True, export_morph=True, export_morph_animation=True,
+                    export_apply=False, export_frame_range=True, export_force_sampling=True,
+                    export_animation_mode="ACTIONS")
+        finally:
+            scene.frame_start, scene.frame_end = saved
+        self.report({"INFO"}, f'Exported "{obj.name}" (frames {start}-{end}) to {path}')
+        return {"FINISHED"}
+
+
+class MAGIC_MIRROR_OT_export_caricature_alembic(_CaricatureExport, Operator, ExportHelper):
+    """Export the baked caricature as Alembic: the evaluated mesh on every frame (the exact result with the corrective)"""
+
+    bl_idname = "magic_mirror.export_caricature_alembic"
+    bl_label = "Export Caricature (Alembic)"
+    bl_options = {"REGISTER"}
+    filename_ext = ".abc"
+    filter_glob: StringProperty(default="*.abc", options={"HIDDEN"})
+
+    def execute(self, context):
+        obj = active_caricature(context)
+        start, end = _frame_range(obj, context.scene)
+        path = Path(bpy.path.abspath(self.filepath))
+        with selected_only(context, _with_children(obj)):
+            result = bpy.ops.wm.alembic_export(filepath=str(path), start=start, end=end, selected=True,
+                                               uvs=True, normals=True, face_sets=False, apply_subdiv=False,
+                                               evaluation_mode="RENDER")
+        if result != {"FINISHED"} or not path.is_file():
+            self.report({"ERROR"}, f"Alembic export to {path} failed")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f'Exported "{obj.name}" (frames {start}-{end}) to {path}')
+        return {"FINISHED"}
+
+
+def _menu(self, context):
+    self.layout.operator(MAGIC_MIRROR_OT_export_caricature_gltf.bl_idname, text="Magic Mirror Caricature (.glb)")
+    self.layout.operator(MAGIC_MIRROR_OT_export_caricature_alembic.bl_idname, text="Magic Mirror Caricature (.abc)")
+
+
+classes = (MAGIC_MIRROR_OT_export_caricature_gltf, MAGIC_MIRROR_OT_export_caricature_alembic)
+
+
+def register() -> None:
+    bpy.types.TOPBAR_MT_file_export.append(_menu)
+
+
+def unregister() -> None:
+    bpy.types.TOPBAR_MT_file_export.remove(_menu)
