@@ -61,6 +61,14 @@ def build_tracked_head(bpy, addon, subject: Path, take_path: Path, name: str):
     return head
 
 
+def _file_format(scene, fmt: str) -> None:
+    """Set the output format; 5.0 first needs the media type (a video is no longer an image format)."""
+    settings = scene.render.image_settings
+    if hasattr(settings, "media_type"):
+        settings.media_type = "VIDEO" if fmt == "FFMPEG" else "IMAGE"
+    settings.file_format = fmt
+
+
 def _workbench(scene, size: int | None = None) -> None:
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.display.shading.light = "STUDIO"
@@ -83,7 +91,7 @@ def render_frames(bpy, out_dir: Path, show: list, prefix: str = "frame_") -> lis
     for o in scene.objects:
         if o.type in {"MESH", "CURVE", "SURFACE", "META", "FONT"}:
             o.hide_render = o.name not in keep
-    scene.render.image_settings.file_format = "PNG"
+    _file_format(scene, "PNG")
     scene.render.image_settings.color_mode = "RGB"
     paths = []
     try:
@@ -109,7 +117,7 @@ def movie_from_frames(bpy, frames: list[Path], out: Path, fps: float) -> Path:
     scene = bpy.data.scenes.new("Magic Mirror Preview")
     try:
         editor = scene.sequence_editor_create()
-        strips = getattr(editor, "strips", None) or editor.sequences  # 5.0: strips; 4.x: sequences
+        strips = editor.strips if hasattr(editor, "strips") else editor.sequences  # 5.0: strips; 4.x: sequences
         strip = strips.new_image(name="frames", filepath=str(frames[0]), channel=1, frame_start=1)
         for f in frames[1:]:
             strip.elements.append(f.name)
@@ -118,7 +126,7 @@ def movie_from_frames(bpy, frames: list[Path], out: Path, fps: float) -> Path:
         scene.render.fps_base = scene.render.fps / fps
         scene.render.resolution_x, scene.render.resolution_y = w, h
         scene.render.resolution_percentage = 100
-        scene.render.image_settings.file_format = "FFMPEG"
+        _file_format(scene, "FFMPEG")
         scene.render.ffmpeg.format = "MPEG4"
         scene.render.ffmpeg.codec = "H264"
         scene.render.ffmpeg.constant_rate_factor = "HIGH"
@@ -168,7 +176,7 @@ def render_animation(bpy, out: Path) -> Path:
     if scene.camera is None:
         raise RuntimeError("the scene has no camera to render from")
     _workbench(scene, None)
-    scene.render.image_settings.file_format = "FFMPEG"
+    _file_format(scene, "FFMPEG")
     scene.render.ffmpeg.format = "MPEG4"
     scene.render.ffmpeg.codec = "H264"
     scene.render.filepath = str(out)

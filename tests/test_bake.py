@@ -1,0 +1,115 @@
+"""The bake engine (no Blender): the caricature rig made by the bundled translator, the streamed
+exact frames, the PC2 corrective file and its measure of the rig alone against the exact result."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+
+from magic_mirror_addon.bake import pc2, rig
+
+
+@pytest.fixture(scope="module")
+def head():
+    from magic_mirror_addon.head import load_head
+
+    return load_head()
+
+
+@pytest.fixture(scope="module")
+def translator():
+    from magic_mirror_addon.translate import load_translator
+
+    return load_translator()
+
+
+@pytest.fixture(scope="module")
+def person(head):
+    """A sampled identity with the template's expressions (enough for the rig's algebra)."""
+    neutral = head.shape(identity=head.sample_identity(np.random.default_rng(5))).astype(np.float32)
+    return neutral, head.expression_deltas.astype(np.float32)
+
+
+def test_pc2_file_layout_and_round_trip(tmp_path):
+    frames = np.random.default_rng(0).normal(size=(5, 7, 3)).astype(np.float32)
+    path = tmp_path / "x.pc2"
+    with pc2.PC2Writer(path, 7, start_frame=3.0) as w:
+        w.write(frames[:2])
+        w.write(frames[2])
+        w.write(frames[3:])
+    raw = path.read_bytes()
+    assert raw[:12] == b"POINTCACHE2\x00"
+    assert struct.unpack("<iiffi", raw[12:32]) == (1, 7, 3.0, 1.0, 5)
+    assert len(raw) == 32 + 5 * 7 * 3 * 4
+    data, start, rate = pc2.read_pc2(path)
+    assert (start, rate) == (3.0, 1.0)
+    np.testing.assert_array_equal(data, frames)
+
+
+def test_pc2_writer_leaves_nothing_when_it_fails(tmp_path):
+    path = tmp_path / "x.pc2"
+    with pytest.raises(ValueError):
+        with pc2.PC2Writer(path, 7) as w:
+            w.write(np.zeros((2, 7, 3)))
+            w.write(np.zeros((2, 6, 3)))  # wrong vertex count
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_rig_is_the_translated_neutral_and_expressions(translator, person, head):
+    neutral, deltas = person
+    caric = rig.make_rig(translator, neutral, deltas, head.expression_names)
+    assert caric.neutral.shape == neutral.shape and caric.deltas.shape == deltas.shape
+    jaw = head.expression_names.index("jawOpen")
+    direct = translator.translate(np.stack([neutral, neutral + deltas[jaw]]))
+    np.testing.assert_allclose(caric.neutral, direct[0], atol=1e-5)
+    np.testing.assert_allclose(caric.neutral + caric.deltas[jaw], direct[1], atol=1e-5)
+    # the rig at one expression's full weight is that expression's caricature
+    w = np.zeros((1, len(deltas)), np.float32)
+    w[0, jaw] = 1.0
+    np.testing.assert_allclose(rig.rig_vertices(caric, w)[0], direct[1], atol=1e-5)
+    # it is a caricature: not the person's own face
+    assert np.linalg.norm(caric.neutral - neutral, axis=1).mean() > 1e-3
+
+
+def _weights(n, head, seed=0):
+    rng = np.random.default_rng(seed)
+    w = np.zeros((n, len(head.expression_names)), np.float32)
+    u = np.linspace(0, 1, n)
+    w[:, head.expression_names.index("jawOpen")] = 0.5 * (1 - np.cos(2 * np.pi * u))
+    w[:, head.expression_names.index("mouthSmileLeft")] = u
+    return np.clip(w + 0.02 * rng.random(w.shape), 0, 1).astype(np.float32)
+
+
+def test_streamed_frames_do_not_depend_on_the_chunk_size(translator, person, head):
+    neutral, deltas = person
+    w = _weights(40, head)
+    a = np.concatenate([x for _, x in rig.caricature_frames(translator, neutral, deltas, rig.weight_chunks(w, 64))])
+    b = np.concatenate([x for _, x in rig.caricature_frames(translator, neutral, deltas, rig.weight_chunks(w, 7))])
+    assert a.shape == (40, len(neutral), 3)
+    np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_corrective_holds_the_exact_frames_and_measures_the_rig(tmp_path, translator, person, head):
+    neutral, deltas = person
+    w = _weights(12, head, seed=1)
+    caric = rig.make_rig(translator, neutral, deltas, head.expression_names)
+    exact = np.concatenate([x for _, x in rig.caricature_frames(translator, neutral, deltas, rig.weight_chunks(w, 5))])
+    frames = rig.caricature_frames(translator, neutral, deltas, rig.weight_chunks(w, 5))
+    stats = rig.write_corrective(tmp_path / "c.pc2", caric, frames, start_frame=10)
+    data, start, _ = pc2.read_pc2(stats.path)
+    assert start == 10 and data.shape == exact.shape
+    np.testing.assert_allclose(data, exact, atol=1e-6)
+    dist = np.linalg.norm(exact - rig.rig_vertices(caric, w), axis=-1) * 1000
+    assert stats.frames == 12
+    assert stats.rig_vs_exact_mm == pytest.approx(dist.mean(), rel=1e-4)
+    assert stats.rig_vs_exact_max_mm == pytest.approx(dist.max(), rel=1e-4)
+
+
+def test_pose_in_camera_applies_the_tracked_pose():
+    v = np.random.default_rng(2).normal(size=(2, 5, 3)).astype(np.float32)
+    R = np.stack([np.eye(3), np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])]).astype(np.float32)
+    t = np.array([[0, 0, 1], [1, 2, 3]], np.float32)
+    out = rig.pose_in_camera(v, R, t)
+    np.testing.assert_allclose(out[1], v[1] @ R[1].T + t[1], atol=1e-6)
