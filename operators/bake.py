@@ -258,18 +258,20 @@ def _caricature_material(label: str, enrollment_dir: Path, head, bake_id: str):
     return mat, None
 
 
-def _add_eyes(obj, context, bake_id: str) -> tuple[list, str | None]:
-    try:
-        from .eyes import add_eyes_and_mouth
-    except ImportError:
-        return [], None
-    parts = add_eyes_and_mouth(obj, context)
+def _add_eyes(obj, context, bake_id: str, iris_rgb=None) -> list:
+    """The eyeballs and the mouth interior on the caricature (placed on its own Basis), tagged."""
+    from .eyes import add_eyes_and_mouth
+
+    parts = list(add_eyes_and_mouth(obj, context, iris_rgb=iris_rgb).values())
     for part in parts:
         _tag(part, bake_id)
         data = getattr(part, "data", None)
         if data is not None:
             _tag(data, bake_id)
-    return parts, None
+            for mat in getattr(data, "materials", ()):
+                if mat is not None and mat.users == 1:  # made for this part, not shared
+                    _tag(mat, bake_id)
+    return parts
 
 
 def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: str) -> tuple[object, list[str]]:
@@ -323,7 +325,8 @@ def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: s
         obj.data.materials.append(mat)
     if warning:
         warnings.append(warning)
-    _add_eyes(obj, context, bake_id)
+    iris = getattr(e, "iris_rgb", None)
+    _add_eyes(obj, context, bake_id, None if iris is None else tuple(int(c) for c in np.asarray(iris).ravel()[:3]))
     return obj, warnings
 
 

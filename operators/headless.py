@@ -245,21 +245,10 @@ def cmd_render_take(args) -> dict:
     t0 = time.perf_counter()
     head = build_tracked_head(bpy, addon, Path(args.subject).resolve(), Path(args.take).resolve(),
                               args.name or "Performer")
-    _add_eyes(bpy, head)
     scene = bpy.context.scene
     _workbench(scene, None)
     frames = render_frames(bpy, Path(args.output).resolve(), [head] + list(head.children_recursive))
     return {"frames": len(frames), "folder": str(Path(args.output).resolve()), "seconds": time.perf_counter() - t0}
-
-
-def _add_eyes(bpy, obj) -> list:
-    try:
-        import importlib
-
-        eyes = importlib.import_module(f"{MODULE}.operators.eyes")
-    except ImportError:
-        return []
-    return eyes.add_eyes_and_mouth(obj, bpy.context)
 
 
 def cmd_export(args) -> dict:

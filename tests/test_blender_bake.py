@@ -272,9 +272,11 @@ def test_gltf_export_reimports_with_its_animation(magic_mirror, installed_extens
     assert abc.stat().st_size > 100_000
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=str(path))
-    meshes = [o for o in bpy.data.objects if o.type == "MESH" and o.data.shape_keys is not None]
-    assert len(meshes) == 1 and len(meshes[0].data.vertices) >= len(head.vertices)
-    assert [k.name for k in meshes[0].data.shape_keys.key_blocks][1:] == list(head.expression_names)
+    car = bpy.data.objects["Ada Caricature"]
+    assert len(car.data.vertices) >= len(head.vertices)  # glTF splits vertices along UV seams
+    assert [k.name for k in car.data.shape_keys.key_blocks][1:] == list(head.expression_names)
+    assert {"Ada Caricature Eye R", "Ada Caricature Eye L", "Ada Caricature Mouth Interior"} <= {
+        o.name for o in car.children}
     curves = [fc for a in bpy.data.actions for fc in _all_fcurves(a)]
     jaw = [fc for fc in curves if fc.data_path == 'key_blocks["jawOpen"].value']
     assert jaw and jaw[0].evaluate(N_FRAMES) == pytest.approx(0.8, abs=1e-3) and jaw[0].evaluate(1) == pytest.approx(0, abs=1e-3)
