@@ -22,6 +22,7 @@ headless (scripts, tests). ``bake_caricature()`` is the same as a plain function
 """
 
 import threading
+import time
 import uuid
 from pathlib import Path
 
@@ -38,6 +39,7 @@ BAKE_ID = "magic_mirror_bake_id"  # on every datablock a bake made
 BAKE_SOURCE = "magic_mirror_bake_source"  # on the caricature: the head object it was baked from
 BAKE_CACHE = "magic_mirror_bake_cache"  # on the caricature: the PC2 file (absolute path)
 BAKE_STATS = "magic_mirror_rig_vs_exact_mm"  # on the caricature: mean distance rig alone vs exact
+BAKE_TIMINGS = "magic_mirror_bake_timings"  # on the caricature: seconds of the engine part and the Blender part
 CORRECTIVE = "Magic Mirror Corrective"
 CARICATURE_TEXTURE = "caricature_texture.png"
 REGIONS = ("nose", "chin_jaw", "forehead", "ears", "eyes", "mouth")  # the translator's per-region strengths
@@ -134,10 +136,12 @@ class BakeJob:
         self.message = "starting"
         self.result = None
         self.error = None
+        self.seconds = 0.0
         self._cancel = threading.Event()
         self._thread = None
 
     def run(self) -> None:
+        t0 = time.perf_counter()
         try:
             enroll, head_module, rig, load_translator = _engine()
             self.message = "loading the translator"
@@ -163,6 +167,7 @@ class BakeJob:
                                            strength=self.strength, region_strengths=self.region_strengths)
             stats = rig.write_corrective(self.cache_path, caric, frames, self.first_frame, on_frame)
             self.result = (e, caric, stats)
+            self.seconds = time.perf_counter() - t0
             self.progress, self.message = 1.0, "done"
         except BaseException as exc:  # handed to the main thread
             self.error = exc
@@ -345,13 +350,16 @@ def prepare(head, strength: float = 1.0, region_strengths: dict | None = None, m
 
 def finish(context, head, job: BakeJob, frames, bake_id):
     """Replace the earlier bakes of ``head`` with the finished job's result -> (object, warnings)."""
+    t0 = time.perf_counter()
     for old in previous_bakes(head):
         remove_bake(old)
     try:
-        return build_caricature(context, head, job, frames, bake_id)
+        obj, warnings = build_caricature(context, head, job, frames, bake_id)
     except BaseException:
         Path(job.result[2].path).unlink(missing_ok=True)
         raise
+    obj[BAKE_TIMINGS] = {"engine_s": job.seconds, "blender_s": time.perf_counter() - t0}
+    return obj, warnings
 
 
 def bake_caricature(context, head, strength: float = 1.0, region_strengths: dict | None = None,

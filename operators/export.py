@@ -128,12 +128,60 @@ class MAGIC_MIRROR_OT_export_caricature_alembic(_CaricatureExport, Operator, Exp
         return {"FINISHED"}
 
 
+class MAGIC_MIRROR_OT_export_arkit_csv(_CaricatureExport, Operator, ExportHelper):
+    """Export the caricature's keyed expressions and head rotation as an ARKit CSV (Live Link Face layout)"""
+
+    bl_idname = "magic_mirror.export_arkit_csv"
+    bl_label = "Export ARKit CSV"
+    bl_options = {"REGISTER"}
+    filename_ext = ".csv"
+    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"})
+
+    def execute(self, context):
+        import numpy as np
+
+        from ..magic_mirror_addon.head import load_head
+        from ..magic_mirror_addon.track import Take, write_arkit_csv
+        from ..magic_mirror_addon.track.scene import CAMERA_R
+        from .bake import sample_weights
+
+        obj = active_caricature(context)
+        head = load_head()
+        start, end = _frame_range(obj, context.scene)
+        frames = np.arange(start, end + 1)
+        weights = sample_weights(obj, list(head.expression_names), frames)
+        scene = context.scene
+        fps = scene.render.fps / scene.render.fps_base
+        current = scene.frame_current
+        R = np.zeros((len(frames), 3, 3))
+        t = np.zeros((len(frames), 3))
+        try:
+            for i, f in enumerate(frames):  # the world pose as the take's head->camera pose
+                scene.frame_set(int(f))
+                M = np.array(obj.matrix_world)
+                R[i] = CAMERA_R @ M[:3, :3] / np.linalg.norm(M[:3, 0])
+                t[i] = CAMERA_R @ M[:3, 3]
+        finally:
+            scene.frame_set(current)
+        n = len(frames)
+        take = Take(fps=fps, time=(frames - start) / fps, rotation=R, translation=t, weights=weights,
+                    valid=np.ones(n, bool), flagged=np.zeros(n, bool), residual=np.zeros(n),
+                    landmarks=np.full((n, 468, 2), np.nan, np.float32), K=np.eye(3), image_size=np.zeros(2),
+                    source=obj.name, frame_index=np.arange(n), expression_names=list(head.expression_names))
+        path = Path(bpy.path.abspath(self.filepath))
+        write_arkit_csv(take, path, head.expression_to_arkit, head.arkit_names)
+        self.report({"INFO"}, f'Exported the expressions of "{obj.name}" (frames {start}-{end}) to {path}')
+        return {"FINISHED"}
+
+
 def _menu(self, context):
     self.layout.operator(MAGIC_MIRROR_OT_export_caricature_gltf.bl_idname, text="Magic Mirror Caricature (.glb)")
     self.layout.operator(MAGIC_MIRROR_OT_export_caricature_alembic.bl_idname, text="Magic Mirror Caricature (.abc)")
+    self.layout.operator(MAGIC_MIRROR_OT_export_arkit_csv.bl_idname, text="Magic Mirror ARKit CSV (.csv)")
 
 
-classes = (MAGIC_MIRROR_OT_export_caricature_gltf, MAGIC_MIRROR_OT_export_caricature_alembic)
+classes = (MAGIC_MIRROR_OT_export_caricature_gltf, MAGIC_MIRROR_OT_export_caricature_alembic,
+           MAGIC_MIRROR_OT_export_arkit_csv)
 
 
 def register() -> None:

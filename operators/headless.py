@@ -79,6 +79,16 @@ def _workbench(scene, size: int | None = None) -> None:
     if size:
         scene.render.resolution_x = scene.render.resolution_y = size
     scene.render.resolution_percentage = 100
+    if scene.world is None:  # a neutral grey backdrop instead of black
+        scene.world = bpy_world(scene)
+
+
+def bpy_world(scene):
+    import bpy
+
+    world = bpy.data.worlds.new("Magic Mirror Backdrop")
+    world.color = (0.18, 0.19, 0.21)
+    return world
 
 
 def render_frames(bpy, out_dir: Path, show: list, prefix: str = "frame_") -> list[Path]:
@@ -222,7 +232,8 @@ def cmd_bake(args) -> dict:
             "cache": caricature.get(addon.operators.bake.BAKE_CACHE),
             "frames": int(caricature.get("magic_mirror_frames", 0)),
             "rig_vs_exact_mm": float(caricature.get(addon.operators.bake.BAKE_STATS, float("nan"))),
-            "head_s": t_head, "bake_s": t_bake}
+            "head_s": t_head, "bake_s": t_bake,
+            **{k: float(v) for k, v in caricature.get(addon.operators.bake.BAKE_TIMINGS, {}).items()}}
     made.update(export(bpy, addon, Path(args.gltf) if args.gltf else None, Path(args.abc) if args.abc else None))
     if args.render:
         t2 = time.perf_counter()

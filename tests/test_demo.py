@@ -1,4 +1,5 @@
-"""``./mm demo`` end to end (landmarks -> enroll -> Blender), as the README promises."""
+"""``./mm demo`` end to end, as the README promises: landmarks -> enroll -> footage rendered from the
+enrolled astronaut -> track -> texture -> bake -> the side-by-side preview (a short take here)."""
 
 from __future__ import annotations
 
@@ -11,26 +12,42 @@ import cv2
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.blender  # the demo builds the head with the Enroll operator in this Python's bpy
-
 ROOT = Path(__file__).resolve().parent.parent
+FRAMES = 16
+pytestmark = pytest.mark.blender  # runs bpy in subprocesses
 
 
 def test_demo_runs_end_to_end(tmp_path):
     out = tmp_path / "demo"
-    result = subprocess.run([sys.executable, "-m", "magic_mirror_addon", "demo", "--out", str(out)],
-                            cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stdout + result.stderr
+    result = subprocess.run([sys.executable, "-m", "magic_mirror_addon", "demo", "--out", str(out),
+                             "--frames", str(FRAMES)], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
     faces = json.loads((out / "landmarks.json").read_text())["inputs"][0]["frames"][0]["faces"]
     assert len(faces) == 1 and len(faces[0]["landmarks"]) == 468
     report = json.loads((out / "astronaut" / "report.json").read_text())
     assert report["views_used"] == 1
-    assert any("one view" in w for w in report["warnings"])
-    assert "'Astronaut Head', 3260 vertices, 47 shape keys" in result.stdout
-    blend = out / "astronaut.blend"
-    assert blend.is_file() and blend.stat().st_size > 100_000
-    preview = cv2.imread(str(out / "astronaut_preview.png"))
-    assert preview is not None and preview.shape[:2] == (512, 512)
-    # the head fills the middle of the frame, lit and textured (not the flat grey background)
-    centre = preview[192:320, 192:320].astype(np.float32)
-    assert centre.mean() > preview[:32, :32].mean() + 40 and centre.std() > 10
+    for step in ("landmarks", "enroll", "footage", "track", "texture", "bake"):
+        assert f"[demo] {step}:" in result.stdout, step
+    # the footage and the take tracked from it: every frame has the face
+    assert len(list((out / "footage").glob("frame_*.png"))) == FRAMES
+    take = np.load(out / "take.npz")
+    assert take["valid"].all() and len(take["weights"]) >= FRAMES - 1
+    # the baked scene and its corrective cache beside it
+    blend = out / "demo.blend"
+    assert blend.is_file() and blend.stat().st_size > 1_000_000
+    assert list((out / "Magic Mirror").rglob("*.pc2"))
+    # the preview: input | tracked head | caricature, every frame, and the MP4 Blender made of them
+    frames = sorted((out / "preview").glob("preview_*.png"))
+    assert len(frames) >= FRAMES - 1
+    still = cv2.imread(str(frames[len(frames) // 2]))
+    h, w = still.shape[:2]
+    assert w == 3 * h
+    for k in range(3):  # each panel shows a lit, textured head in its middle, not the background
+        panel = still[:, k * h:(k + 1) * h].astype(np.float32)
+        centre = panel[h // 3:2 * h // 3, h // 3:2 * h // 3]
+        assert centre.mean() > panel[:h // 10, :h // 10].mean() + 30 and centre.std() > 8, k
+    movie = cv2.VideoCapture(str(out / "preview" / "preview.mp4"))
+    n = int(movie.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, first = movie.read()
+    movie.release()
+    assert ok and first.shape[:2] == (h, w) and n == len(frames)
