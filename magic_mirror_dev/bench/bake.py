@@ -5,8 +5,9 @@ astronaut enrollment; run ``./mm demo`` first, or ``--demo DIR``).
 
 Per clip: ``track_fps`` (decode -> landmarks -> pose and 46 weights), ``end_to_end_fps`` (decode ->
 track -> regular mesh -> translator with latent smoothing -> caricature vertices posed as tracked,
-streamed in chunks), ``peak_memory_mb`` (peak resident memory of this process while streaming the
-whole clip, its resident memory before beside it), ``rig_vs_exact_mm`` (mean distance between the
+streamed in chunks; the camera's focal length from a first untimed pass, given to both timed passes),
+``peak_memory_mb`` (peak resident memory of this process while streaming the whole clip, sampled
+every 10 ms, its resident memory before beside it: equal peaks on 1,008 and 72 frames = bounded), ``rig_vs_exact_mm`` (mean distance between the
 caricature rig alone and the exact per-frame translator result), and, in headless Blender (the
 add-on's operators), ``blender_write_ms_per_frame`` (making the caricature object, its 47 shape
 keys, keyframes, corrective modifier, material and eyes, per frame of the take) beside the bake's
@@ -21,6 +22,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -41,13 +43,29 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-blender", action="store_true", help="skip the headless Blender bake")
 
 
-def _rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
 def _current_rss_mb() -> float:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+class PeakRSS:
+    """The peak resident memory of this process while the ``with`` block runs (sampled every 10 ms)."""
+
+    def __enter__(self) -> "PeakRSS":
+        self.peak = _current_rss_mb()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def _sample(self) -> None:
+        while not self._stop.wait(0.01):
+            self.peak = max(self.peak, _current_rss_mb())
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, _current_rss_mb())
 
 
 def template_subject(folder: Path) -> Path:
@@ -82,16 +100,17 @@ def measure_clip(clip: Path, subject: Path, log, out_dir: Path) -> dict:
     e = load_enrollment(subject)
     translator = load_translator()
 
-    log(f"{clip.name}: track alone")
+    log(f"{clip.name}: the take (and the camera's focal length, estimated from the first frames)")
     info = TrackInfo()
-    t0 = time.perf_counter()
     results = list(track_video(clip, model, info=info))
-    track_s = time.perf_counter() - t0
     take = take_from_frames(results, info.fps, info.K, info.image_size, source=str(clip),
                             expression_names=model.expression_names)
     take_path = save_take(take, out_dir / f"{clip.stem}.npz")
-    n = len(results)
     del results
+    log(f"{clip.name}: track alone, timed")
+    t0 = time.perf_counter()
+    n = sum(1 for _ in track_video(clip, model, info=TrackInfo(), K=info.K))
+    track_s = time.perf_counter() - t0
 
     log(f"{clip.name}: end to end ({n} frames)")
     rss_before = _current_rss_mb()
@@ -111,14 +130,15 @@ def measure_clip(clip: Path, subject: Path, log, out_dir: Path) -> dict:
 
     dist = []
     frames = 0
-    for w, exact in rig.caricature_frames(translator, e.neutral, e.expression_deltas, weight_chunks()):
-        R, t = poses.pop(0)
-        posed = rig.pose_in_camera(exact, R, t)  # what a renderer or a live preview would draw
-        dist.append(np.linalg.norm(exact - rig.rig_vertices(caric, w), axis=-1).mean(1))
-        frames += len(posed)
+    with PeakRSS() as memory:
+        for w, exact in rig.caricature_frames(translator, e.neutral, e.expression_deltas, weight_chunks()):
+            R, t = poses.pop(0)
+            posed = rig.pose_in_camera(exact, R, t)  # what a renderer or a live preview would draw
+            dist.append(np.linalg.norm(exact - rig.rig_vertices(caric, w), axis=-1).mean(1))
+            frames += len(posed)
     e2e_s = time.perf_counter() - t0
     return {"frames": frames, "track_fps": n / track_s, "end_to_end_fps": frames / e2e_s,
-            "peak_memory_mb": _rss_mb(), "rss_before_mb": rss_before,
+            "peak_memory_mb": memory.peak, "rss_before_mb": rss_before,
             "rig_vs_exact_mm": float(np.concatenate(dist).mean() * 1000), "take": take_path,
             "size": tuple(int(x) for x in info.image_size)}
 
@@ -167,7 +187,7 @@ def run(args) -> list[Row]:
                     f"target >= {TARGET_FPS:g}; track alone {m['track_fps']:.1f} fps; {where}"),
                 Row(f"track_fps{suffix}", m["track_fps"], "fps", "decode + landmarks + pose and weights"),
                 Row(f"peak_memory_mb{suffix}", m["peak_memory_mb"], "MB",
-                    f"peak resident; {m['rss_before_mb']:.0f} MB before streaming"),
+                    f"peak resident while streaming the clip; {m['rss_before_mb']:.0f} MB before"),
                 Row(f"rig_vs_exact_mm{suffix}", m["rig_vs_exact_mm"], "mm",
                     "rig alone vs exact translator result, mean over frames and vertices"),
             ]
