@@ -113,3 +113,17 @@ def test_pose_in_camera_applies_the_tracked_pose():
     t = np.array([[0, 0, 1], [1, 2, 3]], np.float32)
     out = rig.pose_in_camera(v, R, t)
     np.testing.assert_allclose(out[1], v[1] @ R[1].T + t[1], atol=1e-6)
+
+
+def test_prefetch_keeps_order_and_raises_the_producers_error():
+    assert list(rig.prefetch(iter(range(50)), depth=2)) == list(range(50))
+
+    def broken():
+        yield 1
+        raise ValueError("decode failed at frame 2")
+
+    out = []
+    with pytest.raises(ValueError, match="frame 2"):
+        for x in rig.prefetch(broken()):
+            out.append(x)
+    assert out == [1]

@@ -67,6 +67,47 @@ def weight_chunks(weights: np.ndarray, size: int = CHUNK) -> Iterator[np.ndarray
         yield np.asarray(weights[s:s + size], np.float32)
 
 
+def prefetch(items: Iterable, depth: int = 2) -> Iterator:
+    """``items`` produced in a background thread, at most ``depth`` ahead (bounded memory): tracking
+    the next chunk overlaps translating this one (OpenCV and numpy release the GIL, so two cores
+    both work). An exception in the producer is raised here; closing this generator stops it."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    done = object()
+
+    def produce() -> None:
+        try:
+            for item in items:
+                while not stop.is_set():
+                    try:
+                        q.put((item, None), timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put((done, None))
+        except BaseException as exc:  # handed to the consumer
+            q.put((done, exc))
+
+    thread = threading.Thread(target=produce, name="magic-mirror-prefetch", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item, exc = q.get()
+            if item is done:
+                if exc is not None:
+                    raise exc
+                return
+            yield item
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+
+
 def caricature_frames(translator, neutral: np.ndarray, deltas: np.ndarray, chunks: Iterable[np.ndarray],
                       mu: float | None = None, strength: float = 1.0,
                       region_strengths: dict[str, float] | None = None) -> Iterator[tuple[np.ndarray, np.ndarray]]:

@@ -5,7 +5,7 @@ astronaut enrollment; run ``./mm demo`` first, or ``--demo DIR``).
 
 Per clip: ``track_fps`` (decode -> landmarks -> pose and 46 weights), ``end_to_end_fps`` (decode ->
 track -> regular mesh -> translator with latent smoothing -> caricature vertices posed as tracked,
-streamed in chunks; the camera's focal length from a first untimed pass, given to both timed passes),
+streamed in chunks, tracking the next chunk in a second thread while this one is translated; the camera's focal length from a first untimed pass, given to both timed passes),
 ``peak_memory_mb`` (peak resident memory of this process while streaming the whole clip, sampled
 every 10 ms, its resident memory before beside it: equal peaks on 1,008 and 72 frames = bounded), ``rig_vs_exact_mm`` (mean distance between the
 caricature rig alone and the exact per-frame translator result), and, in headless Blender (the
@@ -131,7 +131,8 @@ def measure_clip(clip: Path, subject: Path, log, out_dir: Path) -> dict:
     dist = []
     frames = 0
     with PeakRSS() as memory:
-        for w, exact in rig.caricature_frames(translator, e.neutral, e.expression_deltas, weight_chunks()):
+        for w, exact in rig.caricature_frames(translator, e.neutral, e.expression_deltas,
+                                              rig.prefetch(weight_chunks())):
             R, t = poses.pop(0)
             posed = rig.pose_in_camera(exact, R, t)  # what a renderer or a live preview would draw
             dist.append(np.linalg.norm(exact - rig.rig_vertices(caric, w), axis=-1).mean(1))
