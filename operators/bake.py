@@ -424,6 +424,9 @@ class MAGIC_MIRROR_OT_bake_caricature(Operator):
         except ImportError as exc:
             self.report({"ERROR"}, f"Magic Mirror's engine cannot load ({exc}): reinstall the extension")
             return {"CANCELLED"}
+        except MagicMirrorError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
         self._head_name = head.name
         wm = context.window_manager
         wm.progress_begin(0, 100)
@@ -459,7 +462,7 @@ class MAGIC_MIRROR_OT_bake_caricature(Operator):
             self.report({"WARNING"}, "Bake cancelled; nothing was changed")
             return {"CANCELLED"}
         if job.error is not None:
-            if not isinstance(job.error, (MagicMirrorError, ValueError, OSError)):
+            if not isinstance(job.error, (MagicMirrorError, OSError)):  # OSError: e.g. the disk is full
                 raise job.error
             self.report({"ERROR"}, str(job.error))
             return {"CANCELLED"}

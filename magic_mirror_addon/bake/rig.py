@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..threads import bounded
 from .pc2 import PC2Writer
 
 CHUNK = 64  # frames per translator call: large enough for fast matrix products, small in memory
@@ -44,6 +45,7 @@ def regular_vertices(neutral: np.ndarray, deltas: np.ndarray, weights: np.ndarra
     return (flat.reshape(len(w), *neutral.shape) + np.asarray(neutral, np.float32)[None]).astype(np.float32)
 
 
+@bounded
 def make_rig(translator, neutral: np.ndarray, deltas: np.ndarray, names: list[str], strength: float = 1.0,
              region_strengths: dict[str, float] | None = None) -> CaricatureRig:
     """Translate the neutral and the 46 expressions (one batch of 47 meshes) into the caricature's
@@ -108,6 +110,7 @@ def prefetch(items: Iterable, depth: int = 2) -> Iterator:
         thread.join(timeout=5)
 
 
+@bounded
 def caricature_frames(translator, neutral: np.ndarray, deltas: np.ndarray, chunks: Iterable[np.ndarray],
                       mu: float | None = None, strength: float = 1.0,
                       region_strengths: dict[str, float] | None = None) -> Iterator[tuple[np.ndarray, np.ndarray]]:
