@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-FRAMES = 16
+FRAMES = 24
 pytestmark = pytest.mark.blender  # runs bpy in subprocesses
 
 
@@ -42,10 +42,12 @@ def test_demo_runs_end_to_end(tmp_path):
     still = cv2.imread(str(frames[len(frames) // 2]))
     h, w = still.shape[:2]
     assert w == 3 * h
-    for k in range(3):  # each panel shows a lit, textured head in its middle, not the background
+    for k in range(3):  # each panel: a flat backdrop in the corner, a lit, textured head in the middle
         panel = still[:, k * h:(k + 1) * h].astype(np.float32)
-        centre = panel[h // 3:2 * h // 3, h // 3:2 * h // 3]
-        assert centre.mean() > panel[:h // 10, :h // 10].mean() + 30 and centre.std() > 8, k
+        corner = panel[:h // 10, :h // 10].reshape(-1, 3)
+        centre = panel[h // 3:2 * h // 3, h // 3:2 * h // 3].reshape(-1, 3)
+        assert corner.std(0).max() < 4, k
+        assert np.abs(centre - corner.mean(0)).mean() > 20 and centre.std(0).max() > 15, k
     movie = cv2.VideoCapture(str(out / "preview" / "preview.mp4"))
     n = int(movie.get(cv2.CAP_PROP_FRAME_COUNT))
     ok, first = movie.read()
