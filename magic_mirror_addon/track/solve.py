@@ -23,8 +23,11 @@ factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e
 synthetic performance (48 frames, weight MAE over the moving units; all-zero weights 0.038)
 mu_spa 1e-3 / 7e-3 / 2e-2 / 5e-2 gave 0.155 / 0.050 / 0.039 / 0.034: the landmark model's own
 error (about 1.5 % NME) is what the L1 term must keep from turning into spurious weights; 2e-2
-is used. mu_sm 0 / 0.02 / 0.1 gave 0.051 / 0.050 / 0.048 (the paper's 0.001 is too small to
-matter in either unit system).
+is used. mu_sm trades jitter for lag: on real footage (lp_d19 / lp_d0, enrolled from their own
+frames) 0.02 / 0.1 / 0.5 / 2 gave a face-vertex jitter of 0.153 / 0.127 / 0.110 / 0.076 and
+0.150 / 0.120 / 0.091 / 0.064 mm per frame^2 at a reprojection NME of 1.91-1.96 % and 1.73-1.78 %,
+on the fast synthetic sequence a weight MAE of 0.039 / 0.039 / 0.041 / 0.052: 0.1 is used (the
+paper's 0.001 is too small to matter in either unit system).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from ..face.metrics import EYE_CORNERS
 from .model import TrackModel
 
 MU_SPA = 2e-2
-MU_SM = 0.02
+MU_SM = 0.1
 MU_FLOW = 1.0
 HUBER = 0.04  # residuals above 4 % of the eye-corner distance are down-weighted (Huber)
 OUTLIER = 0.10  # a landmark this far off counts as occluded
