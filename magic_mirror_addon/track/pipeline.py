@@ -4,7 +4,7 @@ Hard footage: a frame without a face keeps the last pose and weights and is not 
 interpolates it once the face is back); a scene cut or a loss restarts the pose from scratch; with
 several people the face with the lowest identity residual (the reprojection NME left after solving
 pose and weights with the enrolled person's model) is followed, and a face whose residual stays
-above OTHER_PERSON_NME is another person (not valid); occlusions are outliers of the robust loss
+averaged over its track above OTHER_PERSON_NME is another person (not valid); occlusions are outliers of the robust loss
 (flagged); a video that stops early keeps what was read and the error says where it stopped.
 """
 
@@ -26,7 +26,11 @@ from .errors import TrackCancelled, TrackError
 from .model import TrackModel
 from .solve import FLAG_NME, OCCLUDED_FRACTION, Params, Solver
 
-OTHER_PERSON_NME = 0.045  # residual NME above which the followed face is not the enrolled person
+# Mean residual NME over the frames of one track (since its last cut, loss or switch) above which
+# the followed face is not the enrolled person. On the Hamilton clip with the performer enrolled
+# from his close-up: his frames 2.9 % median, 3.7 % at most (head turns, hand and microphone),
+# the audience after the cut 5.3 % mean (single frames down to 2.6 %, hence the mean over a track).
+OTHER_PERSON_NME = 0.042
 FOCAL_FRAMES = 12  # frames whose landmarks estimate the focal length when the enrollment has none
 FOCAL_RANGE = (0.5, 4.0)  # focal length in units of the image's larger side
 
@@ -160,18 +164,22 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         from .flow import FlowTerm
 
         flow_term = FlowTerm(model, model.texture)
-    pending: list[tuple[int, float, np.ndarray | None, np.ndarray | None, bool]] = []
+    pending: list[tuple] = []
     last: FrameResult | None = None
 
-    def solve(index, t, rgb, face_lm, cut) -> FrameResult:
+    segment: list[float] = []  # residuals of the current track (one face since a cut, loss or switch)
+
+    def solve(index, t, rgb, face_lm, cut, new_track=False) -> FrameResult:
         nonlocal last
         solver = state["solver"]
         if face_lm is None:
             solver.reset()
+            segment.clear()
             res = _nan_result(index, t, last, n, "no face")
             return res
-        if cut:
+        if cut or new_track:
             solver.reset()
+            segment.clear()
         t0 = _time.perf_counter()
         if flow_term is not None and solver.prev is not None and rgb is not None:
             sol = _solve_with_flow(solver, flow_term, face_lm, rgb, info.K)
@@ -181,9 +189,9 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         info.solve_ms.append(ms)
         event = "cut" if cut else ""
         valid = True
-        if sol.residual > OTHER_PERSON_NME:
+        segment.append(sol.residual)
+        if float(np.mean(segment)) > OTHER_PERSON_NME:
             valid, event = False, "other person"
-            solver.reset()
         flagged = not valid or sol.occluded > OCCLUDED_FRACTION or sol.residual > FLAG_NME
         if valid and flagged:
             event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
@@ -212,14 +220,15 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 Ke = enrollment_intrinsics(model, *info.image_size)
                 if Ke is not None:
                     info.K, info.intrinsics_source = Ke, "enrollment"
-        cuts_before = tracker.stats.scene_cuts
+        cuts_before, switches_before = tracker.stats.scene_cuts, tracker.stats.switches
         face = tracker.update(rgb)
         info.frames_read += 1
         cut = tracker.stats.scene_cuts > cuts_before
+        switched = tracker.stats.switches > switches_before
         info.cuts += int(cut)
         face_lm = None if face is None else face.landmarks[:, :2].astype(np.float64)
         if info.K is None:
-            pending.append((index, t, rgb if flow_term is not None else None, face_lm, cut))
+            pending.append((index, t, rgb if flow_term is not None else None, face_lm, cut, switched))
             seen = [p[3] for p in pending if p[3] is not None]
             if len(seen) < FOCAL_FRAMES:
                 continue
@@ -230,7 +239,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         for item in pending:
             yield solve(*item)
         pending.clear()
-        yield solve(index, t, rgb, face_lm, cut)
+        yield solve(index, t, rgb, face_lm, cut, switched)
     if pending:  # a short video: estimate from what there is
         seen = [p[3] for p in pending if p[3] is not None]
         if info.K is None:
