@@ -64,6 +64,15 @@ def bounded_threads(n: int | None = None) -> Iterator[None]:
         cv2.setNumThreads(old_cv)
 
 
+@contextlib.contextmanager
+def bounded_blas(n: int | None = None) -> Iterator[None]:
+    """BLAS/OpenMP pools only limited to ``n`` threads; OpenCV's pool is left as it is (changing it
+    every frame rebuilds it, and the landmark model of a video stage keeps its own thread count)."""
+    n = engine_threads() if n is None else max(1, int(n))
+    with _get_controller().limit(limits=n):
+        yield
+
+
 def bounded(fn: F) -> F:
     """Decorator: run ``fn`` inside ``bounded_threads()``. A generator function is bounded while it
     computes each item, not while its caller holds the item (the limits are process-wide)."""

@@ -21,7 +21,7 @@ from ..camera import intrinsics
 from ..face import FaceLandmarker, FaceTracker, iter_video_frames
 from ..face.media import video_info
 from ..face.media import MediaError
-from ..threads import bounded
+from ..threads import bounded, bounded_blas
 from .errors import TrackCancelled, TrackError
 from .model import TrackModel
 from .solve import FLAG_NME, OCCLUDED_FRACTION, Params, Solver
@@ -132,7 +132,6 @@ def _solve_with_flow(solver: Solver, flow_term, u: np.ndarray, rgb: np.ndarray, 
     return sol
 
 
-@bounded
 def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *, K: np.ndarray | None = None,
                  landmarker: FaceLandmarker | None = None, params: Params | None = None, first_index: int = 0,
                  info: TrackInfo | None = None, flow: bool = False, should_cancel: Callable[[], bool] | None = None,
@@ -170,6 +169,10 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
     segment: list[float] = []  # residuals of the current track (one face since a cut, loss or switch)
 
     def solve(index, t, rgb, face_lm, cut, new_track=False) -> FrameResult:
+        with bounded_blas():  # the small solves: BLAS bounded, the landmark model keeps its threads
+            return _solve(index, t, rgb, face_lm, cut, new_track)
+
+    def _solve(index, t, rgb, face_lm, cut, new_track=False) -> FrameResult:
         nonlocal last
         solver = state["solver"]
         if face_lm is None:

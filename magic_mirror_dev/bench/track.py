@@ -94,6 +94,20 @@ def _vertex_error_mm(model, results, truth) -> float:
     return float(1000 * np.linalg.norm(s * est @ R.T + t - gt, axis=1).mean())
 
 
+def _shape_error_mm(model, results, truth) -> float:
+    """The same with one similarity per frame: the expression and identity error without the pose's."""
+    from magic_mirror_addon.enroll.fit import umeyama
+
+    face = np.flatnonzero(model.head.groups["face"])
+    out = []
+    for r, V in zip(results, truth["vertices"]):
+        est = model.vertices(r.weights)[face].astype(np.float64)
+        gt = V[face].astype(np.float64)
+        s, R, t = umeyama(est, gt)
+        out.append(np.linalg.norm(s * est @ R.T + t - gt, axis=1).mean())
+    return float(1000 * np.mean(out))
+
+
 def _synthetic_subject(head, log):
     """(shape for the renderer, the tracker's model) of enroll-bench subject 0: its true neutral
     with the template's 46 expressions and the astronaut texture performs; the tracker uses its
@@ -129,6 +143,9 @@ def _track_synthetic(model, rendered, truth, flow: bool) -> tuple[dict, list]:
         "moving": int(moving.sum()),
         "pose": float(np.mean([rotation_angle_deg(r.rotation, R) for r, R in zip(results, truth["rotation"])])),
         "vertex": _vertex_error_mm(model, results, truth),
+        "shape": _shape_error_mm(model, results, truth),
+        "corr": float(np.mean([np.corrcoef(W[:, k], gt[:, k])[0, 1] if W[:, k].std() > 1e-6 else 0.0
+                               for k in np.flatnonzero(moving)])),
         "solve_ms": float(np.median(info.solve_ms)),
     }, results
 
@@ -177,6 +194,10 @@ def section_synthetic(args, log) -> list[Row]:
             f"with E_flow {tpl_f['mae']:.4f}; floor {tpl['floor']:.4f}"),
         Row("vertex_error_mm", sub["vertex"], "mm", f"face region, one similarity for the take; with E_flow "
             f"{sub_f['vertex']:.3f}; template {tpl['vertex']:.3f}"),
+        Row("vertex_error_mm_per_frame", sub["shape"], "mm", f"one similarity per frame (pose error removed); "
+            f"with E_flow {sub_f['shape']:.3f}; template {tpl['shape']:.3f}"),
+        Row("weight_corr", sub["corr"], "", f"mean correlation with the truth over the moving units (0 for a unit "
+            f"never moved); with E_flow {sub_f['corr']:.3f}; template {tpl['corr']:.3f}"),
         Row("pose_error_deg", sub["pose"], "deg", f"mean rotation error, head turns up to 40 deg; with E_flow "
             f"{sub_f['pose']:.3f}; template {tpl['pose']:.3f} / {tpl_f['pose']:.3f}"),
         Row("flow_term_gain", sub["mae"] - sub_f["mae"], "", f"weight MAE without E_flow minus with it "
@@ -286,6 +307,11 @@ def section_hamilton(args, log) -> list[Row]:
 
 
 def section_speed(args, log) -> list[Row]:
+    """Frames per second from video decode to weights (track_video), 1 and 2 threads for the landmark
+    model, beside decode + landmarks alone (FaceTracker) on the same frames. The machine's cores are
+    shared while measuring, so the 1-thread rows also give the rate from the process's own CPU time
+    (what one idle core would do)."""
+    import os
     import time
 
     from magic_mirror_addon.track import TrackInfo, template_model, track_video
@@ -295,25 +321,25 @@ def section_speed(args, log) -> list[Row]:
         return [Row("end_to_end_fps", None, "", "not measured: no lp_d18.mp4")]
     rows = []
     model = template_model()
-    import os
-
     for threads in (1, 2):
         os.environ["MM_THREADS"] = str(threads)  # the engine bounds its pools to this (threads.py)
         lm = FaceLandmarker(threads=threads)
-        t0 = time.perf_counter()
-        n = sum(1 for _ in track_video(clip, model, landmarker=lm, info=TrackInfo()))
-        full = n / (time.perf_counter() - t0)
+        t0, c0 = time.perf_counter(), time.process_time()
+        n = sum(1 for _ in track_video(clip, model, landmarker=lm, info=TrackInfo(), focal=600.0))
+        full, full_cpu = n / (time.perf_counter() - t0), n / (time.process_time() - c0)
         tracker = FaceTracker(lm)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         m = 0
         for rgb in iter_video_frames(clip):
             tracker.update(rgb)
             m += 1
-        ref = m / (time.perf_counter() - t0)
-        target = 100 if threads == 2 else 60
+        ref, ref_cpu = m / (time.perf_counter() - t0), m / (time.process_time() - c0)
         os.environ.pop("MM_THREADS", None)
+        target = 100 if threads == 2 else 60
+        cpu = f"; from CPU time {full_cpu:.1f} fps (decode + landmarks {ref_cpu:.1f})" if threads == 1 else ""
         rows.append(Row(f"end_to_end_fps_{threads}t", full, "fps",
-                        f"target >= {target}; decode + landmarks alone {ref:.1f} fps; lp_d18 480x480, {n} frames"))
+                        f"target >= {target}; decode + landmarks alone {ref:.1f} fps{cpu}; lp_d18 480x480, {n} frames, "
+                        "shared cores"))
     return rows
 
 
