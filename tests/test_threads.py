@@ -80,6 +80,17 @@ def test_a_bounded_generator_is_bounded_while_it_computes_each_item():
 
 
 def test_tracking_is_bounded():
+    """Tracking bounds BLAS around each frame's solve (bounded_blas) but leaves OpenCV's pool alone,
+    which the landmark model of every frame uses (and rebuilding it per frame costs)."""
+    import inspect
+
+    import cv2
+
     from magic_mirror_addon.track import pipeline
 
-    assert pipeline.track_frames.__wrapped__ and pipeline.estimate_intrinsics.__wrapped__
+    assert pipeline.estimate_intrinsics.__wrapped__
+    assert "bounded_blas()" in inspect.getsource(pipeline.track_frames)
+    before = cv2.getNumThreads()
+    with threads.bounded_blas(1):
+        assert _blas_threads() == {1}
+        assert cv2.getNumThreads() == before
