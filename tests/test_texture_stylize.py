@@ -132,3 +132,15 @@ def test_texture_errors(enrollment_dir, tmp_path, capsys):
     assert "one stylized image per" in capsys.readouterr().err
     assert main(["texture", "--subject", str(enrollment_dir), "--style", "reference", "--size", "512"]) == 1
     assert "reference image" in capsys.readouterr().err
+
+
+def test_learned_styles_run_in_cv2_dnn(photo):
+    """The bundled learned styles load from models/styles/ and run through cv2.dnn, pixel-aligned."""
+    styles = st.available_styles()
+    learned = [n for n in styles if n not in st.BUILTIN_STYLES]
+    assert {"ink", "comic"} <= set(learned)
+    for name in ("ink", "comic"):
+        out = st.stylize(photo, name)
+        assert out.shape == photo.shape and np.abs(out.astype(int) - photo.astype(int)).mean() > 10
+        dx, dy, corr = st.alignment(photo, out)
+        assert np.hypot(dx, dy) < 2.0 and corr > st.MIN_EDGE_CORRELATION

@@ -26,7 +26,9 @@ from .fuse import METHODS, FusedTexture, TextureGeometry, complete_texture, fuse
 from .photo import project_views, unwrap_views
 
 TEXTURE_FILE = "caricature_texture.png"
-SAMPLE_SIZE = 1024  # views are unwrapped at most at this size, then upsampled to the output size
+# Views are unwrapped and fused at most at this size, the result resized to the output size: the
+# face of a 1024-pixel photo spans ~350 pixels, ~500 texels of a 1024 texture already.
+SAMPLE_SIZE = 1024
 
 
 class CaricatureTextureError(MagicMirrorError):
@@ -138,7 +140,7 @@ def _write_png_atomic(path: Path, rgb: np.ndarray) -> None:
 @bounded
 def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: float = 1.0, reference=None,
                              images=None, size: int = 2048, *, params: dict | None = None, method: str = "graphcut",
-                             person_masks: bool = True, head=None, enrollment=None,
+                             poisson: bool = True, person_masks: bool = True, head=None, enrollment=None,
                              on_progress: Callable[[float, str], None] | None = None,
                              should_cancel: Callable[[], bool] | None = None) -> CaricatureTexture:
     """Stylize the enrollment's views and fuse them into one (size, size) texture (nothing written)."""
@@ -189,17 +191,17 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
     # cameras' exposure apart)
     gains = unwrap_views(proj, views).gains
     uvv = unwrap_views(proj, stylized, gains=gains)
-    if size > sample:
-        from .photo import UVViews
-        up = lambda a, interp: np.stack([cv2.resize(x, (size, size), interpolation=interp) for x in a])
-        uvv = UVViews(up(uvv.images, cv2.INTER_LINEAR), up(uvv.weights, cv2.INTER_LINEAR),
-                      up(uvv.quality, cv2.INTER_NEAREST), uvv.gains)
     timings["project_s"] = round(time.perf_counter() - t, 3)
     check()
     t = time.perf_counter()
     progress(0.6, "fusing the views (graph cut, Poisson)")
     geometry = TextureGeometry.from_head(head, enrollment.neutral)
-    fused = fuse_views(uvv, view_directions(enrollment.cameras), geometry, method=method)
+    fused = fuse_views(uvv, view_directions(enrollment.cameras), geometry, method=method, poisson=poisson)
+    if size > sample:  # the views hold no finer detail than their sampling: resize the result
+        fused = FusedTexture(cv2.resize(fused.texture, (size, size), interpolation=cv2.INTER_LINEAR),
+                             cv2.resize(fused.labels, (size, size), interpolation=cv2.INTER_NEAREST),
+                             cv2.resize(fused.seen.astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST) > 0,
+                             fused.timings)
     timings["fuse_s"] = round(time.perf_counter() - t, 3)
     timings.update({f"fuse_{k}": v for k, v in fused.timings.items()})
     timings["total_s"] = round(time.perf_counter() - t0, 3)

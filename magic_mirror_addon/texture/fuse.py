@@ -186,17 +186,17 @@ def complete_texture(sources: np.ndarray, valid: np.ndarray, labels: np.ndarray,
     composite = np.zeros((s, s, 3), np.float32)
     flat_lab = np.where(seen, labels, 0)
     rows, cols = np.nonzero(seen)
-    composite[rows, cols] = sources[flat_lab[rows, cols], rows, cols]
+    composite[rows, cols] = np.asarray(sources)[flat_lab[rows, cols], rows, cols]
     face = face_texels(geometry, s)
     skin = skin_tone(composite, seen, face)
     mirror_c, mirror_w = mirror_source(composite, seen, geometry)
     MIRROR, SKIN = k_src, k_src + 1
     lab = np.where(seen, labels, np.where(mirror_w >= 0.5, MIRROR, SKIN)).astype(np.int16)
     lab[~covered] = -1
-    all_src = np.concatenate([sources, mirror_c[None], np.broadcast_to(skin, (1, s, s, 3))]).astype(np.float32)
-    all_valid = np.concatenate([valid, (mirror_w >= 0.5)[None], covered[None]])
+    all_src = list(sources) + [mirror_c, np.broadcast_to(skin, (s, s, 3))]
+    all_valid = list(valid) + [mirror_w >= 0.5, covered]
     fill = lab >= MIRROR
-    composite[fill] = all_src[lab[fill].astype(np.int64), *np.nonzero(fill)]
+    composite[fill] = np.where((lab[fill] == MIRROR)[:, None], mirror_c[fill], skin[None])
     timings["fill_s"] = round(time.perf_counter() - t0, 3)
 
     out = composite
@@ -208,7 +208,7 @@ def complete_texture(sources: np.ndarray, valid: np.ndarray, labels: np.ndarray,
         src_w = np.zeros((kk, w * w, 3), np.float32)
         val_w = np.zeros((kk, w * w), bool)
         for k in range(kk):
-            v, wt = _down(all_src[k], all_valid[k].astype(np.float32), w)
+            v, wt = _down(np.asarray(all_src[k], np.float32), all_valid[k].astype(np.float32), w)
             src_w[k] = v.reshape(-1, 3)
             val_w[k] = wt.reshape(-1) >= 0.999
         # labels at W: the S label at each W texel's centre
@@ -235,10 +235,23 @@ def complete_texture(sources: np.ndarray, valid: np.ndarray, labels: np.ndarray,
         out = composite + c_full
         timings["poisson_s"] = round(time.perf_counter() - t0, 3)
     t0 = time.perf_counter()
-    out = np.where(covered[..., None], out, 0.0)
-    out = push_pull_fill(out, covered.astype(np.float32))
+    out = fill_gutter(out, covered)
     timings["gutter_s"] = round(time.perf_counter() - t0, 3)
     return np.clip(np.rint(out), 0, 255).astype(np.uint8), lab
+
+
+def fill_gutter(texture: np.ndarray, covered: np.ndarray, max_size: int = 1024) -> np.ndarray:
+    """The texels between the UV charts (no triangle) filled by push-pull from the charts, so that
+    filtering and mip-maps do not bleed black into the chart edges; computed at most at
+    ``max_size`` (the gutter only needs a plausible colour)."""
+    s = texture.shape[0]
+    cov = covered.astype(np.float32)
+    if s > max_size:
+        small, w = _down(texture, cov, max_size)
+        filled = cv2.resize(push_pull_fill(small, np.minimum(w * 4.0, 1.0)), (s, s), interpolation=cv2.INTER_LINEAR)
+    else:
+        filled = push_pull_fill(np.where(covered[..., None], texture, 0.0), cov)
+    return np.where(covered[..., None], texture, filled)
 
 
 def view_directions(cameras) -> np.ndarray:
@@ -313,7 +326,7 @@ def fuse_views(views: UVViews, directions: np.ndarray, geometry: TextureGeometry
     lab_w, _, _ = label_views(views, directions, geometry, method, work_size, single_view)
     timings["labels_s"] = round(time.perf_counter() - t0, 3)
     lab_s = upsample_labels(lab_w, views, only=single_view if method == "single_view" else None)
-    sources = views.images.astype(np.float32)
+    sources = views.images  # uint8; complete_texture converts what it reads
     valid = views.quality > MIN_QUALITY
     texture, lab = complete_texture(sources, valid, lab_s, geometry, poisson=poisson, screen=screen,
                                     timings=timings)

@@ -1,0 +1,204 @@
+"""``bench texture``: seams, coverage and speed of the caricature texture on a synthetic 5-view
+enrollment, against the paper's two baselines.
+
+Subject: magic_mirror_dev.subjects.render_subject (seed 0: a sampled identity textured with the
+astronaut, rendered by Blender from 5 views at 1024x1024, cached), enrolled with run_enrollment.
+Each method fuses the same cartoon-stylized views into a 2048x2048 texture:
+
+- ours: graph-cut labelling (eq:viewsimilarity x 1.2 + eq:mathcingcost) + Poisson integration;
+- best_view: every texel from the view whose data term is best (the paper's "only
+  eq:viewsimilarity"), composited without Poisson integration;
+- single_view: the frontal view where it sees, the rest filled (the paper's "one caricature");
+- best_view_poisson (extra): the best-view labels, integrated like ours.
+
+Seam score: the mean colour jump (RGB Euclidean distance, 0-255) between neighbouring texels
+across label boundaries (4-neighbours with different labels, either view or fill) and across UV
+chart boundaries (texel pairs neighbouring on the surface), each method over its own boundaries.
+Coverage: the share of the face's texels some view sees (after the person masks).
+texture_seconds: make the texture of 5 views into 2048x2048, end to end (masks, stylize,
+projection, fusion), first call in the process (cold caches), and a second call (warm).
+``--figure PATH`` also writes the docs picture (every style; ours beside best-view and single-view).
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from . import Row
+
+SIZE = 2048
+STYLE = "cartoon"
+FIGURE_STYLES = ["photo", "cartoon", "oil", "pencil", "watercolour", "reference"]
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--figure", type=Path, default=None, help="write the docs figure (PNG) here")
+    parser.add_argument("--subject-dir", type=Path, default=None,
+                        help="use this enrollment folder instead of enrolling the synthetic subject")
+
+
+def seam_score(texture: np.ndarray, labels: np.ndarray, seams: np.ndarray) -> tuple[float, int]:
+    """(mean colour jump, number of pairs) over label-boundary 4-neighbours and chart-seam pairs."""
+    t = texture.astype(np.float32)
+    lab = labels
+    jumps = []
+    for a, b, la, lb in ((t[:, :-1], t[:, 1:], lab[:, :-1], lab[:, 1:]), (t[:-1], t[1:], lab[:-1], lab[1:])):
+        sel = (la >= 0) & (lb >= 0) & (la != lb)
+        jumps.append(np.linalg.norm(a[sel] - b[sel], axis=1))
+    flat = t.reshape(-1, 3)
+    jumps.append(np.linalg.norm(flat[seams[:, 0]] - flat[seams[:, 1]], axis=1))
+    j = np.concatenate(jumps)
+    return float(j.mean()) if j.size else 0.0, int(j.size)
+
+
+def _boundaries(labels: np.ndarray) -> np.ndarray:
+    b = np.zeros(labels.shape, bool)
+    d = (labels[:, 1:] != labels[:, :-1]) & (labels[:, 1:] >= 0) & (labels[:, :-1] >= 0)
+    b[:, 1:] |= d
+    d = (labels[1:] != labels[:-1]) & (labels[1:] >= 0) & (labels[:-1] >= 0)
+    b[1:] |= d
+    return b
+
+
+def _enroll_subject(work: Path) -> Path:
+    from magic_mirror_addon.enroll import run_enrollment
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_dev.subjects import render_subject
+
+    head = load_head()
+    print("[bench texture] subject 0: rendering / cache", file=sys.stderr, flush=True)
+    _, paths, _ = render_subject(head, 0)
+    print("[bench texture] enrolling 5 views", file=sys.stderr, flush=True)
+    out = work / "subject0"
+    run_enrollment(paths, out, head=head, texture_size=1024)
+    return out
+
+
+def _face_crop(img: np.ndarray, head) -> np.ndarray:
+    """The face chart's bounding box of a texture (for the figure)."""
+    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+
+    s = img.shape[0]
+    face = face_texels(TextureGeometry.from_head(head), s)
+    rows, cols = np.nonzero(face)
+    r0, r1, c0, c1 = rows.min(), rows.max(), cols.min(), cols.max()
+    return img[r0:r1 + 1, c0:c1 + 1]
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    out = img.copy()
+    cv2.rectangle(out, (0, 0), (out.shape[1], 26), (255, 255, 255), -1)
+    cv2.putText(out, text, (6, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    return out
+
+
+def run(args) -> list[Row]:
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.texture.atlas import texel_graph
+    from magic_mirror_addon.texture.caricature import build_caricature_texture
+    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+
+    head = load_head()
+    work = Path(tempfile.mkdtemp(prefix="mm_bench_texture_"))
+    try:
+        subject = args.subject_dir or _enroll_subject(work)
+        print(f"[bench texture] ours, {STYLE}, {SIZE}^2 (cold)", file=sys.stderr, flush=True)
+        t = time.perf_counter()
+        ours = build_caricature_texture(subject, STYLE, 1.0, size=SIZE, head=head)
+        cold = time.perf_counter() - t
+        print(f"[bench texture] {cold:.1f} s {ours.timings}", file=sys.stderr, flush=True)
+        t = time.perf_counter()
+        build_caricature_texture(subject, STYLE, 1.0, size=SIZE, head=head)
+        warm = time.perf_counter() - t
+        results = {"ours": ours}
+        for method in ("best_view", "single_view"):
+            for poisson in (False, True):
+                print(f"[bench texture] {method}{' + Poisson' if poisson else ''}", file=sys.stderr, flush=True)
+                results[method + ("_poisson" if poisson else "")] = build_caricature_texture(
+                    subject, STYLE, 1.0, size=SIZE, head=head, method=method, poisson=poisson)
+        g = texel_graph(head.triangles, head.uv, head.triangle_uv, SIZE)
+        seams_flat = g.texels[g.seams]
+        score = {k: seam_score(r.texture, r.fused.labels, seams_flat) for k, r in results.items()}
+        geo = TextureGeometry.from_head(head)
+        face = face_texels(geo, SIZE)
+        coverage = 100.0 * float((ours.fused.seen & face).sum()) / float(face.sum())
+
+        if args.figure is not None:
+            _figure(args.figure, subject, head, results, score)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    so, sb, ss = score["ours"][0], score["best_view"][0], score["single_view"][0]
+    return [
+        Row("seam_ours", so, "RGB", f"target <= 0.5 x seam_best_view = {0.5 * sb:.2f}; {score['ours'][1]} pairs"),
+        Row("seam_best_view", sb, "RGB", f"best view per texel (eq:viewsimilarity only), no Poisson; {score['best_view'][1]} pairs"),
+        Row("seam_single_view", ss, "RGB", f"frontal view + fill, no Poisson; {score['single_view'][1]} pairs"),
+        Row("seam_best_view_poisson", score["best_view_poisson"][0], "RGB", "best-view labels, Poisson-integrated like ours"),
+        Row("seam_single_view_poisson", score["single_view_poisson"][0], "RGB", "frontal view, Poisson-integrated like ours"),
+        Row("seam_ratio_ours_vs_best_view", so / sb if sb else None, "", "target <= 0.5"),
+        Row("coverage_pct", coverage, "%", "face texels some view sees (5 views, person-masked)"),
+        Row("texture_seconds", cold, "s", f"target <= 10 (5 views -> {SIZE}^2, first call); {ours.timings}"),
+        Row("texture_seconds_warm", warm, "s", "second call in the same process"),
+    ]
+
+
+def _figure(path: Path, subject: Path, head, results, score) -> None:
+    """Row 1: the frontal view in each style; row 2: the fused face texture of each style;
+    row 3: ours / best view / single view (cartoon), label boundaries in cyan."""
+    from magic_mirror_addon.texture.caricature import build_caricature_texture
+
+    ref = _reference_image()
+    tiles_view, tiles_tex = [], []
+    h = 300
+    for style in FIGURE_STYLES:
+        print(f"[bench texture] figure: {style}", file=sys.stderr, flush=True)
+        r = build_caricature_texture(subject, style, 1.0, size=1024, head=head,
+                                     reference=ref if style == "reference" else None)
+        name = style if style != "reference" else f"reference ({r.style})"
+        v = r.stylized[0]
+        v = v[v.shape[0] // 8: -v.shape[0] // 8, v.shape[1] // 5: -v.shape[1] // 5]  # around the head
+        tiles_view.append(_label(cv2.resize(v, (int(h * v.shape[1] / v.shape[0]), h)), name))
+        f = _face_crop(r.texture, head)
+        tiles_tex.append(_label(cv2.resize(f, (int(h * f.shape[1] / f.shape[0]), h)), name + " texture"))
+    if ref is not None:
+        rv = cv2.resize(ref, (int(h * ref.shape[1] / ref.shape[0]), h))
+        tiles_view.insert(0, _label(rv, "reference image"))
+        tiles_tex.insert(0, np.full((h, rv.shape[1], 3), 255, np.uint8))
+    row3 = []
+    for key, name in (("ours", "ours"), ("best_view", "best view"), ("single_view", "single view")):
+        tex, lab, sc = results[key].texture, results[key].fused.labels, score[key][0]
+        t = tex.copy()
+        b = cv2.dilate(_boundaries(lab).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        t[b] = (0, 255, 255)
+        f = _face_crop(t, head)
+        row3.append(_label(cv2.resize(f, (2 * h, 2 * h), interpolation=cv2.INTER_AREA), f"{name}: seam {sc:.1f}"))
+
+    def hstack(tiles, width):
+        row = np.concatenate(tiles, 1)
+        if row.shape[1] < width:
+            row = np.concatenate([row, np.full((row.shape[0], width - row.shape[1], 3), 255, np.uint8)], 1)
+        return row[:, :width]
+
+    width = max(sum(t.shape[1] for t in r) for r in (tiles_view, tiles_tex, row3))
+    img = np.concatenate([hstack(tiles_view, width), hstack(tiles_tex, width), hstack(row3, width)], 0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    print(f"[bench texture] wrote {path}", file=sys.stderr)
+
+
+def _reference_image() -> np.ndarray:
+    """A painting-like reference made from the public-domain scikit-image 'coffee' picture
+    (oil style, strong colours): the figure's reference style."""
+    from skimage import data
+
+    from magic_mirror_addon.texture.stylize import oil
+
+    img = data.coffee()
+    return oil(img, brush=1.5)
+
