@@ -101,7 +101,7 @@ def _caricature_texture(enrollment: Path) -> str:
         from .texture import make_caricature_texture
     except ImportError:
         return "skipped (the caricature texture stage is not installed: the caricature uses the photo)"
-    make_caricature_texture(enrollment, style="cartoon")
+    make_caricature_texture(enrollment, style="cartoon", size=1024)
     return str(enrollment / "caricature_texture.png")
 
 

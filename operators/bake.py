@@ -240,26 +240,10 @@ def _caricature_material(label: str, enrollment_dir: Path, head, bake_id: str):
         return photo, (f"{enrollment_dir} has no caricature texture yet: the caricature uses the photo "
                        f"material {photo.name!r} (make the caricature texture, then bake again)" if photo else
                        f"{enrollment_dir} has no caricature texture: the caricature has no material")
+    from .caricature_texture import caricature_material
+
     image = _tag(_load_image(path, f"{label} Caricature"), bake_id)
-    mat = _tag(bpy.data.materials.new(f"{label} Caricature"), bake_id)
-    if mat.node_tree is None:  # Blender 4.x
-        mat.use_nodes = True
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
-    if bsdf is None:
-        bsdf = nodes.new("ShaderNodeBsdfPrincipled")
-        out = next((n for n in nodes if n.type == "OUTPUT_MATERIAL"), None) or nodes.new("ShaderNodeOutputMaterial")
-        links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-    bsdf.inputs["Roughness"].default_value = 0.6
-    uv = nodes.new("ShaderNodeUVMap")
-    uv.uv_map = "UVMap"
-    uv.location = (-700, 300)
-    tex = nodes.new("ShaderNodeTexImage")
-    tex.name = tex.label = "Caricature"
-    tex.image = image
-    tex.location = (-450, 300)
-    links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    mat = _tag(caricature_material(f"{label} Caricature", image), bake_id)
     return mat, None
 
 
