@@ -270,6 +270,15 @@ def test_gltf_export_reimports_with_its_animation(magic_mirror, installed_extens
     abc = tmp_path / "ada.abc"
     assert bpy.ops.magic_mirror.export_caricature_alembic(filepath=str(abc)) == {"FINISHED"}
     assert abc.stat().st_size > 100_000
+    csv = tmp_path / "ada.csv"
+    assert bpy.ops.magic_mirror.export_arkit_csv(filepath=str(csv)) == {"FINISHED"}
+    from magic_mirror_addon.track import read_arkit_csv
+
+    back = read_arkit_csv(csv, head.expression_to_arkit, head.arkit_names, fps=FPS,
+                          expression_names=head.expression_names)
+    jaw = head.expression_names.index("jawOpen")
+    assert back.n_frames == N_FRAMES
+    np.testing.assert_allclose(back.weights[:, jaw], takes["truth"].weights[:, jaw], atol=0.02)
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=str(path))
     car = bpy.data.objects["Ada Caricature"]
