@@ -44,6 +44,7 @@ from ..mesh.intersect import IntersectionChecker, min_area_ratio, normal_flips
 from ..mesh.laplacian import cotangent_laplacian, factorize_spd, gradient_operator
 
 FORMAT_VERSION = 1
+Y2_BLOCK = 200  # Y2 identities per partial write
 MAX_FLIPS = 5
 MIN_AREA_RATIO = 0.05
 BACKOFF = (1.0, 0.75, 0.5)
@@ -563,6 +564,13 @@ def _run(fn, jobs: list[tuple], workers: int, log, label: str) -> list[dict]:
     return out
 
 
+def _save(path: Path, **arrays) -> None:
+    """np.savez to a temporary name, then renamed: readers never see a half-written file."""
+    tmp = path.with_name(path.stem + ".partial.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+
+
 def _star(a):
     fn, j = a
     return fn(*j)
@@ -592,7 +600,7 @@ def synthesize(out_dir: Path | str, spec: DataSpec, workers: int = 1, log=print,
                    workers, log, name)
         times[name] = time.time() - t
         v = np.concatenate([r["vertices"] for r in res])
-        np.savez(out / f"{name}.npz", vertices=v, weights=np.concatenate([r["weights"] for r in res]),
+        _save(out / f"{name}.npz", vertices=v, weights=np.concatenate([r["weights"] for r in res]),
                  identity=np.repeat(np.arange(n_id), [len(r["vertices"]) for r in res]).astype(np.int32),
                  identity_coef=np.stack([r["coef"] for r in res]))
         manifest["files"][name] = {"shapes": int(len(v)), "identities": n_id}
@@ -603,7 +611,7 @@ def synthesize(out_dir: Path | str, spec: DataSpec, workers: int = 1, log=print,
         t = time.time()
         res = _run(make_y1_shape, [(spec.seed, name, i, head_path) for i in range(n)], workers, log, name)
         times[name] = time.time() - t
-        np.savez(out / f"{name}.npz", vertices=np.stack([r["vertices"] for r in res]),
+        _save(out / f"{name}.npz", vertices=np.stack([r["vertices"] for r in res]),
                  weights=np.stack([r["weights"] for r in res]), identity=np.arange(n, dtype=np.int32),
                  identity_coef=np.stack([r["coef"] for r in res]), style=np.stack([r["style"] for r in res]))
         manifest["files"][name] = {"shapes": n, "identities": n}
@@ -612,13 +620,21 @@ def synthesize(out_dir: Path | str, spec: DataSpec, workers: int = 1, log=print,
         if n <= 0:
             return
         t = time.time()
-        res = _run(make_y2_identity, [(spec.seed, name, i, head_path) for i in range(n)], workers, log, name)
-        times[name] = time.time() - t
-        valid = np.stack([r["valid"] for r in res])
-        np.savez(out / f"{name}.npz", neutral=np.stack([r["neutral"] for r in res]),
-                 deltas=np.stack([r["deltas"] for r in res]), valid=valid, identity=np.arange(n, dtype=np.int32),
-                 identity_coef=np.stack([r["coef"] for r in res]), style=np.stack([r["style"] for r in res]))
-        manifest["files"][name] = {"shapes": int(valid.sum()), "identities": n, "rejected": int((~valid).sum())}
+        res: list[dict] = []
+        for start in range(0, n, Y2_BLOCK):  # written after every block: a partial file is usable
+            jobs = [(spec.seed, name, i, head_path) for i in range(start, min(n, start + Y2_BLOCK))]
+            res += _run(make_y2_identity, jobs, workers, log, f"{name} {start}-{start + len(jobs)}")
+            valid = np.stack([r["valid"] for r in res])
+            _save(out / f"{name}.npz", neutral=np.stack([r["neutral"] for r in res]),
+                  deltas=np.stack([r["deltas"] for r in res]), valid=valid,
+                  identity=np.arange(len(res), dtype=np.int32),
+                  identity_coef=np.stack([r["coef"] for r in res]), style=np.stack([r["style"] for r in res]))
+            times[name] = time.time() - t
+            manifest["files"][name] = {"shapes": int(valid.sum()), "identities": len(res),
+                                       "rejected": int((~valid).sum()), "complete": len(res) == n}
+            if len(res) < n:
+                write_manifest()
+            log(f"{name}: {len(res)}/{n} identities written ({time.time() - t:.0f} s)")
 
     def write_manifest():
         if only is not None and mpath.is_file():  # merge with what other runs of this spec wrote
