@@ -81,6 +81,21 @@ def test_counts_labels_and_manifest(small_set):
     assert len(v) == len(ident) == len(expr) == manifest["files"]["Y2"]["shapes"]
     m = json.loads((out / "manifest.json").read_text())
     assert set(m["files"]) == {"X", "Y1", "Y2", "X_heldout", "Y1_heldout"}
+    assert m["files"]["Y2"]["complete"] and m["files"]["Y2"]["identities"] == 1
+    assert not list(out.glob("*.partial.npz"))  # every file was renamed into place
+
+
+def test_only_fills_one_folder_from_separate_runs(small_set, tmp_path):
+    out, spec, _ = small_set
+    D.synthesize(tmp_path, spec, log=lambda s: None, only={"Y1"})
+    D.synthesize(tmp_path, spec, log=lambda s: None, only={"Y1_heldout"})
+    m = json.loads((tmp_path / "manifest.json").read_text())
+    assert set(m["files"]) == {"Y1", "Y1_heldout"}
+    with np.load(out / "Y1.npz") as a, np.load(tmp_path / "Y1.npz") as b:
+        assert np.array_equal(a["vertices"], b["vertices"])
+    other = D.DataSpec(**{**spec.__dict__, "seed": spec.seed + 1})
+    with pytest.raises(D.DataSynthesisError):
+        D.synthesize(tmp_path, other, log=lambda s: None, only={"Y1_heldout"})
 
 
 def test_accepted_shapes_are_clean_and_exaggerated(small_set, ops):

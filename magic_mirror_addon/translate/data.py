@@ -591,6 +591,11 @@ def synthesize(out_dir: Path | str, spec: DataSpec, workers: int = 1, log=print,
     manifest = {"format_version": FORMAT_VERSION, "spec": spec.__dict__, "n_vertices": head.n_vertices,
                 "expression_names": list(head.expression_names), "style_fields": list(STYLE_FIELDS), "files": {}}
     mpath = out / "manifest.json"
+    if only is not None and mpath.is_file():
+        old_spec = json.loads(mpath.read_text()).get("spec")
+        if old_spec != manifest["spec"]:
+            raise DataSynthesisError(f"{mpath} was written for another spec {old_spec}: "
+                                     "use an empty folder or the same options")
 
     def x_set(name: str, n_id: int):
         if n_id <= 0:
@@ -639,9 +644,6 @@ def synthesize(out_dir: Path | str, spec: DataSpec, workers: int = 1, log=print,
     def write_manifest():
         if only is not None and mpath.is_file():  # merge with what other runs of this spec wrote
             old = json.loads(mpath.read_text())
-            if old.get("spec") != manifest["spec"]:
-                raise DataSynthesisError(f"{mpath} was written for another spec {old.get('spec')}: "
-                                         "use an empty folder or the same options")
             files = {**old.get("files", {}), **manifest["files"]}
             secs = {**old.get("seconds", {}), **{k: round(v, 1) for k, v in times.items()}}
         else:
