@@ -89,7 +89,7 @@ def test_tracking_is_bounded():
     from magic_mirror_addon.track import pipeline
 
     assert pipeline.estimate_intrinsics.__wrapped__
-    assert "bounded_blas()" in inspect.getsource(pipeline.track_frames)
+    assert "bounded_blas(1)" in inspect.getsource(pipeline.track_frames)
     before = cv2.getNumThreads()
     with threads.bounded_blas(1):
         assert _blas_threads() == {1}

@@ -169,7 +169,10 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
     segment: list[float] = []  # residuals of the current track (one face since a cut, loss or switch)
 
     def solve(index, t, rgb, face_lm, cut, new_track=False) -> FrameResult:
-        with bounded_blas():  # the small solves: BLAS bounded, the landmark model keeps its threads
+        # the small solves: BLAS on one thread whatever MM_THREADS says (46 x 46 and 936 x 46 products
+        # lose from a second thread: measured 2.8 vs 16 frames/s with 2 BLAS threads on busy cores);
+        # the landmark model keeps its own OpenCV threads
+        with bounded_blas(1):
             return _solve(index, t, rgb, face_lm, cut, new_track)
 
     def _solve(index, t, rgb, face_lm, cut, new_track=False) -> FrameResult:
