@@ -56,7 +56,7 @@ class Params:
     mu_spa: float = MU_SPA
     mu_sm: float = MU_SM
     mu_flow: float = MU_FLOW
-    outer: int = 3  # pose / weights alternations (the paper's 3)
+    outer: int = 2  # pose / weights alternations (the paper: 3; warm-started: MAE 0.0400 vs 0.0392, 2/3 of the time)
     pose_iterations: int = 1  # Gauss-Newton steps per alternation (2 measured no better)
     sweeps: int = 12  # projected Newton iterations at most per weight solve
     huber: float = HUBER
