@@ -50,6 +50,10 @@ def test_caricature_material(magic_mirror, installed_extension, enrollment_dir):
     assert [m.name for m in obj.data.materials] == ["Cara Photo", "Cara Caricature", "Cara Caricature.001"]
     assert obj.data.materials["Cara Caricature"].node_tree.nodes["Caricature"].image == node.image  # untouched
 
+    # building the head again from the enrollment shows the caricature texture made before
+    again = enroll_ops.build_head_object(engine.load_enrollment(enrollment_dir), "Cara", bpy.context)
+    assert [m.name for m in again.data.materials] == ["Cara Photo.001", "Cara Caricature.002"]
+
 
 def test_caricature_operator_needs_an_enrolled_head(magic_mirror):
     bpy = magic_mirror

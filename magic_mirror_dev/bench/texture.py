@@ -188,7 +188,12 @@ def _figure(path: Path, subject: Path, head, results, score) -> None:
     width = max(sum(t.shape[1] for t in r) for r in (tiles_view, tiles_tex, row3))
     img = np.concatenate([hstack(tiles_view, width), hstack(tiles_tex, width), hstack(row3, width)], 0)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    if path.suffix.lower() in (".jpg", ".jpeg"):  # the docs copy: 3/4 size, JPEG
+        bgr = cv2.resize(bgr, (bgr.shape[1] * 3 // 4, bgr.shape[0] * 3 // 4), interpolation=cv2.INTER_AREA)
+        cv2.imwrite(str(path), bgr, [cv2.IMWRITE_JPEG_QUALITY, 88])
+    else:
+        cv2.imwrite(str(path), bgr, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     print(f"[bench texture] wrote {path}", file=sys.stderr)
 
 
