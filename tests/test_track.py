@@ -163,3 +163,24 @@ def test_optical_flow_term_tracks_the_clip(performance, landmarker):
         assert len(res) == len(truth["weights"]) and all(r.valid for r in res)
         errors[flow] = np.mean([rotation_angle_deg(r.rotation, R) for r, R in zip(res, truth["rotation"])])
     assert errors[True] < errors[False] + 0.5
+
+
+def test_track_cli_writes_take_report_and_csv_and_reads_the_csv_back(tmp_path, performance):
+    from magic_mirror_addon.cli import main
+
+    rendered, truth = performance
+    take_path, csv_path = tmp_path / "out" / "take.npz", tmp_path / "out" / "take.csv"
+    assert main(["track", str(rendered.video), "-o", str(take_path), "--csv", str(csv_path), "--end", "0.5"]) == 0
+    take = load_take(take_path)
+    assert take.n_frames == 12 and take.valid.all()  # 0.5 s at 24 fps
+    assert take.weights.shape == (12, 46) and take.landmarks.shape == (12, 468, 2)
+    import json
+
+    report = json.loads((take_path.parent / "report.json").read_text())
+    assert report["frames"] == 12 and report["lost_frames"] == [] and report["intrinsics"] == "estimated"
+    assert len(report["reprojection_nme_pct"]) == 12 and report["reprojection_nme_pct_median"] < 3.0
+    back = tmp_path / "back.npz"
+    assert main(["track", "--csv", str(csv_path), "--fps", "24", "-o", str(back)]) == 0
+    again = load_take(back)
+    M = load_head().expression_to_arkit
+    assert again.n_frames == 12 and np.abs(again.weights @ M - np.clip(take.weights @ M, 0, 1)).max() < 1e-4

@@ -233,8 +233,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         switched = tracker.stats.switches > switches_before
         info.cuts += int(cut)
         face_lm = None if face is None else face.landmarks[:, :2].astype(np.float64)
+        pending.append((index, t, rgb if flow_term is not None else None, face_lm, cut, switched))
         if info.K is None:
-            pending.append((index, t, rgb if flow_term is not None else None, face_lm, cut, switched))
             seen = [p[3] for p in pending if p[3] is not None]
             if len(seen) < FOCAL_FRAMES:
                 continue
@@ -242,10 +242,9 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             info.intrinsics_source = "estimated"
         if state["solver"] is None:
             state["solver"] = Solver(model, info.K, params)
-        for item in pending:
+        for item in pending:  # the frames held back while K was estimated, then this one
             yield solve(*item)
         pending.clear()
-        yield solve(index, t, rgb, face_lm, cut, switched)
     if pending:  # a short video: estimate from what there is
         seen = [p[3] for p in pending if p[3] is not None]
         if info.K is None:
