@@ -51,6 +51,34 @@ def _check_keys(bpy, head, frames: list[float], label: str):
     assert cam.data.background_images[0].clip is not None
 
 
+def _check_head_sits_on_the_face(bpy, head, rendered, frame_offset: int) -> None:
+    """Seen through the added camera, the keyed head's landmarks fall on the detected ones."""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    from magic_mirror_addon.face import FaceLandmarker, read_image
+    from magic_mirror_addon.face.metrics import nme
+    from magic_mirror_addon.head import load_head
+
+    model = load_head()
+    scene = bpy.context.scene
+    cam = scene.camera
+    w, h = scene.render.resolution_x, scene.render.resolution_y
+    lm = FaceLandmarker(threads=1)
+    keys = head.data.shape_keys.key_blocks
+    for i in (0, 7, 15):
+        scene.frame_set(frame_offset + i)
+        weights = np.array([keys[n].value for n in model.expression_names], np.float32)
+        points = model.landmarks(model.shape(expression=weights))
+        M = head.matrix_world
+        px = []
+        for p in points:
+            q = world_to_camera_view(scene, cam, M @ Vector(p.tolist()))
+            px.append((q.x * w - 0.5, (1.0 - q.y) * h - 0.5))
+        detected = lm.detect(read_image(rendered.frames[i]))[0].landmarks[:, :2]
+        assert nme(np.array(px), detected) < 0.05, i
+
+
 def test_track_from_a_movie_clip_keys_shape_keys_and_transform(magic_mirror, performance):
     bpy = magic_mirror
     rendered, truth = performance
@@ -64,6 +92,7 @@ def test_track_from_a_movie_clip_keys_shape_keys_and_transform(magic_mirror, per
     lens_truth = truth["K"][0, 0] * 36.0 / 192
     assert 0.5 * lens_truth < bpy.context.scene.camera.data.lens < 2.0 * lens_truth
     assert (bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y) == (192, 192)
+    _check_head_sits_on_the_face(bpy, head, rendered, frame_offset=5)
     first = head.animation_data.action
     # tracking again makes a new Action and keeps the first one
     assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name) == {"FINISHED"}
