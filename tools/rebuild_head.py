@@ -3,6 +3,8 @@
     .venv/bin/python tools/rebuild_head.py            # everything (renders cached in models/cache/)
     .venv/bin/python tools/rebuild_head.py --skip-embedding   # geometry/UV/identity/expressions only,
                                                       # keeps the committed landmark embedding
+    .venv/bin/python tools/rebuild_head.py --write-fit-landmarks  # the detector's landmarks on the fit
+                                                      # renders of the committed head -> FIT_LANDMARKS
 The wheel is fetched with ``pip download --no-deps`` into models/cache/anny/ (never installed).
 """
 
@@ -43,6 +45,7 @@ FIT_EXPRESSION_YAWS = (-15, 0, 15)
 FIT_IDENTITY_SEEDS = (101, 102, 103, 104, 105, 106)
 FIT_IDENTITY_YAWS = (-10, 0, 10)
 EXPRESSION_VIEW_WEIGHT = 0.5  # all expression views together weigh about as much as the neutral ones
+FIT_LANDMARKS = ROOT / "tests" / "fixtures" / "head" / "fit_landmarks.npz"  # tests/test_head_rebuild.py
 REPORT = HEAD_DIR / "build_report.json"  # figures the README quotes (UV densities, identity size, fit NME)
 
 
@@ -84,6 +87,24 @@ def solve(head, specs, log=print):
     return tri, bary, errs, (corr, shrink), errs_c
 
 
+def write_fit_landmarks(head, path: Path = FIT_LANDMARKS, log=print) -> Path:
+    """The detector's landmarks on the fit renders (rendered or reused from the cache) of ``head``:
+    labels (N,), landmarks (N, 468, 2) float32 px, weights (N,), in fit_specs() order. The head
+    rebuild test re-solves the landmark correction from them without rendering all the views."""
+    specs = fit_specs()
+    rendered = rd.detect(rd.render_specs(head, specs, log=log))
+    missing = [r.spec.label for r in rendered if r.landmarks is None]
+    if missing:
+        raise SystemExit(f"no face found in {missing}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, labels=np.array([r.spec.label for r in rendered]),
+                        landmarks=np.stack([r.landmarks[:, :2] for r in rendered]).astype(np.float32),
+                        weights=np.array([view_weight(s) for s in specs], np.float32),
+                        look_version=np.array(rd.look_version()))
+    log(f"wrote {path} ({len(rendered)} views)")
+    return path
+
+
 README = HEAD_DIR / "README.md"
 MARK_BEGIN, MARK_END = "<!-- build-report: written by tools/rebuild_head.py -->", "<!-- /build-report -->"
 
@@ -119,7 +140,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--skip-embedding", action="store_true", help="keep the committed landmark embedding")
     ap.add_argument("--out", type=Path, default=HEAD_FILE)
+    ap.add_argument("--write-fit-landmarks", action="store_true",
+                    help=f"only write the detected landmarks of the fit renders of --out to {FIT_LANDMARKS.relative_to(ROOT)}")
     args = ap.parse_args(argv)
+    if args.write_fit_landmarks:
+        write_fit_landmarks(read_head(args.out))
+        return 0
     t0 = time.time()
     report: dict = {}
     if args.skip_embedding:
@@ -165,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.out == HEAD_FILE:
         REPORT.write_text(json.dumps(report, indent=2) + "\n")
         update_readme(report, args.out)
+        if not args.skip_embedding:
+            write_fit_landmarks(read_head(args.out))
     print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.2f} MB, sha256 {report['sha256'][:16]}...) "
           f"in {time.time() - t0:.0f} s")
     return 0
