@@ -18,7 +18,7 @@ CACHE_DIR = MODELS_DIR / "cache"  # git-ignored: files the setup step downloads 
 
 SETUP_HINT = "run `./mm setup` (or `python -m magic_mirror_addon.setup_models`) from the project root"
 
-# The MediaPipe files inside the mediapipe==0.10.14 wheel (Apache-2.0), with their md5 (BRIEF section 4).
+# The MediaPipe files inside the mediapipe==0.10.14 wheel (Apache-2.0), with their md5.
 MEDIAPIPE_VERSION = "0.10.14"
 MEDIAPIPE_MODELS = {
     "face_detection_short_range.tflite": (

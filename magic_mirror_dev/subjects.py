@@ -39,7 +39,7 @@ N_SUBJECTS = 3
 # ----------------------------------------------------------------------------------- subjects ----
 
 def face_pivot(head) -> np.ndarray:
-    """Orbit pivot: 9 cm behind and 2 cm below the eyes (notes/embedding.md)."""
+    """Orbit pivot: 9 cm behind and 2 cm below the eyes (about the neck's turning axis)."""
     lm = head.landmarks(head.vertices)
     eyes = lm[[33, 133, 263, 362]].mean(0)
     return eyes + np.array([0.0, 0.09, -0.02])

@@ -17,11 +17,12 @@ import bpy
 from bpy.props import EnumProperty, FloatProperty, PointerProperty, StringProperty
 from bpy.types import Operator, Panel, PropertyGroup
 
+from ..magic_mirror_addon import media_types as media
 from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
 from .panels import CATEGORY
 
 STYLE_SETTINGS = "magic_mirror_style"
-IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp"}
+IMAGE_EXTENSIONS = set(media.IMAGE_EXTENSIONS)
 
 
 def _engine():

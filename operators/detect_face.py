@@ -16,7 +16,9 @@ from bpy.props import BoolProperty, StringProperty
 from bpy.types import Operator
 from bpy_extras.io_utils import ImportHelper
 
-IMAGE_GLOB = "*.jpg;*.jpeg;*.png;*.tif;*.tiff;*.bmp;*.webp;*.jp2;*.exr;*.hdr;*.pbm;*.pgm;*.ppm"
+from ..magic_mirror_addon.media_types import IMAGE_EXTENSIONS
+
+IMAGE_GLOB = ";".join(f"*{e}" for e in IMAGE_EXTENSIONS)
 
 OVERLAY_NAME = "Face Check"
 OVERLAY_MAX_SIDE = 2048  # the overlay is for looking at: keep huge photos light in the .blend

@@ -25,11 +25,12 @@ import bpy
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, StringProperty
 from bpy.types import Operator, OperatorFileListElement
 
+from ..magic_mirror_addon import media_types as media
 from ..magic_mirror_addon.errors import Cancelled, EnrollmentError, MagicMirrorError
 from .head_object import new_head_object
 
-IMAGE_EXTENSIONS = {".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp", ".jp2", ".pbm", ".pgm", ".ppm"}
-VIDEO_EXTENSIONS = {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv"}
+IMAGE_EXTENSIONS = set(media.IMAGE_EXTENSIONS)
+VIDEO_EXTENSIONS = set(media.VIDEO_EXTENSIONS)
 ENROLLMENT_FILE = "enrollment.npz"
 FILTER_GLOB = ";".join(f"*{e}" for e in sorted(IMAGE_EXTENSIONS | VIDEO_EXTENSIONS)) + f";{ENROLLMENT_FILE}"
 

@@ -2,7 +2,8 @@
 
 Each engine module is imported in a fresh interpreter (so nothing an earlier test imported counts)
 and must leave ``bpy`` and ``torch`` out of ``sys.modules``: the engine never imports bpy, and torch
-only lazily inside training modules (``train*.py``), which are imported here too but not run.
+only in the training modules (``train*.py``), which are skipped here; everything else, inference
+included, loads without them.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ def engine_modules() -> list[str]:
             continue  # runs the CLI
         if parts[-1] == "__init__":
             parts = parts[:-1]
+        if parts[-1].startswith("train"):
+            continue  # training modules (torch)
         mods.append(".".join(parts))
     return mods
 

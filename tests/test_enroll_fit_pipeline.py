@@ -1,6 +1,6 @@
 """End-to-end enrollment on small Blender renders made by the project (tools/blender_render.py via
-the bench's subject renderer; cached in models/cache/enroll_tests/ across sessions), and the bad
-inputs of issue 4: no face, corrupt file, duplicate, different person, single photo, failure and
+magic_mirror_dev/subjects.py; cached in models/cache/enroll_tests/, rendered when absent), and the bad
+inputs: no face, corrupt file, duplicate, different person, single photo, failure and
 cancel leave no folder."""
 
 from __future__ import annotations

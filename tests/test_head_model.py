@@ -266,7 +266,7 @@ def test_view_correction_is_small_smooth_and_follows_the_camera(head):
 
 def test_shape_shrink_pulls_landmarks_part_way_toward_the_mean_face(head):
     """landmark_shape_shrink: the detector reproduces only part of a face's deviation from the mean
-    (notes/embedding.md); the fitted shrink is in the image-plane axes, mostly between 0 and 1, and
+    (docs/method.md); the fitted shrink is in the image-plane axes, mostly between 0 and 1, and
     landmarks_for_view applies it linearly in the shape."""
     from magic_mirror_addon.camera import orbit_camera
 

@@ -16,7 +16,8 @@ Job (npz) keys:
   eyeball_centers (N, 2, 3) + eyeball_radius (2,) optional: eyeballs (white, brown iris, black pupil,
     looking toward -Y) behind the eye holes, so the detector sees eyes rather than two dark holes
   base_color (3,) optional linear RGB of the untextured skin
-The look follows notes/embedding.md (the recipe the landmark detector finds 540/540 times).
+The look (skin colour, three area lights, grey world, eyeballs, a dark mouth cavity) is one the
+landmark detector finds a face in on every view and expression of the fit set (540 of 540 renders).
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ from magic_mirror_addon.head import view_correction as vc  # noqa: E402
 from magic_mirror_dev.head_build.build import build_template, save_npz  # noqa: E402
 from magic_mirror_addon.head.model import HEAD_DIR, HEAD_FILE, read_head  # noqa: E402
 
-# Fit views (notes/embedding.md: a fixed embedding is best fitted near-frontal): yaw |<=20|, pitch |<=10|
+# Fit views (a fixed embedding is best fitted near-frontal; the view correction covers the rest): yaw |<=20|, pitch |<=10|
 FIT_YAWS = (-20, -10, 0, 10, 20)
 FIT_PITCHES = (-10, 0, 10)
 # Expressions in the fit, so semantic points follow their features (lips on lips, lids on lids)

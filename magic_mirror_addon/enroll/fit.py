@@ -10,10 +10,10 @@ Energy (all residuals are dimensionless: divided by the noise level they are exp
                                                                                           eq:rendering
 
 * ``s_j`` is the detected outer-eye-corner distance (landmarks 33-263) of view j in pixels, so a
-  residual of 1 is ``sigma_lm`` (2 %) NME in every view whatever its resolution (the BRIEF's NME).
+  residual of 1 is ``sigma_lm`` (2 %) NME in every view whatever its resolution (the NME of docs/method.md).
   The paper's units (dlib pixels of one image size) do not transfer; this normalisation does.
 * ``w_jl`` = the head's landmark stability weight x 0.2 on the face oval x a silhouette factor
-  (|cos| between the model normal and the view ray, notes/embedding.md) x a Huber IRLS weight.
+  (|cos| between the model normal and the view ray: the detector slides oval points along the silhouette) x a Huber IRLS weight.
 * Rotations are Rodrigues vectors (world -> OpenCV camera, camera.py), translations metres; the
   focal length is ``f = phi * image diagonal`` (so one phi is shared by photos resized from one
   camera), one phi per focal group (photos whose EXIF 35 mm focal lengths differ get their own).
@@ -23,7 +23,7 @@ Energy (all residuals are dimensionless: divided by the noise level they are exp
   as in Garrido 2016); inside a solve they are constants, so the analytic Jacobian is exact.
   ``photo_weight`` (default 2) is the photo term's total weight relative to the landmark term; the
   bench (5 views, 1024 px) measured 1.28 mm with landmarks only, 1.09 with 1, 1.04 with 3: the
-  detector's landmarks are biased toward an average face (notes/embedding.md), the photo term is not.
+  detector's landmarks are biased toward an average face, the photo term is not.
 * ``lambda_id`` (default 3) > 1 (the MAP value for independent landmark noise) because the
   detector's errors are correlated across landmarks and views.
 
@@ -44,15 +44,15 @@ from scipy.optimize import least_squares
 
 from ..camera import Camera
 from ..face.metrics import eye_corner_distance
+from ..head import landmark_groups
 from ..mesh.geometry import vertex_normals
+from ..texture.color import srgb_to_linear
 from ..threads import bounded
 
-# MediaPipe FACEMESH_FACE_OVAL vertex indices (mediapipe/python/solutions/face_mesh_connections.py):
-# the detector slides them along the silhouette, so they get a low weight (notes/embedding.md).
-FACE_OVAL = np.array([10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400,
-                      377, 152, 148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109])
+# The face-oval landmarks: the detector slides them along the silhouette, so they get a low weight.
+FACE_OVAL = np.array(landmark_groups.FACE_OVAL)
 
-SIGMA_LM = 0.02        # expected landmark noise: 2 % of the eye-corner distance (notes/embedding.md)
+SIGMA_LM = 0.02        # expected landmark noise: 2 % of the eye-corner distance (the detector on renders)
 SIGMA_LOGF = 0.35      # focal prior without EXIF (log units, ~ +-40 %)
 SIGMA_LOGF_EXIF = 0.05
 SIGMA_COLOUR = 0.05    # photo term noise, linear RGB in [0, 1]
@@ -122,7 +122,7 @@ def visible_vertices(vertices: np.ndarray, normals: np.ndarray, cam: Camera, *, 
     s = min(1.0, grid / max(cam.width, cam.height))
     inside = (z > 0) & (uv[:, 0] >= -0.5) & (uv[:, 1] >= -0.5) & (uv[:, 0] < cam.width - 0.5) & (uv[:, 1] < cam.height - 0.5)
     if triangles is not None:
-        from ..texture.photo import depth_buffer  # ENROLL-ASSETS' rasterizer
+        from ..texture.photo import depth_buffer  # the texture bake's z-buffer
         zbuf = depth_buffer(vertices, triangles, cam, scale=s)
         h, w = zbuf.shape
         ix = np.clip(np.rint((uv[:, 0] + 0.5) * s - 0.5).astype(int), 0, w - 1)
@@ -226,8 +226,7 @@ def _project_jac(P: np.ndarray, dP_dalpha: np.ndarray | None, rvec: np.ndarray, 
 
 
 def _srgb_to_linear(img: np.ndarray) -> np.ndarray:
-    x = img.astype(np.float32) / 255.0
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
+    return srgb_to_linear(img.astype(np.float32) / 255.0).astype(np.float32)
 
 
 @dataclass
@@ -394,7 +393,7 @@ def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0,
     ``view_correction``: add the head's view-dependent landmark offsets (head.landmarks_for_view),
     recomputed from the current poses before every outer iteration.
     """
-    from ..texture.sh import shade  # ENROLL-ASSETS (eq:rendering's lighting model)
+    from ..texture.sh import shade  # eq:rendering's lighting model
 
     N = len(views)
     G = max(v.focal_group for v in views) + 1
@@ -441,7 +440,7 @@ def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0,
         lm_n /= np.linalg.norm(lm_n, axis=1, keepdims=True)
         lm_pts = prob.lm_mean + np.tensordot(a, prob.lm_basis, axes=1)
         for j, v in enumerate(views):
-            # silhouette factor (notes/embedding.md) and Huber IRLS weight (k = 2 sigma)
+            # silhouette factor and Huber IRLS weight (k = 2 sigma)
             ray = cams[j].center[None] - lm_pts
             cos = np.einsum("ij,ij->i", lm_n, ray) / np.linalg.norm(ray, axis=1)
             sil = np.clip(np.abs(cos) / 0.4, 0.15, 1.0)

@@ -33,10 +33,11 @@ from ..errors import EnrollmentCancelled, EnrollmentError
 from ..face.draw import write_png
 from ..face.metrics import eye_corner_distance
 from ..mesh.geometry import vertex_normals
+from ..texture.color import linear_to_srgb, srgb_to_linear
+from ..threads import bounded
 from .fit import ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme
 from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
 from .views import View, choose_video_views, load_photo_views, observations
-from ..threads import bounded
 
 # Different-person test: a view's landmarks under another view's identity (its pose refitted) are
 # this much worse (NME points) than under its own. Measured on renders: same person 0.4-1.0 (frontal
@@ -189,8 +190,7 @@ def albedo_texture(photo, vertices: np.ndarray, triangles: np.ndarray, uv: np.nd
     w /= w.sum(0, keepdims=True)
     for k in range(n_views):
         shading += w[k][:, None] * shade(1.0, normals, sh[k])
-    lin = (photo.texture.reshape(-1, 3)[r.texels].astype(np.float64) / 255.0)
-    lin = np.where(lin <= 0.04045, lin / 12.92, ((lin + 0.055) / 1.055) ** 2.4)
+    lin = srgb_to_linear(photo.texture.reshape(-1, 3)[r.texels].astype(np.float64) / 255.0)
     seen = wsum >= 1e-3
     ref = np.median(shading[seen], axis=0) if seen.any() else np.ones(3)
     # where no view saw the texel (filled colour) the shading is taken as the median one, so the
@@ -198,7 +198,7 @@ def albedo_texture(photo, vertices: np.ndarray, triangles: np.ndarray, uv: np.nd
     alpha = np.clip(photo.coverage.reshape(-1)[r.texels] / 0.25, 0.0, 1.0)[:, None]
     shading = alpha * np.maximum(shading, 0.2 * ref) + (1.0 - alpha) * ref
     alb = np.clip(lin * ref / shading, 0.0, 1.0)
-    srgb = np.where(alb <= 0.0031308, 12.92 * alb, 1.055 * alb ** (1 / 2.4) - 0.055)
+    srgb = linear_to_srgb(alb)
     out = photo.texture.copy().reshape(-1, 3)
     out[r.texels] = np.clip(np.rint(srgb * 255), 0, 255).astype(np.uint8)
     return out.reshape(photo.texture.shape)

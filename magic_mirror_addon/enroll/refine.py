@@ -26,7 +26,7 @@
    afterwards (Umeyama of the points onto their coarse vertices, cameras moved with it), and points
    whose offset along the normal disagrees with their mesh neighbours' are dropped (wrong matches).
 3. :func:`deform_to_points` -- the coarse mesh is deformed to the points with a Laplacian
-   deformation (Botsch & Sorkine 2008; ENROLL-ASSETS' ``LaplacianDeformer``, prefactorized once).
+   deformation (Botsch & Sorkine 2008; ``mesh.laplacian.LaplacianDeformer``, prefactorized once).
    The paper moves "each vertex close to its nearest point"; our points are per vertex, so each
    handle vertex moves by its point's offset along the normal (point-to-plane: the tangential part
    of a point's offset is sliding along the surface, which would only distort the UVs).
@@ -328,7 +328,7 @@ def deform_to_points(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarra
     normal part (point-to-plane: the vertex goes to the nearest point of the point's tangent
     plane), which fixes the shape without distorting the parameterisation (UVs, landmarks). The
     offsets are averaged over mesh neighbours (among handles) ``smooth_iters`` times."""
-    from ..mesh.laplacian import LaplacianDeformer  # ENROLL-ASSETS
+    from ..mesh.laplacian import LaplacianDeformer
 
     handle_weight = HANDLE_WEIGHT if handle_weight is None else handle_weight
     smooth_iters = OFFSET_SMOOTH_ITERS if smooth_iters is None else smooth_iters

@@ -49,7 +49,7 @@ class Face:
 
 class _TfliteNet:
     """One .tflite model in cv2.dnn. Outputs are returned largest first because OpenCV 4.x and
-    5.x list them in different orders (notes/landmarks.md)."""
+    5.x list them in different orders."""
 
     def __init__(self, path: Path):
         self.net = cv2.dnn.readNetFromTFLite(str(path))

@@ -2,7 +2,7 @@
 
 Each function mirrors one calculator of MediaPipe's ``face_landmark_front_cpu`` graph
 (mediapipe 0.10.14), so that running the same two ``.tflite`` files through ``cv2.dnn`` gives the
-same landmarks as ``mediapipe.solutions.face_mesh`` (measured in notes/landmarks.md: NME 0.001%
+same landmarks as ``mediapipe.solutions.face_mesh`` (measured by ``bench landmarks``: NME 0.001%
 with OpenCV 4.11). Keep the arithmetic as it is: small changes (another interpolation, rounding or
 crop order) move the landmarks by more than the tolerance the tests hold us to.
 

@@ -1,4 +1,4 @@
-"""Landmark NME (BRIEF section 5), the one definition every bench and test uses."""
+"""Landmark NME (docs/method.md, "Metrics"), the one definition every bench and test uses."""
 
 from __future__ import annotations
 

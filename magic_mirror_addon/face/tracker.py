@@ -3,8 +3,7 @@
 As in MediaPipe's video mode, the landmark crop of a frame is the ROI computed from the previous
 frame's landmarks, which halves the cost per frame. Unlike MediaPipe we also run the detector
 periodically (a check that keeps the track while it sees the same face) and after a scene cut: on real footage the tracker was seen to keep following a
-non-face region after a cut while the presence score stayed above threshold
-(notes/landmarks.md).
+non-face region after a cut while the presence score stayed above threshold.
 """
 
 from __future__ import annotations

@@ -196,8 +196,8 @@ def mouth_bag(head: HeadModel, vertices: np.ndarray | None = None,
 
 def srgb_to_linear(rgb) -> tuple[float, float, float]:
     """sRGB 0-255 -> linear 0-1 (Blender's colour sockets are linear)."""
-    c = np.asarray(rgb, np.float64) / 255.0
-    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    return tuple(float(x) for x in lin)
+    from ..texture.color import srgb_to_linear as to_linear
+
+    return tuple(float(x) for x in to_linear(np.asarray(rgb, np.float64) / 255.0))
 
 __all__ = ["Eyeballs", "MouthBag", "hole_loops", "mouth_loop", "eye_loops", "place_eyeballs", "gaze_angles", "mouth_bag", "eye_region", "srgb_to_linear"]

@@ -40,12 +40,6 @@ REPORT_GROUPS = {
 }
 
 
-def group_mask(name: str, n: int = 468) -> np.ndarray:
-    m = np.zeros(n, bool)
-    m[list(REPORT_GROUPS[name])] = True
-    return m
-
-
 def inner_mask(n: int = 468) -> np.ndarray:
     """Every landmark except the face oval (the oval slides along the silhouette)."""
     m = np.ones(n, bool)

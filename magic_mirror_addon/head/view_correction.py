@@ -1,4 +1,4 @@
-"""A view-dependent correction of the embedded landmarks (notes/embedding.md, suggestion (b)).
+"""A view-dependent correction of the embedded landmarks (docs/method.md, "Head model").
 
 The fixed embedding (one surface point per landmark) cannot follow the detector: its landmarks slide
 over the surface as the view changes (the face oval with the silhouette, the nose and brows in depth).
@@ -17,7 +17,7 @@ it the fit trades depth for view-linear terms and moves points by ~10 cm, which 
 other camera distances). The view features are clamped to 10 degrees beyond the fit range (|yaw| <= 30,
 |pitch| <= 20 degrees) so a steep view does not extrapolate the quadratic.
 The detector also reproduces only part of a face's deviation from the mean face (it "pulls its points
-toward an average face", notes/embedding.md; jawOpen is under-opened): a per-landmark shrink B (468, 3),
+toward an average face"; jawOpen is under-opened): a per-landmark shrink B (468, 3),
 fitted jointly, scales the landmark's displacement from the mean head's, in the image-plane axes
 (head X and Z; B_y = 0):
 

@@ -1,4 +1,4 @@
-"""Photo texture: every view projected into the head's UV atlas (issue 4, item 5).
+"""Photo texture: every view projected into the head's UV atlas.
 
 For each texel of the atlas we know (from a cached UV rasterization) its triangle and barycentrics,
 hence its 3D point and normal on the person's mesh. Each view contributes where the point is

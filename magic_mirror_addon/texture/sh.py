@@ -21,9 +21,6 @@ _C2 = 0.5 * np.sqrt(15.0 / np.pi)  # 1.092548
 _C20 = 0.25 * np.sqrt(5.0 / np.pi)  # 0.315392
 _C22 = 0.25 * np.sqrt(15.0 / np.pi)  # 0.546274
 
-SH_NAMES = ["1", "y", "z", "x", "xy", "yz", "3z^2-1", "xz", "x^2-y^2"]
-
-
 def sh_basis(normals: np.ndarray) -> np.ndarray:
     """(N, 3) normals (normalised here) -> (N, 9) real SH basis, order (l, m) = (0,0), (1,-1),
     (1,0), (1,1), (2,-2), (2,-1), (2,0), (2,1), (2,2). Orthonormal over the unit sphere."""

@@ -1,4 +1,4 @@
-"""``bench head``: how well the embedded landmarks agree with the detector (BRIEF section 5).
+"""``bench head``: how well the embedded landmarks agree with the detector.
 
 Renders of the template (Cycles, cached in models/cache/head_renders/; the first run renders ~46
 views, a few minutes on 2 cores) that the embedding fit never saw: other views, other expressions
@@ -7,8 +7,8 @@ embedded landmarks against the face front-end's landmarks (refined), normalised 
 33-263 distance. ``embedding_nme_pct`` is the figure fitting uses: the embedding with its landmark
 correction (view-dependent offsets and the shrink toward the mean face: head.landmarks_for_view,
 magic_mirror_addon/head/view_correction.py, fitted on the rebuild's fit renders only);
-``embedding_nme_fixed_*`` is the fixed embedding alone. Reference: notes/embedding.md's prototype
-(2.13 / 2.58 / 3.02 % on its held-out views / expressions / identities) and the target (<= 1.5 %).
+``embedding_nme_fixed_*`` is the fixed embedding alone. Reference: a fixed embedding fitted on
+frontal views alone (2.13 / 2.58 / 3.02 % on held-out views / expressions / identities) and the target (<= 1.5 %).
 """
 
 from __future__ import annotations
@@ -40,11 +40,11 @@ def run(args: argparse.Namespace) -> list[Row]:
     near = [r for r in every if abs(r["spec"].yaw) <= 15 and abs(r["spec"].pitch) <= 5]
     s = summarize(near)
     rows.append(Row("embedding_nme_near_frontal_pct", round(s["all"], 3), "%",
-                    f"|yaw| <= 15, |pitch| <= 5, n={s['n']} (notes/embedding.md: ~1.5 % is the floor there)"))
+                    f"|yaw| <= 15, |pitch| <= 5, n={s['n']} (~1.5 % is the detector's own floor there)"))
     for name, res in results.items():
         s, sf = summarize(res), summarize(res, "nme_fixed")
         rows.append(Row(f"embedding_nme_{name}_pct", round(s["all"], 3), "%",
-                        f"n={s['n']}, missed {s['missed']}; fixed {sf['all']:.3f} %; prototype {PROTOTYPE[name]} %"))
+                        f"n={s['n']}, missed {s['missed']}; fixed {sf['all']:.3f} %; frontal-only {PROTOTYPE[name]} %"))
         rows.append(Row(f"embedding_nme_fixed_{name}_pct", round(sf["all"], 3), "%", "fixed embedding"))
     for g in ("lips_outer", "lips_inner", "eyes", "brows", "nose", "oval"):
         rows.append(Row(f"embedding_nme_group_{g}_pct", round(total[g], 3), "%",

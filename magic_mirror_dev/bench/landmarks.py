@@ -1,4 +1,4 @@
-"""``bench landmarks``: ms per frame of the face front-end at 640 x 480 (BRIEF sections 5 and 6).
+"""``bench landmarks``: ms per frame of the face front-end at 640 x 480.
 
 Frames: a synthetic clip of the public-domain astronaut swaying and zooming in a 640 x 480 frame
 (``face.samples``), so the figures need no external media. Static mode = detector + one landmark
@@ -143,8 +143,8 @@ def run(args: argparse.Namespace) -> list[Row]:
         Row("tracking_ms_2t", two["tracking"], "ms", "2 OpenCV threads"),
         Row("detector_ms_1t", one["detector"], "ms", "face_detection_short_range alone"),
         Row("landmark_pass_ms_1t", one["landmark_pass"], "ms", "one face_landmark pass alone"),
-        Row("target_static_ms_1t", TARGET_STATIC_MS, "ms", "BRIEF section 6"),
-        Row("target_tracking_ms_1t", TARGET_TRACKING_MS, "ms", "BRIEF section 6"),
+        Row("target_static_ms_1t", TARGET_STATIC_MS, "ms", "target"),
+        Row("target_tracking_ms_1t", TARGET_TRACKING_MS, "ms", "target"),
         Row("frames", count, "", "640x480 synthetic astronaut clip"),
     ]
     if mp:

@@ -27,7 +27,7 @@ IDENTITY_FOLDERS = ("head", "eyes", "nose", "mouth", "ears", "chin", "cheek", "f
 EXCLUDED_PREFIXES = ("head-trans-", "head-angle-")
 PAIRS = (("decr", "incr"), ("in", "out"), ("down", "up"), ("backward", "forward"),
          ("concave", "convex"), ("compress", "uncompress"))
-SIGMA = 0.3  # per slider (notes/face_data.md: ~0.3 gives plausible faces)
+SIGMA = 0.3  # per slider: ~0.3 gives plausible faces, larger values caricatures
 SIGMA_ASYM = 0.1  # left-minus-right sliders: faces are nearly symmetric
 SIGMA_SINGLE = 0.2  # one-sided shape targets (head-oval ...), |N(0, sigma)|
 VARIANCE_KEPT = 0.995

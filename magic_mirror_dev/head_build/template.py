@@ -16,7 +16,7 @@ from .anny_source import AnnyWheel, BaseMesh
 
 HEAD_LABEL = "head"  # body_parts_segmentation label of the head (eye and mouth cavities excluded)
 # the template's origin: this far behind (+Y) and below (-Z) the midpoint of the two eye holes; it is
-# also the pivot the renders orbit (notes/embedding.md)
+# also the pivot the renders orbit
 ORIGIN_BEHIND_EYES_M = 0.09
 ORIGIN_BELOW_EYES_M = 0.02
 
@@ -112,8 +112,3 @@ def head_mirror(wheel: AnnyWheel, cut: HeadCut) -> np.ndarray:
         raise ValueError("hm08.mirror restricted to the head is not an involution")
     return mirror.astype(np.int32)
 
-
-def symmetrize(vertices: np.ndarray, mirror: np.ndarray) -> np.ndarray:
-    """Average a shape with its mirror image (x -> -x through the mirror map)."""
-    flipped = vertices[mirror] * np.array([-1.0, 1.0, 1.0])
-    return 0.5 * (vertices + flipped)
