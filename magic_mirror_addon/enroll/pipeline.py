@@ -22,7 +22,7 @@ import os
 import shutil
 import tempfile
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -204,55 +204,38 @@ def albedo_texture(photo, vertices: np.ndarray, triangles: np.ndarray, uv: np.nd
     return out.reshape(photo.texture.shape)
 
 
-@bounded
-def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None, views: int = 5,
-                   on_progress: Callable[[float, str], None] | None = None,
-                   should_cancel: Callable[[], bool] | None = None, *, overwrite: bool = False,
-                   refine: bool = True, texture_size: int = 1024, head=None, landmarker=None,
-                   photo_weight: float = 2.0, person_masks: bool = True, fit_lids: bool = True) -> Enrollment:
-    """Enroll one person from N >= 1 photos and/or one video (``views`` frames picked from it).
+@dataclass
+class _Run:
+    """What every step of one enrollment shares: progress, cancellation, timings, warnings."""
+    on_progress: Callable[[float, str], None] | None
+    should_cancel: Callable[[], bool] | None
+    timer: Timer = field(default_factory=Timer)
+    warnings: list[str] = field(default_factory=list)
 
-    ``fit_lids``: fit the eye holes to the detected eye contours (enroll/eyes.py).
-    Raises EnrollmentError (message says what to do) when no usable view remains or out_dir is in
-    the way; EnrollmentCancelled when ``should_cancel()`` turns True (checked between steps)."""
-    out_dir = Path(out_dir)
-    photos = [Path(p) for p in (photos or [])]
-    if not photos and video is None:
-        raise EnrollmentError("nothing to enroll: give one or more photos of the person, or a video")
-    _check_out_dir(out_dir, overwrite)
-    _check_writable(out_dir)
-    timer = Timer()
-    warnings: list[str] = []
+    def progress(self, frac: float, msg: str) -> None:
+        if self.on_progress is not None:
+            self.on_progress(float(min(max(frac, 0.0), 1.0)), msg)
 
-    def progress(frac: float, msg: str) -> None:
-        if on_progress is not None:
-            on_progress(float(min(max(frac, 0.0), 1.0)), msg)
-
-    def check() -> None:
-        if should_cancel is not None and should_cancel():
+    def check(self) -> None:
+        if self.should_cancel is not None and self.should_cancel():
             raise EnrollmentCancelled("enrollment cancelled; nothing was written")
 
-    if head is None:
-        from ..head import load_head
-        head = load_head()
-    if landmarker is None:
-        from ..face import FaceLandmarker
-        landmarker = FaceLandmarker()
 
-    # 1. detect
-    progress(0.0, "detecting faces")
+def _detect_views(run: _Run, photos: list[Path], video: Path | None, views: int, head, landmarker) -> list[View]:
+    """Step 1: every input as a used or rejected View (faces and landmarks found)."""
+    run.progress(0.0, "detecting faces")
     all_views: list[View] = []
-    with timer.step("detect"):
+    with run.timer.step("detect"):
         if photos:
             all_views += load_photo_views(photos, landmarker,
-                                          on_step=lambda i, n: progress(0.12 * i / n, f"detected {i}/{n} photos"))
-    check()
+                                          on_step=lambda i, n: run.progress(0.12 * i / n, f"detected {i}/{n} photos"))
+    run.check()
     if video is not None:
-        progress(0.12, f"choosing {views} views from {Path(video).name}")
-        with timer.step("choose_views"):
+        run.progress(0.12, f"choosing {views} views from {Path(video).name}")
+        with run.timer.step("choose_views"):
             try:
-                vv = choose_video_views(Path(video), head, landmarker, views, should_cancel=should_cancel,
-                                        on_step=lambda i: progress(0.12 + 0.03 * min(i / 600, 1.0), f"video frame {i}"))
+                vv = choose_video_views(Path(video), head, landmarker, views, should_cancel=run.should_cancel,
+                                        on_step=lambda i: run.progress(0.12 + 0.03 * min(i / 600, 1.0), f"video frame {i}"))
             except EnrollmentCancelled:
                 raise
             except Exception as e:  # MediaError and decoder failures
@@ -260,30 +243,34 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                 rej = View(source=Path(video).name, path=Path(video))
                 rej.reject(f"unreadable video: {e}")
                 all_views.append(rej)
-            if video is not None and not vv and not any(v.path == Path(video) for v in all_views):
+            if not vv and not any(v.path == Path(video) for v in all_views):
                 rej = View(source=Path(video).name, path=Path(video))
                 rej.reject("no face found in the video")
                 all_views.append(rej)
             all_views += vv
-        check()
+        run.check()
     for v in all_views:
-        warnings += [f"{v.source}: {w}" for w in v.warnings]
-    used = [v for v in all_views if v.used]
-    if not used:
+        run.warnings += [f"{v.source}: {w}" for w in v.warnings]
+    if not any(v.used for v in all_views):
         named = "; ".join(f"{v.source}: {v.reason}" for v in all_views)
         raise EnrollmentError(f"no usable face in any input ({named}). Use sharp, well-lit photos of one "
                               "person with a neutral face, the whole face visible")
+    return all_views
 
-    # 2. coarse fit (landmarks), then the different-person check, then with the photo term
-    progress(0.15, f"fitting the head to {len(used)} view(s)")
-    with timer.step("coarse_fit"):
+
+def _coarse_fit(run: _Run, head, all_views: list[View], photo_weight: float):
+    """Step 2: the coarse fit (eq:rendering) on the landmarks, the different-person check (views
+    whose face does not fit the others' are left out), then the fit with the photo term.
+    Returns (CoarseFit, observations of the used views)."""
+    used = [v for v in all_views if v.used]
+    run.progress(0.15, f"fitting the head to {len(used)} view(s)")
+    with run.timer.step("coarse_fit"):
         obs = observations(all_views)
         lm_fit = fit_coarse(head, obs, photo_weight=0.0, outer_iterations=2)
-    check()
-    id_info = [{} for _ in used]
+    run.check()
     if len(used) >= 3:
-        progress(0.3, "checking that every view shows the same person")
-        with timer.step("identity_check"):
+        run.progress(0.3, "checking that every view shows the same person")
+        with run.timer.step("identity_check"):
             id_info = identity_check(head, obs)
         for v, info in zip(used, id_info):
             v.extra.update({k: info[k] for k in ("identity_residual_percent",) if k in info})
@@ -295,65 +282,85 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
                 v.reject(f"looks like {why} (identity residual {info['identity_residual_percent']:.2f} "
                          f"NME points > {info['threshold']:.2f})")
                 v.warnings.append(f"left out: {why}")
-                warnings.append(f"{v.source}: left out, its face does not fit the other views' face ({why})")
-        check()
+                run.warnings.append(f"{v.source}: left out, its face does not fit the other views' face ({why})")
+        run.check()
     used = [v for v in all_views if v.used]
     obs = observations(all_views)
-    with timer.step("coarse_fit"):
+    with run.timer.step("coarse_fit"):
         coarse = fit_coarse(head, obs, photo_weight=photo_weight, outer_iterations=4,
                             init=lm_fit if len(used) == len(lm_fit.cameras) else None)
-    check()
+    run.check()
+    return coarse, obs
 
-    # 3. refinement
-    neutral, cameras = coarse.vertices, coarse.cameras
-    refine_stats = None
-    if len(used) == 1:
-        warnings.append("only one view: the depth of the face is guessed from the head model; "
-                        "add photos from the side (about 30 degrees left and right) for a faithful shape")
-    elif refine:
-        progress(0.45, "refining the shape from all views")
-        with timer.step("refine"):
-            from .refine import refine as refine_fn
-            ref = refine_fn(head, coarse.vertices, coarse.cameras, obs, [o.image for o in obs], coarse.phi)
-            neutral, cameras = ref.vertices, ref.cameras
-            refine_stats = ref.stats
-            if ref.stats.get("points", 0) == 0:
-                warnings.append("the multi-view refinement found no reliable correspondences between the views "
+
+def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool):
+    """Step 3: the multi-view refinement (eq:correspondence, eq:bundle, Laplacian deformation).
+    Returns (neutral, cameras, refinement stats or None)."""
+    if len(obs) == 1:
+        run.warnings.append("only one view: the depth of the face is guessed from the head model; "
+                            "add photos from the side (about 30 degrees left and right) for a faithful shape")
+        return coarse.vertices, coarse.cameras, None
+    if not refine:
+        return coarse.vertices, coarse.cameras, None
+    run.progress(0.45, "refining the shape from all views")
+    with run.timer.step("refine"):
+        from .refine import refine as refine_fn
+        ref = refine_fn(head, coarse.vertices, coarse.cameras, obs, [o.image for o in obs], coarse.phi)
+        if ref.stats.get("points", 0) == 0:
+            run.warnings.append("the multi-view refinement found no reliable correspondences between the views "
                                 "(blurry, textureless or very different photos?): the shape is the coarse fit")
-        check()
-    # 3b. eyes: the lid contours onto the detected eye contours, eyeballs behind them
+    run.check()
+    return ref.vertices, ref.cameras, ref.stats
+
+
+def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool):
+    """Step 3b: the lid contours onto the detected eye contours, eyeballs behind them, the iris
+    colour. Returns (neutral, view landmarks (N,468,2), Eyeballs, eye-opening error, iris RGB)."""
     from ..head.complete import place_eyeballs
     from . import eyes as eyes_mod
+
     view_landmarks = np.stack([np.asarray(o.landmarks, np.float32) for o in obs])
     eyeballs = place_eyeballs(head, neutral)
     eye_error = {"before": eyes_mod.eye_opening_error_px(head, neutral, cameras, view_landmarks)["mean"]}
     if fit_lids:
-        with timer.step("lid_fit"):
+        with run.timer.step("lid_fit"):
             neutral = eyes_mod.fit_lids(head, neutral, cameras, view_landmarks, eyeballs.centers)
         eye_error["after"] = eyes_mod.eye_opening_error_px(head, neutral, cameras, view_landmarks)["mean"]
     iris = eyes_mod.iris_color([o.image for o in obs], view_landmarks)
     if iris is None:
-        warnings.append("no eye is large enough in any view to read the iris colour: the eyes get a default brown")
+        run.warnings.append("no eye is large enough in any view to read the iris colour: the eyes get a default brown")
         iris = eyes_mod.DEFAULT_IRIS_RGB
-    check()
-    nme = reprojection_nme(head, neutral, cameras, obs)
-    if len(used) >= 2:
+    run.check()
+    return neutral, view_landmarks, eyeballs, eye_error, iris
+
+
+def _warn_narrow_views(run: _Run, cameras) -> None:
+    if len(cameras) >= 2:
         from .fit import camera_yaw_pitch
         yaws = [camera_yaw_pitch(c)[0] for c in cameras]
         if max(yaws) - min(yaws) < 15.0:
-            warnings.append(f"the views cover only {max(yaws) - min(yaws):.0f} degrees of head turn: the depth of the face "
-                            "is poorly determined; add views from about 30 degrees left and right")
+            run.warnings.append(f"the views cover only {max(yaws) - min(yaws):.0f} degrees of head turn: the depth of the "
+                                "face is poorly determined; add views from about 30 degrees left and right")
 
-    # 4. blendshapes (deformation transfer)
-    progress(0.65, "moving the 46 expressions onto the face")
-    with timer.step("blendshapes"):
+
+def _blendshapes(run: _Run, head, neutral) -> np.ndarray:
+    """Step 4: the 46 expressions moved onto the person's neutral by deformation transfer."""
+    run.progress(0.65, "moving the 46 expressions onto the face")
+    with run.timer.step("blendshapes"):
         from .blendshapes import transfer_expressions
         deltas = transfer_expressions(head.vertices, head.expression_deltas, neutral, head.triangles)
-    check()
+    run.check()
+    return deltas
 
-    # 5. textures
-    progress(0.8, "baking the photo texture")
-    with timer.step("texture"):
+
+def _textures(run: _Run, head, neutral, cameras, obs: list[ViewObservation], view_landmarks, texture_size: int,
+              person_masks: bool):
+    """Step 5: SH lighting per view, the photo texture and the albedo (eq:rendering divided out).
+    Returns (PhotoTexture, albedo RGB, sh (N,9,3))."""
+    from . import eyes as eyes_mod
+
+    run.progress(0.8, "baking the photo texture")
+    with run.timer.step("texture"):
         from ..texture.photo import bake_photo_texture
         images = [o.image for o in obs]
         normals = vertex_normals(neutral.astype(np.float64), head.triangles)
@@ -373,18 +380,14 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
         from ..texture.fuse import TextureGeometry
         photo.texture = fill_unseen(photo.texture, photo.coverage > 0, TextureGeometry.from_head(head, neutral))
         albedo = albedo_texture(photo, neutral, head.triangles, head.uv, head.triangle_uv, sh)
-    check()
+    run.check()
+    return photo, albedo, sh
 
-    # 6. write atomically
-    progress(0.95, f"writing {out_dir}")
-    entries = []
-    k = 0
-    for v in all_views:
-        if v.used:
-            entries.append(view_entry(v, nme[k], coarse.nme[k], cameras[k]))
-            k += 1
-        else:
-            entries.append(view_entry(v))
+
+def _write(run: _Run, out_dir: Path, overwrite: bool, arrays: dict, images: list, photo, albedo,
+           report: dict) -> dict:
+    """Step 6: the folder, written into a hidden temporary sibling and renamed into place."""
+    run.progress(0.95, f"writing {out_dir}")
     parent = out_dir.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -392,47 +395,18 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     except OSError as e:
         raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({e}): choose a folder you can write to") from e
     try:
-        with timer.step("write"):
-            np.savez_compressed(
-                tmp / "enrollment.npz",
-                neutral=np.asarray(neutral, np.float32),
-                expression_deltas=np.asarray(deltas, np.float32),
-                expression_names=np.array(head.expression_names),
-                identity=np.asarray(coarse.identity, np.float32),
-                camera_K=np.stack([c.K for c in cameras]), camera_R=np.stack([c.R for c in cameras]),
-                camera_t=np.stack([c.t for c in cameras]),
-                image_sizes=np.array([[c.width, c.height] for c in cameras], np.int32),
-                sh=np.asarray(sh, np.float32),
-                coarse_neutral=np.asarray(coarse.vertices, np.float32),
-                view_files=np.array([v.source for v in used]),
-                view_landmarks=view_landmarks,
-                eyeball_centers=np.asarray(eyeballs.centers, np.float32),
-                eyeball_radius=np.asarray(eyeballs.radius, np.float32),
-                iris_rgb=np.asarray(iris, np.uint8),
-            )
+        with run.timer.step("write"):
+            np.savez_compressed(tmp / "enrollment.npz", **arrays)
             (tmp / VIEWS_DIR).mkdir()
             for k, image in enumerate(images):
                 write_png(tmp / VIEWS_DIR / f"view_{k:02d}.png", image)
             write_png(tmp / "photo_texture.png", photo.texture)
             write_png(tmp / "albedo_texture.png", albedo)
-        timings = dict(timer.steps)
-        timings["total"] = timer.total()
-        report = {
-            "version": REPORT_VERSION,
-            "views": entries,
-            "views_used": len(used),
-            "warnings": warnings,
-            "refined": refine_stats is not None,
-            "refinement": refine_stats,
-            "coarse_reprojection_nme_percent": round(float(np.mean(coarse.nme)), 3),
-            "reprojection_nme_percent": round(float(np.mean(nme)), 3),
-            "focal_px": [round(float(c.K[0, 0]), 2) for c in cameras],
-            "eye_opening_error_px": {k: round(float(x), 2) for k, x in eye_error.items()},
-            "iris_rgb": [int(x) for x in iris],
-            "timings_s": timings,
-        }
+        timings = dict(run.timer.steps)
+        timings["total"] = run.timer.total()
+        report = dict(report, warnings=run.warnings, timings_s=timings)
         write_report(tmp / "report.json", report)
-        check()
+        run.check()
         _commit(tmp, out_dir, overwrite)
     except OSError as e:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -441,15 +415,89 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    progress(1.0, "done")
-    return Enrollment(path=out_dir, neutral=np.asarray(neutral, np.float32), expression_deltas=np.asarray(deltas, np.float32),
+    return report
+
+
+@bounded
+def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None, views: int = 5,
+                   on_progress: Callable[[float, str], None] | None = None,
+                   should_cancel: Callable[[], bool] | None = None, *, overwrite: bool = False,
+                   refine: bool = True, texture_size: int = 1024, head=None, landmarker=None,
+                   photo_weight: float = 2.0, person_masks: bool = True, fit_lids: bool = True) -> Enrollment:
+    """Enroll one person from N >= 1 photos and/or one video (``views`` frames picked from it).
+
+    The steps: _detect_views, _coarse_fit, _refine, _eyes, _blendshapes, _textures, _write.
+    ``fit_lids``: fit the eye holes to the detected eye contours (enroll/eyes.py).
+    Raises EnrollmentError (message says what to do) when no usable view remains or out_dir is in
+    the way; EnrollmentCancelled when ``should_cancel()`` turns True (checked between steps)."""
+    out_dir = Path(out_dir)
+    photos = [Path(p) for p in (photos or [])]
+    if not photos and video is None:
+        raise EnrollmentError("nothing to enroll: give one or more photos of the person, or a video")
+    _check_out_dir(out_dir, overwrite)
+    _check_writable(out_dir)
+    run = _Run(on_progress, should_cancel)
+    if head is None:
+        from ..head import load_head
+        head = load_head()
+    if landmarker is None:
+        from ..face import FaceLandmarker
+        landmarker = FaceLandmarker()
+
+    all_views = _detect_views(run, photos, video, views, head, landmarker)
+    coarse, obs = _coarse_fit(run, head, all_views, photo_weight)
+    used = [v for v in all_views if v.used]
+    neutral, cameras, refine_stats = _refine(run, head, coarse, obs, refine)
+    neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids)
+    nme = reprojection_nme(head, neutral, cameras, obs)
+    _warn_narrow_views(run, cameras)
+    deltas = _blendshapes(run, head, neutral)
+    photo, albedo, sh = _textures(run, head, neutral, cameras, obs, view_landmarks, texture_size, person_masks)
+
+    entries, k = [], 0
+    for v in all_views:
+        if v.used:
+            entries.append(view_entry(v, nme[k], coarse.nme[k], cameras[k]))
+            k += 1
+        else:
+            entries.append(view_entry(v))
+    arrays = dict(
+        neutral=np.asarray(neutral, np.float32),
+        expression_deltas=np.asarray(deltas, np.float32),
+        expression_names=np.array(head.expression_names),
+        identity=np.asarray(coarse.identity, np.float32),
+        camera_K=np.stack([c.K for c in cameras]), camera_R=np.stack([c.R for c in cameras]),
+        camera_t=np.stack([c.t for c in cameras]),
+        image_sizes=np.array([[c.width, c.height] for c in cameras], np.int32),
+        sh=np.asarray(sh, np.float32),
+        coarse_neutral=np.asarray(coarse.vertices, np.float32),
+        view_files=np.array([v.source for v in used]),
+        view_landmarks=view_landmarks,
+        eyeball_centers=np.asarray(eyeballs.centers, np.float32),
+        eyeball_radius=np.asarray(eyeballs.radius, np.float32),
+        iris_rgb=np.asarray(iris, np.uint8),
+    )
+    report = {
+        "version": REPORT_VERSION,
+        "views": entries,
+        "views_used": len(used),
+        "refined": refine_stats is not None,
+        "refinement": refine_stats,
+        "coarse_reprojection_nme_percent": round(float(np.mean(coarse.nme)), 3),
+        "reprojection_nme_percent": round(float(np.mean(nme)), 3),
+        "focal_px": [round(float(c.K[0, 0]), 2) for c in cameras],
+        "eye_opening_error_px": {k: round(float(x), 2) for k, x in eye_error.items()},
+        "iris_rgb": [int(x) for x in iris],
+    }
+    report = _write(run, out_dir, overwrite, arrays, [o.image for o in obs], photo, albedo, report)
+    run.progress(1.0, "done")
+    return Enrollment(path=out_dir, neutral=arrays["neutral"], expression_deltas=arrays["expression_deltas"],
                       expression_names=list(head.expression_names), identity=np.asarray(coarse.identity),
                       cameras=cameras, sh=np.asarray(sh), photo_texture_path=out_dir / "photo_texture.png",
                       albedo_texture_path=out_dir / "albedo_texture.png", report=report,
-                      coarse_neutral=np.asarray(coarse.vertices, np.float32), view_landmarks=view_landmarks,
-                      eyeball_centers=np.asarray(eyeballs.centers, np.float32),
-                      eyeball_radius=np.asarray(eyeballs.radius, np.float32), iris_rgb=np.asarray(iris, np.uint8),
-                      view_paths=view_image_paths(out_dir, len(cameras)))
+                      coarse_neutral=arrays["coarse_neutral"], view_landmarks=view_landmarks,
+                      eyeball_centers=arrays["eyeball_centers"], eyeball_radius=arrays["eyeball_radius"],
+                      iris_rgb=arrays["iris_rgb"], view_paths=view_image_paths(out_dir, len(cameras)))
 
 
 __all__ = ["Enrollment", "EnrollmentError", "EnrollmentCancelled", "run_enrollment", "load_enrollment", "summary"]
