@@ -32,7 +32,7 @@ import numpy as np
 from .paths import ROOT_DIR
 
 NAME = "Astronaut"
-FRAMES, FPS, SIZE = 72, 24.0, 320  # 3 seconds of footage at 320 x 320
+FRAMES, FPS, SIZE = 48, 24.0, 320  # 2 seconds of footage at 320 x 320
 
 
 def astronaut_path(out_dir: Path) -> Path:
