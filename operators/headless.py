@@ -58,6 +58,7 @@ def build_tracked_head(bpy, addon, subject: Path, take_path: Path, name: str):
     scene.frame_start, scene.frame_end = 1, len(take.weights)
     track.key_take(head, take, bpy.context, name=take_path.stem, frame_start=1)
     track.add_take_camera(take, bpy.context, name=take_path.stem, frame_start=1)
+    scene.frame_start, scene.frame_end = 1, len(take.weights)  # one scene frame per take frame
     return head
 
 
