@@ -240,6 +240,12 @@ def _caricature_material(label: str, enrollment_dir: Path, head, bake_id: str):
         return photo, (f"{enrollment_dir} has no caricature texture yet: the caricature uses the photo "
                        f"material {photo.name!r} (make the caricature texture, then bake again)" if photo else
                        f"{enrollment_dir} has no caricature texture: the caricature has no material")
+    for slot in head.material_slots:  # the head already shows this texture (Enroll, Style): share it
+        mat = slot.material
+        node = mat.node_tree.nodes.get("Caricature") if mat is not None and mat.node_tree else None
+        image = getattr(node, "image", None)
+        if image is not None and Path(bpy.path.abspath(image.filepath)).resolve() == path.resolve():
+            return mat, None
     from .caricature_texture import caricature_material
 
     image = _tag(_load_image(path, f"{label} Caricature"), bake_id)

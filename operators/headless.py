@@ -18,6 +18,7 @@ import os
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -152,6 +153,27 @@ def movie_from_frames(bpy, frames: list[Path], out: Path, fps: float) -> Path:
     return out
 
 
+@contextmanager
+def photo_material(head):
+    """Show the head with its photo material (the slot whose texture node is "Photo") while the
+    block runs; its faces' material slots are restored after."""
+    import numpy as np
+
+    slot = next((i for i, s in enumerate(head.material_slots) if s.material is not None and s.material.node_tree
+                 and s.material.node_tree.nodes.get("Photo") is not None), None)
+    polys = head.data.polygons
+    before = np.zeros(len(polys), np.int32)
+    polys.foreach_get("material_index", before)
+    try:
+        if slot is not None:
+            polys.foreach_set("material_index", np.full(len(polys), slot, np.int32))
+            head.data.update()
+        yield
+    finally:
+        polys.foreach_set("material_index", before)
+        head.data.update()
+
+
 def preview(bpy, head, caricature, footage_dir: Path, out_dir: Path, fps: float, size: int = 320) -> dict:
     """Side by side per frame: the input footage | the tracked head | the textured caricature ->
     ``out_dir/preview_000000.png``... and ``out_dir/preview.mp4``."""
@@ -161,7 +183,8 @@ def preview(bpy, head, caricature, footage_dir: Path, out_dir: Path, fps: float,
     scene = bpy.context.scene
     _workbench(scene, size)
     parts = [caricature] + [c for c in caricature.children_recursive]
-    heads = render_frames(bpy, out_dir / "head", [head] + list(head.children_recursive), "head_")
+    with photo_material(head):  # the tracked head as the person looks, not with the caricature texture
+        heads = render_frames(bpy, out_dir / "head", [head] + list(head.children_recursive), "head_")
     carics = render_frames(bpy, out_dir / "caricature", parts, "caricature_")
     footage = sorted(Path(footage_dir).glob("*.png"))
     frames = []
