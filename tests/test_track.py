@@ -184,3 +184,22 @@ def test_track_cli_writes_take_report_and_csv_and_reads_the_csv_back(tmp_path, p
     again = load_take(back)
     M = load_head().expression_to_arkit
     assert again.n_frames == 12 and np.abs(again.weights @ M - np.clip(take.weights @ M, 0, 1)).max() < 1e-4
+
+
+def test_a_hidden_mouth_is_flagged(frames, performance, landmarker):
+    """A dark disc over the lips on some frames: those frames are flagged as occluded (the subject's
+    texture no longer matches there), the clear ones are not."""
+    from magic_mirror_dev.subjects import astronaut_texture
+
+    _, truth = performance
+    model = template_model(texture=astronaut_texture(load_head(), 512))
+    clean = list(track_frames(frames[:8], model, 24.0, K=truth["K"], landmarker=landmarker))
+    assert not any(r.event.startswith("occluded") for r in clean)
+    hidden = [f.copy() for f in frames[:8]]
+    for i in (3, 4, 5, 6):
+        x, y = clean[i].landmarks[[13, 14]].mean(0)  # between the lips
+        cv2.circle(hidden[i], (int(x), int(y)), 16, (20, 20, 20), -1)
+    res = list(track_frames(hidden, model, 24.0, K=truth["K"], landmarker=landmarker))
+    flagged = [i for i, r in enumerate(res) if r.event.startswith("occluded")]
+    assert set(flagged) <= {3, 4, 5, 6} and len(flagged) >= 3, [(r.index, r.event) for r in res]
+    assert all(res[i].flagged and res[i].valid for i in flagged)

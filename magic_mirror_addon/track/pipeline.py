@@ -5,7 +5,8 @@ interpolates it once the face is back); a scene cut or a loss restarts the pose 
 several people the face with the lowest identity residual (the reprojection NME left after solving
 pose and weights with the enrolled person's model) is followed, and a face whose residual stays
 averaged over its track above OTHER_PERSON_NME is another person (not valid); occlusions are outliers of the robust loss
-(flagged); a video that stops early keeps what was read and the error says where it stopped.
+(flagged), and so are frames whose mouth, eyes or nose do not look like the subject's texture
+(occlusion.py); a video that stops early keeps what was read and the error says where it stopped.
 """
 
 from __future__ import annotations
@@ -135,7 +136,7 @@ def _solve_with_flow(solver: Solver, flow_term, u: np.ndarray, rgb: np.ndarray, 
 def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *, K: np.ndarray | None = None,
                  landmarker: FaceLandmarker | None = None, params: Params | None = None, first_index: int = 0,
                  info: TrackInfo | None = None, flow: bool = False, should_cancel: Callable[[], bool] | None = None,
-                 focal: float | None = None) -> Iterator[FrameResult]:
+                 focal: float | None = None, occlusion_check: bool = True) -> Iterator[FrameResult]:
     """Track RGB frames in order (a causal stream: each result depends on past frames only, except
     that when K must be estimated the first FOCAL_FRAMES frames are held back until it is)."""
     info = info if info is not None else TrackInfo()
@@ -155,6 +156,11 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         return min(faces, key=identity_residual)
 
     tracker = FaceTracker(lm, choose=choose)
+    appearance = None
+    if model.texture is not None and occlusion_check:
+        from .occlusion import AppearanceCheck
+
+        appearance = AppearanceCheck(model, model.texture)
     flow_term = None
     if flow:
         if model.texture is None:
@@ -198,9 +204,13 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         segment.append(sol.residual)
         if float(np.mean(segment)) > OTHER_PERSON_NME:
             valid, event = False, "other person"
-        flagged = not valid or sol.occluded > OCCLUDED_FRACTION or sol.residual > FLAG_NME
+        hidden = appearance.occluded(rgb, sol, info.K) if appearance is not None and rgb is not None else []
+        flagged = not valid or sol.occluded > OCCLUDED_FRACTION or sol.residual > FLAG_NME or bool(hidden)
         if valid and flagged:
-            event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
+            if hidden:
+                event = "occluded " + "+".join(hidden)
+            else:
+                event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
         res = FrameResult(index, t, valid, flagged, sol.R, sol.t, sol.w.astype(np.float32), sol.residual,
                           face_lm.astype(np.float32), event, ms)
         if not valid:
@@ -233,7 +243,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         switched = tracker.stats.switches > switches_before
         info.cuts += int(cut)
         face_lm = None if face is None else face.landmarks[:, :2].astype(np.float64)
-        pending.append((index, t, rgb if flow_term is not None else None, face_lm, cut, switched))
+        keep = flow_term is not None or appearance is not None
+        pending.append((index, t, rgb if keep else None, face_lm, cut, switched))
         if info.K is None:
             seen = [p[3] for p in pending if p[3] is not None]
             if len(seen) < FOCAL_FRAMES:

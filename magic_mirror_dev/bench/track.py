@@ -317,18 +317,18 @@ def section_speed(args, log) -> list[Row]:
     import os
     import time
 
-    from magic_mirror_addon.track import TrackInfo, template_model, track_video
+    from magic_mirror_addon.track import TrackInfo, subject_model, track_video
 
     clip = MEDIA / "lp_d18.mp4"
     if not clip.is_file():
         return [Row("end_to_end_fps", None, "", "not measured: no lp_d18.mp4")]
     rows = []
-    model = template_model()
+    model = subject_model(enrolled(clip, log))  # its K, its texture (the occlusion check runs)
     for threads in (1, 2):
         os.environ["MM_THREADS"] = str(threads)  # the engine bounds its pools to this (threads.py)
         lm = FaceLandmarker(threads=threads)
         t0, c0 = time.perf_counter(), time.process_time()
-        n = sum(1 for _ in track_video(clip, model, landmarker=lm, info=TrackInfo(), focal=600.0))
+        n = sum(1 for _ in track_video(clip, model, landmarker=lm, info=TrackInfo()))
         full, full_cpu = n / (time.perf_counter() - t0), n / (time.process_time() - c0)
         tracker = FaceTracker(lm)
         t0, c0 = time.perf_counter(), time.process_time()
