@@ -42,11 +42,12 @@ def plot_curves(history: dict, path, width: int = 900, panel_h: int = 150) -> No
 def pca_error(train: np.ndarray, test: np.ndarray, k: int, rng, max_rows: int = 6000) -> float:
     """Mean per-vertex error (mm) of a k-component PCA fitted on ``train`` (N, V, 3) mm, on ``test``."""
     idx = rng.choice(len(train), min(len(train), max_rows), replace=False)
-    a = train[idx].reshape(len(idx), -1).astype(np.float64)
+    from .train_translator import randomized_pca
+
+    a = train[idx].reshape(len(idx), -1).astype(np.float32)
     m = a.mean(0)
-    _, _, vt = np.linalg.svd(a - m, full_matrices=False)
-    vt = vt[:k]
-    t = test.reshape(len(test), -1).astype(np.float64) - m
+    _, vt = randomized_pca(a - m, k, rng)
+    t = test.reshape(len(test), -1).astype(np.float32) - m
     r = (t @ vt.T) @ vt - t
     return float(np.linalg.norm(r.reshape(len(test), -1, 3), axis=2).mean())
 

@@ -139,16 +139,28 @@ def quick_data(head, out_dir: Path, n_ids: int = 30, n_exp: int = 12, n_y1: int 
     return out_dir
 
 
+def randomized_pca(a: np.ndarray, k: int, rng: np.random.Generator, oversample: int = 24, iters: int = 2):
+    """Top-k principal directions of the rows of ``a`` (centred by the caller): randomized range
+    finder with power iterations (Halko et al. 2011); an exact SVD of 6000 x 9780 takes minutes here."""
+    k = min(k, *a.shape)
+    l = min(k + oversample, *a.shape)
+    q, _ = np.linalg.qr(a @ rng.standard_normal((a.shape[1], l)).astype(a.dtype))
+    for _ in range(iters):
+        q, _ = np.linalg.qr(a.T @ q)
+        q, _ = np.linalg.qr(a @ q)
+    _, s, vt = np.linalg.svd(q.T @ a, full_matrices=False)
+    return s[:k], vt[:k]
+
+
 def pca(u: np.ndarray, k: int, rng: np.random.Generator, max_rows: int = 6000):
     """Mean (V*3,) and k orthonormal components with their std, of (N, V, 3) mm shapes."""
     idx = rng.choice(len(u), min(len(u), max_rows), replace=False)
-    a = u[idx].reshape(len(idx), -1).astype(np.float64)
-    mean = a.mean(0)
-    _, s, vt = np.linalg.svd(a - mean, full_matrices=False)
-    k = min(k, len(s))
-    std = s[:k] / math.sqrt(max(len(a) - 1, 1))
+    a = u[idx].reshape(len(idx), -1).astype(np.float32)
+    mean = a.mean(0, dtype=np.float64).astype(np.float32)
+    s, vt = randomized_pca(a - mean, k, rng)
+    std = s / math.sqrt(max(len(a) - 1, 1))
     std = np.maximum(std, max(1e-2, 1e-3 * std[0]))  # near-null directions: no huge latent values
-    return mean.astype(np.float32), vt[:k].astype(np.float32), std.astype(np.float32)
+    return mean, vt.astype(np.float32), std.astype(np.float32)
 
 
 class Batcher:
