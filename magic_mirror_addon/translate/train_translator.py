@@ -95,7 +95,15 @@ def load_data(data_dir: Path, head, seed: int = 0, names=("x", "y1", "y2")) -> d
         if name not in files:
             continue
         t = time.time()
-        u, ids = read_domain(files[name], head.vertices, labelled=name != "y1")
+        for attempt in range(4):  # a file being rewritten by the data synthesis: try again
+            try:
+                u, ids = read_domain(files[name], head.vertices, labelled=name != "y1")
+                break
+            except (OSError, ValueError, KeyError, EOFError) as exc:
+                if attempt == 3:
+                    raise TranslatorDataError(f"{files[name]} cannot be read ({exc}): rewrite it") from exc
+                log(f"{files[name]} unreadable ({exc}); trying again in 20 s")
+                time.sleep(20)
         extra = files.get(name + "_heldout")
         if extra is not None:
             hu, hids = read_domain(extra, head.vertices, labelled=name != "y1")
