@@ -13,6 +13,7 @@ The constants and their rescaling to our units are in docs/translator.md.
 from __future__ import annotations
 
 import json
+import zipfile
 import math
 import os
 import time
@@ -99,7 +100,7 @@ def load_data(data_dir: Path, head, seed: int = 0, names=("x", "y1", "y2")) -> d
             try:
                 u, ids = read_domain(files[name], head.vertices, labelled=name != "y1")
                 break
-            except (OSError, ValueError, KeyError, EOFError) as exc:
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
                 if attempt == 3:
                     raise TranslatorDataError(f"{files[name]} cannot be read ({exc}): rewrite it") from exc
                 log(f"{files[name]} unreadable ({exc}); trying again in 20 s")
