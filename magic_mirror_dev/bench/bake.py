@@ -108,14 +108,14 @@ def measure_clip(clip: Path, subject: Path, log, out_dir: Path) -> dict:
     take_path = save_take(take, out_dir / f"{clip.stem}.npz")
     del results
     log(f"{clip.name}: track alone, timed")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     n = sum(1 for _ in track_video(clip, model, info=TrackInfo(), K=info.K))
-    track_s = time.perf_counter() - t0
+    track_s, track_cpu = time.perf_counter() - t0, time.process_time() - c0
 
     log(f"{clip.name}: end to end ({n} frames)")
     rss_before = _current_rss_mb()
     caric = rig.make_rig(translator, e.neutral, e.expression_deltas, e.expression_names)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     poses: list = []
 
     def weight_chunks():
@@ -137,8 +137,9 @@ def measure_clip(clip: Path, subject: Path, log, out_dir: Path) -> dict:
             posed = rig.pose_in_camera(exact, R, t)  # what a renderer or a live preview would draw
             dist.append(np.linalg.norm(exact - rig.rig_vertices(caric, w), axis=-1).mean(1))
             frames += len(posed)
-    e2e_s = time.perf_counter() - t0
+    e2e_s, e2e_cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"frames": frames, "track_fps": n / track_s, "end_to_end_fps": frames / e2e_s,
+            "track_fps_cpu": n / track_cpu, "end_to_end_fps_cpu": frames / e2e_cpu,
             "peak_memory_mb": memory.peak, "rss_before_mb": rss_before,
             "rig_vs_exact_mm": float(np.concatenate(dist).mean() * 1000), "take": take_path,
             "size": tuple(int(x) for x in info.image_size)}
@@ -187,6 +188,9 @@ def run(args) -> list[Row]:
                 Row(f"end_to_end_fps{suffix}", m["end_to_end_fps"], "fps",
                     f"target >= {TARGET_FPS:g}; track alone {m['track_fps']:.1f} fps; {where}"),
                 Row(f"track_fps{suffix}", m["track_fps"], "fps", "decode + landmarks + pose and weights"),
+                Row(f"end_to_end_fps_cpu{suffix}", m["end_to_end_fps_cpu"], "fps",
+                    f"frames per second of this process's CPU time (what idle cores give, both threads "
+                    f"summed); track alone {m['track_fps_cpu']:.1f}"),
                 Row(f"peak_memory_mb{suffix}", m["peak_memory_mb"], "MB",
                     f"peak resident while streaming the clip; {m['rss_before_mb']:.0f} MB before"),
                 Row(f"rig_vs_exact_mm{suffix}", m["rig_vs_exact_mm"], "mm",
