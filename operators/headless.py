@@ -237,7 +237,8 @@ def export(bpy, addon, gltf: Path | None = None, abc: Path | None = None, csv: P
 def cmd_bake(args) -> dict:
     bpy, addon = load_extension()
     t0 = time.perf_counter()
-    name = args.name or Path(args.subject).name
+    folder = Path(args.subject).resolve().name
+    name = args.name or folder[:1].upper() + folder[1:]
     out = Path(args.output).resolve()
     save(bpy, out)  # first, so the corrective's cache lands beside the .blend with a relative path
     head = build_tracked_head(bpy, addon, Path(args.subject).resolve(), Path(args.take).resolve(), name)

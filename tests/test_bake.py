@@ -127,3 +127,15 @@ def test_prefetch_keeps_order_and_raises_the_producers_error():
         for x in rig.prefetch(broken()):
             out.append(x)
     assert out == [1]
+
+
+def test_bake_command_says_what_is_missing(tmp_path):
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-m", "magic_mirror_addon", "bake", "--subject", str(tmp_path),
+                             "--take", str(tmp_path / "take.npz"), "-o", str(tmp_path / "x.blend")],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1
+    assert "enrollment.npz does not exist" in result.stderr and "run enroll first" in result.stderr
+    assert not (tmp_path / "x.blend").exists()
