@@ -11,9 +11,8 @@ saw, Poisson integration (paper, "Caricature Texture Map").
       -> at the full size S: composite + c upsampled per label (c is smooth inside a label
          region and jumps only at its boundary), the UV gutters filled by push-pull.
 
-Labelling at 512 and solving the Poisson problem at 256 (defaults), then adding the correction,
-keeps every texel's own detail at S while the seams are removed at the scale the correction lives
-on (a sixteenth of the atlas).
+Labelling and solving the Poisson problem at 512 (defaults), then adding the correction, keeps
+every texel's own detail at S while the seams are removed at the scale the correction lives on.
 """
 
 from __future__ import annotations
@@ -32,8 +31,10 @@ from .photo import UVViews, push_pull_fill, surface_samples, uv_raster
 from .poisson import guidance
 
 WORK_SIZE = 512  # graph-cut labelling
-POISSON_SIZE = 256  # Poisson integration (one direct sparse solve)
-SCREEN = 4e-3  # at 256: a seam's correction spreads over ~1 / sqrt(SCREEN) = 16 texels (1/16 of the atlas)
+# Poisson integration, one direct sparse solve. Measured on the bench subject (cartoon, 1024 texture):
+# seam score 57 for the best view without Poisson; ours 44 with the solve at 256, 25 at 512.
+POISSON_SIZE = 512
+SCREEN = 1e-3  # at 512: a seam's correction spreads over ~1 / sqrt(SCREEN) = 32 texels (1/16 of the atlas)
 METHODS = ("graphcut", "best_view", "single_view")
 MIN_QUALITY = 0.05  # cos * feather below which a view's texel counts as unseen (grazing, silhouette)
 
@@ -318,7 +319,7 @@ def upsample_labels(lab_w: np.ndarray, views: UVViews, only: int | None = None) 
 
 def fuse_views(views: UVViews, directions: np.ndarray, geometry: TextureGeometry, *, method: str = "graphcut",
                poisson: bool = True, work_size: int = WORK_SIZE, single_view: int = 0,
-               screen: float = SCREEN) -> FusedTexture:
+               screen: float = SCREEN, poisson_size: int = POISSON_SIZE) -> FusedTexture:
     """One texture from the views (module docstring). views: photo.unwrap_views of the (stylized)
     views at the output size S; directions: view_directions(cameras)."""
     timings: dict = {}
@@ -329,5 +330,5 @@ def fuse_views(views: UVViews, directions: np.ndarray, geometry: TextureGeometry
     sources = views.images  # uint8; complete_texture converts what it reads
     valid = views.quality > MIN_QUALITY
     texture, lab = complete_texture(sources, valid, lab_s, geometry, poisson=poisson, screen=screen,
-                                    timings=timings)
+                                    poisson_size=poisson_size, timings=timings)
     return FusedTexture(texture, lab, lab_s >= 0, timings)
