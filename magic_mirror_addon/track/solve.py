@@ -23,7 +23,20 @@ factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e
 synthetic performance (48 frames, weight MAE over the moving units; all-zero weights 0.038)
 mu_spa 1e-3 / 7e-3 / 2e-2 / 5e-2 gave 0.155 / 0.050 / 0.039 / 0.034: the landmark model's own
 error (about 1.5 % NME) is what the L1 term must keep from turning into spurious weights; 2e-2
-is used. mu_sm trades jitter for lag: on real footage (lp_d19 / lp_d0, enrolled from their own
+is used. A larger mu_spa buys synthetic MAE with real-footage fit: mu_spa 5e-2 / 7e-2 gave 0.040 / 0.036
+on the synthetic subject but a reprojection NME of 2.14 / 2.22 % (lp_d19) and 2.16 / 2.35 % (lp_d0)
+against 1.91 / 1.74 % at 2e-2. The eye and brow units stay at 0 because of how little the landmarks
+move with them: the L1 threshold of a unit, mu_spa / (2 |dE_fea/dw_k|^2), is 0.006 weight units for
+jawOpen, 0.03 for the smiles, 0.4 for the blinks and 4-7 for the brows (above the box). Measured
+and not used (synthetic subject / template MAE, real NME): capping every unit's threshold at 0.1-0.3
+(0.107-0.166 / 0.072-0.150: the brow and eye-wide units saturate at 1 on the detector's bias);
+raising it to at least 0.05 x the unit's curvature (at mu_spa 2e-2: 0.073; at 5e-2: 0.039);
+an eyelid-aperture and brow-height term (the pair distances 159-145, 386-374, 65-159, 295-386
+against the detected ones mapped through a linear calibration fitted on template renders) at
+mu_spa 2e-2: 0.055-0.104 (false blinks while smiling), at 5e-2: 0.039 with the correlation up
+from 0.17 to 0.24; a per-unit gain on the landmark basis fitted on template renders: 0.039-0.047;
+a running per-landmark residual offset subtracted from the detections: 0.041-0.047 but NME 1.90-2.28 %.
+mu_sm trades jitter for lag: on real footage (lp_d19 / lp_d0, enrolled from their own
 frames) 0.02 / 0.1 / 0.5 / 2 gave a face-vertex jitter of 0.153 / 0.127 / 0.110 / 0.076 and
 0.150 / 0.120 / 0.091 / 0.064 mm per frame^2 at a reprojection NME of 1.91-1.96 % and 1.73-1.78 %,
 on the fast synthetic sequence a weight MAE of 0.039 / 0.039 / 0.041 / 0.052: 0.1 is used (the

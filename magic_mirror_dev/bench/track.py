@@ -137,7 +137,12 @@ def _track_synthetic(model, rendered, truth, flow: bool) -> tuple[dict, list]:
     W = np.stack([r.weights for r in results])
     gt = truth["weights"]
     moving = gt.max(0) > 0.05
+    names = list(model.expression_names)
+    units = {names[k]: (float(np.abs(W[:, k] - gt[:, k]).mean()), float(gt[:, k].mean()),
+                        float(np.corrcoef(W[:, k], gt[:, k])[0, 1]) if W[:, k].std() > 1e-6 else 0.0)
+             for k in np.flatnonzero(moving)}
     return {
+        "units": units,
         "mae": float(np.abs(W - gt)[:, moving].mean()),
         "floor": float(gt[:, moving].mean()),
         "moving": int(moving.sum()),
@@ -148,6 +153,24 @@ def _track_synthetic(model, rendered, truth, flow: bool) -> tuple[dict, list]:
                                for k in np.flatnonzero(moving)])),
         "solve_ms": float(np.median(info.solve_ms)),
     }, results
+
+
+def _unit_groups(units: dict) -> dict:
+    """Per-unit (MAE, all-zero MAE, corr) averaged over the eye and brow units and over the rest
+    (mouth and jaw): the landmarks see the two groups very differently."""
+    out = {}
+    for group, pick in (("eyes_brows", lambda n: n.startswith(("eye", "brow"))),
+                        ("mouth_jaw", lambda n: not n.startswith(("eye", "brow")))):
+        vals = [v for n, v in units.items() if pick(n)]
+        if vals:
+            a = np.array(vals)
+            out[group] = (float(a[:, 0].mean()), float(a[:, 1].mean()), float(a[:, 2].mean()), len(vals))
+    return out
+
+
+def _worst_units(units: dict, n: int = 5) -> str:
+    order = sorted(units, key=lambda k: units[k][1] - units[k][0])[:n]
+    return ", ".join(f"{k}: {units[k][0]:.3f} ({units[k][1]:.3f}, {units[k][2]:+.2f})" for k in order)
 
 
 def section_synthetic(args, log) -> list[Row]:
@@ -174,6 +197,7 @@ def section_synthetic(args, log) -> list[Row]:
     tpl, _ = _track_synthetic(tpl_model, r_tpl, t_tpl, False)
     tpl_f, _ = _track_synthetic(tpl_model, r_tpl, t_tpl, True)
     log(f"synthetic: subject {sub} / flow {sub_f}; template {tpl} / flow {tpl_f}")
+    groups = _unit_groups(sub["units"])
     # the solve alone, timed again on the same landmarks (best of 3 passes: the cores are shared)
     lms = [r.landmarks for r in res_sub]
     best, best_cpu = [], []
@@ -192,6 +216,10 @@ def section_synthetic(args, log) -> list[Row]:
         Row("weight_mae", sub["mae"], "", f"target <= 0.05; all-zero weights {sub['floor']:.4f} over the "
             f"{sub['moving']} moving units; with E_flow {sub_f['mae']:.4f}; {src}"),
         Row("weight_mae_zero_floor", sub["floor"], "", "MAE of all-zero weights over the same units"),
+        *[Row(f"weight_mae_{g}", mae, "", f"{n} moving units; all-zero {floor:.4f}; mean corr {corr:.3f}")
+          for g, (mae, floor, corr, n) in groups.items()],
+        Row("weight_units_worst", _worst_units(sub["units"]), "", "unit: MAE (all-zero MAE, corr); largest MAE minus "
+            "all-zero first"),
         Row("weight_mae_template", tpl["mae"], "", f"template head tracked with itself (no enrollment error); "
             f"with E_flow {tpl_f['mae']:.4f}; floor {tpl['floor']:.4f}"),
         Row("vertex_error_mm", sub["vertex"], "mm", f"face region, one similarity for the take; with E_flow "
