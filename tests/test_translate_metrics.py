@@ -90,3 +90,12 @@ def test_3d_baseline_moves_landmarks_toward_caricature_and_keeps_the_back(head, 
     lm = lambda a: np.stack([base.m @ x for x in a.astype(np.float64)])  # noqa: E731
     # the translated landmarks are closer to the exaggerated ones than the input's
     assert np.linalg.norm(lm(out) - lm(y[:3])) < np.linalg.norm(lm(v[:3]) - lm(y[:3]))
+
+
+def test_pca_basis_matches_the_svd():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(40, 300)) @ np.diag(np.linspace(3, 0.1, 300))
+    x -= x.mean(0)
+    b = metrics.pca_basis(x, 5)
+    _, _, vt = np.linalg.svd(x, full_matrices=False)
+    assert np.allclose(np.abs(b @ vt[:5].T), np.eye(5), atol=1e-6)

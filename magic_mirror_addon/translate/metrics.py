@@ -69,8 +69,18 @@ def fit_feature_space(vertices: np.ndarray, dim: int = 32) -> FeatureSpace:
     """PCA feature space of (N, V, 3) shapes (fitted on the caricature domain for domain_distance)."""
     x = np.asarray(vertices, np.float64).reshape(len(vertices), -1)
     mean = x.mean(0)
-    _, _, vt = np.linalg.svd(x - mean, full_matrices=False)
-    return FeatureSpace(mean, vt[:dim])
+    return FeatureSpace(mean, pca_basis(x - mean, dim))
+
+
+def pca_basis(centred: np.ndarray, k: int) -> np.ndarray:
+    """(k, D) leading principal directions of (N, D) centred rows, through the N x N Gram matrix
+    (N << D here: thousands of shapes of 9,780 coordinates)."""
+    g = centred @ centred.T
+    w, u = np.linalg.eigh(g)
+    order = np.argsort(w)[::-1][:k]
+    w, u = w[order], u[:, order]
+    b = (u.T @ centred) / np.sqrt(np.maximum(w, 1e-30))[:, None]
+    return b
 
 
 def frechet_distance(a: np.ndarray, b: np.ndarray) -> float:

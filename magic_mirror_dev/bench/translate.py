@@ -86,7 +86,7 @@ class LandmarkBaseline:
         ly = self._landmarks(y_train).reshape(len(y_train), -1)
         self.mu_x, self.mu_y = lx.mean(0), ly.mean(0)
         both = np.concatenate([lx - self.mu_x, ly - self.mu_y])
-        _, _, vt = np.linalg.svd(both, full_matrices=False)
+        _, _, vt = np.linalg.svd(both.T @ both)  # 1404 x 1404: cheaper than the SVD of all rows
         self.p = vt[:dim]  # (dim, 1404)
         cx = np.cov((lx - self.mu_x) @ self.p.T, rowvar=False)
         cy = np.cov((ly - self.mu_y) @ self.p.T, rowvar=False)
@@ -194,8 +194,7 @@ def _person_rig(ops, neutral: np.ndarray) -> np.ndarray:
 def _pca_rec_mm(train: np.ndarray, test: np.ndarray, k: int) -> float:
     x = train.reshape(len(train), -1).astype(np.float64)
     mean = x.mean(0)
-    _, _, vt = np.linalg.svd(x - mean, full_matrices=False)
-    b = vt[:k]
+    b = metrics.pca_basis(x - mean, k)
     t = test.reshape(len(test), -1).astype(np.float64) - mean
     rec = (t @ b.T) @ b
     return float(np.linalg.norm((rec - t).reshape(len(test), -1, 3), axis=2).mean() * 1000)
