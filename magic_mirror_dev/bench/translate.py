@@ -218,6 +218,12 @@ def run(args: argparse.Namespace) -> list[Row]:
     X, person = xh["vertices"][keep], xh["identity"][keep]
     Yh = yh["vertices"]
     tr = load_translator(args.translator)
+    if args.translator is not None:  # its VAE halves, written beside it by train-translator
+        t = Path(args.translator)
+        for extra in (t.with_name(t.stem + "_vae_extra.npz"), t.parent / "translator_vae_extra.npz"):
+            if extra.is_file() and hasattr(tr, "load_extra"):
+                tr.load_extra(extra)
+                break
     methods: dict[str, callable] = {"": tr.translate}
     rows: list[Row] = []
     rng = np.random.default_rng(0)
