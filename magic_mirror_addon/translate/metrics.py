@@ -60,6 +60,10 @@ class FeatureSpace:
     mean: np.ndarray  # (V*3,)
     basis: np.ndarray  # (D, V*3) orthonormal rows
 
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """Coefficients of any (N, D) rows of the space's dimension (no unit scaling)."""
+        return (np.asarray(x, np.float64).reshape(len(x), -1) - self.mean) @ self.basis.T
+
     def features(self, vertices: np.ndarray) -> np.ndarray:
         x = np.asarray(vertices, np.float64).reshape(len(vertices), -1) - self.mean
         return (x @ self.basis.T) * 1000.0 / np.sqrt(self.mean.size / 3)

@@ -14,7 +14,9 @@ Figures (``_3d_baseline`` / ``_vertex_cyclegan``: the same for the comparisons):
   coefficients of a joint identity + expression fit, the same code for every method);
 * domain_distance: Frechet distance (mm^2) between the translated held-out X and held-out Y1 in a
   PCA space fitted on the training Y1, beside the untranslated X (``_identity``) and Y1's two
-  held-out halves (``_y_halves``);
+  held-out halves (``_y_halves``); ``domain_distance_id*``: the same on the identity codes (the
+  expression explained away, so that a translator that keeps the input's expressions is not
+  charged for X's and Y1's different expression statistics), per-vertex RMS mm;
 * jitter_unsmoothed / jitter_smoothed: mean second difference of the caricature vertices (mm /
   frame^2) over sequences whose expression weights carry tracking-like noise, without and with the
   latent smoothing; ``jitter_input`` for the input;
@@ -200,6 +202,11 @@ def _pca_rec_mm(train: np.ndarray, test: np.ndarray, k: int) -> float:
     return float(np.linalg.norm((rec - t).reshape(len(test), -1, 3), axis=2).mean() * 1000)
 
 
+def _code_pca(codes: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    mean = codes.mean(0)
+    return mean, metrics.pca_basis(codes - mean, k)
+
+
 def _rec_mm(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(a, np.float64) - np.asarray(b, np.float64), axis=2).mean() * 1000)
 
@@ -243,6 +250,15 @@ def run(args: argparse.Namespace) -> list[Row]:
 
     space = metrics.fit_feature_space(sub_y, dim=32)
     half = len(Yh) // 2
+    # the same distance on identity codes (expression explained away), in a PCA of training Y1's codes
+    code_space = metrics.FeatureSpace(*_code_pca(metrics.identity_code(sub_y[:1500], head), 16))
+    yh_codes = metrics.identity_code(Yh, head)
+
+    mm = 1000.0 / np.sqrt(head.n_vertices)  # code distance -> per-vertex RMS millimetres
+
+    def code_distance(a_codes, b_codes):
+        return round(metrics.frechet_distance(code_space.project(a_codes) * mm, code_space.project(b_codes) * mm), 2)
+
     outputs = {}
     for key, fn in methods.items():
         t0 = time.time()
@@ -255,10 +271,16 @@ def run(args: argparse.Namespace) -> list[Row]:
                         "", "within-person / between-person spread of the identity code (lower = more consistent)"))
         rows.append(Row(f"domain_distance{key}", round(metrics.domain_distance(space, out, Yh[half:]), 2), "mm^2",
                         "Frechet distance to held-out Y1 (PCA 32 fitted on training Y1)"))
+        rows.append(Row(f"domain_distance_id{key}", code_distance(metrics.identity_code(out, head), yh_codes[half:]),
+                        "mm^2", "the same on identity codes (expression explained away; PCA 16 of training Y1's codes)"))
     rows.append(Row("domain_distance_identity", round(metrics.domain_distance(space, X, Yh[half:]), 2), "mm^2",
                     "untranslated held-out X vs held-out Y1"))
     rows.append(Row("domain_distance_y_halves", round(metrics.domain_distance(space, Yh[:half], Yh[half:]), 2), "mm^2",
                     "held-out Y1: one half vs the other"))
+    rows.append(Row("domain_distance_id_identity", code_distance(metrics.identity_code(X, head), yh_codes[half:]), "mm^2",
+                    "identity codes: untranslated held-out X vs held-out Y1"))
+    rows.append(Row("domain_distance_id_y_halves", code_distance(yh_codes[:half], yh_codes[half:]), "mm^2",
+                    "identity codes: held-out Y1 halves"))
     rows.append(Row("identity_ratio_input", round(metrics.identity_ratio(metrics.identity_code(X, head), person), 4),
                     "", "the same for the regular input"))
     zc = tr.latent_to_caricature(tr.encode_regular(X))
