@@ -179,3 +179,24 @@ def test_one_side_views_are_mirror_filled(head):
     err = lambda t: np.abs(t.astype(float) - tex.astype(float))[unseen_face].mean()
     assert err(with_mirror.texture) < 0.5 * err(without.texture)
     assert (with_mirror.labels[unseen_face] == len(cams)).mean() > 0.8  # filled from the mirror side
+
+
+def test_two_grid_poisson_matches_the_direct_solve(head):
+    """The Poisson correction solved from the half-size solution by conjugate gradients gives the
+    texture of the direct sparse LU solve (within a fraction of a colour level on average)."""
+    s = 256
+    tex, _ = symmetric_texture(head, s)
+    cams = cameras_for(head, [0, -35, 35])
+    images = [render_view(head, head.vertices, tex, c) for c in cams]
+    images[1] = np.clip(images[1].astype(int) + 40, 0, 255).astype(np.uint8)  # a view that disagrees: seams
+    proj = project_views(head.vertices, head.triangles, head.uv, head.triangle_uv, cams, s)
+    views = unwrap_views(proj, images, balance_exposure=False)
+    geo = TextureGeometry.from_head(head)
+    direct = fuse_views(views, view_directions(cams), geo, poisson_size=s, coarse_size=None)
+    two_grid = fuse_views(views, view_directions(cams), geo, poisson_size=s, coarse_size=s // 2)
+    plain = fuse_views(views, view_directions(cams), geo, poisson_size=s, poisson=False)
+    cov = direct.labels >= 0
+    d = np.abs(direct.texture.astype(float) - two_grid.texture.astype(float))[cov]
+    moved = np.abs(direct.texture.astype(float) - plain.texture.astype(float))[cov]
+    assert moved.mean() > 2.0  # the correction is real
+    assert d.mean() < 0.1 * moved.mean() and d.mean() < 0.5

@@ -34,6 +34,10 @@ WORK_SIZE = 512  # graph-cut labelling
 # Poisson integration, one direct sparse solve. Measured on the bench subject (cartoon, 1024 texture):
 # seam score 57 for the best view without Poisson; ours 44 with the solve at 256, 25 at 512.
 POISSON_SIZE = 512
+# Above COARSE_SIZE the solve starts from the solution at half the size (two-grid, _poisson_level):
+# conjugate gradients from there to a relative residual of CG_TOL replaces the LU factorization.
+COARSE_SIZE = 256
+CG_TOL = 1e-3
 SCREEN = 1e-3  # at 512: a seam's correction spreads over ~1 / sqrt(SCREEN) = 32 texels (1/16 of the atlas)
 METHODS = ("graphcut", "best_view", "single_view")
 MIN_QUALITY = 0.05  # cos * feather below which a view's texel counts as unseen (grazing, silhouette)
@@ -130,9 +134,10 @@ def mirror_source(composite: np.ndarray, seen: np.ndarray, geometry: TextureGeom
 
 
 def _correction(n: int, edges: np.ndarray, seams: np.ndarray, sources: np.ndarray, valid: np.ndarray,
-                labels: np.ndarray, screen: float) -> np.ndarray:
+                labels: np.ndarray, screen: float, x0: np.ndarray | None = None) -> np.ndarray:
     """(n, 3) c = f - composite of the screened Poisson problem of poisson.py, solved for c:
-    (B^T B + screen I) c = B^T (g - B a), one sparse LU factorization for the three channels."""
+    (B^T B + screen I) c = B^T (g - B a): from the start x0 by conjugate gradients, else one sparse
+    LU factorization for the three channels."""
     a = sources[labels, np.arange(n)]
     e = np.concatenate([edges, seams]) if len(seams) else edges
     t = guidance(sources, valid, labels, e)  # across a chart seam: the sources' own difference there
@@ -140,6 +145,8 @@ def _correction(n: int, edges: np.ndarray, seams: np.ndarray, sources: np.ndarra
     B = sp.csr_matrix((np.tile([1.0, -1.0], m), (np.repeat(np.arange(m), 2), e.reshape(-1))), shape=(m, n))
     A = (B.T @ B + screen * sp.identity(n, format="csr")).tocsr()
     r = B.T @ (t - B @ a)
+    if x0 is not None:
+        return _pcg(A, r, x0)
     lu = splu(A.tocsc())
     return np.stack([lu.solve(np.ascontiguousarray(r[:, ch])) for ch in range(r.shape[1])], 1)
 
@@ -168,9 +175,79 @@ def _upsample_per_label(c_img: np.ndarray, lab_w: np.ndarray, lab_s: np.ndarray,
     return out
 
 
+def _pcg(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, tol: float = CG_TOL, maxiter: int = 2000) -> np.ndarray:
+    """Jacobi-preconditioned conjugate gradients on the columns of b at once (A symmetric positive
+    definite), from x0, until every column's residual is below tol x its right-hand side's norm.
+    In float32: the colours need no more, and the iterations are memory bound."""
+    A = A.astype(np.float32)
+    d = (1.0 / A.diagonal())[:, None].astype(np.float32)
+    x = np.array(x0, np.float32)
+    r = np.asarray(b, np.float32) - A @ x
+    nb2 = np.maximum(np.einsum("ij,ij->j", b, b), 1e-24) * tol * tol
+    z = r * d
+    p = z.copy()
+    rz = np.einsum("ij,ij->j", r, z)
+    for _ in range(maxiter):
+        if (np.einsum("ij,ij->j", r, r) < nb2).all():
+            break
+        ap = A @ p
+        alpha = rz / np.maximum(np.einsum("ij,ij->j", p, ap), 1e-30)
+        x += p * alpha
+        r -= ap * alpha
+        np.multiply(r, d, out=z)
+        rz_new = np.einsum("ij,ij->j", r, z)
+        p *= rz_new / np.maximum(rz, 1e-30)
+        p += z
+        rz = rz_new
+    return x.astype(np.float64)
+
+
+def _poisson_level(all_src: list, all_valid: list, lab: np.ndarray, geometry: TextureGeometry, w: int, k_src: int,
+                   screen: float, coarse_size: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The correction of the screened Poisson problem solved on the atlas's texel graph at w:
+    ((w, w, 3) correction, (w, w) labels, (w, w) covered). Above ``coarse_size`` the problem is
+    first solved at w / 2 (recursively); that correction, upsampled per label, starts conjugate
+    gradients at w, which then only has to fix what the coarse grid cannot hold (the texel-sharp
+    part at seams and label boundaries). At or below ``coarse_size`` (or None): one sparse LU."""
+    SKIN = k_src + 1
+    g = texel_graph(geometry.triangles, geometry.uv, geometry.triangle_uv, w)
+    kk = len(all_src)
+    src_w = np.zeros((kk, w * w, 3), np.float32)
+    val_w = np.zeros((kk, w * w), bool)
+    for k in range(kk):
+        v, wt = _down(np.asarray(all_src[k], np.float32), all_valid[k].astype(np.float32), w)
+        src_w[k] = v.reshape(-1, 3)
+        val_w[k] = wt.reshape(-1) >= 0.999
+    # labels at W: the S label at each W texel's centre
+    lw = cv2.resize(lab.astype(np.int32), (w, w), interpolation=cv2.INTER_NEAREST).reshape(-1).astype(np.int64)
+    nodes = g.texels
+    ln = lw[nodes]
+    ok = (ln >= 0) & val_w[np.maximum(ln, 0), nodes]
+    # a node whose label's source is not valid at W (thin regions): the first valid view, else skin
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        vv = val_w[:k_src, nodes[bad]]
+        ln[bad] = np.where(vv.any(0), np.argmax(vv, 0), SKIN)
+    sources_n = src_w[:, nodes].astype(np.float64)
+    valid_n = val_w[:, nodes]
+    lab_img = -np.ones(w * w, np.int64)
+    lab_img[nodes] = ln
+    cov_w = np.zeros(w * w, bool)
+    cov_w[nodes] = True
+    lab_img, cov_w = lab_img.reshape(w, w), cov_w.reshape(w, w)
+    x0 = None
+    if coarse_size is not None and w > coarse_size and w % 2 == 0:
+        cc, cl, ccov = _poisson_level(all_src, all_valid, lab, geometry, w // 2, k_src, screen, coarse_size)
+        x0 = _upsample_per_label(cc, cl, lab_img, ccov).reshape(-1, 3)[nodes]
+    c = _correction(g.n, g.edges, g.seams, sources_n, valid_n, ln, screen * (POISSON_SIZE / w) ** 2, x0)
+    c_img = np.zeros((w * w, 3), np.float32)
+    c_img[nodes] = c
+    return c_img.reshape(w, w, 3), lab_img, cov_w
+
+
 def complete_texture(sources: np.ndarray, valid: np.ndarray, labels: np.ndarray, geometry: TextureGeometry, *,
                      poisson_size: int = POISSON_SIZE, poisson: bool = True, screen: float = SCREEN,
-                     timings: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     coarse_size: int | None = COARSE_SIZE, timings: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The labelled composite, its unseen texels filled (mirror, then skin) and Poisson-integrated.
 
     sources (K, S, S, 3) float32 per-source colours; valid (K, S, S) bool; labels (S, S) int, the
@@ -204,35 +281,8 @@ def complete_texture(sources: np.ndarray, valid: np.ndarray, labels: np.ndarray,
     if poisson:
         t0 = time.perf_counter()
         w = min(poisson_size, s)
-        g = texel_graph(geometry.triangles, geometry.uv, geometry.triangle_uv, w)
-        kk = len(all_src)
-        src_w = np.zeros((kk, w * w, 3), np.float32)
-        val_w = np.zeros((kk, w * w), bool)
-        for k in range(kk):
-            v, wt = _down(np.asarray(all_src[k], np.float32), all_valid[k].astype(np.float32), w)
-            src_w[k] = v.reshape(-1, 3)
-            val_w[k] = wt.reshape(-1) >= 0.999
-        # labels at W: the S label at each W texel's centre
-        lw = cv2.resize(lab.astype(np.int32), (w, w), interpolation=cv2.INTER_NEAREST).reshape(-1).astype(np.int64)
-        nodes = g.texels
-        ln = lw[nodes]
-        ok = (ln >= 0) & val_w[np.maximum(ln, 0), nodes]
-        # a node whose label's source is not valid at W (thin regions): the first valid view, else skin
-        if not ok.all():
-            bad = np.flatnonzero(~ok)
-            vv = val_w[:k_src, nodes[bad]]
-            ln[bad] = np.where(vv.any(0), np.argmax(vv, 0), SKIN)
-        sources_n = src_w[:, nodes].astype(np.float64)
-        valid_n = val_w[:, nodes]
-        c = _correction(g.n, g.edges, g.seams, sources_n, valid_n, ln, screen * (POISSON_SIZE / w) ** 2)
-        c_img = np.zeros((w * w, 3), np.float32)
-        c_img[nodes] = c
-        lab_img = -np.ones(w * w, np.int64)
-        lab_img[nodes] = ln
-        cov_w = np.zeros(w * w, bool)
-        cov_w[nodes] = True
-        c_full = _upsample_per_label(c_img.reshape(w, w, 3), lab_img.reshape(w, w), lab.astype(np.int64),
-                                     cov_w.reshape(w, w))
+        c_img, lab_img, cov_w = _poisson_level(all_src, all_valid, lab, geometry, w, k_src, screen, coarse_size)
+        c_full = _upsample_per_label(c_img, lab_img, lab.astype(np.int64), cov_w)
         out = composite + c_full
         timings["poisson_s"] = round(time.perf_counter() - t0, 3)
     t0 = time.perf_counter()
@@ -319,7 +369,8 @@ def upsample_labels(lab_w: np.ndarray, views: UVViews, only: int | None = None) 
 
 def fuse_views(views: UVViews, directions: np.ndarray, geometry: TextureGeometry, *, method: str = "graphcut",
                poisson: bool = True, work_size: int = WORK_SIZE, single_view: int = 0,
-               screen: float = SCREEN, poisson_size: int = POISSON_SIZE) -> FusedTexture:
+               screen: float = SCREEN, poisson_size: int = POISSON_SIZE,
+               coarse_size: int | None = COARSE_SIZE) -> FusedTexture:
     """One texture from the views (module docstring). views: photo.unwrap_views of the (stylized)
     views at the output size S; directions: view_directions(cameras)."""
     timings: dict = {}
@@ -330,5 +381,5 @@ def fuse_views(views: UVViews, directions: np.ndarray, geometry: TextureGeometry
     sources = views.images  # uint8; complete_texture converts what it reads
     valid = views.quality > MIN_QUALITY
     texture, lab = complete_texture(sources, valid, lab_s, geometry, poisson=poisson, screen=screen,
-                                    poisson_size=poisson_size, timings=timings)
+                                    poisson_size=poisson_size, coarse_size=coarse_size, timings=timings)
     return FusedTexture(texture, lab, lab_s >= 0, timings)
