@@ -8,6 +8,7 @@ saw, Poisson integration (paper, "Caricature Texture Map").
          seen, else a skin tone (the median of the seen face)
       -> Poisson integration (poisson.py) of the labelled sources (views, mirror, skin) at W,
          with the chart-boundary seams tied, giving a correction c = f - composite
+         (solved two-grid: the LU solution at W / 2 starts conjugate gradients at W)
       -> at the full size S: composite + c upsampled per label (c is smooth inside a label
          region and jumps only at its boundary), the UV gutters filled by push-pull.
 
