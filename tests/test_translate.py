@@ -216,3 +216,17 @@ def test_retraining_on_a_folder_of_obj_caricatures(head, tmp_path):
     r = subprocess.run([sys.executable, "-m", "magic_mirror_addon", "train-translator", "--caricatures", str(bad),
                         "--quick", "--minutes", "0.05", "--out", str(tmp_path / "run2")], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode != 0 and "vertices" in r.stderr
+
+
+def test_bench_vae_halves_reconstruct(translator, head):
+    """The VAE_X decoder and VAE_Y encoder shipped for the benchmark close the round trips."""
+    from magic_mirror_addon.translate.network import EXTRA_FILE
+
+    t = load_translator()
+    t.load_extra(EXTRA_FILE)
+    V, _ = faces(head, 2, 2, seed=12)
+    R = t.decode_regular(t.encode_regular(V))
+    assert np.linalg.norm(R - V, axis=2).mean() < 2e-3  # metres, mean per vertex
+    C = t.caricature(V)
+    C2 = t.decode_caricature(t.encode_caricature(C))
+    assert np.linalg.norm(C2 - C, axis=2).mean() < 2e-3
