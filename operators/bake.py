@@ -46,6 +46,7 @@ REGIONS = ("nose", "chin_jaw", "forehead", "ears", "eyes", "mouth")  # the trans
 
 
 from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
+from ..magic_mirror_addon.translate.smoothing import SMOOTH_MU
 
 
 class BakeError(MagicMirrorError, RuntimeError):
@@ -372,8 +373,9 @@ class MagicMirrorBakeSettings(PropertyGroup):
 
     strength: FloatProperty(name="Strength", default=1.0, min=0.0, max=2.0,
                             description="Exaggeration: 0 the person's own face, 1 the translator, above 1 stronger")
-    smoothing: FloatProperty(name="Smoothing", default=0.001, min=0.0, max=10.0, precision=4,
-                             description="Temporal smoothing of the caricature in the translator's latent space")
+    smoothing: FloatProperty(name="Smoothing", default=SMOOTH_MU, min=0.0, max=100.0, precision=3,
+                             description="Temporal smoothing of the caricature in the translator's latent space "
+                             "(mu of the paper's smoothing, in the translator's units; 0: off)")
     show_regions: BoolProperty(name="Regions", default=False)
     region_nose: FloatProperty(name="Nose", default=1.0, min=0.0, max=2.0)
     region_chin_jaw: FloatProperty(name="Chin and Jaw", default=1.0, min=0.0, max=2.0)

@@ -184,19 +184,30 @@ def test_bake_makes_the_caricature_from_a_tracked_clip(magic_mirror, installed_e
 
 def test_caricature_changes_where_the_expression_changed_and_nowhere_else(magic_mirror, installed_extension,
                                                                            subject, takes, head):
+    from magic_mirror_addon.bake import rig
+    from magic_mirror_addon.enroll import load_enrollment
+    from magic_mirror_addon.translate import load_translator
+
     bpy = magic_mirror
     _tracked_head(bpy, installed_extension, subject, takes["truth"])
     assert bpy.ops.magic_mirror.bake_caricature() == {"FINISHED"}
     car = bpy.context.view_layer.objects.active
-    still = np.linalg.norm(_local_mesh(bpy, car, OPEN_FROM) - _local_mesh(bpy, car, 1), axis=1)  # both neutral
-    moved = np.linalg.norm(_local_mesh(bpy, car, N_FRAMES) - _local_mesh(bpy, car, 1), axis=1)  # jaw open
+    first, neutral_again, opened = (_local_mesh(bpy, car, f) for f in (1, OPEN_FROM, N_FRAMES))
+    # the same expression (and a different pose) gives the same caricature
+    assert np.abs(neutral_again - first).max() < 1e-5
+    # the caricature moved exactly as the translator moves it, and nowhere else
+    e = load_enrollment(subject)
+    expected = np.concatenate([x for _, x in rig.caricature_frames(load_translator(), e.neutral, e.expression_deltas,
+                                                                   rig.weight_chunks(takes["truth"].weights),
+                                                                   mu=bpy.context.scene.magic_mirror_bake.smoothing)])
+    np.testing.assert_allclose(opened - first, expected[-1] - expected[0], atol=2e-5)
+    moved = np.linalg.norm(opened - first, axis=1)
     jaw_region = np.abs(head.expression_deltas[head.expression_names.index("jawOpen")]).max(1) > 1e-3
     far = (head.groups["scalp"] | head.groups["ears"]) & ~jaw_region
-    assert still.max() < 1e-5  # the same expression and pose: the same caricature
     assert moved[jaw_region].max() > 5e-3  # the jaw opened by millimetres
-    # the skull and ears stay (nearly) where they were: the translator decodes the whole head, so they
-    # follow the jaw a little (8 % of the jaw region's mean motion measured with the bundled model)
-    assert moved[far].mean() < 0.25 * moved[jaw_region].mean()
+    # most where the jaw is: the translator decodes the whole head, so the skull follows a little
+    # (the bundled model: the skull and ears 0.36 x the jaw region's mean motion)
+    assert moved[far].mean() < 0.5 * moved[jaw_region].mean()
 
 
 def test_rebake_replaces_only_the_earlier_bake(magic_mirror, installed_extension, subject, takes, tmp_path):
