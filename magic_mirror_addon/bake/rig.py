@@ -8,7 +8,7 @@ sum_i w_ki c_i. The corrective is the exact result per frame (``pc2.py``), which
 Cache modifier mixes over the rig: rig + f (exact - rig), so its factor f dials the exact result
 (1) down to the rig alone (0), linearly, with no other change. ("Integrate" mode, which adds the
 shape keys' deformation to the cache, transfers it in each face's tangent frame: measured up to
-77 mm off on an opening jaw, so it is not used; docs/bake.md.)
+77 mm off on an opening jaw with a stand-in non-linear map, so it is not used; docs/bake.md.)
 
 Everything is streamed in chunks of frames: memory does not grow with the take's length.
 """
