@@ -122,3 +122,26 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if BLENDER_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.blender)
+
+
+_session_status: list[int] = []
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _session_status.append(int(exitstatus))
+
+
+def pytest_unconfigure(config):
+    """End the process with pytest's own status once the report is written, on bpy before 5.0.
+
+    bpy 4.2 crashes (SIGSEGV) while the interpreter tears its modules down after the glTF
+    importer/exporter has run in the process (tests/test_blender_bake.py's round trip), after every
+    test has passed and the summary has been printed; that exit code would hide the real result.
+    """
+    bpy = sys.modules.get("bpy")
+    if bpy is None or not _session_status or tuple(bpy.app.version) >= (5, 0, 0):
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    shutil.rmtree(_BLENDER_USER, ignore_errors=True)
+    os._exit(_session_status[-1])
