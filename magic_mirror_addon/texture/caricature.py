@@ -86,12 +86,47 @@ def view_masks(enrollment, images: Sequence[np.ndarray], person: bool = True) ->
     return masks
 
 
+STYLE_FACE_SIZE = 512  # a built-in or learned style runs on the head's crop scaled to this size
+
+
+def head_box(landmarks: np.ndarray, width: int, height: int, margin: float = 1.3) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1): a square around the face landmarks, ``margin`` times their extent from
+    the centre, so that it holds the hair and the ears; clipped to the image."""
+    lm = np.asarray(landmarks, np.float64)[:, :2]
+    lo, hi = lm.min(0), lm.max(0)
+    centre, half = (lo + hi) / 2, margin * float((hi - lo).max())
+    x0, y0 = np.floor(np.maximum(centre - half, 0)).astype(int)
+    x1, y1 = np.ceil(np.minimum(centre + half, (width, height))).astype(int)
+    return int(x0), int(y0), int(x1), int(y1)
+
+
+def stylize_head(img: np.ndarray, style: str, strength: float, box: tuple[int, int, int, int] | None,
+                 **params) -> np.ndarray:
+    """The view with its head stylized at STYLE_FACE_SIZE: a style's strokes and lines then have
+    the same size relative to the face whatever the photo's resolution and framing (a face a fifth
+    of the frame wide otherwise gets ink blots as wide as its eyes). Pixels outside ``box`` never
+    reach a head texel and keep the photo."""
+    if box is None:
+        return st.stylize(img, style, strength, **params)
+    x0, y0, x1, y1 = box
+    crop = img[y0:y1, x0:x1]
+    h, w = crop.shape[:2]
+    scale = STYLE_FACE_SIZE / max(h, w)
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    up = cv2.resize(crop, size, interpolation=cv2.INTER_CUBIC if scale > 1 else cv2.INTER_AREA)
+    styled = st.stylize(up, style, strength, **params)
+    out = img.copy()
+    out[y0:y1, x0:x1] = cv2.resize(styled, (w, h), interpolation=cv2.INTER_AREA if scale > 1 else cv2.INTER_LINEAR)
+    return out
+
+
 def stylize_views(images: Sequence[np.ndarray], style: str, strength: float = 1.0, *, reference=None,
-                  own_images=None, params: dict | None = None, masks=None,
+                  own_images=None, params: dict | None = None, masks=None, landmarks=None,
                   should_cancel: Callable[[], bool] | None = None) -> tuple[list[np.ndarray], str, dict]:
     """(stylized views, style applied, info). ``style``: a name of ``stylize.style_names()``;
     "reference" needs ``reference`` (path or RGB array), "images" needs ``own_images`` (paths or
-    arrays, one per view)."""
+    arrays, one per view). ``landmarks`` (one (468, 2) array per view, or None) frame each view's
+    head for the built-in and learned styles (``stylize_head``)."""
     params = params or {}
     if style == st.OWN or own_images is not None:
         if own_images is None:
@@ -107,10 +142,13 @@ def stylize_views(images: Sequence[np.ndarray], style: str, strength: float = 1.
         out, info = st.reference_style(images, ref, strength, masks=masks)
         return out, info["style"], info
     out = []
-    for img in images:
+    for k, img in enumerate(images):
         if should_cancel is not None and should_cancel():
             raise CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
-        out.append(st.stylize(img, style, strength, **params))
+        box = None
+        if landmarks is not None and k < len(landmarks) and landmarks[k] is not None:
+            box = head_box(landmarks[k], img.shape[1], img.shape[0])
+        out.append(stylize_head(img, style, strength, box, **params))
     return out, style, {}
 
 
@@ -179,7 +217,8 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
     t = time.perf_counter()
     progress(0.15, f"stylizing {len(views)} views ({style})")
     stylized, applied, info = stylize_views(views, style, strength, reference=reference, own_images=images,
-                                            params=params, masks=masks, should_cancel=should_cancel)
+                                            params=params, masks=masks, should_cancel=should_cancel,
+                                            landmarks=getattr(enrollment, "view_landmarks", None))
     timings["stylize_s"] = round(time.perf_counter() - t, 3)
     check()
     t = time.perf_counter()
