@@ -72,23 +72,6 @@ def performance_take(enrollment_dir: Path, n_frames: int, fps: float, size: int)
                 source="scripted performance", frame_index=np.arange(n), expression_names=list(head.expression_names))
 
 
-def write_mp4(path: Path, frames: list[Path], fps: float) -> Path:
-    """PNG frames -> an MP4 for the tracker (OpenCV's mp4v encoder)."""
-    import cv2
-
-    first = cv2.imread(str(frames[0]))
-    h, w = first.shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
-    if not writer.isOpened():
-        raise RuntimeError(f"cannot write {path} with OpenCV's mp4v encoder")
-    try:
-        for f in frames:
-            writer.write(cv2.imread(str(f)))
-    finally:
-        writer.release()
-    return path
-
-
 def _headless(args: list[str]) -> dict:
     from .bake.cli import run_headless
 
@@ -139,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
 
         t0 = time.perf_counter()
         from .track.take import save_take
+        from .performance import write_mp4
 
         truth = save_take(performance_take(enrollment, args.frames, FPS, SIZE), out / "performance_truth.npz")
         footage = out / "footage"

@@ -10,6 +10,7 @@ magic_mirror_dev/performance.py for benchmarks and tests).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -105,3 +106,22 @@ def camera_poses(perf: Performance, pivot: np.ndarray, size: int) -> tuple[np.nd
         Rs.append(cam0.R @ Rp)
         ts.append(cam0.R @ (pivot - Rp @ pivot + d) + cam0.t)
     return intrinsics(f, size, size), np.stack(Rs), np.stack(ts)
+
+
+def write_mp4(path: Path, frames: list[Path] | list[np.ndarray], fps: float) -> Path:
+    """Frames (PNG paths or RGB arrays) -> an MP4 (OpenCV's mp4v encoder; visually near-lossless at
+    these sizes, so a tracker sees the render)."""
+    import cv2
+
+    first = frames[0] if isinstance(frames[0], np.ndarray) else cv2.imread(str(frames[0]))[:, :, ::-1]
+    h, w = first.shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+    if not writer.isOpened():
+        raise RuntimeError(f"cannot write {path} with OpenCV's mp4v encoder")
+    try:
+        for f in frames:
+            rgb = f if isinstance(f, np.ndarray) else cv2.imread(str(f))[:, :, ::-1]
+            writer.write(np.ascontiguousarray(rgb[:, :, ::-1]))
+    finally:
+        writer.release()
+    return path

@@ -26,6 +26,7 @@ import numpy as np
 
 from magic_mirror_addon.camera import Camera
 from magic_mirror_addon.performance import (  # noqa: F401  (re-exported)
+    write_mp4,
     DISTANCE, EVENTS, LENS_MM, MAX_PITCH, MAX_ROLL, MAX_YAW, SENSOR_MM, SPEECH, Performance, camera_poses,
     face_pivot, head_rotation, scripted_performance)
 from magic_mirror_addon.paths import ROOT_DIR
@@ -149,25 +150,6 @@ def render_performance(perf: Performance, out_dir: Path | str, subject: Path | s
                         yaw_pitch_roll=perf.yaw_pitch_roll, expression_names=np.array(perf.names),
                         subject=np.array(str(subject) if subject else "template"))
     return RenderedPerformance(out_dir, paths, movie, truth)
-
-
-def write_mp4(path: Path, frames: list[Path] | list[np.ndarray], fps: float) -> Path:
-    """Frames (PNG paths or RGB arrays) -> an MP4 (OpenCV's mp4v encoder; visually near-lossless at
-    these sizes, so a tracker sees the render)."""
-    import cv2
-
-    first = frames[0] if isinstance(frames[0], np.ndarray) else cv2.imread(str(frames[0]))[:, :, ::-1]
-    h, w = first.shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
-    if not writer.isOpened():
-        raise RuntimeError(f"cannot write {path} with OpenCV's mp4v encoder")
-    try:
-        for f in frames:
-            rgb = f if isinstance(f, np.ndarray) else cv2.imread(str(f))[:, :, ::-1]
-            writer.write(np.ascontiguousarray(rgb[:, :, ::-1]))
-    finally:
-        writer.release()
-    return path
 
 
 def load_truth(path: Path | str) -> dict:
