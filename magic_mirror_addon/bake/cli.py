@@ -67,32 +67,24 @@ def _check(path: Path, what: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        _check(args.subject / "enrollment.npz", "enrollment folder (run enroll first)")
-        _check(args.take, "take (run track first)")
-        cmd = ["bake", str(args.subject.resolve()), str(args.take.resolve()), str(args.output.resolve())]
-        for flag, value in (("--strength", args.strength), ("--render", args.render), ("--gltf", args.gltf),
-                            ("--abc", args.abc), ("--name", args.name)):
-            if value is not None:
-                cmd += [flag, str(value.resolve() if isinstance(value, Path) else value)]
-        made = run_headless(cmd)
-    except MagicMirrorError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    _check(args.subject / "enrollment.npz", "enrollment folder (run enroll first)")
+    _check(args.take, "take (run track first)")
+    cmd = ["bake", str(args.subject.resolve()), str(args.take.resolve()), str(args.output.resolve())]
+    for flag, value in (("--strength", args.strength), ("--render", args.render), ("--gltf", args.gltf),
+                        ("--abc", args.abc), ("--name", args.name)):
+        if value is not None:
+            cmd += [flag, str(value.resolve() if isinstance(value, Path) else value)]
+    made = run_headless(cmd)
     print(json.dumps(made, indent=1))
     return 0
 
 
 def run_export(args: argparse.Namespace) -> int:
-    try:
-        _check(args.blend, ".blend written by bake")
-        cmd = ["export", str(args.blend.resolve())]
-        for flag, value in (("--gltf", args.gltf), ("--abc", args.abc), ("--csv", args.csv)):
-            if value is not None:
-                cmd += [flag, str(value.resolve())]
-        made = run_headless(cmd)
-    except MagicMirrorError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    _check(args.blend, ".blend written by bake")
+    cmd = ["export", str(args.blend.resolve())]
+    for flag, value in (("--gltf", args.gltf), ("--abc", args.abc), ("--csv", args.csv)):
+        if value is not None:
+            cmd += [flag, str(value.resolve())]
+    made = run_headless(cmd)
     print(json.dumps(made, indent=1))
     return 0
