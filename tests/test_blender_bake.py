@@ -205,9 +205,8 @@ def test_caricature_changes_where_the_expression_changed_and_nowhere_else(magic_
     jaw_region = np.abs(head.expression_deltas[head.expression_names.index("jawOpen")]).max(1) > 1e-3
     far = (head.groups["scalp"] | head.groups["ears"]) & ~jaw_region
     assert moved[jaw_region].max() > 5e-3  # the jaw opened by millimetres
-    # most where the jaw is: the translator decodes the whole head, so the skull follows a little
-    # (the bundled model: the skull and ears 0.36 x the jaw region's mean motion)
-    assert moved[far].mean() < 0.5 * moved[jaw_region].mean()
+    # where the jaw is: the scalp and ears stay almost still (the translator's L_dexp)
+    assert moved[far].mean() < 0.1 * moved[jaw_region].mean()
 
 
 def test_rebake_replaces_only_the_earlier_bake(magic_mirror, installed_extension, subject, takes, tmp_path):

@@ -66,14 +66,16 @@ def test_numpy_inference_equals_torch(translator, head):
     V, _ = faces(head, 3, 2, seed=101)
     z = translator.encode_regular(V)
     zc = translator.latent_to_caricature(z)
-    C = translator.decode_caricature(zc)
+    C = translator.caricature(V)  # D_Y(G(E_X(x))) + x - D_X(E_X(x)), the whole shipped path
     with torch.no_grad():
         u = torch.from_numpy(V.reshape(len(V), -1) * 1000.0 - translator.x_mean).reshape(len(V), -1, 3)
         zt = vx.encode(u)[0]
         zct = g(zt)
-        Ct = ((vy.decode(zct).reshape(len(V), -1) + torch.from_numpy(translator.y_mean)) / 1000.0).reshape(C.shape)
+        y = vy.decode(zct).reshape(len(V), -1) + torch.from_numpy(translator.y_mean)
+        x = vx.decode(zt).reshape(len(V), -1) + torch.from_numpy(translator.x_mean)
+        Ct = ((y - x) / 1000.0).reshape(C.shape).numpy() + V
     assert np.abs(z - zt.numpy()).max() < 1e-3
-    assert np.abs(C - Ct.numpy()).max() < 1e-4  # metres: 0.1 mm
+    assert np.abs(C - Ct).max() < 1e-4  # metres: 0.1 mm
     assert z.shape == (6, 200) and zc.shape == (6, 350) and C.shape == V.shape
 
 
@@ -219,7 +221,7 @@ def test_retraining_on_a_folder_of_obj_caricatures(head, tmp_path):
 
 
 def test_bench_vae_halves_reconstruct(translator, head):
-    """The VAE_X decoder and VAE_Y encoder shipped for the benchmark close the round trips."""
+    """The VAE_X decoder (shipped) and VAE_Y encoder (bench data) close the round trips."""
     from magic_mirror_addon.translate.network import EXTRA_FILE
 
     t = load_translator()
@@ -230,3 +232,65 @@ def test_bench_vae_halves_reconstruct(translator, head):
     C = t.caricature(V)
     C2 = t.decode_caricature(t.encode_caricature(C))
     assert np.linalg.norm(C2 - C, axis=2).mean() < 2e-3
+
+
+def test_opening_the_jaw_leaves_the_skull_of_the_caricature_in_place(translator, head):
+    """An expression changes the caricature where it changes the face: with only jawOpen moving, the
+    vertices no expression moves (scalp, ears, back of the head) stay far stiller than the jaw."""
+    V, _ = faces(head, 2, 1, seed=21)
+    jaw = head.expression_deltas[head.expression_names.index("jawOpen")]
+    for v in V:
+        a, b = translator.caricature(np.stack([v, v + 0.8 * jaw]))
+        moved = np.linalg.norm(b - a, axis=1)
+        still = np.linalg.norm(head.expression_deltas, axis=2).max(0) < 1e-6
+        jaw_region = np.linalg.norm(jaw, axis=1) > 1e-3
+        assert moved[jaw_region].mean() > 3e-3  # the caricature opens its jaw (mm-scale)
+        assert moved[still].mean() < 0.1 * moved[jaw_region].mean()
+
+
+def test_expression_difference_loss_is_zero_only_when_expressions_carry_over():
+    torch = pytest.importorskip("torch")
+    from magic_mirror_addon.translate.train_translator import expression_difference_loss
+
+    rng = np.random.default_rng(3)
+    inp = torch.from_numpy(rng.normal(size=(8, 50, 3)).astype(np.float32))
+    shift = torch.from_numpy(np.repeat(rng.normal(size=(2, 1, 50, 3)), 4, 1).reshape(8, 50, 3).astype(np.float32))
+    assert float(expression_difference_loss(inp + shift, inp, 4)) < 1e-6  # one caricature identity per group
+    flat = inp.clone()
+    flat[1] = flat[0]  # one shape of the first group lost its expression
+    assert float(expression_difference_loss(flat + shift, inp, 4)) > 0.05
+
+
+def test_discriminator_features_ignore_the_expressions(head):
+    pytest.importorskip("torch")
+    import torch
+    from magic_mirror_addon.translate.train_nets import MeshDiscriminator
+
+    rng = np.random.default_rng(4)
+    n = head.n_vertices * 3
+    basis = np.linalg.qr(rng.normal(size=(n, 64)))[0].T.astype(np.float32)
+    basis[:8] = head.expression_deltas[:8].reshape(8, -1) / np.linalg.norm(head.expression_deltas[:8].reshape(8, -1), axis=1, keepdims=True)
+    D = MeshDiscriminator(basis, np.ones(64, np.float32))
+    D.ignore_expressions(head.expression_deltas)
+    mix = torch.from_numpy(np.tensordot(rng.uniform(0, 1, (3, 46)), head.expression_deltas, 1).astype(np.float32) * 1000)
+    ident = torch.from_numpy((head.shape(head.sample_identity(rng)) - head.vertices)[None].astype(np.float32) * 1000)
+    assert float(D.features(mix).abs().max()) < 1e-3 * float(mix.abs().max())
+    assert float(D.features(ident).norm()) > 0.1
+
+
+def test_retrain_gan_keeps_the_vaes_and_trains_the_cyclegan_again(tmp_path):
+    pytest.importorskip("torch")
+    run = tmp_path / "run"
+    base = [sys.executable, "-m", "magic_mirror_addon", "train-translator", "--quick"]
+    r = subprocess.run(base + ["--minutes", "0.1", "--out", str(run)], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    again = tmp_path / "again"
+    r = subprocess.run(base + ["--minutes", "0.05", "--out", str(again), "--retrain-gan", str(run / "checkpoint.pt")],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "CycleGAN trains again" in r.stdout
+    with np.load(run / "translator.npz") as a, np.load(again / "translator.npz") as b:
+        for k in a.files:
+            if k.startswith(("ex__", "dx__", "dy__")):
+                assert np.array_equal(a[k], b[k]), k  # the VAEs are the first run's
+        assert any(not np.array_equal(a[k], b[k]) for k in a.files if k.startswith("g__"))  # G trained on

@@ -50,8 +50,8 @@ def main() -> int:
         "",
         "The VAE-CycleGAN of the paper's \"3D Style Translation\" (design: `docs/translator.md`), trained on this",
         "project's synthesized shapes on a 2-core CPU. Inference: `magic_mirror_addon/translate/network.py`",
-        "(numpy; `load_translator()`). Plain arrays (npz, no pickle): the mesh hierarchy, the VAE_X encoder,",
-        "G and the VAE_Y decoder (`magic_mirror_addon/translate/export.py` lists the keys).",
+        "(numpy; `load_translator()`). Plain arrays (npz, no pickle): the mesh hierarchy, the VAE_X encoder and",
+        "decoder, G and the VAE_Y decoder (`magic_mirror_addon/translate/export.py` lists the keys).",
         "",
         f"- `translator.npz`: {len(data) / 1e6:.2f} MB, sha256 `{sha}`",
         f"- which model: {meta.get('note', '')}{' - ' + a.note if a.note else ''}",
@@ -65,8 +65,9 @@ def main() -> int:
     ]
     for name, f in sorted(man.get("files", {}).items()):
         lines.append(f"- {name}: {f}")
-    lines += ["", "## Losses", "L_rec (L1) + 1e-5 L_KL + 5 L_exp + 1 L_id for both VAEs; L_adv + 10 L_cyc + 5 L_ang + 1 L_pair for",
-              "the CycleGAN (millimetre units; table in docs/translator.md)."]
+    lines += ["", "## Losses", "L_rec (L1) + 1e-5 L_KL + 5 L_exp + 1 L_id for both VAEs; L_adv + 10 L_cyc + 5 L_ang + 1 L_pair",
+              "+ 2 L_dexp for the CycleGAN, its discriminators blind to the 46 expressions (millimetre units;",
+              "table in docs/translator.md)."]
     if rep:
         lines += ["", "## Metrics (report.json of the run; held-out shapes)", "", "| metric | value |", "|---|---|"]
         for k, v in rep.items():
@@ -75,7 +76,7 @@ def main() -> int:
             lines.append(f"| {k} | {json.dumps(v)} |")
         lines += ["", "Final losses (mean of the last 20 records per phase):", "", "```", json.dumps(rep.get("final_losses", {}), indent=1), "```",
                   "", "![loss curves](../../docs/translator_loss_curves.png)"]
-    lines += ["", "## Rebuild", "```", a.command, "python tools/translator_card.py out/translator", "```",
+    lines += ["", "## Rebuild", "```", *a.command.split(" && "), "python tools/translator_card.py out/translator", "```",
               "On another machine the figures differ (the schedule is a time budget, not a step count)."]
     (DEST / "README.md").write_text("\n".join(lines) + "\n")
     print(f"installed {DEST / 'translator.npz'} sha256 {sha}")

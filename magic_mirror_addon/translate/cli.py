@@ -103,7 +103,7 @@ def _train(args) -> int:
     try:
         path = main(Path(args.data) if args.data else None, Path(args.out), args.minutes, args.resume, args.quick,
                     Path(args.caricatures) if args.caricatures else None, Path(args.init) if args.init else None,
-                    args.seed)
+                    args.seed, Path(args.retrain_gan) if args.retrain_gan else None)
     except (TranslatorError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -130,5 +130,7 @@ def add_parser(sub) -> None:
     t.add_argument("--quick", action="store_true", help="a small synthetic data set (smoke runs)")
     t.add_argument("--caricatures", help="a folder of your own caricature OBJs (template topology) as domain Y")
     t.add_argument("--init", help="start from a run's checkpoint.pt (its VAE_X is kept)")
+    t.add_argument("--retrain-gan", metavar="CHECKPOINT", help="keep a run's VAEs (its checkpoint.pt) and train "
+                                                                "only the CycleGAN again, for --minutes")
     t.add_argument("--seed", type=int, default=0)
     t.set_defaults(func=_train)

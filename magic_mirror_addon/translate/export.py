@@ -2,7 +2,8 @@
 
 Keys: ``meta`` (JSON string), the mesh hierarchy (``h_*``, hierarchy.py), the template-relative domain
 means ``x_mean_mm`` / ``y_mean_mm`` (V*3,), and the torch state of the three inference modules under
-prefixes ``ex__`` (VAE_X encoder), ``g__`` (G) and ``dy__`` (VAE_Y decoder), in torch layout
+prefixes ``ex__`` (VAE_X encoder), ``dx__`` (VAE_X decoder: the input's detail its code misses),
+``g__`` (G) and ``dy__`` (VAE_Y decoder), in torch layout
 (weights (out, in)). Written without pickle; loaded with ``allow_pickle=False``.
 """
 
@@ -33,7 +34,9 @@ def translator_arrays(tr, note: str) -> dict[str, np.ndarray]:
     ex["enc_pca.weight"] = ex["enc_pca.weight"] / ex.pop("pca_std")[None, :]  # folded: acts on raw coefficients
     dy = _select(tr.vae_y.state_dict(), DEC_KEYS)
     dy["dec_pca.weight"] = dy["dec_pca.weight"] * dy.pop("pca_std")[:, None]
-    for pre, sd in (("ex__", ex), ("dy__", dy), ("g__", _select(tr.G.state_dict(), ("",)))):
+    dx = _select(tr.vae_x.state_dict(), DEC_KEYS)
+    dx["dec_pca.weight"] = dx["dec_pca.weight"] * dx.pop("pca_std")[:, None]
+    for pre, sd in (("ex__", ex), ("dx__", dx), ("dy__", dy), ("g__", _select(tr.G.state_dict(), ("",)))):
         for k, v in sd.items():
             a[pre + k] = v
     meta = {"format": "magic-mirror-translator/1", "latent_x": LATENT_X, "latent_y": LATENT_Y, "pca_k": PCA_K,
@@ -66,15 +69,11 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> str:
 
 
 def extra_arrays(tr) -> dict[str, np.ndarray]:
-    """The two VAE halves inference does not need (VAE_X decoder ``dx__``, VAE_Y encoder ``ey__``), for
-    the benchmark's reconstruction figures; same layout as translator.npz."""
-    dx = _select(tr.vae_x.state_dict(), DEC_KEYS)
-    dx["dec_pca.weight"] = dx["dec_pca.weight"] * dx.pop("pca_std")[:, None]
+    """The VAE half inference does not need (VAE_Y encoder ``ey__``), for the benchmark's
+    reconstruction figure; same layout as translator.npz."""
     ey = _select(tr.vae_y.state_dict(), ENC_KEYS)
     ey["enc_pca.weight"] = ey["enc_pca.weight"] / ey.pop("pca_std")[None, :]
-    a = {"dx__" + k: v for k, v in dx.items()}
-    a.update({"ey__" + k: v for k, v in ey.items()})
-    return a
+    return {"ey__" + k: v for k, v in ey.items()}
 
 
 def export_translator(tr, path: Path, note: str) -> str:
@@ -84,7 +83,7 @@ def export_translator(tr, path: Path, note: str) -> str:
 
 
 def torch_modules(arrays: dict[str, np.ndarray]):
-    """(VAE_X with its encoder loaded, G, VAE_Y with its decoder loaded) from exported arrays."""
+    """(VAE_X with its encoder and decoder loaded, G, VAE_Y with its decoder loaded) from exported arrays."""
     import torch
 
     from .hierarchy import Hierarchy
@@ -99,6 +98,9 @@ def torch_modules(arrays: dict[str, np.ndarray]):
 
     vx = MeshVAE(hier, meta["latent_x"], np.asarray(arrays["ex__pca"]), np.ones(k, np.float32))
     vx.load_state_dict(state("ex__"), strict=False)
+    if "dx__pca" in arrays:  # the decoder's own PCA basis (the encoder's is loaded above)
+        dec = {n: t for n, t in state("dx__").items() if n != "pca"}
+        vx.load_state_dict(dec, strict=False)
     vy = MeshVAE(hier, meta["latent_y"], np.asarray(arrays["dy__pca"]), np.ones(k, np.float32))
     vy.load_state_dict(state("dy__"), strict=False)
     g = Mapper(meta["latent_x"], meta["latent_y"])

@@ -1,7 +1,10 @@
 """Inference of the VAE-CycleGAN translator in numpy (never imports torch).
 
 ``Translator`` reads ``translator.npz`` (export.py) and runs E_X (regular shape -> 200-d code),
-G (-> 350-d caricature code) and D_Y (-> caricature shape). Shapes are head-coordinate vertices in
+G (-> 350-d caricature code) and D_Y (-> caricature shape). What the regular code cannot hold (the
+input minus its VAE_X reconstruction D_X(E_X(x)), fine detail of the landmarks and the person) is
+carried over onto the caricature, as the 3D-Baseline carries over what its landmark space misses: without
+it the VAE's 0.5-0.8 mm reconstruction error alone changed the landmark angles by 2.5-6.7 degrees. Shapes are head-coordinate vertices in
 metres (the head template's frame, as the enrollment and the tracker produce); the networks work in
 millimetres about each domain's mean. ``translate`` blends input and caricature with a strength
 s in [0, 2] (0: the input, 1: the translator, above 1: further along the same displacement),
@@ -88,6 +91,7 @@ class Translator:
         self._extra = None
         self.encoder_x = (self.enc, self.enc_mu_wt, self.enc_mu_b, self.enc_pca_t, self.enc_pca_wt)
         self.decoder_y = (self.dec_in, self.dec, self.dec_pca_wt, self.dec_pca, self.y_mean)
+        self.decoder_x = self._decoder(a, "dx__", self.x_mean) if "dx__dec_in.weight" in a else None
 
     # ---- the two VAE halves outside inference (bench only; translator_vae_extra.npz)
     def load_extra(self, path: Path | str | None = None) -> None:
@@ -104,16 +108,30 @@ class Translator:
             "enc": ([_Conv(h.spirals[i], a[f"ey__enc.{i}.lin.weight"], a[f"ey__enc.{i}.lin.bias"]) for i in range(n - 1)],
                     np.ascontiguousarray(a["ey__mu.weight"].T), a["ey__mu.bias"], np.ascontiguousarray(a["ey__pca"].T),
                     np.ascontiguousarray(a["ey__enc_pca.weight"].T)),
-            "dec": ((np.ascontiguousarray(a["dx__dec_in.weight"].T), a["dx__dec_in.bias"]),
-                    [_Conv(h.spirals[n - 2 - i], a[f"dx__dec.{i}.lin.weight"], a[f"dx__dec.{i}.lin.bias"]) for i in range(n - 1)],
-                    np.ascontiguousarray(a["dx__dec_pca.weight"].T), np.ascontiguousarray(a["dx__pca"]), self.x_mean),
         }
+        if self.decoder_x is None and "dx__dec_in.weight" in a:  # a translator of before D_X was shipped
+            self.decoder_x = self._decoder(a, "dx__", self.x_mean)
+
+    def _decoder(self, a: dict[str, np.ndarray], pre: str, mean: np.ndarray):
+        h = self._hier
+        n = len(h.positions)
+        return ((np.ascontiguousarray(a[pre + "dec_in.weight"].T), a[pre + "dec_in.bias"]),
+                [_Conv(h.spirals[n - 2 - i], a[f"{pre}dec.{i}.lin.weight"], a[f"{pre}dec.{i}.lin.bias"]) for i in range(n - 1)],
+                np.ascontiguousarray(a[pre + "dec_pca.weight"].T), np.ascontiguousarray(a[pre + "pca"]), mean)
 
     def decode_regular(self, z: np.ndarray) -> np.ndarray:
-        """(N, 200) -> (N, V, 3) regular shapes D_X(z) (needs ``load_extra``)."""
-        if self._extra is None:
+        """(N, 200) -> (N, V, 3) regular shapes D_X(z)."""
+        if self.decoder_x is None:
             self.load_extra()
-        return self._decode(np.atleast_2d(np.asarray(z, np.float32)), self._extra["dec"])
+        if self.decoder_x is None:
+            raise TranslatorError(f"{self.source} has no VAE_X decoder: rebuild it with train-translator")
+        return self._decode(np.atleast_2d(np.asarray(z, np.float32)), self.decoder_x)
+
+    def detail(self, V: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """What the regular code z = E_X(V) does not hold: V - D_X(z) (0 for a file without D_X)."""
+        if self.decoder_x is None:
+            return np.zeros_like(V)
+        return V - self.decode_regular(z)
 
     def encode_caricature(self, V: np.ndarray) -> np.ndarray:
         """(N, V, 3) caricatures -> (N, 350) codes E_Y(y) (the VAE mean; needs ``load_extra``)."""
@@ -165,8 +183,10 @@ class Translator:
         return self._decode(np.atleast_2d(np.asarray(zc, np.float32)), self.decoder_y)
 
     def caricature(self, V: np.ndarray) -> np.ndarray:
-        """(N, V, 3) -> (N, V, 3): D_Y(G(E_X(x))), strength 1 everywhere."""
-        return self.decode_caricature(self.latent_to_caricature(self.encode_regular(V)))
+        """(N, V, 3) -> (N, V, 3): D_Y(G(E_X(x))) + x - D_X(E_X(x)), strength 1 everywhere."""
+        V = self._vertices(V)
+        z = self.encode_regular(V)
+        return self.decode_caricature(self.latent_to_caricature(z)) + self.detail(V, z)
 
     # ---- strength
     @property
@@ -210,9 +230,9 @@ def translate_sequence(translator: Translator, frames: Iterable[np.ndarray], mu:
     for chunk in frames:
         single = np.asarray(chunk).ndim == 2
         V = translator._vertices(chunk)
-        zc = translator.latent_to_caricature(translator.encode_regular(V))
-        zs = np.stack([smoother(z) for z in zc])
-        out = translator.blend(V, translator.decode_caricature(zs), s)
+        z = translator.encode_regular(V)
+        zs = np.stack([smoother(c) for c in translator.latent_to_caricature(z)])
+        out = translator.blend(V, translator.decode_caricature(zs) + translator.detail(V, z), s)
         yield out[0] if single else out
 
 

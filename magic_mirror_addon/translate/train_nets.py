@@ -181,6 +181,16 @@ class MeshDiscriminator(nn.Module):
     def features(self, u: torch.Tensor) -> torch.Tensor:
         return u.reshape(len(u), -1) @ self.proj.T
 
+    def ignore_expressions(self, deltas: np.ndarray) -> None:
+        """See shapes with their expression projected out (least squares on the 46 expression deltas,
+        (46, V, 3)): the discriminator then judges the caricature style of the identity, which G
+        should change, and not the expression statistics of the two data sets, which L_ang and
+        L_dexp keep as they are (without this it separated the domains by their expressions)."""
+        d = torch.from_numpy(np.asarray(deltas, np.float32).reshape(len(deltas), -1)).T  # (3V, 46)
+        q, _ = torch.linalg.qr(d)
+        with torch.no_grad():
+            self.proj.copy_(self.proj - (self.proj @ q) @ q.T)
+
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
         return self.l3(Fn.leaky_relu(self.l2(Fn.leaky_relu(self.l1(feat), 0.2)), 0.2))[:, 0]
 

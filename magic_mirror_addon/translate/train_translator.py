@@ -38,6 +38,12 @@ MU_CENTRE = 0.01  # mu_c of the centre loss (not given by the paper)
 MU_CYC = 10.0
 MU_ANG = 5.0
 MU_PAIR = 1.0
+# not in the paper: one person's caricatures differ from each other as that person's regular shapes do
+# (L_dexp below, mean |.| per coordinate in mm); the paper's L_pair alone left the identity drifting with
+# the expression (bench translate: identity_ratio 0.205 vs the 3D-Baseline's 0.104) and the skull moving
+# with the jaw
+MU_DEXP = 2.0
+MU_ADV = 3.0  # the paper: 1; ours 3 (docs/translator.md)
 TAU = 0.5  # contrastive margin on the cosine distance (not given by the paper)
 LATENT_X, LATENT_Y = 200, 350
 PCA_K = 128
@@ -233,6 +239,16 @@ def pair_loss(z: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:  # eq L_pa
     return torch.mean(same * d + (1 - same) * torch.clamp(TAU - d, min=0.0))
 
 
+def expression_difference_loss(out: torch.Tensor, inp: torch.Tensor, group: int) -> torch.Tensor:
+    """L_dexp: shapes come in consecutive groups of ``group`` of one identity; within a group the
+    translated shapes (B, V, 3) must differ from the group's mean as the inputs do (mm, mean |.|), so
+    expressions carry over and the identity stays one per person."""
+    b = len(out) // group * group
+    o = out[:b].reshape(-1, group, *out.shape[1:])
+    i = inp[:b].reshape(-1, group, *inp.shape[1:])
+    return torch.mean(torch.abs((o - o.mean(1, keepdim=True)) - (i - i.mean(1, keepdim=True))))
+
+
 # ---------------------------------------------------------------- trainer
 
 class Trainer:
@@ -314,6 +330,7 @@ class Trainer:
         init_mapper_as_identity(self.G, self.Px, self.sx, self.mx, self.Py, self.sy, self.my, LATENT_X, LATENT_Y)
         init_mapper_as_identity(self.F, self.Py, self.sy, self.my, self.Px, self.sx, self.mx, LATENT_Y, LATENT_X)
         self.D_x, self.D_y = MeshDiscriminator(self.Px, self.sx), MeshDiscriminator(self.Py, self.sy)
+        self.expression_free_discriminators()
         self.opt.update({
             "vae_y": torch.optim.Adam(list(self.vae_y.parameters()) + list(self.id_y.parameters()), LR_VAE),
             "gan": torch.optim.Adam(list(self.G.parameters()) + list(self.F.parameters()), LR_GAN, betas=(0.5, 0.999)),
@@ -353,6 +370,23 @@ class Trainer:
                 if k in state["opt"]:
                     o.load_state_dict(state["opt"][k])
             self.prog = Progress(**state["prog"])
+
+    def expression_free_discriminators(self) -> None:
+        for D in (self.D_x, self.D_y):
+            D.ignore_expressions(self.head.expression_deltas)
+
+    def restart_gan(self) -> None:
+        """Keep the loaded VAEs; train the CycleGAN again (from the loaded G, F and discriminators) for
+        this run's whole budget, on the data as it is now (e.g. a completed Y2)."""
+        el = {k: v for k, v in self.prog.elapsed.items() if k in ("vae_x", "vae_y")}
+        el["_limit_gan"] = 0.94 * self.budget
+        hist = {k: v for k, v in self.prog.history.items() if not k.startswith("gan")}
+        self.prog = Progress(phase="latents", step=0, elapsed=el, history=hist)
+        self.D_x, self.D_y = MeshDiscriminator(self.Px, self.sx), MeshDiscriminator(self.Py, self.sy)  # new judges
+        self.expression_free_discriminators()
+        self.opt["disc"] = torch.optim.Adam(list(self.D_x.parameters()) + list(self.D_y.parameters()), LR_GAN,
+                                            betas=(0.5, 0.999))
+        self.t_start = time.time()
 
     def record(self, phase: str, step: int, losses: dict) -> None:
         h = self.prog.history.setdefault(phase, [])
@@ -507,9 +541,11 @@ class Trainer:
         self.zx = self.encode_all(self.vae_x, x, self.mx)
         self.theta_x = self.theta_np(x.u)
         self.zy, self.theta_y, self.ylab, self.yheld = [], [], [], []
+        self.y_parts = []  # (first row in the concatenated codes, domain)
         for k in ("y1", "y2"):
             if k in self.data:
                 d = self.data[k]
+                self.y_parts.append((sum(len(z) for z in self.zy), d))
                 self.zy.append(self.encode_all(self.vae_y, d, self.my))
                 self.theta_y.append(self.theta_np(d.u))
                 self.ylab.append(d.ids if k == "y2" else np.full(len(d.u), -1))
@@ -571,9 +607,13 @@ class Trainer:
         cyc = torch.mean(torch.abs(self.F(gy) - zx)) + torch.mean(torch.abs(self.G(fx) - zy))  # eq L_cyc
         ang = torch.mean(torch.sum((th_gy - tx) ** 2, 1)) + torch.mean(torch.sum((th_fx - ty) ** 2, 1))  # eq L_ang
         pair = pair_loss(gy, xl) if len(self.xb.id_keys) else torch.zeros(())
+        dexp = torch.zeros(())
+        if len(self.xb.id_keys):
+            dexp = expression_difference_loss(mesh_y, self.xb.tensor(xi), BATCH // 4)
         if len(yi2):
             pair = pair + pair_loss(fx[-len(yi2):], torch.from_numpy(self.ylab[yi2]))  # eq L_pair on Y2
-        loss = adv + MU_CYC * cyc + MU_ANG * ang + MU_PAIR * pair
+            dexp = dexp + expression_difference_loss(mesh_x[-len(yi2):], self.y_vertices(yi2), BATCH // 4)
+        loss = MU_ADV * adv + MU_CYC * cyc + MU_ANG * ang + MU_PAIR * pair + MU_DEXP * dexp
         self.opt["gan"].zero_grad()
         loss.backward()
         self.opt["gan"].step()
@@ -585,7 +625,16 @@ class Trainer:
         self.opt["disc"].zero_grad()
         dl.backward()
         self.opt["disc"].step()
-        return {"loss": loss.item(), "adv": adv.item(), "cyc": cyc.item(), "ang": ang.item(), "pair": pair.item(), "disc": dl.item()}
+        return {"loss": loss.item(), "adv": adv.item(), "cyc": cyc.item(), "ang": ang.item(), "pair": pair.item(), "dexp": dexp.item(),
+                "disc": dl.item()}
+
+    def y_vertices(self, rows: np.ndarray) -> torch.Tensor:
+        """(n, V, 3) mm (about the template) of caricature rows of the concatenated codes."""
+        out = []
+        for r in rows:
+            start, dom = max((p for p in self.y_parts if p[0] <= r), key=lambda p: p[0])
+            out.append(dom.u[r - start])
+        return torch.from_numpy(np.stack(out).astype(np.float32))
 
     def export(self, path: Path, note: str) -> None:
         from .export import export_translator
@@ -618,7 +667,7 @@ def Batcher_for(tr: Trainer, name: str) -> Batcher:
 
 
 def main(data_dir: Path | None, out: Path, minutes: float, resume: bool, quick: bool, caricatures: Path | None = None,
-         init: Path | None = None, seed: int = 0) -> Path:
+         init: Path | None = None, seed: int = 0, retrain_gan: Path | None = None) -> Path:
     torch.set_num_threads(1)
     head = load_head()
     if quick:
@@ -642,6 +691,10 @@ def main(data_dir: Path | None, out: Path, minutes: float, resume: bool, quick: 
     if resume and tr.ckpt.is_file():
         tr.load(tr.ckpt)
         log(f"resumed at {tr.prog.phase} step {tr.prog.step}")
+    elif retrain_gan is not None:
+        tr.load(retrain_gan)
+        tr.restart_gan()
+        log(f"VAEs (and G, F as the start) from {retrain_gan}: the CycleGAN trains again for {minutes:g} min")
     elif init is not None:
         tr.load(init, modules_only=True)
         tr.prog.phase = "vae_y"  # a user's caricatures: VAE_X kept, VAE_Y fine-tuned, CycleGAN retrained

@@ -184,6 +184,26 @@ def jitter_sequence(neutral: np.ndarray, deltas: np.ndarray, frames: int, seed: 
     return (neutral[None] + np.tensordot(w, deltas, 1)).astype(np.float32)
 
 
+def matched_caricatures(path: Path, n_id: int, head, seed: int = 7) -> np.ndarray | None:
+    """(n_id * N_EXPR_REAL, V, 3): the last ``n_id`` caricature identities of Y2 (its neutrals and their
+    46 transferred expressions), each with N_EXPR_REAL expression mixes drawn as X's are: real
+    caricatures with the structure of the translated held-out set (few people, many expressions),
+    so that a Frechet distance computed from this few people has a reference of its own."""
+    if not path.is_file():
+        return None
+    with np.load(path) as z:
+        if "neutral" not in z.files or "deltas" not in z.files:
+            return None
+        neutral = z["neutral"][-n_id:].astype(np.float32)
+        deltas = z["deltas"][-n_id:].astype(np.float32)
+        valid = z["valid"][-n_id:] if "valid" in z.files else np.ones((n_id, 47), bool)
+    out = []
+    for i in range(len(neutral)):
+        d = deltas[i] * valid[i, 1:, None, None]  # an expression whose transfer was rejected is left out
+        out.append(expression_frames(neutral[i], d, N_EXPR_REAL, seed=seed + i))
+    return np.concatenate(out)
+
+
 def _person_rig(ops, neutral: np.ndarray) -> np.ndarray:
     from magic_mirror_addon.enroll.blendshapes import transfer_expressions
 
@@ -277,6 +297,14 @@ def run(args: argparse.Namespace) -> list[Row]:
                     "untranslated held-out X vs held-out Y1"))
     rows.append(Row("domain_distance_y_halves", round(metrics.domain_distance(space, Yh[:half], Yh[half:]), 2), "mm^2",
                     "held-out Y1: one half vs the other"))
+    Ym = matched_caricatures(data / "Y2.npz", n_id, head)
+    if Ym is not None:  # a set of real caricatures shaped like the translated one: n_id people x 50 mixes
+        rows.append(Row("domain_distance_y_matched", round(metrics.domain_distance(space, Ym, Yh[half:]), 2), "mm^2",
+                        f"{n_id} caricature identities of Y2 x {N_EXPR_REAL} expression mixes like X's, vs the same "
+                        "held-out Y1 half: the distance a translation as good as the data can reach with this "
+                        "few people"))
+        rows.append(Row("domain_distance_id_y_matched", code_distance(metrics.identity_code(Ym, head), yh_codes[half:]),
+                        "mm^2", "the same on identity codes"))
     rows.append(Row("domain_distance_id_identity", code_distance(metrics.identity_code(X, head), yh_codes[half:]), "mm^2",
                     "identity codes: untranslated held-out X vs held-out Y1"))
     rows.append(Row("domain_distance_id_y_halves", code_distance(yh_codes[:half], yh_codes[half:]), "mm^2",
