@@ -54,14 +54,18 @@ def _subject(subject, head):
     return e.neutral, e.expression_deltas, read_image(e.photo_texture_path)
 
 
-def _eyeballs(head, shapes: np.ndarray) -> dict:
+def _eyeballs(head, shapes: np.ndarray, neutral: np.ndarray) -> dict:
+    """The mouth cavity per frame and the eyeballs as the product places them on the neutral
+    (head/complete.py: fixed in the skull, so the lids close over them; they do not follow the lid
+    rim, which moves with a blink)."""
     try:
+        from magic_mirror_addon.head.complete import place_eyeballs
         from magic_mirror_dev.head_build import renders as hr
         cav = np.stack([v[hr.mouth_loop(head)].mean(0) + hr.MOUTH_CAVITY_OFFSET for v in shapes])
         out = {"cavity_centers": cav}
         if "eyeball_centers" in head.extras:
-            out.update(eyeball_centers=np.stack([hr.eyeball_centers(head, v) for v in shapes]),
-                       eyeball_radius=head.extras["eyeball_radius"])
+            eyes = place_eyeballs(head, neutral)
+            out.update(eyeball_centers=np.repeat(eyes.centers[None], len(shapes), 0), eyeball_radius=eyes.radius)
         return out
     except (ImportError, ValueError, KeyError):
         return {}
@@ -101,12 +105,15 @@ def performance_dir(perf: Performance, subject: Path | str | None = None, size: 
     h = hashlib.sha1()
     for a in (perf.weights, perf.yaw_pitch_roll, perf.shift):
         h.update(np.ascontiguousarray(a, np.float64).round(6).tobytes())
-    h.update(f"{perf.fps} {size} {samples} {LENS_MM} {_look_version()}".encode())
+    h.update(f"{perf.fps} {size} {samples} {LENS_MM} {_look_version()} {TRUTH_VERSION}".encode())
     if subject is not None:
         h.update((Path(subject) / "enrollment.npz").read_bytes())
     for a in shape or ():
         h.update(np.ascontiguousarray(a).tobytes())
     return (cache_dir or CACHE_DIR / "performances") / h.hexdigest()[:16]
+
+
+TRUTH_VERSION = "2"  # bump when what a performance render shows changes (2: eyeballs fixed in the skull)
 
 
 def _look_version() -> str:
@@ -140,7 +147,7 @@ def render_performance(perf: Performance, out_dir: Path | str, subject: Path | s
     names = [f"frame_{i:06d}.png" for i in range(len(cams))]
     paths = render_views(shapes, head.triangles, cams, out_dir, uv=head.uv, triangle_uv=head.triangle_uv,
                          texture=texture, samples=samples, threads=threads, names=names, read=False,
-                         **_eyeballs(head, shapes))
+                         **_eyeballs(head, shapes, neutral))
     movie = None
     if video:
         movie = write_mp4(out_dir / "performance.mp4", paths, perf.fps)

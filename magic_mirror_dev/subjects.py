@@ -45,10 +45,30 @@ def face_pivot(head) -> np.ndarray:
     return eyes + np.array([0.0, 0.09, -0.02])
 
 
+# sealed subjects: no perturbation up to the first ring count from a hole, full from the second: the
+# eyes' lids and the band the eyeballs are placed from (head/complete.py), and the lips
+SEAL_RINGS_EYES = (14, 22)
+SEAL_RINGS_MOUTH = (3, 10)
+
+
+def hole_fade(head) -> np.ndarray:
+    """(V,) 0 on the lids and lips next to the eye and mouth holes, rising smoothly to 1 beyond."""
+    from magic_mirror_addon.head.complete import _ring_distance, eye_loops, mouth_loop
+
+    out = np.ones(head.n_vertices)
+    for seeds, (r0, r1) in ((np.concatenate(eye_loops(head)), SEAL_RINGS_EYES), (mouth_loop(head), SEAL_RINGS_MOUTH)):
+        x = np.clip((_ring_distance(head, seeds, r1).astype(np.float64) - r0) / (r1 - r0), 0.0, 1.0)
+        out = np.minimum(out, x * x * (3 - 2 * x))
+    return out
+
+
 def smooth_perturbation(head, vertices: np.ndarray, rng: np.random.Generator, rms: float = PERTURB_RMS,
-                        n_bumps: int = 14) -> np.ndarray:
+                        n_bumps: int = 14, sealed: bool = False) -> np.ndarray:
     """Displacement (V, 3) along the normals: a sum of Gaussian bumps (width 1.5-3 cm) centred on
-    face vertices, scaled to ``rms`` over the face region."""
+    face vertices, scaled to ``rms`` over the face region. ``sealed`` fades it out on the lids and
+    lips (``hole_fade``): along the normals it pulls the two lips apart and the closed lids off the
+    eyeball, so a blink would show the eyeball and the mouth corner a dark gap (the tracking bench's
+    truth must look like a person)."""
     from magic_mirror_addon.mesh.geometry import vertex_normals
 
     face = np.flatnonzero(head.groups["face"])
@@ -58,17 +78,21 @@ def smooth_perturbation(head, vertices: np.ndarray, rng: np.random.Generator, rm
     amps = rng.normal(size=n_bumps)
     d2 = ((vertices[:, None, :] - centres[None]) ** 2).sum(-1)
     h = (amps[None] * np.exp(-d2 / (2 * widths[None] ** 2))).sum(1)
+    if sealed:
+        h *= hole_fade(head)
     h *= rms / np.sqrt(np.mean(h[face] ** 2))
     return (h[:, None] * normals).astype(np.float32)
 
 
-def subject_shape(head, seed: int, sigma: float = SIGMA, perturb_rms: float = PERTURB_RMS) -> tuple[np.ndarray, np.ndarray]:
-    """(identity (K,), ground-truth vertices (V, 3)) of synthetic subject ``seed``."""
+def subject_shape(head, seed: int, sigma: float = SIGMA, perturb_rms: float = PERTURB_RMS,
+                  sealed: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(identity (K,), ground-truth vertices (V, 3)) of synthetic subject ``seed`` (``sealed``: see
+    ``smooth_perturbation``)."""
     rng = np.random.default_rng(1000 + seed)
     alpha = rng.normal(size=len(head.identity_sigma)) * sigma * head.identity_sigma
     v = head.shape(identity=alpha).astype(np.float32)
     if perturb_rms > 0:
-        v = v + smooth_perturbation(head, v, rng, perturb_rms)
+        v = v + smooth_perturbation(head, v, rng, perturb_rms, sealed=sealed)
     return alpha, v
 
 
@@ -107,14 +131,14 @@ def bench_cameras(head, size: int, views=VIEWS_5):
 
 def render_subject(head, seed: int, size: int = 1024, samples: int = 16, views=VIEWS_5,
                    cache_dir: Path | None = None, sigma: float = SIGMA, perturb_rms: float = PERTURB_RMS,
-                   texture_size: int = 1024, landmarker=None, expression: dict | None = None
-                   ) -> tuple[np.ndarray, list[Path], list]:
+                   texture_size: int = 1024, landmarker=None, expression: dict | None = None,
+                   sealed: bool = False) -> tuple[np.ndarray, list[Path], list]:
     """Render (or fetch from the cache) subject ``seed``, optionally with an expression
     ({name: weight} of head.expression_names); returns (gt neutral vertices, png paths, cameras)."""
     sys.path.insert(0, str(ROOT_DIR / "tools"))
     from blender_render import render_views
 
-    alpha, verts = subject_shape(head, seed, sigma, perturb_rms)
+    alpha, verts = subject_shape(head, seed, sigma, perturb_rms, sealed)
     shown = verts
     if expression:
         w = np.zeros(len(head.expression_names), np.float32)

@@ -5,6 +5,12 @@ head model's shrink toward the mean face, so ``landmarks_for_view(neutral + delt
 exactly ``A(R, t) + B w`` with B (468, 3, 46) precomputed once per subject and A = the neutral's
 shrunk landmarks + the view offsets of the current pose. This is what makes the per-frame solve
 cheap: no mesh is evaluated while tracking.
+
+An enrolled subject's A also carries the landmark offsets of its enrollment (``enrollment_landmark_offset``):
+where the detector put this person's landmarks on the enrollment photos, beyond what the fitted
+neutral explains. Without them the tracker read that misfit as expression on every frame (on the
+synthetic bench a constant mouthPressLeft of 0.13 and mouthPucker of 0.10 at rest) and the
+reprojection NME on real footage was 1.77 % instead of 1.11 %.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ class TrackModel:
     cameras: list  # the enrollment's cameras (K, size) or []
     source: str = "template"
     texture: np.ndarray | None = None  # (H, W, 3) uint8 subject texture in the head's UV atlas (for E_flow)
+    landmark_offset: np.ndarray | None = None  # (468, 3) the enrollment's landmark offsets, already in base
 
     def landmarks(self, w: np.ndarray, R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
         """(468, 3) head-coordinate landmarks for weights ``w`` seen from pose (R, t)."""
@@ -63,8 +70,36 @@ def _landmark_basis(head: HeadModel, neutral: np.ndarray, deltas: np.ndarray) ->
     return base, basis
 
 
+OFFSET_RIDGE = 1e-2  # enrollment landmark offsets: ridge relative to the views' mean curvature (a few mm at most)
+
+
+def enrollment_landmark_offset(model: TrackModel, cameras, view_landmarks: np.ndarray,
+                               ridge: float = OFFSET_RIDGE) -> np.ndarray:
+    """(468, 3) head-frame offsets that move the model's neutral landmarks (with their view offsets)
+    onto the landmarks detected on the enrollment's views: per landmark, the least-squares 3D offset
+    whose projections best explain the 2D residuals of all views (each in eye-corner-distance units,
+    as E_fea), with a small ridge. Views at different angles pin all three coordinates."""
+    from .solve import _project, _projection_jacobian
+
+    A = np.zeros((468, 3, 3))
+    b = np.zeros((468, 3))
+    for cam, u in zip(cameras, np.asarray(view_landmarks, np.float64)):
+        K, R, t = (np.asarray(a, np.float64) for a in (cam.K, cam.R, cam.t))
+        X = (model.base + model.head.landmark_view_offsets(R, t)) @ R.T + t
+        r = u[:, :2] - _project(X, K)
+        scale2 = max(float(np.sum((u[33, :2] - u[263, :2]) ** 2)), 1.0)
+        J = _projection_jacobian(X, K) @ R  # (468, 2, 3) px per head metre
+        A += np.einsum("lij,lik->ljk", J, J) / scale2
+        b += np.einsum("lij,li->lj", J, r) / scale2
+    lam = ridge * float(np.trace(A, axis1=1, axis2=2).mean()) / 3.0
+    return np.linalg.solve(A + lam * np.eye(3)[None], b[..., None])[..., 0]
+
+
 def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None = None, cameras=None,
-               source: str = "", texture: np.ndarray | None = None) -> TrackModel:
+               source: str = "", texture: np.ndarray | None = None,
+               view_landmarks: np.ndarray | None = None) -> TrackModel:
+    """The tracking model of a neutral and its 46 deltas; with the enrollment's ``cameras`` and the
+    ``view_landmarks`` detected on them (one (468, 2) array per camera), its landmark offsets too."""
     head = head or load_head()
     neutral = np.asarray(neutral, np.float32)
     deltas = np.asarray(deltas, np.float32)
@@ -73,8 +108,13 @@ def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None =
                          f"({neutral.shape} / {deltas.shape}): enroll it again with this version")
     base, basis = _landmark_basis(head, neutral, deltas)
     lw = head.landmark_weights.astype(np.float64) if head.landmark_weights is not None else np.ones(468)
-    return TrackModel(head, neutral, deltas, base, basis, lw, list(head.expression_names), list(cameras or []), source,
-                      texture)
+    model = TrackModel(head, neutral, deltas, base, basis, lw, list(head.expression_names), list(cameras or []), source,
+                       texture)
+    if view_landmarks is not None and cameras and len(view_landmarks) == len(cameras):
+        offset = enrollment_landmark_offset(model, cameras, view_landmarks)
+        model.base = base + offset
+        model.landmark_offset = offset
+    return model
 
 
 def template_model(head: HeadModel | None = None, texture: np.ndarray | None = None) -> TrackModel:
@@ -98,4 +138,4 @@ def subject_model(subject_dir: Path | str, head: HeadModel | None = None) -> Tra
 
             texture = read_image(path)
             break
-    return make_model(e.neutral, e.expression_deltas, head, e.cameras, str(subject_dir), texture)
+    return make_model(e.neutral, e.expression_deltas, head, e.cameras, str(subject_dir), texture, e.view_landmarks)

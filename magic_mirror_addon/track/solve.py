@@ -22,10 +22,11 @@ squared pixels over 68 landmarks; ours is in squared eye-corner distances over 4
 factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. On the
 synthetic performance (48 frames, weight MAE over the moving units; all-zero weights 0.038)
 mu_spa 1e-3 / 7e-3 / 2e-2 / 5e-2 gave 0.155 / 0.050 / 0.039 / 0.034: the landmark model's own
-error (about 1.5 % NME) is what the L1 term must keep from turning into spurious weights; 2e-2
-is used. A larger mu_spa buys synthetic MAE with real-footage fit: mu_spa 5e-2 / 7e-2 gave 0.040 / 0.036
-on the synthetic subject but a reprojection NME of 2.14 / 2.22 % (lp_d19) and 2.16 / 2.35 % (lp_d0)
-against 1.91 / 1.74 % at 2e-2. The eye and brow units stay at 0 because of how little the landmarks
+error (about 1.5 % NME) is what the L1 term must keep from turning into spurious weights. Before
+the subject's model carried its enrollment's landmark offsets (below), 2e-2 was the best trade: a
+larger mu_spa bought synthetic MAE with real-footage fit (5e-2 / 7e-2: 0.040 / 0.036 on the synthetic
+subject but a reprojection NME of 2.14 / 2.22 % (lp_d19) and 2.16 / 2.35 % (lp_d0) against 1.91 /
+1.74 % at 2e-2). With the offsets 3e-2 is used. The eye and brow units stay at 0 because of how little the landmarks
 move with them: the L1 threshold of a unit, mu_spa / (2 |dE_fea/dw_k|^2), is 0.006 weight units for
 jawOpen, 0.03 for the smiles, 0.4 for the blinks and 4-7 for the brows (above the box). Measured
 and not used (synthetic subject / template MAE, real NME): capping every unit's threshold at 0.1-0.3
@@ -36,6 +37,17 @@ against the detected ones mapped through a linear calibration fitted on template
 mu_spa 2e-2: 0.055-0.104 (false blinks while smiling), at 5e-2: 0.039 with the correlation up
 from 0.17 to 0.24; a per-unit gain on the landmark basis fitted on template renders: 0.039-0.047;
 a running per-landmark residual offset subtracted from the detections: 0.041-0.047 but NME 1.90-2.28 %.
+With the enrollment's landmark offsets in the subject's model (model.py) the false activations
+those offsets caused are gone and the trade moves: weight MAE (synthetic subject; all-zero 0.038) /
+real reprojection NME (5 lp clips, median) at mu_spa 2e-2 / 3e-2 / 4e-2 / 5e-2: 0.040 / 0.037 / 0.035 /
+0.034 and 1.11 / 1.19 / 1.30 / 1.33 % (1.77 % without the offsets at 2e-2); 3e-2 is used (the
+template tracked with itself: 0.040 / 0.037 / 0.036). The eye and brow units stay at 0 all the same.
+Also measured with the offsets and not used: outer 3 / 4 alternations (0.036 / 0.039 at 3e-2 / 2e-2,
+solve time 1.5-2x), an L1 weight scaled per unit by its landmark response ((r / median r)^p, p 0.25 /
+0.5: 0.039 / 0.040), a blink-only L1 of 0.3 / 0.1 x (0.044 / 0.046: false blinks), and without them a
+relaxed refit of the selected units without L1 (phi 0.5 / 0 of mu_spa: 0.057 / 0.074: false
+activations grow faster than the shrinkage falls). Rendering the synthetic take at 480 instead of
+256 px changed nothing (template 0.041).
 mu_sm trades jitter for lag: on real footage (lp_d19 / lp_d0, enrolled from their own
 frames) 0.02 / 0.1 / 0.5 / 2 gave a face-vertex jitter of 0.153 / 0.127 / 0.110 / 0.076 and
 0.150 / 0.120 / 0.091 / 0.064 mm per frame^2 at a reprojection NME of 1.91-1.96 % and 1.73-1.78 %,
@@ -54,7 +66,7 @@ import numpy as np
 from ..face.metrics import EYE_CORNERS
 from .model import TrackModel
 
-MU_SPA = 2e-2
+MU_SPA = 3e-2
 MU_SM = 0.1
 MU_FLOW = 1.0
 HUBER = 0.04  # residuals above 4 % of the eye-corner distance are down-weighted (Huber)

@@ -109,16 +109,17 @@ def _shape_error_mm(model, results, truth) -> float:
 
 
 def _synthetic_subject(head, log):
-    """(shape for the renderer, the tracker's model) of enroll-bench subject 0: its true neutral
-    with the template's 46 expressions and the astronaut texture performs; the tracker uses its
-    enrollment from its own 5 neutral views (magic_mirror_dev.subjects, cached)."""
+    """(shape for the renderer, the tracker's model) of enroll-bench subject 0, sealed (its free-form
+    detail kept off the lids and lips, so that its blinks close and its lips meet: subjects.py): its
+    true neutral with the template's 46 expressions and the astronaut texture performs; the tracker
+    uses its enrollment from its own 5 neutral views (magic_mirror_dev.subjects, cached)."""
     from magic_mirror_addon.enroll import run_enrollment
     from magic_mirror_addon.paths import CACHE_DIR
     from magic_mirror_addon.track import subject_model
 
     from .. import subjects
 
-    verts, paths, _ = subjects.render_subject(head, 0)
+    verts, paths, _ = subjects.render_subject(head, 0, sealed=True)
     out = CACHE_DIR / "track_bench" / f"enroll_subject0_{paths[0].parent.name}"
     if not (out / "enrollment.npz").is_file():
         log(f"enrolling synthetic subject 0 from its 5 views into {out}")
