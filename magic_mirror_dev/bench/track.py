@@ -181,6 +181,7 @@ def section_synthetic(args, log) -> list[Row]:
     import time
 
     from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.threads import bounded_blas
     from magic_mirror_addon.track import Solver, template_model
 
     from .. import subjects
@@ -207,7 +208,8 @@ def section_synthetic(args, log) -> list[Row]:
         ms, cpu = [], []
         for u in lms:
             t0, c0 = time.perf_counter(), time.process_time()
-            solver.solve(u)
+            with bounded_blas(1):  # as the tracker solves each frame (track/pipeline.py)
+                solver.solve(u)
             ms.append(1000 * (time.perf_counter() - t0))
             cpu.append(1000 * (time.process_time() - c0))
         best.append(float(np.median(ms)))
