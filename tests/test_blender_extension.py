@@ -165,17 +165,15 @@ def test_sidebar_tab_holds_the_workflow(magic_mirror, installed_extension):
 
 
 @pytest.mark.parametrize("idname", WORKFLOW_IDNAMES)
-def test_workflow_steps_disabled_with_tooltip_until_they_land(magic_mirror, idname):
+def test_every_workflow_step_is_a_real_operator_with_a_tooltip(magic_mirror, idname):
+    """All steps have landed: none is the greyed-out placeholder any more (a regression would show the
+    button disabled with "lands in a later release")."""
     bpy = magic_mirror
     cls = op_class(bpy, idname)
     assert cls is not None and cls.bl_idname == idname
     assert cls.bl_description  # the tooltip's first line
-    operator = getattr(bpy.ops.magic_mirror, idname.partition(".")[2])
-    if not getattr(cls, "is_placeholder", False):
-        pytest.skip(f"{idname} has landed: its own tests cover it")
-    assert operator.poll() is False
-    with pytest.raises(RuntimeError, match="lands in a later release"):
-        operator()
+    assert not getattr(cls, "is_placeholder", False)
+    assert hasattr(bpy.ops.magic_mirror, idname.partition(".")[2])
 
 
 def test_a_landed_step_replaces_its_placeholder(magic_mirror, installed_extension):

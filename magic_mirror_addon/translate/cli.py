@@ -83,13 +83,10 @@ def make_caricature(subject: Path, out: Path, take: Path | None = None, strength
 
 
 def _caricature(args) -> int:
-    try:
-        info = make_caricature(Path(args.subject), Path(args.output), Path(args.take) if args.take else None,
-                               args.strength, _regions(args.regions), args.mu,
-                               Path(args.translator) if args.translator else None)
-    except (TranslatorError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    # a TranslatorError (a MagicMirrorError) reaches cli.main: one "error:" line, exit status 1
+    info = make_caricature(Path(args.subject), Path(args.output), Path(args.take) if args.take else None,
+                           args.strength, _regions(args.regions), args.mu,
+                           Path(args.translator) if args.translator else None)
     print(json.dumps({"output": args.output, **info}))
     return 0
 
@@ -104,8 +101,8 @@ def _train(args) -> int:
         path = main(Path(args.data) if args.data else None, Path(args.out), args.minutes, args.resume, args.quick,
                     Path(args.caricatures) if args.caricatures else None, Path(args.init) if args.init else None,
                     args.seed, Path(args.retrain_gan) if args.retrain_gan else None)
-    except (TranslatorError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except RuntimeError as exc:  # torch's (a TranslatorError reaches cli.main's handler)
+        print(f"error: training stopped: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({"translator": str(path)}))
     return 0
