@@ -65,7 +65,7 @@ def main() -> int:
     ]
     for name, f in sorted(man.get("files", {}).items()):
         lines.append(f"- {name}: {f}")
-    lines += ["", "## Losses", "L_rec (L1) + 1e-5 L_KL + 5 L_exp + 1 L_id for both VAEs; L_adv + 10 L_cyc + 5 L_ang + 1 L_pair",
+    lines += ["", "## Losses", "L_rec (L1) + 1e-5 L_KL + 5 L_exp + 1 L_id for both VAEs; 3 L_adv + 10 L_cyc + 5 L_ang + 1 L_pair",
               "+ 2 L_dexp for the CycleGAN, its discriminators blind to the 46 expressions (millimetre units;",
               "table in docs/translator.md)."]
     if rep:
