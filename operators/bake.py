@@ -21,7 +21,6 @@ the UI (``BakeJob``; progress bar, Esc cancels and nothing is created) and in th
 headless (scripts, tests). ``bake_caricature()`` is the same as a plain function.
 """
 
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -34,6 +33,7 @@ from bpy.types import Operator, Panel, PropertyGroup
 from . import animation
 from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
 from .head_object import new_head_object
+from .jobs import BackgroundJob, ModalJobMixin
 
 BAKE_ID = "magic_mirror_bake_id"  # on every datablock a bake made
 BAKE_SOURCE = "magic_mirror_bake_source"  # on the caricature: the head object it was baked from
@@ -118,14 +118,17 @@ def sample_transform(obj, frames: np.ndarray) -> dict[str, np.ndarray]:
 
 # ---- the engine part -------------------------------------------------------------------------
 
-class BakeJob:
+class BakeJob(BackgroundJob):
     """The rig and the streamed corrective for one head's take (engine only, no Blender data).
 
     ``progress``/``message`` for the UI, ``result`` (rig, stats) or ``error`` when done;
     ``cancel()`` stops after the current chunk and removes the partial cache file."""
 
+    thread_name = "magic-mirror-bake"
+
     def __init__(self, enrollment_dir: Path, weights: np.ndarray, first_frame: int, cache_path: Path,
                  strength: float = 1.0, region_strengths: dict | None = None, mu: float | None = None):
+        super().__init__()
         self.enrollment_dir = Path(enrollment_dir)
         self.weights = weights
         self.first_frame = first_frame
@@ -133,57 +136,35 @@ class BakeJob:
         self.strength = strength
         self.region_strengths = region_strengths
         self.mu = mu
-        self.progress = 0.0
-        self.message = "starting"
-        self.result = None
-        self.error = None
         self.seconds = 0.0
-        self._cancel = threading.Event()
-        self._thread = None
 
-    def run(self) -> None:
+    def work(self):
         t0 = time.perf_counter()
-        try:
-            enroll, head_module, rig, load_translator = _engine()
-            self.message = "loading the translator"
-            e = enroll.load_enrollment(self.enrollment_dir)
-            translator = load_translator()
-            self.message = "translating the neutral and the 46 expressions"
-            caric = rig.make_rig(translator, e.neutral, e.expression_deltas, e.expression_names,
-                                 self.strength, self.region_strengths)
-            self.progress = 0.05
-            total = max(len(self.weights), 1)
+        enroll, head_module, rig, load_translator = _engine()
+        self.message = "loading the translator"
+        e = enroll.load_enrollment(self.enrollment_dir)
+        translator = load_translator()
+        self.message = "translating the neutral and the 46 expressions"
+        caric = rig.make_rig(translator, e.neutral, e.expression_deltas, e.expression_names,
+                             self.strength, self.region_strengths)
+        self.progress = 0.05
+        total = max(len(self.weights), 1)
 
-            def chunks():
-                for w in rig.weight_chunks(self.weights):
-                    if self._cancel.is_set():
-                        raise Cancelled("the bake was cancelled; nothing was changed")
-                    yield w
+        def chunks():
+            for w in rig.weight_chunks(self.weights):
+                if self.cancelled():
+                    raise Cancelled("the bake was cancelled; nothing was changed")
+                yield w
 
-            def on_frame(done):
-                self.progress = 0.05 + 0.95 * done / total
-                self.message = f"translating frame {done}/{total}"
+        def on_frame(done):
+            self.progress = 0.05 + 0.95 * done / total
+            self.message = f"translating frame {done}/{total}"
 
-            frames = rig.caricature_frames(translator, e.neutral, e.expression_deltas, chunks(), mu=self.mu,
-                                           strength=self.strength, region_strengths=self.region_strengths)
-            stats = rig.write_corrective(self.cache_path, caric, frames, self.first_frame, on_frame)
-            self.result = (e, caric, stats)
-            self.seconds = time.perf_counter() - t0
-            self.progress, self.message = 1.0, "done"
-        except BaseException as exc:  # handed to the main thread
-            self.error = exc
-
-    def start(self) -> "BakeJob":
-        self._thread = threading.Thread(target=self.run, name="magic-mirror-bake", daemon=True)
-        self._thread.start()
-        return self
-
-    def cancel(self) -> None:
-        self._cancel.set()
-
-    @property
-    def done(self) -> bool:
-        return self._thread is None or not self._thread.is_alive()
+        frames = rig.caricature_frames(translator, e.neutral, e.expression_deltas, chunks(), mu=self.mu,
+                                       strength=self.strength, region_strengths=self.region_strengths)
+        stats = rig.write_corrective(self.cache_path, caric, frames, self.first_frame, on_frame)
+        self.seconds = time.perf_counter() - t0
+        return e, caric, stats
 
 
 # ---- the Blender part ------------------------------------------------------------------------
@@ -385,7 +366,7 @@ class MagicMirrorBakeSettings(PropertyGroup):
     region_mouth: FloatProperty(name="Mouth", default=1.0, min=0.0, max=2.0)
 
 
-class MAGIC_MIRROR_OT_bake_caricature(Operator):
+class MAGIC_MIRROR_OT_bake_caricature(ModalJobMixin, Operator):
     """Bake the tracked performance to an animated caricature object you can edit and render"""
 
     bl_idname = "magic_mirror.bake_caricature"
@@ -420,35 +401,9 @@ class MAGIC_MIRROR_OT_bake_caricature(Operator):
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         self._head_name = head.name
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        if bpy.app.background or context.window is None:
-            self._job.run()
-            return self._finish(context)
-        self._job.start()
-        self._timer = wm.event_timer_add(0.2, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        context.window_manager.progress_update(int(round(100 * self._job.progress)))
-        if context.workspace is not None:
-            context.workspace.status_text_set(
-                f"Magic Mirror: {self._job.message} ({100 * self._job.progress:.0f}%), Esc to cancel")
-        if not self._job.done:
-            return {"RUNNING_MODAL"}
-        context.window_manager.event_timer_remove(self._timer)
-        return self._finish(context)
+        return self.run_job(context, self._job)
 
     def _finish(self, context):
-        context.window_manager.progress_end()
-        if getattr(context, "workspace", None) is not None:
-            context.workspace.status_text_set(None)
         job = self._job
         if isinstance(job.error, Cancelled):
             self.report({"WARNING"}, "Bake cancelled; nothing was changed")

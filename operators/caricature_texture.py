@@ -10,7 +10,6 @@ timer-driven modal handler shows the progress; Esc cancels and nothing changes. 
 loop (scripts, tests) it runs in the calling thread. One run is one undo step.
 """
 
-import threading
 from pathlib import Path
 
 import bpy
@@ -19,6 +18,7 @@ from bpy.types import Operator, Panel, PropertyGroup
 
 from ..magic_mirror_addon import media_types as media
 from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
+from .jobs import BackgroundJob, ModalJobMixin
 from .panels import CATEGORY
 
 STYLE_SETTINGS = "magic_mirror_style"
@@ -115,48 +115,28 @@ def enrollment_of(obj) -> Path | None:
     return Path(path) if path else None
 
 
-class CaricatureJob:
+class CaricatureJob(BackgroundJob):
     """One caricature texture (engine only, no Blender data) that a modal operator polls."""
 
+    thread_name = "magic-mirror-caricature"
+
     def __init__(self, enrollment_dir: Path, **kwargs):
+        super().__init__()
         self.enrollment_dir = Path(enrollment_dir)
         self.kwargs = kwargs
-        self.progress, self.message = 0.0, "starting"
-        self.result, self.error = None, None
-        self._cancel = threading.Event()
-        self._thread = None
 
-    def _on_progress(self, fraction, message):
-        self.progress, self.message = float(fraction), str(message)
-
-    def run(self) -> None:
+    def work(self):
         caricature, _ = _engine()
-        try:
-            result = caricature.build_caricature_texture(self.enrollment_dir, on_progress=self._on_progress,
-                                                         should_cancel=self._cancel.is_set, **self.kwargs)
-            if self._cancel.is_set():
-                raise caricature.CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
-            path = self.enrollment_dir / caricature.TEXTURE_FILE
-            caricature._write_png_atomic(path, result.texture)
-            self.result = (path, result)
-            self.progress, self.message = 1.0, "done"
-        except BaseException as exc:  # handed to the main thread
-            self.error = exc
-
-    def start(self):
-        self._thread = threading.Thread(target=self.run, name="magic-mirror-caricature", daemon=True)
-        self._thread.start()
-        return self
-
-    def cancel(self):
-        self._cancel.set()
-
-    @property
-    def done(self) -> bool:
-        return self._thread is None or not self._thread.is_alive()
+        result = caricature.build_caricature_texture(self.enrollment_dir, on_progress=self._on_progress,
+                                                     should_cancel=self.cancelled, **self.kwargs)
+        if self.cancelled():
+            raise caricature.CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
+        path = self.enrollment_dir / caricature.TEXTURE_FILE
+        caricature._write_png_atomic(path, result.texture)
+        return path, result
 
 
-class MAGIC_MIRROR_OT_caricature_texture(Operator):
+class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
     """Stylize the enrolled views and fuse them (graph cut + Poisson) into the "<Name> Caricature"
     material on the active head, without enrolling again"""
 
@@ -198,37 +178,9 @@ class MAGIC_MIRROR_OT_caricature_texture(Operator):
             return {"CANCELLED"}
         self._object_name = obj.name
         self._label = obj.get(SUBJECT_PROPERTY) or obj.name.removesuffix(" Head")
-        self._job = CaricatureJob(folder, **kwargs)
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        if bpy.app.background or context.window is None:
-            self._job.run()
-            return self._finish(context)
-        self._job.start()
-        self._timer = wm.event_timer_add(0.2, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        context.window_manager.progress_update(int(round(100 * self._job.progress)))
-        workspace = getattr(context, "workspace", None)
-        if workspace is not None:
-            workspace.status_text_set(f"Magic Mirror: {self._job.message} ({100 * self._job.progress:.0f}%), Esc to cancel")
-        if not self._job.done:
-            return {"RUNNING_MODAL"}
-        context.window_manager.event_timer_remove(self._timer)
-        return self._finish(context)
+        return self.run_job(context, CaricatureJob(folder, **kwargs))
 
     def _finish(self, context):
-        context.window_manager.progress_end()
-        workspace = getattr(context, "workspace", None)
-        if workspace is not None:
-            workspace.status_text_set(None)
         from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
 
         job = self._job

@@ -18,7 +18,6 @@ an event loop (``bpy.app.background``: scripts, tests) it runs in the calling th
 """
 
 import re
-import threading
 from pathlib import Path
 
 import bpy
@@ -28,6 +27,7 @@ from bpy.types import Operator, OperatorFileListElement
 from ..magic_mirror_addon import media_types as media
 from ..magic_mirror_addon.errors import Cancelled, EnrollmentError, MagicMirrorError
 from .head_object import new_head_object
+from .jobs import BackgroundJob, ModalJobMixin
 
 IMAGE_EXTENSIONS = set(media.IMAGE_EXTENSIONS)
 VIDEO_EXTENSIONS = set(media.VIDEO_EXTENSIONS)
@@ -112,7 +112,7 @@ def enroll_files(paths: list[Path], out_dir: Path, views: int = 5, on_progress=N
                                  should_cancel=should_cancel, **kwargs)
 
 
-class EnrollJob:
+class EnrollJob(BackgroundJob):
     """One enrollment (``enroll_files``) that a modal operator runs in a worker thread and polls.
 
     The worker touches no Blender data; ``progress`` / ``message`` are written by the engine's
@@ -121,43 +121,17 @@ class EnrollJob:
     ``run()`` does the same work in the calling thread (no event loop: scripts, tests).
     """
 
+    thread_name = "magic-mirror-enroll"
+
     def __init__(self, paths: list[Path], out_dir: Path, **kwargs):
+        super().__init__()
         self.paths = [Path(p) for p in paths]
         self.out_dir = Path(out_dir)
         self.kwargs = kwargs
-        self.progress = 0.0
-        self.message = "starting"
-        self.result = None
-        self.error: BaseException | None = None
-        self._cancel = threading.Event()
-        self._thread: threading.Thread | None = None
 
-    def _on_progress(self, fraction: float, message: str) -> None:
-        self.progress, self.message = float(fraction), str(message)
-
-    def run(self) -> None:
-        try:
-            self.result = enroll_files(self.paths, self.out_dir, on_progress=self._on_progress,
-                                       should_cancel=self._cancel.is_set, **self.kwargs)
-            self.progress, self.message = 1.0, "done"
-        except BaseException as exc:  # handed to the main thread, which reports or re-raises it
-            self.error = exc
-
-    def start(self) -> "EnrollJob":
-        self._thread = threading.Thread(target=self.run, name="magic-mirror-enroll", daemon=True)
-        self._thread.start()
-        return self
-
-    def cancel(self) -> None:
-        self._cancel.set()
-
-    def join(self, timeout: float | None = None) -> None:
-        if self._thread is not None:
-            self._thread.join(timeout)
-
-    @property
-    def done(self) -> bool:
-        return self._thread is None or not self._thread.is_alive()
+    def work(self):
+        return enroll_files(self.paths, self.out_dir, on_progress=self._on_progress, should_cancel=self.cancelled,
+                            **self.kwargs)
 
 
 def _load_image(path: Path, name: str):
@@ -289,7 +263,7 @@ def report_lines(enrollment) -> list[tuple[str, str]]:
     return lines
 
 
-class MAGIC_MIRROR_OT_enroll(Operator):
+class MAGIC_MIRROR_OT_enroll(ModalJobMixin, Operator):
     """Build the person's head from a few neutral photos from different views (or one video of them
     turning their head): 47 shape keys, UVs and a photo texture"""
 
@@ -370,56 +344,8 @@ class MAGIC_MIRROR_OT_enroll(Operator):
             return {"CANCELLED"}
         root = Path(bpy.path.abspath(self.output_dir)) if self.output_dir else default_enrollment_root()
         self._name = name
-        self._job = EnrollJob(paths, unique_folder(root, name), views=self.views, refine=self.refine,
-                              texture_size=int(self.texture_size))
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        if bpy.app.background or context.window is None:
-            # No event loop (scripts, tests): run here, then build the object.
-            self._job.run()
-            return self._finish(context)
-        # In the UI: the work runs in a thread, a timer drives the progress bar; Esc cancels.
-        self._job.start()
-        self._timer = wm.event_timer_add(0.2, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        context.window_manager.progress_update(int(round(100 * self._job.progress)))
-        workspace = getattr(context, "workspace", None)
-        if workspace is not None:
-            workspace.status_text_set(f"Magic Mirror: {self._job.message} ({100 * self._job.progress:.0f}%), "
-                                      "Esc to cancel")
-        if not self._job.done:
-            return {"RUNNING_MODAL"}
-        self._end_ui(context)
-        return self._finish(context)
-
-    def cancel(self, context):
-        """Blender ends the modal operator (file closed, window gone): stop the worker (it writes
-        nothing once cancelled), remove the timer, clear the status text and the progress bar."""
-        job = getattr(self, "_job", None)
-        if job is not None:
-            job.cancel()
-            job.join(timeout=5.0)
-        self._end_ui(context)
-
-    def _end_ui(self, context) -> None:
-        """Remove the timer, the progress bar and the status text (each once)."""
-        wm = context.window_manager
-        timer = getattr(self, "_timer", None)
-        if timer is not None:
-            wm.event_timer_remove(timer)
-            self._timer = None
-        wm.progress_end()
-        workspace = getattr(context, "workspace", None)
-        if workspace is not None:
-            workspace.status_text_set(None)
+        return self.run_job(context, EnrollJob(paths, unique_folder(root, name), views=self.views, refine=self.refine,
+                                               texture_size=int(self.texture_size)))
 
     def _finish(self, context):
         self._end_ui(context)

@@ -148,3 +148,41 @@ def test_modal_enroll_cancel_stops_the_worker_and_clears_the_ui(magic_mirror, in
     assert job.error is not None and type(job.error).__name__ == "EnrollmentCancelled"
     assert not (tmp_path / "Zed").exists() and not list(tmp_path.glob(".Zed*"))
     assert op._timer is None
+
+
+@pytest.mark.parametrize("module, op_name", [("enroll", "MAGIC_MIRROR_OT_enroll"),
+                                             ("caricature_texture", "MAGIC_MIRROR_OT_caricature_texture"),
+                                             ("bake", "MAGIC_MIRROR_OT_bake_caricature")])
+def test_modal_loop_esc_cancels_and_a_finished_job_is_finished_once(magic_mirror, installed_extension, module,
+                                                                    op_name):
+    """The modal loop all three long operators share (operators/jobs.py), driven with Blender's own
+    window manager and stand-in events (headless Blender delivers none): other events pass through,
+    Esc asks the worker to stop, a timer tick updates the progress and, once the worker has ended,
+    clears the UI and hands over to the operator's _finish exactly once."""
+    bpy = magic_mirror
+    ops = importlib.import_module(f"{installed_extension}.operators.{module}")
+    jobs = importlib.import_module(f"{installed_extension}.operators.jobs")
+    op_class = getattr(ops, op_name)
+    assert issubclass(op_class, jobs.ModalJobMixin)
+    gate = __import__("threading").Event()
+
+    class Waiting(jobs.BackgroundJob):
+        def work(self):
+            gate.wait(10)
+            return "made" if not self.cancelled() else None
+
+    finished = []
+    job = Waiting().start()
+    op = types.SimpleNamespace(_job=job, _timer=None, _finish=lambda context: finished.append(job.result) or {"FINISHED"})
+    op._end_ui = lambda context: op_class._end_ui(op, context)
+    bpy.context.window_manager.progress_begin(0, 100)
+    event = lambda t, v="NOTHING": types.SimpleNamespace(type=t, value=v)  # noqa: E731
+    assert op_class.modal(op, bpy.context, event("MOUSEMOVE")) == {"PASS_THROUGH"}
+    job.progress, job.message = 0.4, "working"
+    assert op_class.modal(op, bpy.context, event("TIMER")) == {"RUNNING_MODAL"}  # still running
+    assert op_class.modal(op, bpy.context, event("ESC", "PRESS")) == {"RUNNING_MODAL"}
+    assert job.cancelled()
+    gate.set()
+    job.join(10)
+    assert op_class.modal(op, bpy.context, event("TIMER")) == {"FINISHED"}
+    assert finished == [None] and op._progress_ended
