@@ -46,6 +46,8 @@ MU_DEXP = 2.0
 MU_ADV = 3.0  # the paper: 1; ours 3 (docs/translator.md)
 TAU = 0.5  # contrastive margin on the cosine distance (not given by the paper)
 LATENT_X, LATENT_Y = 200, 350
+GRAD_CLIP = 100.0  # gradient norm clip of every optimizer step (VAE_X norms run 50-80: only spikes are cut)
+LOGVAR_LIMIT = 10.0
 PCA_K = 128
 ID_CAPACITY_Y = 2048  # classes of the Y identity head (Y2 may be read after VAE_Y has started)
 BATCH = 16
@@ -209,6 +211,19 @@ class Batcher:
 
 
 # ---------------------------------------------------------------- losses
+
+def guarded_step(opt: torch.optim.Optimizer) -> float:
+    """``opt.step()`` with the gradient norm clipped to GRAD_CLIP, skipped (gradients dropped) when
+    the gradients are not finite: one bad batch must not turn the whole run into NaN (a 72-minute
+    run from the same seed as the bundled model's went NaN at VAE_X step 2,600 without this)."""
+    params = [p for g in opt.param_groups for p in g["params"] if p.grad is not None]
+    norm = torch.nn.utils.clip_grad_norm_(params, GRAD_CLIP)
+    if not torch.isfinite(norm):
+        opt.zero_grad()
+        return float("nan")  # logged as gnorm=nan: the step was skipped
+    opt.step()
+    return float(norm)
+
 
 def kl_loss(mu, lv):  # eq L_KL
     return 0.5 * torch.mean(torch.sum(mu ** 2 + lv.exp() - 1.0 - lv, 1))
@@ -390,8 +405,8 @@ class Trainer:
 
     def record(self, phase: str, step: int, losses: dict) -> None:
         h = self.prog.history.setdefault(phase, [])
-        h.append([step, self.prog.elapsed.get(phase, 0.0)] + [float(v) for v in losses.values()])
-        self.prog.history.setdefault(phase + "_keys", list(losses.keys()))
+        keys = self.prog.history.setdefault(phase + "_keys", list(losses.keys()))  # a resumed run keeps its columns
+        h.append([step, self.prog.elapsed.get(phase, 0.0)] + [float(losses.get(k, float("nan"))) for k in keys])
 
     def total_elapsed(self) -> float:
         return self.prog.elapsed.get("_total", 0.0) + time.time() - self.t_start
@@ -508,6 +523,7 @@ class Trainer:
             # labelled shapes last: the identity loss reads the tail of the batch
             n_lab = n2
         mu, lv = vae.encode(u)
+        lv = lv.clamp(-LOGVAR_LIMIT, LOGVAR_LIMIT)  # exp(lv) in L_KL and the sampling stays finite
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * lv)
         out = vae.decode(z)
         rec = torch.mean(torch.abs(out - u))  # eq L_rec (mean |.| per coordinate, mm)
@@ -522,8 +538,9 @@ class Trainer:
             loss = loss + MU_ID * lid
         opt.zero_grad()
         loss.backward()
-        opt.step()
-        return {"loss": loss.item(), "rec": rec.item(), "kl": kl.item(), "exp": exp.item(), "id": lid.item()}
+        gnorm = guarded_step(opt)
+        return {"loss": loss.item(), "rec": rec.item(), "kl": kl.item(), "exp": exp.item(), "id": lid.item(),
+                "gnorm": gnorm}
 
     @torch.no_grad()
     def encode_all(self, vae: MeshVAE, dom: Domain, mean: np.ndarray) -> np.ndarray:
@@ -616,7 +633,7 @@ class Trainer:
         loss = MU_ADV * adv + MU_CYC * cyc + MU_ANG * ang + MU_PAIR * pair + MU_DEXP * dexp
         self.opt["gan"].zero_grad()
         loss.backward()
-        self.opt["gan"].step()
+        guarded_step(self.opt["gan"])
         # discriminators
         ry = self.real_fy[torch.from_numpy(rng.integers(0, len(self.real_fy), BATCH))]
         rx = self.real_fx[torch.from_numpy(rng.integers(0, len(self.real_fx), BATCH))]
@@ -624,7 +641,7 @@ class Trainer:
                     + torch.mean((self.D_x(rx) - 1) ** 2) + torch.mean(self.D_x(feat_x.detach()) ** 2))
         self.opt["disc"].zero_grad()
         dl.backward()
-        self.opt["disc"].step()
+        guarded_step(self.opt["disc"])
         return {"loss": loss.item(), "adv": adv.item(), "cyc": cyc.item(), "ang": ang.item(), "pair": pair.item(), "dexp": dexp.item(),
                 "disc": dl.item()}
 
