@@ -348,7 +348,6 @@ class MAGIC_MIRROR_OT_enroll(ModalJobMixin, Operator):
                                                texture_size=int(self.texture_size)))
 
     def _finish(self, context):
-        self._end_ui(context)
         job = self._job
         if isinstance(job.error, Cancelled):
             self.report({"WARNING"}, "Enrollment cancelled; nothing was written")

@@ -8,15 +8,17 @@ import numpy as np
 
 from magic_mirror_addon.camera import Camera, orbit_camera
 from magic_mirror_addon.head import load_head
+from magic_mirror_addon.performance import DISTANCE, LENS_MM, SENSOR_MM, face_pivot
 from magic_mirror_addon.track import Solver
 from magic_mirror_addon.track.model import enrollment_landmark_offset, make_model
 from magic_mirror_addon.track.solve import _project
 
 
 def _views(head, size=512):
-    pivot = head.landmarks(head.vertices)[[33, 133, 263, 362]].mean(0) + np.array([0.0, 0.09, -0.02])
-    f = 85.0 / 36.0 * size
-    return [orbit_camera(yaw, pitch, 0.6, pivot, f, size, size) for yaw, pitch in ((0, 0), (-30, 0), (30, 0), (-15, 10), (15, -8))]
+    """The enrollment's five views of the template's face, as the performance camera frames it."""
+    pivot = face_pivot(head.vertices, head)
+    f = LENS_MM / SENSOR_MM * size
+    return [orbit_camera(yaw, pitch, DISTANCE, pivot, f, size, size) for yaw, pitch in ((0, 0), (-30, 0), (30, 0), (-15, 10), (15, -8))]
 
 
 def _turned(cam, yaw_deg):
@@ -29,7 +31,7 @@ def _turned(cam, yaw_deg):
 
 def _detect(model, cam, bias):
     """What a detector with a fixed per-landmark bias (head frame) sees of the neutral from ``cam``."""
-    P = model.base + model.head.landmark_view_offsets(cam.R, cam.t) + bias
+    P = model.landmarks(np.zeros(len(model.expression_names)), cam.R, cam.t) + bias
     return _project(P @ np.asarray(cam.R).T + cam.t, cam.K)
 
 

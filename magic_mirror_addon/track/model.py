@@ -79,6 +79,7 @@ def enrollment_landmark_offset(model: TrackModel, cameras, view_landmarks: np.nd
     onto the landmarks detected on the enrollment's views: per landmark, the least-squares 3D offset
     whose projections best explain the 2D residuals of all views (each in eye-corner-distance units,
     as E_fea), with a small ridge. Views at different angles pin all three coordinates."""
+    from ..face.metrics import EYE_CORNERS
     from .solve import _project, _projection_jacobian
 
     A = np.zeros((468, 3, 3))
@@ -87,7 +88,7 @@ def enrollment_landmark_offset(model: TrackModel, cameras, view_landmarks: np.nd
         K, R, t = (np.asarray(a, np.float64) for a in (cam.K, cam.R, cam.t))
         X = (model.base + model.head.landmark_view_offsets(R, t)) @ R.T + t
         r = u[:, :2] - _project(X, K)
-        scale2 = max(float(np.sum((u[33, :2] - u[263, :2]) ** 2)), 1.0)
+        scale2 = max(float(np.sum((u[EYE_CORNERS[0], :2] - u[EYE_CORNERS[1], :2]) ** 2)), 1.0)
         J = _projection_jacobian(X, K) @ R  # (468, 2, 3) px per head metre
         A += np.einsum("lij,lik->ljk", J, J) / scale2
         b += np.einsum("lij,li->lj", J, r) / scale2

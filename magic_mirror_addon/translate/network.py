@@ -73,56 +73,47 @@ class Translator:
         self.n_vertices = int(self.meta["n_vertices"])
         self.latent_x, self.latent_y = int(self.meta["latent_x"]), int(self.meta["latent_y"])
         self._hier = h
-        n = len(h.positions)
         self.downs = [m.astype(np.float32) for m in h.down]
         self.ups = [m.astype(np.float32) for m in h.up]
-        self.enc = [_Conv(h.spirals[i], a[f"ex__enc.{i}.lin.weight"], a[f"ex__enc.{i}.lin.bias"]) for i in range(n - 1)]
-        self.enc_mu_wt = np.ascontiguousarray(a["ex__mu.weight"].T)
-        self.enc_mu_b = a["ex__mu.bias"]
-        self.enc_pca_t = np.ascontiguousarray(a["ex__pca"].T)  # (V*3, k)
-        self.enc_pca_wt = np.ascontiguousarray(a["ex__enc_pca.weight"].T)  # (k, latent)
-        self.g = [(np.ascontiguousarray(a[f"g__{k}.weight"].T), a[f"g__{k}.bias"]) for k in ("skip", "l1", "l2", "l3")]
-        self.dec_in = (np.ascontiguousarray(a["dy__dec_in.weight"].T), a["dy__dec_in.bias"])
         self.coarse = h.sizes[-1]
-        self.dec = [_Conv(h.spirals[n - 2 - i], a[f"dy__dec.{i}.lin.weight"], a[f"dy__dec.{i}.lin.bias"]) for i in range(n - 1)]
-        self.dec_pca_wt = np.ascontiguousarray(a["dy__dec_pca.weight"].T)  # (latent, k)
-        self.dec_pca = np.ascontiguousarray(a["dy__pca"])  # (k, V*3)
-        self._head = None
-        self._extra = None
-        self.encoder_x = (self.enc, self.enc_mu_wt, self.enc_mu_b, self.enc_pca_t, self.enc_pca_wt)
-        self.decoder_y = (self.dec_in, self.dec, self.dec_pca_wt, self.dec_pca, self.y_mean)
+        self.g = [(np.ascontiguousarray(a[f"g__{k}.weight"].T), a[f"g__{k}.bias"]) for k in ("skip", "l1", "l2", "l3")]
+        self.encoder_x = self._encoder(a, "ex__")
+        self.decoder_y = self._decoder(a, "dy__", self.y_mean)
         self.decoder_x = self._decoder(a, "dx__", self.x_mean) if "dx__dec_in.weight" in a else None
+        self._encoder_y = None
+        self._head = None
 
-    # ---- the two VAE halves outside inference (bench only; translator_vae_extra.npz)
+    def _encoder(self, a: dict[str, np.ndarray], pre: str):
+        """A VAE encoder's arrays (export.py prefix ``pre``): spiral convolutions, mean head, PCA branch."""
+        h = self._hier
+        return ([_Conv(h.spirals[i], a[f"{pre}enc.{i}.lin.weight"], a[f"{pre}enc.{i}.lin.bias"])
+                 for i in range(len(h.positions) - 1)],
+                np.ascontiguousarray(a[pre + "mu.weight"].T), a[pre + "mu.bias"],
+                np.ascontiguousarray(a[pre + "pca"].T),  # (V*3, k)
+                np.ascontiguousarray(a[pre + "enc_pca.weight"].T))  # (k, latent)
+
+    def _decoder(self, a: dict[str, np.ndarray], pre: str, mean: np.ndarray):
+        """A VAE decoder's arrays: input map, spiral convolutions, PCA branch, the domain mean (mm)."""
+        h = self._hier
+        n = len(h.positions)
+        return ((np.ascontiguousarray(a[pre + "dec_in.weight"].T), a[pre + "dec_in.bias"]),
+                [_Conv(h.spirals[n - 2 - i], a[f"{pre}dec.{i}.lin.weight"], a[f"{pre}dec.{i}.lin.bias"]) for i in range(n - 1)],
+                np.ascontiguousarray(a[pre + "dec_pca.weight"].T),  # (latent, k)
+                np.ascontiguousarray(a[pre + "pca"]), mean)  # (k, V*3)
+
+    # ---- the VAE half outside inference (bench only; translator_vae_extra.npz)
     def load_extra(self, path: Path | str | None = None) -> None:
-        """Read the VAE_X decoder and VAE_Y encoder (``decode_regular``, ``encode_caricature``)."""
+        """Read the VAE_Y encoder (``encode_caricature``)."""
         path = Path(path) if path else EXTRA_FILE
         if not path.is_file():
             raise TranslatorError(f"{path} is missing: it is written beside translator.npz by train-translator "
                                   "(copy it to models/bench_data/)")
         with np.load(path, allow_pickle=False) as z:
             a = {k: np.asarray(z[k], np.float32) for k in z.files}
-        h = self._hier
-        n = len(h.positions)
-        self._extra = {
-            "enc": ([_Conv(h.spirals[i], a[f"ey__enc.{i}.lin.weight"], a[f"ey__enc.{i}.lin.bias"]) for i in range(n - 1)],
-                    np.ascontiguousarray(a["ey__mu.weight"].T), a["ey__mu.bias"], np.ascontiguousarray(a["ey__pca"].T),
-                    np.ascontiguousarray(a["ey__enc_pca.weight"].T)),
-        }
-        if self.decoder_x is None and "dx__dec_in.weight" in a:  # a translator of before D_X was shipped
-            self.decoder_x = self._decoder(a, "dx__", self.x_mean)
-
-    def _decoder(self, a: dict[str, np.ndarray], pre: str, mean: np.ndarray):
-        h = self._hier
-        n = len(h.positions)
-        return ((np.ascontiguousarray(a[pre + "dec_in.weight"].T), a[pre + "dec_in.bias"]),
-                [_Conv(h.spirals[n - 2 - i], a[f"{pre}dec.{i}.lin.weight"], a[f"{pre}dec.{i}.lin.bias"]) for i in range(n - 1)],
-                np.ascontiguousarray(a[pre + "dec_pca.weight"].T), np.ascontiguousarray(a[pre + "pca"]), mean)
+        self._encoder_y = self._encoder(a, "ey__")
 
     def decode_regular(self, z: np.ndarray) -> np.ndarray:
         """(N, 200) -> (N, V, 3) regular shapes D_X(z)."""
-        if self.decoder_x is None:
-            self.load_extra()
         if self.decoder_x is None:
             raise TranslatorError(f"{self.source} has no VAE_X decoder: rebuild it with train-translator")
         return self._decode(np.atleast_2d(np.asarray(z, np.float32)), self.decoder_x)
@@ -135,9 +126,9 @@ class Translator:
 
     def encode_caricature(self, V: np.ndarray) -> np.ndarray:
         """(N, V, 3) caricatures -> (N, 350) codes E_Y(y) (the VAE mean; needs ``load_extra``)."""
-        if self._extra is None:
+        if self._encoder_y is None:
             self.load_extra()
-        return self._encode(self._vertices(V), self._extra["enc"], self.y_mean)
+        return self._encode(self._vertices(V), self._encoder_y, self.y_mean)
 
     # ---- the three stages
     def _vertices(self, V: np.ndarray) -> np.ndarray:

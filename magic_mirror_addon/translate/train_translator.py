@@ -344,13 +344,11 @@ class Trainer:
         self.G, self.F = Mapper(LATENT_X, LATENT_Y), Mapper(LATENT_Y, LATENT_X)
         init_mapper_as_identity(self.G, self.Px, self.sx, self.mx, self.Py, self.sy, self.my, LATENT_X, LATENT_Y)
         init_mapper_as_identity(self.F, self.Py, self.sy, self.my, self.Px, self.sx, self.mx, LATENT_Y, LATENT_X)
-        self.D_x, self.D_y = MeshDiscriminator(self.Px, self.sx), MeshDiscriminator(self.Py, self.sy)
-        self.expression_free_discriminators()
         self.opt.update({
             "vae_y": torch.optim.Adam(list(self.vae_y.parameters()) + list(self.id_y.parameters()), LR_VAE),
             "gan": torch.optim.Adam(list(self.G.parameters()) + list(self.F.parameters()), LR_GAN, betas=(0.5, 0.999)),
-            "disc": torch.optim.Adam(list(self.D_x.parameters()) + list(self.D_y.parameters()), LR_GAN, betas=(0.5, 0.999)),
         })
+        self.new_discriminators()
         self.y_ready = True
 
     # -- persistence
@@ -386,21 +384,22 @@ class Trainer:
                     o.load_state_dict(state["opt"][k])
             self.prog = Progress(**state["prog"])
 
-    def expression_free_discriminators(self) -> None:
+    def new_discriminators(self) -> None:
+        """D_X and D_Y (blind to the 46 expressions) and their optimizer, untrained."""
+        self.D_x, self.D_y = MeshDiscriminator(self.Px, self.sx), MeshDiscriminator(self.Py, self.sy)
         for D in (self.D_x, self.D_y):
             D.ignore_expressions(self.head.expression_deltas)
+        self.opt["disc"] = torch.optim.Adam(list(self.D_x.parameters()) + list(self.D_y.parameters()), LR_GAN,
+                                            betas=(0.5, 0.999))
 
     def restart_gan(self) -> None:
-        """Keep the loaded VAEs; train the CycleGAN again (from the loaded G, F and discriminators) for
-        this run's whole budget, on the data as it is now (e.g. a completed Y2)."""
+        """Keep the loaded VAEs; train the CycleGAN again (from the loaded G and F, with new
+        discriminators) for this run's whole budget, on the data as it is now (e.g. a completed Y2)."""
         el = {k: v for k, v in self.prog.elapsed.items() if k in ("vae_x", "vae_y")}
         el["_limit_gan"] = 0.94 * self.budget
         hist = {k: v for k, v in self.prog.history.items() if not k.startswith("gan")}
         self.prog = Progress(phase="latents", step=0, elapsed=el, history=hist)
-        self.D_x, self.D_y = MeshDiscriminator(self.Px, self.sx), MeshDiscriminator(self.Py, self.sy)  # new judges
-        self.expression_free_discriminators()
-        self.opt["disc"] = torch.optim.Adam(list(self.D_x.parameters()) + list(self.D_y.parameters()), LR_GAN,
-                                            betas=(0.5, 0.999))
+        self.new_discriminators()
         self.t_start = time.time()
 
     def record(self, phase: str, step: int, losses: dict) -> None:

@@ -184,7 +184,7 @@ def jitter_sequence(neutral: np.ndarray, deltas: np.ndarray, frames: int, seed: 
     return (neutral[None] + np.tensordot(w, deltas, 1)).astype(np.float32)
 
 
-def matched_caricatures(path: Path, n_id: int, head, seed: int = 7) -> np.ndarray | None:
+def matched_caricatures(path: Path, n_id: int, seed: int = 7) -> np.ndarray | None:
     """(n_id * N_EXPR_REAL, V, 3): the last ``n_id`` caricature identities of Y2 (its neutrals and their
     46 transferred expressions), each with N_EXPR_REAL expression mixes drawn as X's are: real
     caricatures with the structure of the translated held-out set (few people, many expressions),
@@ -297,7 +297,7 @@ def run(args: argparse.Namespace) -> list[Row]:
                     "untranslated held-out X vs held-out Y1"))
     rows.append(Row("domain_distance_y_halves", round(metrics.domain_distance(space, Yh[:half], Yh[half:]), 2), "mm^2",
                     "held-out Y1: one half vs the other"))
-    Ym = matched_caricatures(data / "Y2.npz", n_id, head)
+    Ym = matched_caricatures(data / "Y2.npz", n_id)
     if Ym is not None:  # a set of real caricatures shaped like the translated one: n_id people x 50 mixes
         rows.append(Row("domain_distance_y_matched", round(metrics.domain_distance(space, Ym, Yh[half:]), 2), "mm^2",
                         f"{n_id} caricature identities of Y2 x {N_EXPR_REAL} expression mixes like X's, vs the same "
