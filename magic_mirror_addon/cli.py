@@ -21,8 +21,8 @@ COMMAND_MODULES = [
     "magic_mirror_addon.head.cli",  # rebuild-head
     "magic_mirror_addon.track.cli",  # track VIDEO --subject SUBJECT_DIR -o TAKE.npz
     "magic_mirror_addon.texture.cli",  # texture --subject SUBJECT_DIR --style NAME -o TEXTURE.png
-    "magic_mirror_addon.translate.data_cli",  # synthesize-caricature-data -o DIR --seed S
-    "magic_mirror_addon.translate.cli",  # caricature, train-translator
+    "magic_mirror_addon.dev_commands",  # synthesize-caricature-data, train-translator (magic_mirror_dev.train)
+    "magic_mirror_addon.translate.cli",  # caricature
     "magic_mirror_addon.bake.cli",  # bake --subject --take -o SCENE.blend; export SCENE.blend
     "magic_mirror_addon.bench",  # bench STAGE
     "magic_mirror_addon.demo",  # demo

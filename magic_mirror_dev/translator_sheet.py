@@ -69,7 +69,7 @@ def weights(head, mix: dict[str, float]) -> np.ndarray:
 
 def people(data: Path, n_synthetic: int = 3) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """(label, neutral, 46 deltas) of held-out synthetic identities and cached real enrollments."""
-    from magic_mirror_addon.translate.data import head_ops
+    from magic_mirror_dev.train.data import head_ops
     from magic_mirror_dev.bench.translate import CACHE, PEOPLE, _person_rig
 
     out = []

@@ -59,7 +59,7 @@ def test_bundled_file_loads_and_matches_its_checksum(translator):
 
 def test_numpy_inference_equals_torch(translator, head):
     torch = pytest.importorskip("torch")
-    from magic_mirror_addon.translate.export import torch_modules
+    from magic_mirror_dev.train.export import torch_modules
 
     with np.load(TRANSLATOR_FILE, allow_pickle=False) as z:
         vx, g, vy = torch_modules({k: z[k] for k in z.files})
@@ -250,7 +250,7 @@ def test_opening_the_jaw_leaves_the_skull_of_the_caricature_in_place(translator,
 
 def test_expression_difference_loss_is_zero_only_when_expressions_carry_over():
     torch = pytest.importorskip("torch")
-    from magic_mirror_addon.translate.train_translator import expression_difference_loss
+    from magic_mirror_dev.train.train_translator import expression_difference_loss
 
     rng = np.random.default_rng(3)
     inp = torch.from_numpy(rng.normal(size=(8, 50, 3)).astype(np.float32))
@@ -264,7 +264,7 @@ def test_expression_difference_loss_is_zero_only_when_expressions_carry_over():
 def test_discriminator_features_ignore_the_expressions(head):
     pytest.importorskip("torch")
     import torch
-    from magic_mirror_addon.translate.train_nets import MeshDiscriminator
+    from magic_mirror_dev.train.train_nets import MeshDiscriminator
 
     rng = np.random.default_rng(4)
     n = head.n_vertices * 3

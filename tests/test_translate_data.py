@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from magic_mirror_addon.mesh.intersect import IntersectionChecker, normal_flips, segment_hits_triangle
-from magic_mirror_addon.translate import data as D
+from magic_mirror_dev.train import data as D
 
 
 @pytest.fixture(scope="module")

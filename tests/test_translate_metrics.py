@@ -77,7 +77,7 @@ def test_jitter(head):
 
 def test_3d_baseline_moves_landmarks_toward_caricature_and_keeps_the_back(head, people):
     from magic_mirror_dev.bench.translate import LandmarkBaseline
-    from magic_mirror_addon.translate.data import head_ops, lowpass_edfm
+    from magic_mirror_dev.train.data import head_ops, lowpass_edfm
 
     v, _ = people
     ops = head_ops()

@@ -51,7 +51,7 @@ def main() -> int:
         "The VAE-CycleGAN of the paper's \"3D Style Translation\" (design: `docs/translator.md`), trained on this",
         "project's synthesized shapes on a 2-core CPU. Inference: `magic_mirror_addon/translate/network.py`",
         "(numpy; `load_translator()`). Plain arrays (npz, no pickle): the mesh hierarchy, the VAE_X encoder and",
-        "decoder, G and the VAE_Y decoder (`magic_mirror_addon/translate/export.py` lists the keys).",
+        "decoder, G and the VAE_Y decoder (`magic_mirror_dev/train/export.py` lists the keys).",
         "",
         f"- `translator.npz`: {len(data) / 1e6:.2f} MB, sha256 `{sha}`",
         f"- which model: {meta.get('note', '')}{' - ' + a.note if a.note else ''}",

@@ -1,4 +1,4 @@
-"""Inference of the raw-vertex-space CycleGAN comparison (train_vertex_cyclegan.py), numpy only;
+"""Inference of the raw-vertex-space CycleGAN comparison (magic_mirror_dev/train/train_vertex_cyclegan.py), numpy only;
 used by ``bench translate`` as the paper's "CycleGAN in the original shape space"."""
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ class VertexCycleGAN:
 def load_vertex_cyclegan(path: Path | str | None = None) -> VertexCycleGAN:
     path = Path(path or VERTEX_CYCLEGAN_FILE)
     if not path.is_file():
-        raise TranslatorError(f"{path} is missing: train it with `python -m magic_mirror_addon.translate.train_vertex_cyclegan "
+        raise TranslatorError(f"{path} is missing: train it with `python -m magic_mirror_dev.train.train_vertex_cyclegan "
                               "--data DATA_DIR -o models/bench_data/vertex_cyclegan.npz`")
     with np.load(path, allow_pickle=False) as z:
         return VertexCycleGAN({k: z[k] for k in z.files})

@@ -45,7 +45,7 @@ from magic_mirror_addon.head import load_head
 from magic_mirror_addon.mesh.laplacian import LaplacianDeformer
 from magic_mirror_addon.paths import MODELS_DIR
 from magic_mirror_addon.translate import metrics
-from magic_mirror_addon.translate.data import head_ops, sparse_expression
+from magic_mirror_dev.train.data import head_ops, sparse_expression
 from . import Row
 
 DEFAULT_DATA = Path("/work/coord/translator_data")

@@ -14,7 +14,7 @@ import torch
 from torch import nn
 import torch.nn.functional as Fn
 
-from .hierarchy import Hierarchy
+from magic_mirror_addon.translate.hierarchy import Hierarchy
 
 warnings.filterwarnings("ignore", message="Sparse (CSR tensor support|invariant checks)")
 

@@ -24,10 +24,10 @@ import numpy as np
 import torch
 import torch.nn.functional as Fn
 
-from ..head import load_head
-from .errors import TranslatorDataError
-from .hierarchy import build_hierarchy
-from .theta import landmark_matrix, loop_indices
+from magic_mirror_addon.head import load_head
+from magic_mirror_addon.translate.errors import TranslatorDataError
+from magic_mirror_addon.translate.hierarchy import build_hierarchy
+from magic_mirror_addon.translate.theta import landmark_matrix, loop_indices
 from .train_nets import (IdentityHead, Mapper, MeshDiscriminator, MeshVAE, csr, init_mapper_as_identity)
 
 # loss weights (paper, Implementation Details) for shapes in millimetres, see docs/translator.md
@@ -95,7 +95,7 @@ def held_out_mask(ids: np.ndarray, frac: float, rng: np.random.Generator) -> np.
 def load_data(data_dir: Path, head, seed: int = 0, names=("x", "y1", "y2")) -> dict[str, Domain]:
     """The domains of a data folder (data_format.py). Y1 shapes are unlabelled (L_VAE only). Shapes of
     ``x_heldout`` / ``y1_heldout`` join their domain as held out; without them 5 % are held out."""
-    from .data_format import find_domain_files, read_domain
+    from magic_mirror_addon.translate.data_format import find_domain_files, read_domain
 
     files = find_domain_files(data_dir, need_y="y1" in names or "y2" in names)
     rng = np.random.default_rng(seed + len(names))
@@ -299,7 +299,7 @@ class Trainer:
         """A caricature domain can be read (Y1 or Y2; the other joins VAE_Y when it is written)."""
         if any(k in self.data for k in ("y1", "y2")):
             return True
-        from .data_format import complete_domains
+        from magic_mirror_addon.translate.data_format import complete_domains
 
         return self.data_dir is not None and bool({"y1", "y2"} & complete_domains(self.data_dir))
 
@@ -307,7 +307,7 @@ class Trainer:
         """Read a caricature domain that has been written since (during VAE_Y); True if one was."""
         if self.data_dir is None or self.prog.phase != "vae_y":
             return False
-        from .data_format import complete_domains
+        from magic_mirror_addon.translate.data_format import complete_domains
 
         new = [k for k in ("y1", "y2") if k not in self.data and k in complete_domains(self.data_dir)]
         if new:
@@ -319,7 +319,7 @@ class Trainer:
         if self.y_ready:
             return
         if not any(k in self.data for k in ("y1", "y2")):
-            from .data_format import complete_domains
+            from magic_mirror_addon.translate.data_format import complete_domains
 
             names = tuple(k for k in ("y1", "y2") if k in complete_domains(self.data_dir))
             self.data.update(load_data(self.data_dir, self.head, self.seed, names=names))
@@ -577,7 +577,7 @@ class Trainer:
         log(f"latents: {len(self.zx)} X, {len(self.zy)} Y codes in {time.time() - t:.0f} s")
 
     def theta_np(self, u16: np.ndarray) -> np.ndarray:
-        from .theta import theta_from_landmarks
+        from magic_mirror_addon.translate.theta import theta_from_landmarks
 
         out = []
         for s in range(0, len(u16), 512):
@@ -689,12 +689,12 @@ def main(data_dir: Path | None, out: Path, minutes: float, resume: bool, quick: 
     if quick:
         data_dir = quick_data(head, out / "quick_data", seed=seed)
     if data_dir is None:
-        from .data_format import DEFAULT_DATA_DIR
+        from magic_mirror_addon.translate.data_format import DEFAULT_DATA_DIR
 
         data_dir = DEFAULT_DATA_DIR
     y_obj = None
     if caricatures is not None:
-        from .data_format import read_obj_folder
+        from magic_mirror_addon.translate.data_format import read_obj_folder
 
         v = read_obj_folder(caricatures, head)  # checked first: a bad folder stops the run at once
         u = ((v - head.vertices) * 1000.0).astype(np.float16)

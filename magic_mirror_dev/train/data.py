@@ -37,11 +37,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..enroll.blendshapes import transfer_expressions
-from ..head import HeadModel, load_head
-from ..mesh.geometry import vertex_normals
-from ..mesh.intersect import IntersectionChecker, min_area_ratio, normal_flips
-from ..mesh.laplacian import cotangent_laplacian, factorize_spd, gradient_operator
+from magic_mirror_addon.enroll.blendshapes import transfer_expressions
+from magic_mirror_addon.head import HeadModel, load_head
+from magic_mirror_addon.mesh.geometry import vertex_normals
+from magic_mirror_addon.mesh.intersect import IntersectionChecker, min_area_ratio, normal_flips
+from magic_mirror_addon.mesh.laplacian import cotangent_laplacian, factorize_spd, gradient_operator
 
 FORMAT_VERSION = 1
 Y2_BLOCK = 200  # Y2 identities per partial write
@@ -72,7 +72,7 @@ FEATURE_NAMES = tuple(FEATURE_RANGES)
 
 
 try:  # the project's base error, where it exists
-    from ..errors import MagicMirrorError as _BaseError
+    from magic_mirror_addon.errors import MagicMirrorError as _BaseError
 except ImportError:  # pragma: no cover
     _BaseError = RuntimeError
 
@@ -307,7 +307,7 @@ def _boundary_cache(ops: HeadOps) -> np.ndarray:
 def _adjacency_cache(ops: HeadOps) -> sp.csr_matrix:
     key = id(ops)
     if key not in _ADJ:
-        from ..mesh.geometry import vertex_adjacency
+        from magic_mirror_addon.mesh.geometry import vertex_adjacency
 
         a = vertex_adjacency(ops.head.triangles, ops.head.n_vertices)
         deg = np.asarray(a.sum(1)).ravel()

@@ -16,9 +16,9 @@ import torch
 from torch import nn
 import torch.nn.functional as Fn
 
-from ..head import load_head
+from magic_mirror_addon.head import load_head
 from .export import write_npz
-from .theta import landmark_matrix, loop_indices
+from magic_mirror_addon.translate.theta import landmark_matrix, loop_indices
 from .train_nets import MeshDiscriminator, csr
 from .train_translator import (BATCH, MU_ANG, MU_CYC, MU_PAIR, Batcher, load_data, log, pair_loss, pca, theta_torch)
 

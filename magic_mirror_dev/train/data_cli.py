@@ -1,4 +1,4 @@
-"""``synthesize-caricature-data -o DIR --seed S``: the translator's training data (translate/data.py)."""
+"""``synthesize-caricature-data -o DIR --seed S``: the translator's training data (data.py)."""
 
 from __future__ import annotations
 

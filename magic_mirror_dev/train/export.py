@@ -86,7 +86,7 @@ def torch_modules(arrays: dict[str, np.ndarray]):
     """(VAE_X with its encoder and decoder loaded, G, VAE_Y with its decoder loaded) from exported arrays."""
     import torch
 
-    from .hierarchy import Hierarchy
+    from magic_mirror_addon.translate.hierarchy import Hierarchy
     from .train_nets import Mapper, MeshVAE
 
     meta = json.loads(str(arrays["meta"]))

@@ -65,8 +65,8 @@ def identity_ratio(C: np.ndarray, ids: np.ndarray) -> float:
 def write_report(tr) -> dict:
     import torch
 
-    from .network import read_translator
-    from .theta import theta
+    from magic_mirror_addon.translate.network import read_translator
+    from magic_mirror_addon.translate.theta import theta
     from .train_translator import LATENT_X, LATENT_Y
 
     rng = np.random.default_rng(7)
@@ -106,7 +106,7 @@ def write_report(tr) -> dict:
         rep["caricature_displacement_mm"] = round(float(np.linalg.norm(C - V, axis=2).mean() * 1000), 3)
         ids = x.ids[sel]
         if len(np.unique(ids)) > 1:
-            from .metrics import identity_code, identity_ratio as code_ratio
+            from magic_mirror_addon.translate.metrics import identity_code, identity_ratio as code_ratio
 
             rep["identity_ratio_input"] = round(code_ratio(identity_code(V, tr.head), ids), 4)
             rep["identity_ratio"] = round(code_ratio(identity_code(C, tr.head), ids), 4)
