@@ -31,6 +31,15 @@ def translator():
     return load_translator()
 
 
+VAE_FILE = ROOT / "models" / "bench_data" / "vae_cyclegan_translator.npz"
+
+
+@pytest.fixture(scope="module")
+def vae():
+    """The paper's VAE-CycleGAN (the previous bundled model, kept as the bench's comparison)."""
+    return load_translator(VAE_FILE)
+
+
 def faces(head, n_ids: int, n_exp: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Regular heads from the identity space (seeds unlike the training set's) with sparse expressions."""
     rng = np.random.default_rng(seed)
@@ -46,7 +55,7 @@ def faces(head, n_ids: int, n_exp: int, seed: int) -> tuple[np.ndarray, np.ndarr
     return np.stack(V).astype(np.float32), np.array(ids)
 
 
-def test_bundled_file_loads_and_matches_its_checksum(translator):
+def test_bundled_file_loads_and_matches_its_checksum(translator, head):
     card = (TRANSLATOR_FILE.parent / "README.md").read_text()
     m = re.search(r"sha256 `([0-9a-f]{64})`", card)
     assert m, "the model card states the file's sha256"
@@ -54,14 +63,15 @@ def test_bundled_file_loads_and_matches_its_checksum(translator):
     assert TRANSLATOR_FILE.stat().st_size < 20e6
     with np.load(TRANSLATOR_FILE, allow_pickle=False) as z:  # plain arrays, no pickle
         assert all(z[k].dtype != object for k in z.files)
-    assert translator.latent_x == 200 and translator.latent_y == 350
+    assert translator.meta["levels"] == [0.5, 1.0, 1.5, 2.0] and translator.latent_x == len(head.identity_basis)
 
 
-def test_numpy_inference_equals_torch(translator, head):
+def test_numpy_inference_equals_torch(vae, head):
+    translator = vae
     torch = pytest.importorskip("torch")
     from magic_mirror_dev.train.export import torch_modules
 
-    with np.load(TRANSLATOR_FILE, allow_pickle=False) as z:
+    with np.load(VAE_FILE, allow_pickle=False) as z:
         vx, g, vy = torch_modules({k: z[k] for k in z.files})
     V, _ = faces(head, 3, 2, seed=101)
     z = translator.encode_regular(V)
@@ -86,14 +96,17 @@ def test_importing_the_translator_does_not_import_torch():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
-def test_strength_zero_returns_input_and_strength_scales_the_displacement(translator, head):
+def test_strength_zero_returns_input_and_strength_picks_the_trained_level(translator, head):
     V, _ = faces(head, 2, 2, seed=7)
     assert np.array_equal(translator.translate(V, strength=0.0), V)
     C1 = translator.translate(V, 1.0)
     assert np.allclose(C1, translator.caricature(V), atol=1e-6)
-    C2 = translator.translate(V, 2.0)
-    assert np.allclose(C2 - V, 2.0 * (C1 - V), atol=1e-5)
-    assert np.linalg.norm(C1 - V, axis=2).mean() > 1e-3  # the translator changes the face (> 1 mm)
+    moved = [np.linalg.norm(translator.translate(V, s) - V, axis=2).mean() for s in (0.5, 1.0, 1.5, 2.0)]
+    assert moved[0] > 1e-3 and all(b > a for a, b in zip(moved, moved[1:]))  # more strength, more caricature
+    C2 = translator.translate(V, 2.0)  # the level-2 map, not 2x the level-1 displacement
+    assert np.abs((C2 - V) - 2.0 * (C1 - V)).max() > 1e-3
+    mid = translator.translate(V, 0.75)  # between two levels: their blend
+    assert np.allclose(mid, 0.5 * translator.translate(V, 0.5) + 0.5 * C1, atol=1e-5)
     with pytest.raises(TranslatorError):
         translator.translate(V, strength=2.5)
 
@@ -201,7 +214,8 @@ def test_retraining_on_a_folder_of_obj_caricatures(head, tmp_path):
         write_obj(objs / f"cari_{i}.obj", v, head.polygons)
         shapes.append(v)
     run = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "magic_mirror_addon", "train-translator", "--caricatures", str(objs),
+    r = subprocess.run([sys.executable, "-m", "magic_mirror_addon", "train-translator", "--method", "vae-cyclegan",
+                        "--caricatures", str(objs),
                         "--quick", "--minutes", "0.15", "--out", str(run)], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     t = load_translator(run / "translator.npz")
@@ -215,16 +229,17 @@ def test_retraining_on_a_folder_of_obj_caricatures(head, tmp_path):
     bad = tmp_path / "bad"
     bad.mkdir()
     write_obj(bad / "x.obj", head.vertices[:100], np.zeros((0, 4), int))
-    r = subprocess.run([sys.executable, "-m", "magic_mirror_addon", "train-translator", "--caricatures", str(bad),
+    r = subprocess.run([sys.executable, "-m", "magic_mirror_addon", "train-translator", "--method", "vae-cyclegan",
+                        "--caricatures", str(bad),
                         "--quick", "--minutes", "0.05", "--out", str(tmp_path / "run2")], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode != 0 and "vertices" in r.stderr
 
 
-def test_bench_vae_halves_reconstruct(translator, head):
-    """The VAE_X decoder (shipped) and VAE_Y encoder (bench data) close the round trips."""
+def test_bench_vae_halves_reconstruct(vae, head):
+    """The VAE-CycleGAN's VAE_X decoder and VAE_Y encoder (bench data) close the round trips."""
     from magic_mirror_addon.translate.network import EXTRA_FILE
 
-    t = load_translator()
+    t = vae
     t.load_extra(EXTRA_FILE)
     V, _ = faces(head, 2, 2, seed=12)
     R = t.decode_regular(t.encode_regular(V))
@@ -281,7 +296,7 @@ def test_discriminator_features_ignore_the_expressions(head):
 def test_retrain_gan_keeps_the_vaes_and_trains_the_cyclegan_again(tmp_path):
     pytest.importorskip("torch")
     run = tmp_path / "run"
-    base = [sys.executable, "-m", "magic_mirror_addon", "train-translator", "--quick"]
+    base = [sys.executable, "-m", "magic_mirror_addon", "train-translator", "--method", "vae-cyclegan", "--quick"]
     r = subprocess.run(base + ["--minutes", "0.1", "--out", str(run)], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     again = tmp_path / "again"

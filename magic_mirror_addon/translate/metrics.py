@@ -112,3 +112,62 @@ def jitter(sequence: np.ndarray) -> float:
         raise ValueError("jitter needs at least 3 frames")
     d2 = v[2:] - 2 * v[1:-1] + v[:-2]
     return float(np.linalg.norm(d2, axis=-1).mean() * 1000.0)
+
+
+# ---- likeness: is the caricature of the person? (issue 16)
+
+
+def rigid_align(src: np.ndarray, dst: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(N, V, 3) ``src`` moved by the rotation + translation that best maps its ``idx`` vertices onto
+    ``dst``'s (Kabsch, per shape): a caricature compared on its face after a rigid fit on the skull."""
+    src = np.asarray(src, np.float64)
+    dst = np.asarray(dst, np.float64)
+    out = np.empty_like(src)
+    for i in range(len(src)):
+        a, b = src[i][idx], dst[i][idx]
+        ca, cb = a.mean(0), b.mean(0)
+        u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+        d = np.sign(np.linalg.det(u @ vt))
+        r = u @ np.diag([1.0, 1.0, d]) @ vt
+        out[i] = (src[i] - ca) @ r + cb
+    return out
+
+
+def likeness(inputs: np.ndarray, outputs: np.ndarray, mean: np.ndarray, face: np.ndarray,
+             skull: np.ndarray, subset: np.ndarray | None = None) -> dict[str, float]:
+    """Likeness of caricatures C of regular faces V (N, V, 3) against the mean head M (V, 3), on the
+    ``face`` vertices after a rigid fit of C onto V on the ``skull`` vertices:
+
+    * exaggeration_gain: mean over people of <C - M, V - M> / |V - M|^2 (1: the input, < 1: toward
+      the mean, 2: the deviation doubled);
+    * specific_cos: each person's change C - V minus the change common to all (the mean change),
+      cosine with the person's deviation V - M, averaged;
+    * likeness_top1: with the common change removed, the share of caricatures whose most similar
+      input (cosine of the deviations from M) is their own, among all N.
+
+    ``subset``: average the figures over these people only (the common change, and the inputs
+    retrieved among, stay all N)."""
+    V = np.asarray(inputs, np.float64)
+    C = rigid_align(outputs, V, np.flatnonzero(skull))
+    m = np.asarray(mean, np.float64)
+    dv = (V - m)[:, face].reshape(len(V), -1)
+    dc = (C - m)[:, face].reshape(len(V), -1)
+    gain = (dc * dv).sum(1) / np.maximum((dv * dv).sum(1), 1e-30)
+    change = dc - dv
+    spec = change - change.mean(0)
+    ns = np.linalg.norm(spec, axis=1)
+    cos = (spec * dv).sum(1) / np.maximum(ns * np.linalg.norm(dv, axis=1), 1e-30)
+    cos = np.where(ns > 1e-9, cos, 0.0)  # no person-specific change at all (the identity map): 0
+    q = dc - change.mean(0)
+    qn = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-30)
+    vn = dv / np.maximum(np.linalg.norm(dv, axis=1, keepdims=True), 1e-30)
+    hit = np.argmax(qn @ vn.T, 1) == np.arange(len(V))
+    sel = np.arange(len(V)) if subset is None else np.asarray(subset)
+    return {"likeness_top1": float(hit[sel].mean()), "exaggeration_gain": float(gain[sel].mean()),
+            "specific_cos": float(cos[sel].mean())}
+
+
+def region_displacement_mm(inputs: np.ndarray, outputs: np.ndarray, masks: dict[str, np.ndarray]) -> dict[str, float]:
+    """Mean per-vertex displacement |C - V| (mm) over each region's vertices."""
+    d = np.linalg.norm(np.asarray(outputs, np.float64) - np.asarray(inputs, np.float64), axis=2) * 1000.0
+    return {name: float(d[:, m].mean()) for name, m in masks.items()}

@@ -216,6 +216,9 @@ def translate_sequence(translator: Translator, frames: Iterable[np.ndarray], mu:
                        region_strengths: dict[str, float] | None = None) -> Iterator[np.ndarray]:
     """Stream frames (each (V, 3) or a chunk (n, V, 3)) to caricatures of the same shape, smoothing the
     caricature codes over time (smoothing.py, carried across chunks; mu = 0: no smoothing)."""
+    if not isinstance(translator, Translator):  # the paired translator (paired.py) streams itself
+        yield from translator.translate_sequence(frames, mu, strength, region_strengths)
+        return
     s = translator.strengths(strength, region_strengths)
     smoother = LatentSmoother(mu)
     for chunk in frames:
@@ -231,7 +234,9 @@ def file_sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def read_translator(path: Path | str) -> Translator:
+def read_translator(path: Path | str):
+    """The translator in ``path``: the paired latent translator (paired.py, ``kind = "paired"``) or the
+    VAE-CycleGAN above."""
     path = Path(path)
     if not path.is_file():
         raise TranslatorError(f"translator {path} is missing: restore models/translator/translator.npz from the "
@@ -241,13 +246,17 @@ def read_translator(path: Path | str) -> Translator:
             arrays = {k: z[k] for k in z.files}
     except Exception as exc:  # zip / npy errors: say which file and what to do
         raise TranslatorError(f"translator {path} cannot be read ({exc}): restore or rebuild it") from exc
+    if "kind" in arrays and str(arrays["kind"]) == "paired":
+        from .paired import PairedTranslator
+
+        return PairedTranslator(arrays, str(path))
     return Translator(arrays, str(path))
 
 
 _CACHE: dict[str, Translator] = {}
 
 
-def load_translator(path: Path | str | None = None) -> Translator:
+def load_translator(path: Path | str | None = None):
     """The translator at ``path`` (default: the bundled models/translator/translator.npz), cached."""
     key = str(Path(path) if path else TRANSLATOR_FILE)
     if key not in _CACHE:

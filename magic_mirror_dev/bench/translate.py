@@ -69,6 +69,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--media", type=Path, default=DEFAULT_MEDIA, help="folder with the real photos (read only)")
     p.add_argument("--no-real", action="store_true", help="skip the enrollments of real photos")
     p.add_argument("--max-identities", type=int, default=20, help="held-out identities used")
+    p.add_argument("--quick", action="store_true", help="a small data set made here in minutes "
+                   "(models/cache/bench_translate/quick_data) and 30 identities for the likeness")
+    p.add_argument("--likeness-identities", type=int, default=None,
+                   help="held-out neutrals for the likeness figures (default 120; --quick 30)")
+    p.add_argument("--clean-identities", type=int, default=None,
+                   help="of those, how many get the self-intersection check (default all)")
 
 
 # --------------------------------------------------------------------------------------------
@@ -134,10 +140,26 @@ class LandmarkBaseline:
 # data
 
 
+QUICK_SPEC = dict(x_identities=40, x_expressions=10, y1_shapes=400, y2_identities=12, heldout_x_identities=12,
+                  heldout_y1_shapes=200, heldout_y2_identities=0)
+
+
+def quick_data(log=print) -> Path:
+    """A small data set of ``synthesize-caricature-data``'s recipe (about 8 CPU minutes, made once)."""
+    from magic_mirror_dev.train.data import DataSpec, synthesize
+
+    folder = CACHE / "quick_data"
+    if not (folder / "Y2.npz").is_file() or not (folder / "X_heldout.npz").is_file():
+        log(f"making the quick data set in {folder} (about 8 CPU minutes, once)")
+        synthesize(folder, DataSpec(seed=0, **QUICK_SPEC), log=log)
+    return folder
+
+
 def _load(path: Path) -> dict:
     if not path.is_file():
-        raise SystemExit(f"{path} is missing: run `python -m magic_mirror_addon synthesize-caricature-data -o "
-                         f"{path.parent} --seed 0` first (or pass --data)")
+        raise SystemExit(f"{path} is missing: run `./mm cli synthesize-caricature-data -o {path.parent}` (the full "
+                         "set: about 3 CPU hours; the default folder is models/cache/translator_data) or "
+                         "`./mm bench translate --quick` (a small set, about 8 CPU minutes), or pass --data")
     with np.load(path) as z:
         return {k: z[k] for k in z.files}
 
@@ -237,7 +259,7 @@ def run(args: argparse.Namespace) -> list[Row]:
     log = print
     head = load_head()
     ops = head_ops()
-    data = Path(args.data)
+    data = quick_data(log) if args.quick else Path(args.data)
     xh, yh = _load(data / "X_heldout.npz"), _load(data / "Y1_heldout.npz")
     xt, yt = _load(data / "X.npz"), _load(data / "Y1.npz")
     n_id = min(args.max_identities, int(xh["identity"].max()) + 1)
@@ -267,6 +289,19 @@ def run(args: argparse.Namespace) -> list[Row]:
         methods["_vertex_cyclegan"] = vc.translate
     except Exception as exc:  # noqa: BLE001 - the comparison is optional; say why it is missing
         log(f"vertex-space CycleGAN not available: {exc}")
+    sections = set(args.only.split(",")) if args.only else {"likeness", "domain"}
+    if "likeness" in sections:
+        from . import _likeness
+
+        n_like = args.likeness_identities or (30 if args.quick else 120)
+        like_rows, info = _likeness.run_likeness(
+            head, _likeness.methods(tr, base.translate, methods.get("_vertex_cyclegan"), log), n_like,
+            args.clean_identities or n_like, log)
+        _likeness.print_summary(info)
+        if "domain" not in sections:
+            return like_rows
+    else:
+        like_rows = []
 
     space = metrics.fit_feature_space(sub_y, dim=32)
     half = len(Yh) // 2
@@ -314,6 +349,13 @@ def run(args: argparse.Namespace) -> list[Row]:
     zc = tr.latent_to_caricature(tr.encode_regular(X))
     rows.append(Row("identity_ratio_latent", round(metrics.identity_ratio(zc, person), 4), "",
                     "ours, on the caricature latent code G(E_X(x)) itself"))
+    methods["_edfm"] = lambda V: (V + ops.face_w[None, :, None] * (V - ops.mean[None])).astype(np.float32)
+    out = methods["_edfm"](X)
+    rows.append(Row("domain_distance_edfm", round(metrics.domain_distance(space, out, Yh[half:]), 2), "mm^2",
+                    "EDFM k = 2 (v + w (v - m)), the floor ours must beat"))
+    rows.append(Row("theta_error_edfm", round(metrics.theta_error(X, out, head), 3), "deg", "EDFM k = 2"))
+    rows.append(Row("identity_ratio_edfm", round(metrics.identity_ratio(metrics.identity_code(out, head), person), 4),
+                    "", "EDFM k = 2"))
 
     # jitter: 5 held-out identities, noisy expression curves through their own rigs
     ju, js, ji = [], [], []
@@ -379,4 +421,4 @@ def run(args: argparse.Namespace) -> list[Row]:
                             "", "the regular input"))
     meta = {"data": str(data), "translator": str(args.translator or "bundled"), "identities": n_id}
     rows.append(Row("setup", json.dumps(meta), "", ""))
-    return rows
+    return like_rows + rows

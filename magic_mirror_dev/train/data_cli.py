@@ -5,13 +5,16 @@ from __future__ import annotations
 import argparse
 import sys
 
+from magic_mirror_addon.translate.data_format import DEFAULT_DATA_DIR
 from .data import DataSpec, DataSynthesisError, synthesize
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("synthesize-caricature-data",
                        help="synthesize the translator's training data (regular X, caricature Y1 and Y2)")
-    p.add_argument("-o", "--output", required=True, help="output folder (X.npz, Y1.npz, Y2.npz, held-out sets)")
+    p.add_argument("-o", "--output", default=str(DEFAULT_DATA_DIR),
+                   help="output folder (X.npz, Y1.npz, Y2.npz, held-out sets; default: the folder train-translator "
+                        "--method vae-cyclegan and bench translate read)")
     p.add_argument("--seed", type=int, default=0)
     d = DataSpec()
     p.add_argument("--x-identities", type=int, default=d.x_identities)

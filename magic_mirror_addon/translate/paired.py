@@ -1,0 +1,148 @@
+"""Inference of the paired latent translator (numpy; ``kind = "paired"`` in translator.npz).
+
+The paper's translator is ``C = D_Y(G(E_X(x))) + (x - D_X(E_X(x)))``. Here every piece is linear
+and was fitted on pairs (magic_mirror_dev/train/paired.py): every synthesized caricature has the
+regular face it was made from, so G is learned with a supervised L_pair instead of a cycle.
+
+* E_X: the identity code z of the head's identity space, fitted jointly with the 46 expressions
+  (the expression is explained away, so one person's frames share one code);
+* G_s and D_Y, one matrix per trained exaggeration level s (0.5, 1, 1.5, 2): the caricature's
+  displacement ``W_s [z, 1]`` (per-vertex metres), a ridge fit of (caricature of level s - input);
+* the detail the code does not hold (free-form shape, the expression) is the input itself: the
+  output is ``x + W_s [z, 1]``.
+
+Strength ``s`` picks the caricature of exaggeration level s, interpolated between the two nearest
+trained levels (level 0 is the input): strength 2 is the level-2 caricature the data was made at,
+not an extrapolation of strength 1. Region strengths do the same per vertex.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from .errors import TranslatorError
+from .regions import strength_map
+from .smoothing import SMOOTH_MU, LatentSmoother
+
+KIND = "paired"
+MAX_STRENGTH = 2.0
+
+
+class PairedTranslator:
+    """``translate(V, strength, region_strengths)``, ``translate_sequence``; codes via ``encode_regular``."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], source: str = "translator"):
+        try:
+            self.meta = json.loads(str(arrays["meta"]))
+            self.mean = np.asarray(arrays["mean"], np.float32).reshape(-1)  # (3V,) metres
+            self.encoder = np.ascontiguousarray(np.asarray(arrays["encoder"], np.float32).T)  # (3V, K)
+            self.levels = np.asarray(arrays["levels"], np.float64)  # (L,) trained strengths, increasing
+            self.maps = np.asarray(arrays["maps"], np.float32)  # (L, K + 1, 3V)
+        except (KeyError, ValueError) as exc:
+            raise TranslatorError(f"{source} is not a paired translator file ({exc}): rebuild it with "
+                                  "`python -m magic_mirror_addon train-translator`") from exc
+        if self.levels[0] <= 0 or np.any(np.diff(self.levels) <= 0) or len(self.maps) != len(self.levels):
+            raise TranslatorError(f"{source}: levels {self.levels} must be positive and increasing, one map each")
+        self.source = source
+        self.n_vertices = int(self.meta["n_vertices"])
+        self.latent_x = self.latent_y = int(self.encoder.shape[1])
+        self._head = None
+
+    # ---- the three stages
+    def _vertices(self, V: np.ndarray) -> np.ndarray:
+        V = np.asarray(V, np.float32)
+        if V.ndim == 2:
+            V = V[None]
+        if V.ndim != 3 or V.shape[1:] != (self.n_vertices, 3):
+            raise TranslatorError(f"the translator takes head vertices (N, {self.n_vertices}, 3) in the head "
+                                  f"template's topology, got {V.shape}")
+        return V
+
+    def encode_regular(self, V: np.ndarray) -> np.ndarray:
+        """(N, V, 3) regular vertices (metres) -> (N, K) identity codes E_X(x)."""
+        V = self._vertices(V)
+        return (V.reshape(len(V), -1) - self.mean) @ self.encoder
+
+    def latent_to_caricature(self, z: np.ndarray) -> np.ndarray:
+        """The caricature code of level 1 is the regular code itself (G acts in ``displacement``)."""
+        return np.atleast_2d(np.asarray(z, np.float32))
+
+    def _level_displacement(self, z: np.ndarray, level: int) -> np.ndarray:
+        m = self.maps[level]
+        return (z @ m[:-1] + m[-1]).reshape(len(z), -1, 3)
+
+    def _weights(self, s: float) -> list[tuple[int, float]]:
+        """(level index, weight) pairs of the piecewise-linear interpolation at strength s (level 0 = input)."""
+        grid = np.concatenate([[0.0], self.levels])
+        s = float(np.clip(s, 0.0, grid[-1]))
+        j = int(np.clip(np.searchsorted(grid, s, side="right") - 1, 0, len(grid) - 2))
+        t = (s - grid[j]) / (grid[j + 1] - grid[j])
+        out = [(j - 1, 1.0 - t), (j, t)]
+        return [(i, w) for i, w in out if i >= 0 and w > 0]
+
+    def displacement(self, z: np.ndarray, s) -> np.ndarray:
+        """(N, V, 3) metres: G_s(z), the caricature displacement of level s (scalar or per vertex (V,))."""
+        z = np.atleast_2d(np.asarray(z, np.float32))
+        if np.isscalar(s):
+            out = np.zeros((len(z), self.n_vertices, 3), np.float32)
+            for i, w in self._weights(float(s)):
+                out += w * self._level_displacement(z, i)
+            return out
+        s = np.asarray(s, np.float64).reshape(-1)
+        grid = np.concatenate([[0.0], self.levels])
+        out = np.zeros((len(z), self.n_vertices, 3), np.float32)
+        for i in range(1, len(grid)):  # hat function of level i over the per-vertex strengths
+            lo, mid = grid[i - 1], grid[i]
+            hi = grid[i + 1] if i + 1 < len(grid) else np.inf
+            w = np.where(s <= mid, (s - lo) / (mid - lo), (hi - s) / (hi - mid) if np.isfinite(hi) else 1.0)
+            w = np.clip(w, 0.0, 1.0).astype(np.float32)
+            if w.any():
+                out += w[None, :, None] * self._level_displacement(z, i - 1)
+        return out
+
+    def caricature(self, V: np.ndarray) -> np.ndarray:
+        """(N, V, 3) -> (N, V, 3): the level-1 caricature x + G_1(E_X(x))."""
+        V = self._vertices(V)
+        return V + self.displacement(self.encode_regular(V), 1.0)
+
+    # ---- strength
+    @property
+    def head(self):
+        if self._head is None:
+            from ..head import load_head
+
+            self._head = load_head()
+        return self._head
+
+    def strengths(self, strength: float = 1.0, region_strengths: dict[str, float] | None = None):
+        """The scalar strength or, with region strengths, the per-vertex map (V,) (regions.py)."""
+        for s in [strength] + list((region_strengths or {}).values()):
+            if not 0.0 <= float(s) <= MAX_STRENGTH:
+                raise TranslatorError(f"strength {s} is outside [0, {MAX_STRENGTH}] (0: the input face, 1: the translator)")
+        return strength_map(self.head, strength, region_strengths)
+
+    def translate(self, V: np.ndarray, strength: float = 1.0, region_strengths: dict[str, float] | None = None) -> np.ndarray:
+        """(N, V, 3) or (V, 3) regular vertices -> the caricature of level ``strength`` (per region)."""
+        single = np.asarray(V).ndim == 2
+        Vb = self._vertices(V)
+        s = self.strengths(strength, region_strengths)
+        if np.isscalar(s) and s == 0:
+            out = Vb.copy()
+        else:
+            out = (Vb + self.displacement(self.encode_regular(Vb), s)).astype(np.float32)
+        return out[0] if single else out
+
+    def translate_sequence(self, frames: Iterable[np.ndarray], mu: float = SMOOTH_MU, strength: float = 1.0,
+                           region_strengths: dict[str, float] | None = None) -> Iterator[np.ndarray]:
+        """Stream frames (each (V, 3) or (n, V, 3)), smoothing the codes over time (smoothing.py)."""
+        s = self.strengths(strength, region_strengths)
+        smoother = LatentSmoother(mu)
+        for chunk in frames:
+            single = np.asarray(chunk).ndim == 2
+            V = self._vertices(chunk)
+            z = np.stack([smoother(c) for c in self.encode_regular(V)])
+            out = V if (np.isscalar(s) and s == 0) else (V + self.displacement(z, s)).astype(np.float32)
+            yield out[0] if single else out
