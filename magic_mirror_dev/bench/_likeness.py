@@ -73,10 +73,13 @@ def people(head, log=print) -> dict[str, np.ndarray]:
 
 
 _BEFORE: dict = {}
+NEAR_OLD_M = 0.01  # a crossing within 1 cm of one the input already has is that one, moved
 
 
 def clean(ops, V: np.ndarray, C: np.ndarray) -> bool:
-    """No new crossing (edge, triangle) pair outside the seams and <= MAX_FLIPS flipped triangles."""
+    """No new crossing (edge, triangle) pair outside the seams and <= MAX_FLIPS flipped triangles.
+    Where the input already cuts through itself (a synthetic subject's nostril into its lip), a
+    crossing of the output within NEAR_OLD_M of the input's crossings is not new."""
     if not np.all(np.isfinite(C)):
         return False
     if normal_flips(C, V, ops.check_triangles) > MAX_FLIPS:
@@ -84,9 +87,17 @@ def clean(ops, V: np.ndarray, C: np.ndarray) -> bool:
     key = hash(np.ascontiguousarray(V).tobytes())
     if key not in _BEFORE:  # the input's own crossings, once per input
         ev, tv = ops.checker.intersecting(V)
-        _BEFORE[key] = set(zip(ev.tolist(), tv.tolist()))
-    before = _BEFORE[key]
+        near = np.zeros(len(V), bool)
+        if len(tv):
+            from scipy.spatial import cKDTree
+
+            hit = np.unique(ops.head.triangles[tv].ravel())
+            near = cKDTree(V[hit]).query(V, distance_upper_bound=NEAR_OLD_M)[0] < NEAR_OLD_M
+        _BEFORE[key] = (set(zip(ev.tolist(), tv.tolist())), near)
+    before, near = _BEFORE[key]
     ec, tc = ops.checker.intersecting(C)
+    keep = ~near[ops.head.triangles[tc]].any(1) if len(tc) else np.zeros(0, bool)
+    ec, tc = ec[keep], tc[keep]
     return all(p in before for p in zip(ec.tolist(), tc.tolist()))
 
 

@@ -12,8 +12,12 @@ over the domain's styles. The shared part (every style's bigger nose) and the pe
 (``S = (M + t L)^-1 M``) so that they stay smooth at strength 2, and each level is fitted on its own
 targets, so strength 2 is the level-2 caricature, not an extrapolation.
 
-``build(out, identities, seed)`` synthesizes the pairs (checkpointed in ``pairs.npz``), fits,
-writes ``translator.npz`` (magic_mirror_addon/translate/paired.py reads it) and ``report.json``.
+The fit also uses each style on the mean head as a control variate (``fit_maps``), and fits the
+levels from CLEAN_FROM on only on the targets that are clean caricatures (``check_pairs``).
+
+``build(out, identities, seed)`` synthesizes and checks the pairs (cached in
+models/cache/translator_pairs/), fits, and writes ``translator.npz``
+(magic_mirror_addon/translate/paired.py reads it), ``report.json`` and the model card README.md.
 """
 
 from __future__ import annotations
@@ -32,8 +36,10 @@ from .data import (FEATURE_NAMES, CaricatureStyle, _rng, exaggerate, free_form_d
 
 LEVELS = (0.5, 1.0, 1.5, 2.0)
 PAIR_DOMAIN = 21  # random stream of the pairs (data.py DOMAINS uses 1-13)
-RIDGE = 1e-2  # ridge weight relative to the mean squared code (dimensionless)
-SMOOTH_T = 1e-4  # m^2: low-pass of the person's displacement fields, about 1 cm of heat smoothing
+RIDGE = 2e-2  # ridge weight relative to the mean squared code (dimensionless)
+# m^2, per level: low-pass of the person's displacement fields (1e-4: about 1 cm of heat smoothing)
+SMOOTH_T = (1e-4, 1e-4, 2e-4, 2e-4)
+CLEAN_FROM = 1.5  # levels from here on are fitted on the clean targets only (data.shape_ok)
 SMOOTH_SHARED_T = 1e-4  # m^2: low-pass of the change shared by all
 IDENTITY_GAIN = 0.05  # every pair's caricature of level s also scales the face's identity deviation by 1 + 0.05 s
 CHUNK = 25
@@ -99,6 +105,30 @@ def mean_head_styles(path: Path, ops, styles: np.ndarray, log=print) -> np.ndarr
     return have[: len(styles)]
 
 
+def check_pairs(path: Path, ops, pairs: dict[str, np.ndarray], log=print) -> np.ndarray:
+    """(N, L) bool: is each target a clean caricature of its regular face (data.shape_ok: no
+    self-intersection outside the seams, <= 5 flips, no collapsed triangle)? Cached in ``path``."""
+    x, y = pairs["x"], pairs["y"]
+    have = np.zeros((0, y.shape[1]), bool)
+    if path.is_file():
+        with np.load(path) as z:
+            if np.array_equal(z["x0"], x[0]):
+                have = z["ok"][: len(x)]
+    t0 = time.time()
+    rows = [have]
+    for i in range(len(have), len(x)):
+        rows.append(np.array([[shape_ok(ops, y[i, k].astype(np.float64), x[i].astype(np.float64))
+                               for k in range(y.shape[1])]]))
+        if (i + 1) % 100 == 0:
+            log(f"checked targets {i + 1}/{len(x)} ({time.time() - t0:.0f} s)")
+    ok = np.concatenate(rows)
+    if len(ok) > len(have):
+        tmp = path.with_name(path.stem + ".partial.npz")
+        np.savez(tmp, ok=ok, x0=x[0])
+        tmp.replace(path)
+    return ok
+
+
 def synthesize_pairs(path: Path, n: int, seed: int, levels=LEVELS, log=print) -> dict[str, np.ndarray]:
     """``n`` pairs in ``path`` (npz), written every CHUNK pairs and resumed from what is there."""
     have: dict[str, list] = {"x": [], "y": [], "style": []}
@@ -135,8 +165,9 @@ def lowpass_columns(ops, fields: np.ndarray, t: float) -> np.ndarray:
 
 
 def fit_maps(x: np.ndarray, y: np.ndarray, encoder: np.ndarray, mean: np.ndarray, ridge: float = RIDGE,
-             smooth_t: float = SMOOTH_T, ops=None, smooth_shared_t: float | None = None,
-             y_mean_head: np.ndarray | None = None, identity_gain: float = 0.0, levels=LEVELS) -> np.ndarray:
+             smooth_t=SMOOTH_T, ops=None, smooth_shared_t: float | None = None,
+             y_mean_head: np.ndarray | None = None, identity_gain: float = 0.0, levels=LEVELS,
+             ok: np.ndarray | None = None) -> np.ndarray:
     """(L, K + 1, 3V): per level the ridge map [z, 1] -> y_level - x (L_pair), low-passed on the mesh:
     the person's columns with ``smooth_t`` (one value, or one per level), the change shared by all (the last row) with
     ``smooth_shared_t`` (default the same).
@@ -147,7 +178,10 @@ def fit_maps(x: np.ndarray, y: np.ndarray, encoder: np.ndarray, mean: np.ndarray
     nose) no longer reaches the person's columns as noise (a control variate).
 
     ``identity_gain`` g: the target of level s gains ``g s w (x - m)`` (w the face mask of data.py):
-    the style (a) of the data, scaled identity deviation, always on a little."""
+    the style (a) of the data, scaled identity deviation, always on a little.
+
+    ``ok`` (N, L) bool: the targets that are clean caricatures (data.shape_ok against the pair's
+    regular face); each level is fitted on its clean targets only, as the data keeps only clean shapes."""
     n = len(x)
     if identity_gain:
         w = head_ops().face_w[None, :, None]
@@ -156,17 +190,20 @@ def fit_maps(x: np.ndarray, y: np.ndarray, encoder: np.ndarray, mean: np.ndarray
     if y_mean_head is not None:
         m = np.asarray(mean, np.float64).reshape(1, 1, -1, 3)
         common = y_mean_head.astype(np.float64) - m
-        y = y.astype(np.float64) - common + common.mean(0, keepdims=True)
+        okw = ok[:, :, None, None].astype(np.float64)  # each level's average over the targets it is fitted on
+        y = y.astype(np.float64) - common + (common * okw).sum(0, keepdims=True) / np.maximum(okw.sum(0), 1)
     z = (x.reshape(n, -1).astype(np.float64) - mean) @ encoder.T
-    f = np.concatenate([z, np.ones((n, 1))], 1)
-    reg = ridge * np.mean(z ** 2) * n * np.eye(f.shape[1])
-    reg[-1, -1] = 0.0  # the shared change is not shrunk
-    gram = f.T @ f + reg
+    f_all = np.concatenate([z, np.ones((n, 1))], 1)
+    ok = np.ones(y.shape[:2], bool) if ok is None else np.asarray(ok, bool)
     maps = []
     ts_person = np.broadcast_to(np.asarray(smooth_t, np.float64), (y.shape[1],))
     for lev in range(y.shape[1]):
-        t = (y[:, lev] - x).reshape(n, -1).astype(np.float64)
-        w = np.linalg.solve(gram, f.T @ t)  # (K + 1, 3V)
+        rows = np.flatnonzero(ok[:, lev])
+        f = f_all[rows]
+        reg = ridge * np.mean(z[rows] ** 2) * len(rows) * np.eye(f.shape[1])
+        reg[-1, -1] = 0.0  # the shared change is not shrunk
+        t = (y[rows, lev] - x[rows]).reshape(len(rows), -1).astype(np.float64)
+        w = np.linalg.solve(f.T @ f + reg, f.T @ t)  # (K + 1, 3V)
         if ops is not None:
             w = w.reshape(len(w), -1, 3)
             ts = ts_person[lev] if smooth_shared_t is None else smooth_shared_t
@@ -184,7 +221,7 @@ def write_translator(path: Path, encoder: np.ndarray, mean: np.ndarray, levels, 
     tmp.replace(path)
 
 
-def build(out: Path, identities: int = 500, seed: int = 0, ridge: float = RIDGE, smooth_t: float = SMOOTH_T,
+def build(out: Path, identities: int = 500, seed: int = 0, ridge: float = RIDGE, smooth_t=SMOOTH_T,
           smooth_shared_t: float = SMOOTH_SHARED_T, log=print) -> Path:
     """Synthesize the pairs, fit every level, write ``out/translator.npz`` and ``out/report.json``."""
     t0 = time.time()
@@ -195,12 +232,14 @@ def build(out: Path, identities: int = 500, seed: int = 0, ridge: float = RIDGE,
     PAIRS_DIR.mkdir(parents=True, exist_ok=True)
     pairs = synthesize_pairs(PAIRS_DIR / f"pairs_seed{seed}.npz", identities, seed, LEVELS, log)
     ym = mean_head_styles(PAIRS_DIR / f"mean_head_seed{seed}.npz", ops, pairs["style"], log)
+    ok = check_pairs(PAIRS_DIR / f"pairs_ok_seed{seed}.npz", ops, pairs, log)
+    fit_ok = ok | (np.asarray(LEVELS) < CLEAN_FROM)[None]
     t_pairs = time.time() - t0
     encoder = identity_encoder(head)
     mean = head.vertices.reshape(-1).astype(np.float64)
     held = max(1, len(pairs["x"]) // 10)  # the last tenth checks the fit
     maps = fit_maps(pairs["x"][:-held], pairs["y"][:-held], encoder, mean, ridge, smooth_t, ops, smooth_shared_t,
-                    ym[:-held], IDENTITY_GAIN)
+                    ym[:-held], IDENTITY_GAIN, LEVELS, fit_ok[:-held])
     xh, yh = pairs["x"][-held:], pairs["y"][-held:]
     zh = (xh.reshape(held, -1) - mean) @ encoder.T
     err = {}
@@ -209,9 +248,11 @@ def build(out: Path, identities: int = 500, seed: int = 0, ridge: float = RIDGE,
         err[f"pair_err_mm_s{s:g}"] = round(float(np.linalg.norm(pred - yh[:, i], axis=2).mean() * 1000), 3)
         err[f"pair_disp_mm_s{s:g}"] = round(float(np.linalg.norm(yh[:, i] - xh, axis=2).mean() * 1000), 3)
     meta = {"n_vertices": head.n_vertices, "latent": int(encoder.shape[0]), "levels": list(LEVELS),
-            "pairs": int(len(pairs["x"]) - held), "seed": seed, "ridge": ridge, "smooth_t_m2": smooth_t,
+            "pairs": int(len(pairs["x"]) - held), "seed": seed, "ridge": ridge,
+            "smooth_t_m2": np.broadcast_to(smooth_t, (len(LEVELS),)).tolist(),
             "smooth_shared_t_m2": smooth_shared_t, "control_variate": "each style on the mean head",
             "identity_gain": IDENTITY_GAIN,
+            "clean_targets_pct": [round(float(v) * 100, 1) for v in ok.mean(0)], "clean_only_from_level": CLEAN_FROM,
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "minutes": {"pairs": round(t_pairs / 60, 2), "total": round((time.time() - t0) / 60, 2)}, **err}
     write_translator(out / "translator.npz", encoder, mean, LEVELS, maps, meta)
@@ -237,13 +278,17 @@ per level, low-passed on the mesh with t = {meta['smooth_t_m2']} m^2).
 
 - `translator.npz`: {path.stat().st_size / 1e6:.2f} MB, sha256 `{sha}`
 - built {meta['date']} by `{REBUILD}` in {meta['minutes']['total']} minutes ({meta['minutes']['pairs']} of
-  them synthesizing the pairs, cached in models/cache/translator_pairs/), seed {meta['seed']}
+  them synthesizing and checking the pairs; from nothing, without models/cache/translator_pairs/, that
+  part takes about 13 CPU minutes: 5.4 synthesizing, 6.8 checking, 0.3 the styles on the mean head),
+  seed {meta['seed']}
 
 ## Data
 {meta['pairs']} training identities (plus a tenth held out for the fit check), made as the regular
 domain X is (prior identity + free-form detail; `magic_mirror_dev/train/data.py`), each with one
 caricature style of the Y1 recipe (scaled identity deviation, low-pass EDFM, Sela curvature and
 local feature gradient scales, cranium stretch) at every level: `CaricatureStyle.scaled(s)`.
+Clean targets (data.shape_ok against the regular face) per level: {meta['clean_targets_pct']} %; the
+levels from {meta['clean_only_from_level']} on are fitted on their clean targets only, the lower ones on all.
 Derived from the CC0 head model only; licence CC0 like it.
 
 ## Fit (held-out pairs: mean per-vertex mm)
