@@ -190,7 +190,7 @@ def surface_error_mm(head, recon: np.ndarray, gt: np.ndarray) -> float:
     similarity alignment (Umeyama on the face vertices)."""
     from scipy.spatial import cKDTree
 
-    from magic_mirror_addon.enroll.fit import umeyama
+    from magic_mirror_addon.mesh.align import umeyama
 
     face = head.groups["face"]
     s, R, t = umeyama(recon[face].astype(np.float64), gt[face].astype(np.float64))

@@ -8,8 +8,9 @@ import pytest
 
 from magic_mirror_addon.camera import orbit_camera
 from magic_mirror_addon.enroll.fit import (ViewObservation, camera_yaw_pitch, fit_coarse, identity_shape,
-                                           umeyama, vertex_normals, visible_vertices)
+                                           vertex_normals, visible_vertices)
 from magic_mirror_addon.enroll.refine import bundle_adjust, triangulate
+from magic_mirror_addon.mesh.align import umeyama
 
 
 @pytest.fixture(scope="module")

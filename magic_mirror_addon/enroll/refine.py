@@ -351,7 +351,7 @@ def _back_to_coarse_frame(X: np.ndarray, prior: np.ndarray, cams: list[Camera]):
     """Remove the similarity gauge drift of eq:bundle: map the points onto the coarse frame with
     the similarity (Umeyama) that best aligns them to their coarse vertices, and the cameras with it
     (x_cam = R_j X + t_j = (R_j R^T X' + s t_j - R_j R^T t) / s: same pixels)."""
-    from .fit import umeyama
+    from ..mesh.align import umeyama
 
     s, R, t = umeyama(X, prior)
     Xn = s * X @ R.T + t

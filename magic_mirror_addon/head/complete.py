@@ -127,7 +127,7 @@ def gaze_angles(head: HeadModel) -> tuple[float, float]:
 def place_eyeballs(head: HeadModel, vertices: np.ndarray | None = None) -> Eyeballs:
     """hm08's eyeballs carried onto ``vertices`` (template topology; None: the template itself) by
     the similarity that maps each eye's region of the template onto the shape's."""
-    from ..enroll.fit import umeyama
+    from ..mesh.align import umeyama
 
     if "eyeball_centers" not in head.extras or "eyeball_radius" not in head.extras:
         from .model import REBUILD_HINT, HeadModelError

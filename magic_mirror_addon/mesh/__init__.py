@@ -1,6 +1,7 @@
 """Sparse triangle-mesh helpers shared by the enrollment stages (refinement, blendshapes, texture).
 
 ``geometry``: normals, areas, edges, adjacency, connected components.
+``align``: similarity alignment of point sets (Umeyama).
 ``laplacian``: cotangent Laplacian / gradient operator and Laplacian surface editing.
 """
 

@@ -82,7 +82,7 @@ def section_parity(args, log) -> list[Row]:
 
 def _vertex_error_mm(model, results, truth) -> float:
     """Posed face vertices (camera frame) vs the truth after one similarity alignment for the take."""
-    from magic_mirror_addon.enroll.fit import umeyama
+    from magic_mirror_addon.mesh.align import umeyama
 
     face = np.flatnonzero(model.head.groups["face"])
     est, gt = [], []
@@ -96,7 +96,7 @@ def _vertex_error_mm(model, results, truth) -> float:
 
 def _shape_error_mm(model, results, truth) -> float:
     """The same with one similarity per frame: the expression and identity error without the pose's."""
-    from magic_mirror_addon.enroll.fit import umeyama
+    from magic_mirror_addon.mesh.align import umeyama
 
     face = np.flatnonzero(model.head.groups["face"])
     out = []
