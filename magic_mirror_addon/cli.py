@@ -20,7 +20,7 @@ COMMAND_MODULES = [
     "magic_mirror_addon.enroll.cli",  # enroll PHOTO... -o SUBJECT_DIR
     "magic_mirror_addon.head.cli",  # rebuild-head
     "magic_mirror_addon.track.cli",  # track VIDEO --subject SUBJECT_DIR -o TAKE.npz
-    "magic_mirror_addon.texture.cli",  # texture --subject SUBJECT_DIR --style NAME -o TEXTURE.png
+    "magic_mirror_addon.caricature_texture.cli",  # texture --subject SUBJECT_DIR --style NAME -o TEXTURE.png
     "magic_mirror_addon.translate.data_cli",  # synthesize-caricature-data -o DIR --seed S
     "magic_mirror_addon.translate.cli",  # caricature, train-translator
     "magic_mirror_addon.bake.cli",  # bake --subject --take -o SCENE.blend; export SCENE.blend

@@ -81,7 +81,7 @@ def _headless(args: list[str]) -> dict:
 def _caricature_texture(enrollment: Path) -> str:
     """Make the enrollment's caricature texture if the texture stage is installed -> what happened."""
     try:
-        from .texture.caricature import make_caricature_texture
+        from .caricature_texture.pipeline import make_caricature_texture
     except ImportError:
         return "skipped (the caricature texture stage is not installed: the caricature uses the photo)"
     make_caricature_texture(enrollment, style="cartoon", size=1024)

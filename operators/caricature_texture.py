@@ -1,6 +1,6 @@
 """``magic_mirror.caricature_texture`` and the sidebar's **Style** panel: re-style the enrolled
 head's views and fuse them into the caricature texture (engine:
-``magic_mirror_addon.texture.caricature``), without enrolling again.
+``magic_mirror_addon.caricature_texture``), without enrolling again.
 
 The result is the material "<Name> Caricature" on the head (the texture packed into the .blend),
 added as a new material slot and assigned to every face; the photo material stays in its slot, so
@@ -26,7 +26,7 @@ IMAGE_EXTENSIONS = set(media.IMAGE_EXTENSIONS)
 
 
 def _engine():
-    from ..magic_mirror_addon.texture import caricature, stylize
+    from ..magic_mirror_addon.caricature_texture import pipeline as caricature, stylize
 
     return caricature, stylize
 

@@ -1,4 +1,4 @@
-"""The caricature texture's fusion (texture/graphcut.py, poisson.py, fuse.py, atlas.py) on small
+"""The caricature texture's fusion (caricature_texture/graphcut.py, fuse.py; texture/poisson.py, fill.py, atlas.py) on small
 real cases: the graph cut against brute force, the Poisson solve on known fields, fusing identical
 views, a seam that moves to where two views agree, and a view set from one side filled from the
 mirror side. Views are made with the engine's own rasterizer from a known texture (no mocks)."""
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from magic_mirror_addon.camera import orbit_camera
-from magic_mirror_addon.texture import graphcut as gc
+from magic_mirror_addon.caricature_texture import graphcut as gc
 from magic_mirror_addon.texture.atlas import mirror_texel_coords, texel_graph
-from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels, fuse_views, view_directions
+from magic_mirror_addon.texture.fill import TextureGeometry, face_texels, fuse_views, view_directions
 from magic_mirror_addon.texture.photo import UVViews, project_views, unwrap_views, uv_raster
 from magic_mirror_addon.texture.poisson import poisson_integrate
 from magic_mirror_addon.texture.raster import rasterize  # noqa: F401

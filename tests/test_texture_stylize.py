@@ -1,5 +1,5 @@
-"""Per-view stylizers (texture/stylize.py), the person mask (texture/segment.py) and the
-caricature texture of a small real enrollment (texture/caricature.py, the `texture` CLI), on the
+"""Per-view stylizers (caricature_texture/stylize.py), the person mask (texture/segment.py) and the
+caricature texture of a small real enrollment (caricature_texture/pipeline.py, the `texture` CLI), on the
 scikit-image astronaut (public domain) and on small renders made with the engine's rasterizer."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from magic_mirror_addon.texture import stylize as st
+from magic_mirror_addon.caricature_texture import stylize as st
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +106,7 @@ def test_texture_cli_fuses_the_enrollment(enrollment_dir, tmp_path):
 
     from magic_mirror_addon.cli import main
     from magic_mirror_addon.head import load_head
-    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+    from magic_mirror_addon.texture.fill import TextureGeometry, face_texels
     from texture_helpers import symmetric_texture
 
     out = tmp_path / "photo.png"
@@ -153,8 +153,8 @@ def test_a_style_looks_the_same_on_a_small_face_as_on_a_full_frame_one():
     import cv2
     from skimage import data
 
-    from magic_mirror_addon.texture import stylize as st
-    from magic_mirror_addon.texture.caricature import stylize_head
+    from magic_mirror_addon.caricature_texture import stylize as st
+    from magic_mirror_addon.caricature_texture.pipeline import stylize_head
 
     face = data.astronaut()[20:276, 110:366]
     full = st.stylize(cv2.resize(face, (512, 512), interpolation=cv2.INTER_CUBIC), "cartoon", 1.0)

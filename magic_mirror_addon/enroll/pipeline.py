@@ -376,8 +376,8 @@ def _textures(run: _Run, head, neutral, cameras, obs: list[ViewObservation], vie
                                    list(zip(images, cameras)), size=texture_size, view_masks=masks)
         # what no view saw: the mirror texel where that one was seen, else the skin tone, blended
         # in the gradient domain
-        from ..texture.caricature import fill_unseen
-        from ..texture.fuse import TextureGeometry
+        from ..caricature_texture.pipeline import fill_unseen
+        from ..texture.fill import TextureGeometry
         photo.texture = fill_unseen(photo.texture, photo.coverage > 0, TextureGeometry.from_head(head, neutral))
         albedo = albedo_texture(photo, neutral, head.triangles, head.uv, head.triangle_uv, sh)
     run.check()

@@ -83,7 +83,7 @@ def _enroll_subject(work: Path) -> Path:
 
 def _face_crop(img: np.ndarray, head) -> np.ndarray:
     """The face chart's bounding box of a texture (for the figure)."""
-    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+    from magic_mirror_addon.texture.fill import TextureGeometry, face_texels
 
     s = img.shape[0]
     face = face_texels(TextureGeometry.from_head(head), s)
@@ -102,8 +102,8 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
 def run(args) -> list[Row]:
     from magic_mirror_addon.head import load_head
     from magic_mirror_addon.texture.atlas import texel_graph
-    from magic_mirror_addon.texture.caricature import build_caricature_texture
-    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+    from magic_mirror_addon.caricature_texture.pipeline import build_caricature_texture
+    from magic_mirror_addon.texture.fill import TextureGeometry, face_texels
 
     head = load_head()
     work = Path(tempfile.mkdtemp(prefix="mm_bench_texture_"))
@@ -151,7 +151,7 @@ def run(args) -> list[Row]:
 def _figure(path: Path, subject: Path, head, results, score) -> None:
     """Row 1: the frontal view in each style; row 2: the fused face texture of each style;
     row 3: ours / best view / single view (cartoon), label boundaries in cyan."""
-    from magic_mirror_addon.texture.caricature import build_caricature_texture
+    from magic_mirror_addon.caricature_texture.pipeline import build_caricature_texture
 
     ref = _reference_image()
     tiles_view, tiles_tex = [], []
@@ -202,7 +202,7 @@ def _reference_image() -> np.ndarray:
     (oil style, strong colours): the figure's reference style."""
     from skimage import data
 
-    from magic_mirror_addon.texture.stylize import oil
+    from magic_mirror_addon.caricature_texture.stylize import oil
 
     img = data.coffee()
     return oil(img, brush=1.5)

@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .atlas import mirror_texel_coords, texel_graph
-from .graphcut import alpha_expansion, view_similarity_cost
+from ..caricature_texture.graphcut import alpha_expansion, view_similarity_cost
 from .photo import UVViews, push_pull_fill, surface_samples, uv_raster
 from .poisson import guidance
 

@@ -22,8 +22,8 @@ import numpy as np
 from ..errors import Cancelled, MagicMirrorError
 from ..threads import bounded
 from . import stylize as st
-from .fuse import METHODS, FusedTexture, TextureGeometry, complete_texture, fuse_views, view_directions
-from .photo import project_views, unwrap_views
+from ..texture.fill import METHODS, FusedTexture, TextureGeometry, complete_texture, fuse_views, view_directions
+from ..texture.photo import project_views, unwrap_views
 
 TEXTURE_FILE = "caricature_texture.png"
 # Views are unwrapped and fused at most at this size, the result resized to the output size: the
@@ -75,7 +75,7 @@ def view_masks(enrollment, images: Sequence[np.ndarray], person: bool = True) ->
         h, w = img.shape[:2]
         m = np.ones((h, w), bool)
         if person:
-            from .segment import person_mask
+            from ..texture.segment import person_mask
             m &= person_mask(img)
         if lms is not None and k < len(lms):
             from ..enroll import eyes as eyes_mod

@@ -1,5 +1,5 @@
 """``texture --subject SUBJECT_DIR --style NAME [--strength S] [--reference IMG | --images IMG...] -o TEXTURE.png``:
-the caricature texture of an enrollment (texture/caricature.py)."""
+the caricature texture of an enrollment (caricature_texture/pipeline.py)."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def _params(items: list[str]) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import MagicMirrorError
-    from .caricature import TEXTURE_FILE, build_caricature_texture, _write_png_atomic
+    from .pipeline import TEXTURE_FILE, build_caricature_texture, _write_png_atomic
 
     style = args.style
     if args.reference is not None and style == "cartoon":
