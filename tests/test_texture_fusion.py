@@ -13,7 +13,8 @@ import pytest
 from magic_mirror_addon.camera import orbit_camera
 from magic_mirror_addon.caricature_texture import graphcut as gc
 from magic_mirror_addon.texture.atlas import mirror_texel_coords, texel_graph
-from magic_mirror_addon.texture.fill import TextureGeometry, face_texels, fuse_views, view_directions
+from magic_mirror_addon.caricature_texture.fuse import fuse_views, view_directions
+from magic_mirror_addon.texture.fill import TextureGeometry, face_texels
 from magic_mirror_addon.texture.photo import UVViews, project_views, unwrap_views, uv_raster
 from magic_mirror_addon.texture.poisson import poisson_integrate
 from magic_mirror_addon.texture.raster import rasterize  # noqa: F401

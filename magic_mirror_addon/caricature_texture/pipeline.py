@@ -1,7 +1,7 @@
 """The caricature texture of an enrollment: its views stylized, fused by graph cut and Poisson
-integration (fuse.py), what no view saw filled from the mirror side and the skin tone.
+integration (fuse.py, texture/fill.py), what no view saw filled from the mirror side and the skin tone.
 
-    views/view_KK.png of the enrollment -> person masks (segment.py), eye masks
+    views/view_KK.png of the enrollment -> person and eye masks (enroll.views.view_masks)
       -> per-view stylization (stylize.py: a built-in, learned or reference style, or the
          user's own stylized images) -> unwrapped into the UV atlas with the enrollment's cameras
       -> fuse.fuse_views -> caricature_texture.png in the enrollment folder
@@ -22,7 +22,8 @@ import numpy as np
 from ..errors import Cancelled, MagicMirrorError
 from ..threads import bounded
 from . import stylize as st
-from ..texture.fill import METHODS, FusedTexture, TextureGeometry, complete_texture, fuse_views, view_directions
+from ..texture.fill import TextureGeometry
+from .fuse import METHODS, FusedTexture, fuse_views, view_directions
 from ..texture.photo import project_views, unwrap_views
 
 TEXTURE_FILE = "caricature_texture.png"
@@ -64,26 +65,6 @@ def enrollment_views(enrollment) -> list[np.ndarray]:
         raise CaricatureTextureError(f"{enrollment.path} has no views/ folder (it was made by an older version): "
                                      "enroll the person again to make a caricature texture")
     return [read_rgb(p) for p in enrollment.view_paths]
-
-
-def view_masks(enrollment, images: Sequence[np.ndarray], person: bool = True) -> list[np.ndarray]:
-    """Per view (H, W) bool: the person (selfie segmentation) minus the detected eyes (the iris
-    and sclera belong on the eyeballs, not on the lids)."""
-    masks = []
-    lms = getattr(enrollment, "view_landmarks", None)
-    for k, img in enumerate(images):
-        h, w = img.shape[:2]
-        m = np.ones((h, w), bool)
-        if person:
-            from ..texture.segment import person_mask
-            m &= person_mask(img)
-        if lms is not None and k < len(lms):
-            from ..enroll import eyes as eyes_mod
-            from ..face.metrics import eye_corner_distance
-            lm = np.asarray(lms[k])
-            m &= ~eyes_mod.eye_masks(lm, w, h, eyes_mod.EYE_MASK_GROW * eye_corner_distance(lm))
-        masks.append(m)
-    return masks
 
 
 STYLE_FACE_SIZE = 512  # a built-in or learned style runs on the head's crop scaled to this size
@@ -152,16 +133,6 @@ def stylize_views(images: Sequence[np.ndarray], style: str, strength: float = 1.
     return out, style, {}
 
 
-def fill_unseen(texture: np.ndarray, seen: np.ndarray, geometry: TextureGeometry) -> np.ndarray:
-    """A texture whose unseen texels are filled from the mirror texel where that one was seen,
-    else from the skin tone of the seen face, blended in the gradient domain (fuse.complete_texture).
-    Used on the enrollment's photo texture."""
-    src = np.asarray(texture, np.float32)[None]
-    seen = np.asarray(seen, bool)
-    out, _ = complete_texture(src, seen[None], np.where(seen, 0, -1), geometry)
-    return out
-
-
 def _write_png_atomic(path: Path, rgb: np.ndarray) -> None:
     ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
     if not ok:
@@ -183,6 +154,7 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
                              should_cancel: Callable[[], bool] | None = None) -> CaricatureTexture:
     """Stylize the enrollment's views and fuse them into one (size, size) texture (nothing written)."""
     from ..enroll import load_enrollment
+    from ..enroll.views import view_masks
     from ..head import load_head
 
     if size not in (256, 512, 1024, 2048, 4096):
@@ -211,7 +183,7 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
             raise CaricatureTextureError(f"{enrollment.view_paths[k]} is {v.shape[1]}x{v.shape[0]}, its camera "
                                          f"{c.width}x{c.height}: the enrollment folder is damaged, enroll again")
     progress(0.05, "finding the person in each view")
-    masks = view_masks(enrollment, views, person=person_masks)
+    masks = view_masks(views, getattr(enrollment, "view_landmarks", None), person=person_masks)
     timings["masks_s"] = round(time.perf_counter() - t0, 3)
     check()
     t = time.perf_counter()

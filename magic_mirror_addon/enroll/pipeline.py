@@ -31,13 +31,12 @@ import numpy as np
 from ..camera import Camera
 from ..errors import EnrollmentCancelled, EnrollmentError
 from ..face.draw import write_png
-from ..face.metrics import eye_corner_distance
 from ..mesh.geometry import vertex_normals
 from ..texture.color import linear_to_srgb, srgb_to_linear
 from ..threads import bounded
 from .fit import ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme
 from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
-from .views import View, choose_video_views, load_photo_views, observations
+from .views import View, choose_video_views, load_photo_views, observations, view_masks
 
 # Different-person test: a view's landmarks under another view's identity (its pose refitted) are
 # this much worse (NME points) than under its own. Measured on renders: same person 0.4-1.0 (frontal
@@ -357,8 +356,6 @@ def _textures(run: _Run, head, neutral, cameras, obs: list[ViewObservation], vie
               person_masks: bool):
     """Step 5: SH lighting per view, the photo texture and the albedo (eq:rendering divided out).
     Returns (PhotoTexture, albedo RGB, sh (N,9,3))."""
-    from . import eyes as eyes_mod
-
     run.progress(0.8, "baking the photo texture")
     with run.timer.step("texture"):
         from ..texture.photo import bake_photo_texture
@@ -366,18 +363,14 @@ def _textures(run: _Run, head, neutral, cameras, obs: list[ViewObservation], vie
         normals = vertex_normals(neutral.astype(np.float64), head.triangles)
         _, sh = estimate_albedo_sh(neutral.astype(np.float64), normals, cameras, images, head)
         # the photos' eyes (iris, sclera) belong on the eyeballs: lid texels that land inside a
-        # detected eye contour are unseen there and filled from the skin around
-        masks = [~eyes_mod.eye_masks(lm, c.width, c.height, eyes_mod.EYE_MASK_GROW * eye_corner_distance(lm))
-                 for lm, c in zip(view_landmarks, cameras)]
-        if person_masks:  # only the person goes into the texture (not the wall behind an ear)
-            from ..texture.segment import person_mask
-            masks = [m & person_mask(img) for m, img in zip(masks, images)]
+        # detected eye contour are unseen there and filled from the skin around; only the person
+        # goes into the texture (not the wall behind an ear)
+        masks = view_masks(images, view_landmarks, person=person_masks)
         photo = bake_photo_texture(neutral, head.triangles, head.uv, head.triangle_uv,
                                    list(zip(images, cameras)), size=texture_size, view_masks=masks)
         # what no view saw: the mirror texel where that one was seen, else the skin tone, blended
         # in the gradient domain
-        from ..caricature_texture.pipeline import fill_unseen
-        from ..texture.fill import TextureGeometry
+        from ..texture.fill import TextureGeometry, fill_unseen
         photo.texture = fill_unseen(photo.texture, photo.coverage > 0, TextureGeometry.from_head(head, neutral))
         albedo = albedo_texture(photo, neutral, head.triangles, head.uv, head.triangle_uv, sh)
     run.check()

@@ -284,3 +284,23 @@ def choose_video_views(path: Path, head, landmarker, k: int, *, max_frames: int 
         if i >= frames[-1]:
             break
     return views
+
+
+def view_masks(images: Iterable[np.ndarray], landmarks=None, person: bool = True) -> list[np.ndarray]:
+    """Per view (H, W) bool, the pixels that belong on the head's texture: the person (selfie
+    segmentation, with ``person``) minus the detected eyes (the iris and sclera belong on the
+    eyeballs, not on the lids). ``landmarks``: one (468, 2) array per view, or None."""
+    from . import eyes as eyes_mod
+
+    masks = []
+    for k, img in enumerate(images):
+        h, w = img.shape[:2]
+        m = np.ones((h, w), bool)
+        if person:
+            from ..texture.segment import person_mask
+            m &= person_mask(img)
+        if landmarks is not None and k < len(landmarks):
+            lm = np.asarray(landmarks[k])
+            m &= ~eyes_mod.eye_masks(lm, w, h, eyes_mod.EYE_MASK_GROW * eye_corner_distance(lm))
+        masks.append(m)
+    return masks

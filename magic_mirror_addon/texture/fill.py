@@ -1,9 +1,8 @@
-"""Fusing per-view textures into one: graph-cut labelling, mirror and skin fill of what no view
-saw, Poisson integration (paper, "Caricature Texture Map").
+"""What no view saw, filled, and labelled per-view sources blended into one texture (paper,
+"Caricature Texture Map"; used by the photo texture of the enrollment and by the caricature
+texture's fusion, caricature_texture/fuse.py).
 
-    views in the UV atlas (photo.unwrap_views)
-      -> one view label per seen texel: data term eq:viewsimilarity x 1.2 + smoothness
-         eq:mathcingcost, alpha-expansion (graphcut.py), at a working resolution W
+    per-view sources in the UV atlas and one source label per seen texel
       -> the texels no view saw: the mirror texel's colour (head.mirror) where that one was
          seen, else a skin tone (the median of the seen face)
       -> Poisson integration (poisson.py) of the labelled sources (views, mirror, skin) at W,
@@ -12,14 +11,14 @@ saw, Poisson integration (paper, "Caricature Texture Map").
       -> at the full size S: composite + c upsampled per label (c is smooth inside a label
          region and jumps only at its boundary), the UV gutters filled by push-pull.
 
-Labelling and solving the Poisson problem at 512 (defaults), then adding the correction, keeps
-every texel's own detail at S while the seams are removed at the scale the correction lives on.
+Solving the Poisson problem at 512 (defaults), then adding the correction, keeps every texel's
+own detail at S while the seams are removed at the scale the correction lives on.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -27,11 +26,9 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .atlas import mirror_texel_coords, texel_graph
-from ..caricature_texture.graphcut import alpha_expansion, view_similarity_cost
-from .photo import UVViews, push_pull_fill, surface_samples, uv_raster
+from .photo import push_pull_fill, uv_raster
 from .poisson import guidance
 
-WORK_SIZE = 512  # graph-cut labelling
 # Poisson integration, one direct sparse solve. Measured on the bench subject (cartoon, 1024 texture):
 # seam score 57 for the best view without Poisson; ours 44 with the solve at 256, 25 at 512.
 POISSON_SIZE = 512
@@ -40,8 +37,6 @@ POISSON_SIZE = 512
 COARSE_SIZE = 256
 CG_TOL = 1e-3
 SCREEN = 1e-3  # at 512: a seam's correction spreads over ~1 / sqrt(SCREEN) = 32 texels (1/16 of the atlas)
-METHODS = ("graphcut", "best_view", "single_view")
-MIN_QUALITY = 0.05  # cos * feather below which a view's texel counts as unseen (grazing, silhouette)
 
 
 @dataclass
@@ -62,15 +57,7 @@ class TextureGeometry:
                    head.uv, head.triangle_uv, head.mirror, head.vertices, head.groups.get("face"))
 
 
-@dataclass
-class FusedTexture:
-    texture: np.ndarray  # (S, S, 3) uint8
-    labels: np.ndarray  # (S, S) int16: view index; N mirror fill, N + 1 skin; -1 outside the atlas
-    seen: np.ndarray  # (S, S) bool: some view saw the texel
-    timings: dict = field(default_factory=dict)
-
-
-def _down(values: np.ndarray, weight: np.ndarray, w: int) -> tuple[np.ndarray, np.ndarray]:
+def downsample(values: np.ndarray, weight: np.ndarray, w: int) -> tuple[np.ndarray, np.ndarray]:
     """Weighted area downsampling of (S, S, C) values to (w, w, C); returns (values, weight)."""
     wt = cv2.resize(weight.astype(np.float32), (w, w), interpolation=cv2.INTER_AREA)
     num = cv2.resize((values * weight[..., None]).astype(np.float32), (w, w), interpolation=cv2.INTER_AREA)
@@ -105,7 +92,7 @@ def mirror_source(composite: np.ndarray, seen: np.ndarray, geometry: TextureGeom
     computed at min(S, max_size) and upsampled (it only fills what no view saw)."""
     full = composite.shape[0]
     if full > max_size:
-        c, w = mirror_source(*_down(composite, seen.astype(np.float32), max_size), geometry, max_size)
+        c, w = mirror_source(*downsample(composite, seen.astype(np.float32), max_size), geometry, max_size)
         up = lambda a: cv2.resize(a, (full, full), interpolation=cv2.INTER_LINEAR)
         return up(c), up(w)
     size = full
@@ -216,7 +203,7 @@ def _poisson_level(all_src: list, all_valid: list, lab: np.ndarray, geometry: Te
     src_w = np.zeros((kk, w * w, 3), np.float32)
     val_w = np.zeros((kk, w * w), bool)
     for k in range(kk):
-        v, wt = _down(np.asarray(all_src[k], np.float32), all_valid[k].astype(np.float32), w)
+        v, wt = downsample(np.asarray(all_src[k], np.float32), all_valid[k].astype(np.float32), w)
         src_w[k] = v.reshape(-1, 3)
         val_w[k] = wt.reshape(-1) >= 0.999
     # labels at W: the S label at each W texel's centre
@@ -299,88 +286,18 @@ def fill_gutter(texture: np.ndarray, covered: np.ndarray, max_size: int = 1024) 
     s = texture.shape[0]
     cov = covered.astype(np.float32)
     if s > max_size:
-        small, w = _down(texture, cov, max_size)
+        small, w = downsample(texture, cov, max_size)
         filled = cv2.resize(push_pull_fill(small, np.minimum(w * 4.0, 1.0)), (s, s), interpolation=cv2.INTER_LINEAR)
     else:
         filled = push_pull_fill(np.where(covered[..., None], texture, 0.0), cov)
     return np.where(covered[..., None], texture, filled)
 
 
-def view_directions(cameras) -> np.ndarray:
-    """(N, 3) unit directions the cameras look along, in world coordinates (the d_i of
-    eq:viewsimilarity: a surface facing camera i has n = -d_i, data cost 0)."""
-    return np.stack([np.asarray(c.R, np.float64)[2] for c in cameras]).astype(np.float32)
-
-
-def label_views(views: UVViews, directions: np.ndarray, geometry: TextureGeometry, method: str = "graphcut",
-                work_size: int = WORK_SIZE, single_view: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """View labels at the working size W: ((W, W) int labels, -1 where no view sees the texel,
-    (N, W, W, 3) float32 colours, (N, W, W) bool validity of each view at W).
-
-    method "graphcut": the paper's labelling; "best_view": the data term alone (the view most
-    facing the surface, eq:viewsimilarity only); "single_view": view ``single_view`` wherever it sees."""
-    if method not in METHODS:
-        raise ValueError(f"unknown fusion method {method!r}; choose one of {', '.join(METHODS)}")
-    n, s = views.images.shape[:2]
-    w = min(work_size, s)
-    cols = np.zeros((n, w, w, 3), np.float32)
-    valid = np.zeros((n, w, w), bool)
-    for k in range(n):
-        v, wt = _down(views.images[k].astype(np.float32), (views.quality[k] > MIN_QUALITY).astype(np.float32), w)
-        cols[k], valid[k] = v, wt >= 0.999
-    g = texel_graph(geometry.triangles, geometry.uv, geometry.triangle_uv, w)
-    raster = uv_raster(geometry.uv, geometry.triangle_uv, w)
-    _, normals = surface_samples(raster, geometry.vertices, geometry.triangles)
-    vn = valid.reshape(n, -1)[:, g.texels]
-    if method == "single_view":
-        vn = vn[[single_view]]
-    anyv = vn.any(0)
-    data = view_similarity_cost(normals, directions if method != "single_view" else directions[[single_view]], vn)
-    lab_nodes = -np.ones(g.n, np.int64)
-    if method == "graphcut":
-        ids = np.flatnonzero(anyv)
-        local = -np.ones(g.n, np.int64)
-        local[ids] = np.arange(len(ids))
-        e = np.concatenate([g.edges, g.seams]) if len(g.seams) else g.edges
-        e = e[anyv[e[:, 0]] & anyv[e[:, 1]]]
-        colors = cols.reshape(n, -1, 3)[:, g.texels][:, ids] / 255.0
-        lab_nodes[ids] = alpha_expansion(data[ids], local[e], colors)
-    elif method == "best_view":
-        lab_nodes[anyv] = np.argmin(data[anyv], axis=1)
-    else:
-        lab_nodes[anyv] = single_view
-    lab = -np.ones(w * w, np.int64)
-    lab[g.texels] = lab_nodes
-    return lab.reshape(w, w), cols, valid
-
-
-def upsample_labels(lab_w: np.ndarray, views: UVViews, only: int | None = None) -> np.ndarray:
-    """(S, S) labels at the views' size: nearest W label where that view sees the S texel, else
-    the view that sees it best (``only``: that view or none)."""
-    s = views.images.shape[1]
-    lab = cv2.resize(lab_w.astype(np.int32), (s, s), interpolation=cv2.INTER_NEAREST).astype(np.int64)
-    seen = views.quality > MIN_QUALITY
-    if only is not None:
-        return np.where(seen[only], only, -1)
-    best = np.argmax(views.quality, axis=0)
-    any_seen = seen.any(0)
-    ok = (lab >= 0) & np.take_along_axis(seen, np.maximum(lab, 0)[None], 0)[0]
-    return np.where(ok, lab, np.where(any_seen, best, -1))
-
-
-def fuse_views(views: UVViews, directions: np.ndarray, geometry: TextureGeometry, *, method: str = "graphcut",
-               poisson: bool = True, work_size: int = WORK_SIZE, single_view: int = 0,
-               screen: float = SCREEN, poisson_size: int = POISSON_SIZE,
-               coarse_size: int | None = COARSE_SIZE) -> FusedTexture:
-    """One texture from the views (module docstring). views: photo.unwrap_views of the (stylized)
-    views at the output size S; directions: view_directions(cameras)."""
-    timings: dict = {}
-    t0 = time.perf_counter()
-    lab_w, _, _ = label_views(views, directions, geometry, method, work_size, single_view)
-    timings["labels_s"] = round(time.perf_counter() - t0, 3)
-    lab_s = upsample_labels(lab_w, views, only=single_view if method == "single_view" else None)
-    sources = views.images  # uint8; complete_texture converts what it reads
-    valid = views.quality > MIN_QUALITY
-    texture, lab = complete_texture(sources, valid, lab_s, geometry, poisson=poisson, screen=screen,
-                                    poisson_size=poisson_size, coarse_size=coarse_size, timings=timings)
-    return FusedTexture(texture, lab, lab_s >= 0, timings)
+def fill_unseen(texture: np.ndarray, seen: np.ndarray, geometry: TextureGeometry) -> np.ndarray:
+    """A texture whose unseen texels are filled from the mirror texel where that one was seen,
+    else from the skin tone of the seen face, blended in the gradient domain (complete_texture).
+    Used on the enrollment's photo texture."""
+    src = np.asarray(texture, np.float32)[None]
+    seen = np.asarray(seen, bool)
+    out, _ = complete_texture(src, seen[None], np.where(seen, 0, -1), geometry)
+    return out
