@@ -46,10 +46,9 @@ def run_style_network(img: np.ndarray, path: Path | str) -> np.ndarray:
     return out
 
 
-def learned_styles() -> dict:
-    """name -> stylize.Style for every learned style whose model file is present."""
-    from .stylize import Style
-
+def learned_styles() -> dict[str, tuple[str, str, Path]]:
+    """name -> (label, description, model file) of every learned style whose model file is present
+    (stylize.available_styles makes them styles that run ``run_style_network``)."""
     manifest = STYLES_DIR / "styles.json"
     if not manifest.is_file():
         return {}
@@ -58,6 +57,5 @@ def learned_styles() -> dict:
         path = STYLES_DIR / entry["file"]
         if not path.is_file():
             continue
-        out[entry["name"]] = Style(entry["name"], entry.get("label", entry["name"]), entry.get("description", ""),
-                                   lambda img, _p=path: run_style_network(img, _p), {})
+        out[entry["name"]] = (entry.get("label", entry["name"]), entry.get("description", ""), path)
     return out

@@ -135,10 +135,11 @@ OWN = "images"
 
 def available_styles() -> dict[str, Style]:
     """Built-in and learned styles by name (learned ones only where their model files exist)."""
-    from .learned import learned_styles
+    from .learned import learned_styles, run_style_network
 
     out = dict(BUILTIN_STYLES)
-    out.update(learned_styles())
+    for name, (label, description, path) in learned_styles().items():
+        out[name] = Style(name, label, description, lambda img, _p=path: run_style_network(img, _p), {})
     return out
 
 
