@@ -35,9 +35,29 @@ class Camera:
 
 
 def project(points: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(N, 3) world points -> (N, 2) pixels through the camera (K, R, t)."""
     pc = points @ R.T + t
     uv = pc @ K.T
     return uv[:, :2] / uv[:, 2:3]
+
+
+def pixels(X: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(N, 3) camera-frame points -> (N, 2) pixels: the pinhole Pi(X) = (fx x / z + cx, fy y / z + cy)
+    (square, unskewed pixels, as every camera here has). The landmark terms of enrollment and
+    tracking project through this and differentiate it with ``projection_jacobian``."""
+    z = X[:, 2:3]
+    return np.concatenate([K[0, 0] * X[:, :1] / z + K[0, 2], K[1, 1] * X[:, 1:2] / z + K[1, 2]], 1)
+
+
+def projection_jacobian(X: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(N, 2, 3) d pixels(X, K) / d X, at camera-frame points X."""
+    x, y, z = X[:, 0], X[:, 1], X[:, 2]
+    J = np.zeros((len(X), 2, 3))
+    J[:, 0, 0] = K[0, 0] / z
+    J[:, 0, 2] = -K[0, 0] * x / (z * z)
+    J[:, 1, 1] = K[1, 1] / z
+    J[:, 1, 2] = -K[1, 1] * y / (z * z)
+    return J
 
 
 def intrinsics(focal_px: float, width: int, height: int) -> np.ndarray:

@@ -11,7 +11,7 @@ from magic_mirror_addon.head import load_head
 from magic_mirror_addon.performance import DISTANCE, LENS_MM, SENSOR_MM, face_pivot
 from magic_mirror_addon.track import Solver
 from magic_mirror_addon.track.model import enrollment_landmark_offset, make_model
-from magic_mirror_addon.track.solve import _project
+from magic_mirror_addon.camera import pixels
 
 
 def _views(head, size=512):
@@ -32,7 +32,7 @@ def _turned(cam, yaw_deg):
 def _detect(model, cam, bias):
     """What a detector with a fixed per-landmark bias (head frame) sees of the neutral from ``cam``."""
     P = model.landmarks(np.zeros(len(model.expression_names)), cam.R, cam.t) + bias
-    return _project(P @ np.asarray(cam.R).T + cam.t, cam.K)
+    return pixels(P @ np.asarray(cam.R).T + cam.t, cam.K)
 
 
 def test_offsets_recover_a_consistent_detector_bias_and_keep_a_neutral_face_neutral():

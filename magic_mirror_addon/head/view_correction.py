@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import Camera
+from ..camera import projection_jacobian
 from ..face.metrics import eye_corner_distance
 from .embedding import Observation, embedded_landmarks
 
@@ -73,19 +73,6 @@ def view_offsets(coefficients: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.tensordot(view_features(d), np.asarray(coefficients, float), axes=1)
 
 
-def _projection_jacobian(cam: Camera, points: np.ndarray) -> np.ndarray:
-    """d pixel / d X (head coordinates) of each point: (L, 2, 3)."""
-    xc = cam.to_camera(points)
-    z = xc[:, 2]
-    fx, fy = cam.K[0, 0], cam.K[1, 1]
-    A = np.zeros((len(points), 2, 3))
-    A[:, 0, 0] = fx / z
-    A[:, 0, 2] = -fx * xc[:, 0] / z**2
-    A[:, 1, 1] = fy / z
-    A[:, 1, 2] = -fy * xc[:, 1] / z**2
-    return A @ cam.R
-
-
 def shrunk(landmarks: np.ndarray, mean_landmarks: np.ndarray, shrink: np.ndarray | None) -> np.ndarray:
     """landmarks - shrink * (landmarks - mean_landmarks) (the detector's pull toward the mean face)."""
     if shrink is None:
@@ -110,7 +97,7 @@ def fit_view_correction(obs: list[Observation], triangles: np.ndarray, tri: np.n
         P = embedded_landmarks(o.vertices, triangles, tri, bary).astype(np.float64)
         s = eye_corner_distance(o.landmarks)
         phi = view_features(view_direction(o.camera.R, o.camera.t))
-        J = _projection_jacobian(o.camera, P)
+        J = projection_jacobian(o.camera.to_camera(P), o.camera.K) @ o.camera.R  # d pixel / d head point
         M = np.einsum("lij,k->likj", J, phi).reshape(len(P), 2, 3 * n_f)  # (L, 2, 3F): col = 3k + axis
         disp = None
         if n_b:

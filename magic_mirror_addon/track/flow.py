@@ -15,9 +15,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ..camera import pixels
 from ..texture.raster import rasterize
 from .model import TrackModel
-from .solve import Solution, Targets, _project
+from .solve import Solution, Targets
 
 SAMPLES = 300  # face-region surface points tracked per frame
 WINDOW = 13  # Lucas-Kanade window (px)
@@ -71,7 +72,7 @@ class FlowTerm:
         ``scale``; returns (image, mask, z-buffer, projected used vertices in crop px, camera z)."""
         V = self.neutral_used + np.tensordot(prev.w, self.deltas_used, axes=(0, 0))
         X = V @ prev.R.T + prev.t
-        px = _project(X, K)
+        px = pixels(X, K)
         cx = (px - np.array(box[:2], float)) * scale
         w = int(round((box[2] - box[0]) * scale))
         h = int(round((box[3] - box[1]) * scale))

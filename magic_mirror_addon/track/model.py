@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..camera import pixels, projection_jacobian
 from ..head import HeadModel, load_head
 from .errors import TrackError
 
@@ -55,10 +56,7 @@ def geometric_basis(head: HeadModel, deltas: np.ndarray) -> np.ndarray:
 
 
 def _landmark_basis(head: HeadModel, neutral: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Shrunk neutral landmarks and the (468, 3, 46) basis (linear in the embedding and the shrink).
-
-    (Replacing the geometric motion by the detector's measured motion on renders of other
-    identities was tried and tracked worse: 0.044 vs 0.039 weight MAE on the synthetic bench.)"""
+    """Shrunk neutral landmarks and the (468, 3, 46) basis (linear in the embedding and the shrink)."""
     mean = head.landmarks().astype(np.float64)
     base = head.landmarks(neutral).astype(np.float64)
     basis = geometric_basis(head, deltas)
@@ -80,16 +78,15 @@ def enrollment_landmark_offset(model: TrackModel, cameras, view_landmarks: np.nd
     whose projections best explain the 2D residuals of all views (each in eye-corner-distance units,
     as E_fea), with a small ridge. Views at different angles pin all three coordinates."""
     from ..face.metrics import EYE_CORNERS
-    from .solve import _project, _projection_jacobian
 
     A = np.zeros((468, 3, 3))
     b = np.zeros((468, 3))
     for cam, u in zip(cameras, np.asarray(view_landmarks, np.float64)):
         K, R, t = (np.asarray(a, np.float64) for a in (cam.K, cam.R, cam.t))
         X = (model.base + model.head.landmark_view_offsets(R, t)) @ R.T + t
-        r = u[:, :2] - _project(X, K)
+        r = u[:, :2] - pixels(X, K)
         scale2 = max(float(np.sum((u[EYE_CORNERS[0], :2] - u[EYE_CORNERS[1], :2]) ** 2)), 1.0)
-        J = _projection_jacobian(X, K) @ R  # (468, 2, 3) px per head metre
+        J = projection_jacobian(X, K) @ R  # (468, 2, 3) px per head metre
         A += np.einsum("lij,lik->ljk", J, J) / scale2
         b += np.einsum("lij,li->lj", J, r) / scale2
     lam = ridge * float(np.trace(A, axis1=1, axis2=2).mean()) / 3.0

@@ -16,6 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ..camera import pixels
 from ..mesh.geometry import vertex_normals
 from .model import TrackModel
 from .solve import Solution
@@ -61,8 +62,7 @@ class AppearanceCheck:
             X = (a + b @ sol.w) @ sol.R.T + sol.t
             ray = -X / np.linalg.norm(X, axis=1, keepdims=True)
             vis = ((n @ sol.R.T) * ray).sum(1) > FACING
-            x = K[0, 0] * X[:, 0] / X[:, 2] + K[0, 2]
-            y = K[1, 1] * X[:, 1] / X[:, 2] + K[1, 2]
+            x, y = pixels(X, K).T
             vis &= (x >= 0) & (x <= W - 1) & (y >= 0) & (y <= H - 1)
             if vis.sum() < MIN_VISIBLE:
                 continue

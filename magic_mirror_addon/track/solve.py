@@ -19,40 +19,11 @@ coordinate descent, i.e. the shooting method), alternated ``outer`` times.
 
 Constants in our units. The paper's (mu_spa 10, mu_sm 0.001, mu_flow 1) were set for E_fea in
 squared pixels over 68 landmarks; ours is in squared eye-corner distances over 468 landmarks, a
-factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. On the
-synthetic performance (48 frames, weight MAE over the moving units; all-zero weights 0.038)
-mu_spa 1e-3 / 7e-3 / 2e-2 / 5e-2 gave 0.155 / 0.050 / 0.039 / 0.034: the landmark model's own
-error (about 1.5 % NME) is what the L1 term must keep from turning into spurious weights. Before
-the subject's model carried its enrollment's landmark offsets (below), 2e-2 was the best trade: a
-larger mu_spa bought synthetic MAE with real-footage fit (5e-2 / 7e-2: 0.040 / 0.036 on the synthetic
-subject but a reprojection NME of 2.14 / 2.22 % (lp_d19) and 2.16 / 2.35 % (lp_d0) against 1.91 /
-1.74 % at 2e-2). With the offsets 3e-2 is used. The eye and brow units stay at 0 because of how little the landmarks
-move with them: the L1 threshold of a unit, mu_spa / (2 |dE_fea/dw_k|^2), is 0.006 weight units for
-jawOpen, 0.03 for the smiles, 0.4 for the blinks and 4-7 for the brows (above the box). Measured
-and not used (synthetic subject / template MAE, real NME): capping every unit's threshold at 0.1-0.3
-(0.107-0.166 / 0.072-0.150: the brow and eye-wide units saturate at 1 on the detector's bias);
-raising it to at least 0.05 x the unit's curvature (at mu_spa 2e-2: 0.073; at 5e-2: 0.039);
-an eyelid-aperture and brow-height term (the pair distances 159-145, 386-374, 65-159, 295-386
-against the detected ones mapped through a linear calibration fitted on template renders) at
-mu_spa 2e-2: 0.055-0.104 (false blinks while smiling), at 5e-2: 0.039 with the correlation up
-from 0.17 to 0.24; a per-unit gain on the landmark basis fitted on template renders: 0.039-0.047;
-a running per-landmark residual offset subtracted from the detections: 0.041-0.047 but NME 1.90-2.28 %.
-With the enrollment's landmark offsets in the subject's model (model.py) the false activations
-those offsets caused are gone and the trade moves: weight MAE (synthetic subject; all-zero 0.038) /
-real reprojection NME (5 lp clips, median) at mu_spa 2e-2 / 3e-2 / 4e-2 / 5e-2: 0.040 / 0.037 / 0.035 /
-0.034 and 1.11 / 1.19 / 1.30 / 1.33 % (1.77 % without the offsets at 2e-2); 3e-2 is used (the
-template tracked with itself: 0.040 / 0.037 / 0.036). The eye and brow units stay at 0 all the same.
-Also measured with the offsets and not used: outer 3 / 4 alternations (0.036 / 0.039 at 3e-2 / 2e-2,
-solve time 1.5-2x), an L1 weight scaled per unit by its landmark response ((r / median r)^p, p 0.25 /
-0.5: 0.039 / 0.040), a blink-only L1 of 0.3 / 0.1 x (0.044 / 0.046: false blinks), and without them a
-relaxed refit of the selected units without L1 (phi 0.5 / 0 of mu_spa: 0.057 / 0.074: false
-activations grow faster than the shrinkage falls). Rendering the synthetic take at 480 instead of
-256 px changed nothing (template 0.041).
-mu_sm trades jitter for lag: on real footage (lp_d19 / lp_d0, enrolled from their own
-frames) 0.02 / 0.1 / 0.5 / 2 gave a face-vertex jitter of 0.153 / 0.127 / 0.110 / 0.076 and
-0.150 / 0.120 / 0.091 / 0.064 mm per frame^2 at a reprojection NME of 1.91-1.96 % and 1.73-1.78 %,
-on the fast synthetic sequence a weight MAE of 0.039 / 0.039 / 0.041 / 0.052: 0.1 is used (the
-paper's 0.001 is too small to matter in either unit system).
+factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. MU_SPA and
+MU_SM below were chosen on the synthetic performances and real footage; the measurements, and
+what was tried and not used, are in docs/tracking_history.md. The L1 threshold of a unit,
+mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (0.4 for the blinks, 4-7 for the
+brows) at 0 in this solve.
 """
 
 from __future__ import annotations
@@ -63,6 +34,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..camera import pixels, projection_jacobian
 from ..face.metrics import EYE_CORNERS
 from .model import TrackModel
 
@@ -105,22 +77,6 @@ class Targets:
     b: np.ndarray  # (n, 3, 46)
     u: np.ndarray  # (n, 2) px
     weight: np.ndarray  # (n,)
-
-
-def _project(X: np.ndarray, K: np.ndarray) -> np.ndarray:
-    z = X[:, 2:3]
-    return np.concatenate([K[0, 0] * X[:, :1] / z + K[0, 2], K[1, 1] * X[:, 1:2] / z + K[1, 2]], 1)
-
-
-def _projection_jacobian(X: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(n, 2, 3) d pixel / d camera point."""
-    x, y, z = X[:, 0], X[:, 1], X[:, 2]
-    J = np.zeros((len(X), 2, 3))
-    J[:, 0, 0] = K[0, 0] / z
-    J[:, 0, 2] = -K[0, 0] * x / (z * z)
-    J[:, 1, 1] = K[1, 1] / z
-    J[:, 1, 2] = -K[1, 1] * y / (z * z)
-    return J
 
 
 def _huber(r: np.ndarray, c: float) -> np.ndarray:
@@ -202,7 +158,7 @@ class Solver:
                 R, t, robust = self._pose_step(P, u_all, R, t, lw, scale, robust)
             w = self._weights(P, b32, u_all, R, t, w, lw * robust, scale)
         X = (a[:n_lm] + b[:n_lm] @ w) @ R.T + t
-        proj = _project(X, self.K)
+        proj = pixels(X, self.K)
         err = np.linalg.norm(proj - u, axis=1) / scale
         sol = Solution(R, t, w, float(err.mean()), float((err > OUTLIER).mean()), proj)
         if commit:
@@ -217,9 +173,9 @@ class Solver:
     def _pose_step(self, P, u, R, t, lw, scale, robust):
         a = P @ R.T
         X = a + t
-        r = (_project(X, self.K) - u) / scale
+        r = (pixels(X, self.K) - u) / scale
         robust = _huber(r, self.params.huber)
-        Jp = _projection_jacobian(X, self.K) / scale  # (n, 2, 3)
+        Jp = projection_jacobian(X, self.K) / scale  # (n, 2, 3)
         # d r / d delta for R <- exp([delta]x) R: row v of Jp times -[a]x is cross(a, v)
         J = np.concatenate([np.cross(a[:, None, :], Jp), Jp], axis=2).reshape(-1, 6)  # (2n, 6)
         wt = np.repeat(lw * robust, 2)
@@ -236,8 +192,8 @@ class Solver:
         (the Jacobian and its normal matrix in single precision: half the time, ample accuracy)."""
         p = self.params
         X = P @ R.T + t
-        r0 = ((_project(X, self.K) - u) / scale).reshape(-1)
-        JR = ((_projection_jacobian(X, self.K) / scale) @ R).astype(np.float32)  # (n, 2, 3)
+        r0 = ((pixels(X, self.K) - u) / scale).reshape(-1)
+        JR = ((projection_jacobian(X, self.K) / scale) @ R).astype(np.float32)  # (n, 2, 3)
         J = np.empty((len(X), 2, self.n), np.float32)
         for i in range(2):  # (n, 2, 46) = JR (n, 2, 3) x b (n, 3, 46), as 3 broadcast products
             J[:, i] = JR[:, i, 0:1] * b[:, 0] + JR[:, i, 1:2] * b[:, 1] + JR[:, i, 2:3] * b[:, 2]
