@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from magic_mirror_addon.camera import Camera
+from magic_mirror_addon.mesh.rig import evaluate_rig
 from magic_mirror_addon.performance import (  # noqa: F401  (re-exported)
     write_mp4,
     DISTANCE, EVENTS, LENS_MM, MAX_PITCH, MAX_ROLL, MAX_YAW, SENSOR_MM, SPEECH, Performance, camera_poses,
@@ -140,7 +141,7 @@ def render_performance(perf: Performance, out_dir: Path | str, subject: Path | s
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     neutral, deltas, texture = shape if shape is not None else _subject(subject, head)
-    shapes = neutral[None] + np.tensordot(perf.weights, deltas, axes=1).astype(np.float32)
+    shapes = evaluate_rig(neutral, deltas, perf.weights).astype(np.float32)
     pivot = face_pivot(neutral, head)
     K, R, t = camera_poses(perf, pivot, size)
     cams = [Camera(K, R[i], t[i], size, size) for i in range(len(R))]

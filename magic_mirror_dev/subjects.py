@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from magic_mirror_addon.camera import orbit_camera
+from magic_mirror_addon.mesh.rig import evaluate_rig
 from magic_mirror_addon.paths import CACHE_DIR, ROOT_DIR
 
 VIEWS_5 = [(0.0, 0.0), (-30.0, 0.0), (30.0, 0.0), (-15.0, 10.0), (15.0, -8.0)]  # (yaw, pitch) deg
@@ -144,7 +145,7 @@ def render_subject(head, seed: int, size: int = 1024, samples: int = 16, views=V
         w = np.zeros(len(head.expression_names), np.float32)
         for name, value in expression.items():
             w[head.expression_names.index(name)] = value
-        shown = verts + np.tensordot(w, head.expression_deltas, axes=1).astype(np.float32)
+        shown = evaluate_rig(verts, head.expression_deltas, w).astype(np.float32)
     cams = bench_cameras(head, size, views)
     params = [RENDER_VERSION, seed, size, samples, views, sigma, perturb_rms, texture_size]
     if expression:

@@ -20,6 +20,7 @@ import numpy as np
 
 from magic_mirror_addon.head import load_head
 from magic_mirror_addon.mesh.geometry import vertex_normals
+from magic_mirror_addon.mesh.rig import evaluate_rig
 
 ROOT = Path(__file__).resolve().parent.parent
 STRENGTHS = (0.5, 1.0, 1.5)
@@ -96,7 +97,7 @@ def sheet(data: Path, translator=None, size: int = 160) -> np.ndarray:
     label_w = 190
     for label, neutral, deltas in people(data):
         for ename, mix in EXPRESSIONS.items():
-            x = neutral + np.tensordot(weights(head, mix), deltas, 1)
+            x = evaluate_rig(neutral, deltas, weights(head, mix))
             shapes = [x] + [tr.translate(x, strength=s) for s in STRENGTHS]
             tiles = [np.concatenate([render(v, head.triangles, 0, size), render(v, head.triangles, 40, size)], 1)
                      for v in shapes]

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..mesh.rig import evaluate_rig
 from ..threads import bounded
 from .pc2 import PC2Writer
 
@@ -41,8 +42,7 @@ class CaricatureRig:
 def regular_vertices(neutral: np.ndarray, deltas: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """(N, V, 3) float32 regular meshes neutral + weights @ deltas for weights (N, 46)."""
     w = np.asarray(weights, np.float32).reshape(-1, len(deltas))
-    flat = w @ np.asarray(deltas, np.float32).reshape(len(deltas), -1)
-    return (flat.reshape(len(w), *neutral.shape) + np.asarray(neutral, np.float32)[None]).astype(np.float32)
+    return evaluate_rig(np.asarray(neutral, np.float32), np.asarray(deltas, np.float32), w)
 
 
 @bounded

@@ -46,6 +46,7 @@ from ..camera import Camera
 from ..face.metrics import eye_corner_distance
 from ..head import landmark_groups
 from ..mesh.geometry import vertex_normals
+from ..mesh.rig import evaluate_rig
 from ..texture.color import srgb_to_linear
 from ..threads import bounded
 
@@ -151,7 +152,7 @@ def landmark_basis(head) -> tuple[np.ndarray, np.ndarray]:
 
 
 def identity_shape(head, identity: np.ndarray) -> np.ndarray:
-    return (head.vertices.astype(np.float64) + np.tensordot(identity, head.identity_basis, axes=1)).astype(np.float32)
+    return evaluate_rig(head.vertices.astype(np.float64), head.identity_basis, identity).astype(np.float32)
 
 
 def focal_px(phi: float, obs: ViewObservation) -> float:
@@ -279,7 +280,7 @@ class _Problem:
         a, poses, logphi = self.split(x)
         n_x = len(x)
         res, rows = [], []
-        lm_pts = self.lm_mean + np.tensordot(a, self.lm_basis, axes=1)
+        lm_pts = evaluate_rig(self.lm_mean, self.lm_basis, a)
         need_shape = any(p is not None for p in self.photo)
         verts = identity_shape(head, a).astype(np.float64) if need_shape else None
         for j, v in enumerate(self.views):
@@ -345,7 +346,7 @@ class _Problem:
 
 def _landmark_errors(prob: _Problem, x: np.ndarray) -> tuple[np.ndarray, list[Camera]]:
     a, poses, logphi = prob.split(x)
-    lm = prob.lm_mean + np.tensordot(a, prob.lm_basis, axes=1)
+    lm = evaluate_rig(prob.lm_mean, prob.lm_basis, a)
     errs, cams = [], []
     for j, v in enumerate(prob.views):
         cam = make_camera(poses[j, :3], poses[j, 3:], np.exp(logphi[v.focal_group]) * v.diagonal, v)
@@ -425,7 +426,7 @@ def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0,
         normals = vertex_normals(verts, head.triangles)
         lm_n = normals[lm_normals_tri].mean(1)
         lm_n /= np.linalg.norm(lm_n, axis=1, keepdims=True)
-        lm_pts = prob.lm_mean + np.tensordot(a, prob.lm_basis, axes=1)
+        lm_pts = evaluate_rig(prob.lm_mean, prob.lm_basis, a)
         for j, v in enumerate(views):
             # silhouette factor and Huber IRLS weight (k = 2 sigma)
             ray = cams[j].center[None] - lm_pts

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import HeadModelError
+from ..mesh.rig import evaluate_rig
 from ..paths import MODELS_DIR
 from .embedding import embedded_landmarks
 from .identity import sample_identity as _sample_identity
@@ -56,9 +57,9 @@ class HeadModel:
         """(V, 3) float32: vertices + basis^T identity + deltas^T expression (weights may be None)."""
         v = self.vertices.astype(np.float32, copy=True)
         if identity is not None:
-            v += np.tensordot(np.asarray(identity, np.float32), self.identity_basis, 1)
+            v = evaluate_rig(v, self.identity_basis, identity)
         if expression is not None:
-            v += np.tensordot(np.asarray(expression, np.float32), self.expression_deltas, 1)
+            v = evaluate_rig(v, self.expression_deltas, expression)
         return v
 
     def landmarks(self, vertices: np.ndarray | None = None) -> np.ndarray:

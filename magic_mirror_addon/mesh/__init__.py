@@ -2,6 +2,7 @@
 
 ``geometry``: normals, areas, edges, adjacency, connected components.
 ``align``: similarity alignment of point sets (Umeyama).
+``rig``: a neutral plus weighted deltas (blendshapes, identity bases), the one rig kernel.
 ``laplacian``: cotangent Laplacian / gradient operator and Laplacian surface editing.
 """
 

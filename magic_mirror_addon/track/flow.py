@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from ..camera import pixels
+from ..mesh.rig import evaluate_rig
 from ..texture.raster import rasterize
 from .model import TrackModel
 from .solve import Solution, Targets
@@ -70,7 +71,7 @@ class FlowTerm:
     def render(self, prev: Solution, K: np.ndarray, box: tuple[int, int, int, int], scale: float):
         """Gray render of the face at ``prev`` in the crop ``box`` (x0, y0, x1, y1) resampled by
         ``scale``; returns (image, mask, z-buffer, projected used vertices in crop px, camera z)."""
-        V = self.neutral_used + np.tensordot(prev.w, self.deltas_used, axes=(0, 0))
+        V = evaluate_rig(self.neutral_used, self.deltas_used, prev.w)
         X = V @ prev.R.T + prev.t
         px = pixels(X, K)
         cx = (px - np.array(box[:2], float)) * scale

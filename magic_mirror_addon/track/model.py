@@ -22,6 +22,7 @@ import numpy as np
 
 from ..camera import pixels, projection_jacobian
 from ..head import HeadModel, load_head
+from ..mesh.rig import evaluate_rig
 from .errors import TrackError
 
 
@@ -45,7 +46,7 @@ class TrackModel:
 
     def vertices(self, w: np.ndarray) -> np.ndarray:
         """(V, 3) float32 mesh for weights ``w``."""
-        return self.neutral + np.tensordot(np.asarray(w, np.float32), self.deltas, axes=1)
+        return evaluate_rig(self.neutral, self.deltas, w)
 
 
 def geometric_basis(head: HeadModel, deltas: np.ndarray) -> np.ndarray:
