@@ -1,7 +1,10 @@
 """Command line: ``python -m magic_mirror_addon COMMAND ...``.
 
 Each stage owns its sub-command in its own module, which exposes ``add_parser(subparsers)``; the
-parser it adds sets ``func`` (called with the parsed args, returns an exit code). The engine's
+parser it adds sets ``func`` (called with the parsed args, returns an exit code). The commands
+that run the Blender layer or the checkout's tools and development package (``headless``: bake,
+export; ``rebuild_head``; ``bench``; ``demo``) are modules beside this one, not in a stage
+package: a stage never reaches the layers above it. The engine's
 errors (``MagicMirrorError``: bad input, a missing or corrupt model file, an unwritable folder) are
 caught here, once, and printed as ``error: <what to do>`` with exit code 1; Ctrl-C exits with 130.
 """
@@ -18,12 +21,12 @@ from .errors import Cancelled, MagicMirrorError
 COMMAND_MODULES = [
     "magic_mirror_addon.face.cli",  # landmarks
     "magic_mirror_addon.enroll.cli",  # enroll PHOTO... -o SUBJECT_DIR
-    "magic_mirror_addon.head.cli",  # rebuild-head
+    "magic_mirror_addon.rebuild_head",  # rebuild-head (tools/rebuild_head.py)
     "magic_mirror_addon.track.cli",  # track VIDEO --subject SUBJECT_DIR -o TAKE.npz
     "magic_mirror_addon.caricature_texture.cli",  # texture --subject SUBJECT_DIR --style NAME -o TEXTURE.png
     "magic_mirror_addon.translate.data_cli",  # synthesize-caricature-data -o DIR --seed S
     "magic_mirror_addon.translate.cli",  # caricature, train-translator
-    "magic_mirror_addon.bake.cli",  # bake --subject --take -o SCENE.blend; export SCENE.blend
+    "magic_mirror_addon.headless",  # bake --subject --take -o SCENE.blend; export SCENE.blend (headless Blender)
     "magic_mirror_addon.bench",  # bench STAGE
     "magic_mirror_addon.demo",  # demo
 ]

@@ -73,7 +73,7 @@ def performance_take(enrollment_dir: Path, n_frames: int, fps: float, size: int)
 
 
 def _headless(args: list[str]) -> dict:
-    from .bake.cli import run_headless
+    from .headless import run_headless
 
     return run_headless(args)
 

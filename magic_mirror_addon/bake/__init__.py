@@ -3,5 +3,5 @@ per frame, with its "Temporal Smoothing"), as an editable rig plus an exact corr
 
 Modules: ``rig`` (the caricature's 47 shape keys, the streamed exact frames, the corrective and how
 far the rig alone is from the exact result), ``pc2`` (the Point Cache 2 files Blender's Mesh Cache
-modifier reads), ``cli`` (``bake``: headless Blender in a subprocess).
+modifier reads). The ``bake`` command (headless Blender) is ``magic_mirror_addon/headless.py``.
 """

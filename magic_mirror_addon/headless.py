@@ -1,5 +1,7 @@
 """``bake`` and ``export`` on the command line: headless Blender (the bpy module) in a subprocess
-running ``operators/headless.py``, so this package never imports bpy.
+running ``operators/headless.py``, so the engine never imports bpy. These commands write Blender
+data, so they live here at the top, beside the dispatcher, and not in a stage package (the engine's
+bake is ``bake.pipeline.bake_take``, which the Blender layer's Bake operator calls).
 
     python -m magic_mirror_addon bake --subject subjects/anna --take take.npz -o anna.blend \\
         [--render anna.mp4] [--strength 1.2] [--gltf anna.glb] [--abc anna.abc]
@@ -14,8 +16,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ..errors import MagicMirrorError
-from ..paths import ROOT_DIR
+from .errors import MagicMirrorError
+from .paths import ROOT_DIR
 
 HEADLESS = ROOT_DIR / "operators" / "headless.py"
 

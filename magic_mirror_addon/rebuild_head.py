@@ -1,7 +1,9 @@
 """``python -m magic_mirror_addon rebuild-head``: rebuild models/head/ from the anny wheel.
 
 Runs ``tools/rebuild_head.py`` in a subprocess (its renders run Blender in a further subprocess,
-so this package never imports bpy). Needs the project checkout (tools/ is not in the extension).
+so the engine never imports bpy). Needs the project checkout (tools/ is not in the extension); a
+command of the checkout's tools, so it lives here at the top, beside the dispatcher, and not in
+the ``head`` stage package.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import argparse
 import subprocess
 import sys
 
-from ..paths import ROOT_DIR
+from .paths import ROOT_DIR
 
 TOOL = ROOT_DIR / "tools" / "rebuild_head.py"
 
