@@ -16,9 +16,9 @@ What the bake makes (every datablock tagged with ``obj["magic_mirror_bake_id"]``
 
 Re-baking the same head removes only what the earlier bake made (objects and datablocks with its
 tag that nothing else uses, its PC2 file) and builds the new one. Nothing else is changed.
-The engine part (the rig and the streamed corrective, no Blender data) runs in a worker thread in
-the UI (``BakeJob``; progress bar, Esc cancels and nothing is created) and in the calling thread
-headless (scripts, tests). ``bake_caricature()`` is the same as a plain function.
+The engine part (``bake.pipeline.bake_take``: the rig and the streamed corrective, no Blender data)
+runs in a worker thread in the UI (``BakeJob``; progress bar, Esc cancels and nothing is created)
+and in the calling thread headless (scripts, tests). ``bake_caricature()`` is the same as a plain function.
 """
 
 import time
@@ -51,14 +51,6 @@ from ..magic_mirror_addon.translate.smoothing import SMOOTH_MU
 
 class BakeError(MagicMirrorError, RuntimeError):
     """The bake cannot run; the message says what to do."""
-
-
-def _engine():
-    from ..magic_mirror_addon import enroll, head
-    from ..magic_mirror_addon.bake import rig
-    from ..magic_mirror_addon.translate import load_translator
-
-    return enroll, head, rig, load_translator
 
 
 # ---- reading the tracked head ----------------------------------------------------------------
@@ -119,9 +111,10 @@ def sample_transform(obj, frames: np.ndarray) -> dict[str, np.ndarray]:
 # ---- the engine part -------------------------------------------------------------------------
 
 class BakeJob(BackgroundJob):
-    """The rig and the streamed corrective for one head's take (engine only, no Blender data).
+    """The rig and the streamed corrective for one head's take: the engine's
+    ``bake.pipeline.bake_take`` in a worker thread (no Blender data).
 
-    ``progress``/``message`` for the UI, ``result`` (rig, stats) or ``error`` when done;
+    ``progress``/``message`` for the UI, ``result`` (enrollment, rig, stats) or ``error`` when done;
     ``cancel()`` stops after the current chunk and removes the partial cache file."""
 
     thread_name = "magic-mirror-bake"
@@ -139,32 +132,16 @@ class BakeJob(BackgroundJob):
         self.seconds = 0.0
 
     def work(self):
-        t0 = time.perf_counter()
-        enroll, head_module, rig, load_translator = _engine()
-        self.message = "loading the translator"
-        e = enroll.load_enrollment(self.enrollment_dir)
-        translator = load_translator()
-        self.message = "translating the neutral and the 46 expressions"
-        caric = rig.make_rig(translator, e.neutral, e.expression_deltas, e.expression_names,
-                             self.strength, self.region_strengths)
-        self.progress = 0.05
-        total = max(len(self.weights), 1)
+        from ..magic_mirror_addon.bake.pipeline import BakeSettings, bake_take
 
-        def chunks():
-            for w in rig.weight_chunks(self.weights):
-                if self.cancelled():
-                    raise Cancelled("the bake was cancelled; nothing was changed")
-                yield w
+        def on_progress(fraction, message):
+            self.progress, self.message = fraction, message
 
-        def on_frame(done):
-            self.progress = 0.05 + 0.95 * done / total
-            self.message = f"translating frame {done}/{total}"
-
-        frames = rig.caricature_frames(translator, e.neutral, e.expression_deltas, chunks(), mu=self.mu,
-                                       strength=self.strength, region_strengths=self.region_strengths)
-        stats = rig.write_corrective(self.cache_path, caric, frames, self.first_frame, on_frame)
-        self.seconds = time.perf_counter() - t0
-        return e, caric, stats
+        settings = BakeSettings(self.strength, self.region_strengths, self.mu, self.cache_path, self.first_frame)
+        result = bake_take(self.enrollment_dir, self.weights, settings, on_progress=on_progress,
+                           should_cancel=self.cancelled)
+        self.seconds = result.timings["total_s"]
+        return result.enrollment, result.rig, result.stats
 
 
 # ---- the Blender part ------------------------------------------------------------------------
@@ -309,8 +286,9 @@ def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: s
 
 def prepare(head, strength: float = 1.0, region_strengths: dict | None = None, mu: float | None = None):
     """(job, frames, bake_id) for ``head``: the keyed weights read, the cache path chosen."""
-    _, head_module, _, _ = _engine()
-    names = list(head_module.load_head().expression_names)
+    from ..magic_mirror_addon.head import load_head
+
+    names = list(load_head().expression_names)
     first, last = keyed_frames(head)
     frames = np.arange(first, last + 1)
     weights = sample_weights(head, names, frames)

@@ -107,6 +107,56 @@ def test_corrective_holds_the_exact_frames_and_measures_the_rig(tmp_path, transl
     assert stats.rig_vs_exact_max_mm == pytest.approx(dist.max(), rel=1e-4)
 
 
+def _enrollment_folder(folder, neutral, deltas, head):
+    folder.mkdir()
+    np.savez(folder / "enrollment.npz", neutral=neutral, expression_deltas=deltas,
+             expression_names=np.array(head.expression_names), identity=np.zeros(87, np.float32),
+             camera_K=np.zeros((0, 3, 3)), camera_R=np.zeros((0, 3, 3)), camera_t=np.zeros((0, 3)),
+             image_sizes=np.zeros((0, 2), int), sh=np.zeros((0, 9, 3)))
+    return folder
+
+
+def test_bake_take_is_the_rig_the_exact_frames_and_the_corrective(tmp_path, translator, person, head):
+    from magic_mirror_addon.bake.pipeline import BakeSettings, bake_take
+
+    neutral, deltas = person
+    subject = _enrollment_folder(tmp_path / "subject", neutral, deltas, head)
+    w = _weights(70, head, seed=4)  # two chunks
+    seen = []
+    steps = []
+    out = bake_take(subject, w, BakeSettings(strength=1.3, corrective=tmp_path / "c.pc2", start_frame=5),
+                    on_progress=lambda f, m: steps.append(f), on_frames=lambda ww, x: seen.append(x))
+    caric = rig.make_rig(translator, neutral, deltas, head.expression_names, 1.3)
+    np.testing.assert_allclose(out.rig.neutral, caric.neutral, atol=1e-6)
+    np.testing.assert_allclose(out.rig.deltas, caric.deltas, atol=1e-6)
+    exact = np.concatenate([x for _, x in rig.caricature_frames(translator, neutral, deltas, rig.weight_chunks(w),
+                                                                 strength=1.3)])
+    data, start, _ = pc2.read_pc2(out.stats.path)
+    assert start == 5 and out.stats.frames == 70 and len(seen) == 2
+    np.testing.assert_allclose(data, exact, atol=1e-6)
+    np.testing.assert_allclose(np.concatenate(seen), exact, atol=1e-6)
+    np.testing.assert_array_equal(out.weights, w)
+    assert steps == sorted(steps) and steps[-1] == pytest.approx(1.0)
+    assert {"load_s", "rig_s", "frames_s", "total_s"} <= set(out.timings)
+    # streamed chunks (as straight from the tracker) bake the same frames, measured only
+    streamed = bake_take(out.enrollment, iter([w[:30], w[30:]]), BakeSettings(strength=1.3))
+    assert streamed.weights is None and streamed.stats.path is None
+    assert streamed.stats.rig_vs_exact_mm == pytest.approx(out.stats.rig_vs_exact_mm, rel=1e-4)
+
+
+def test_bake_take_cancelled_leaves_no_corrective(tmp_path, person, head):
+    from magic_mirror_addon.bake.pipeline import BakeSettings, bake_take
+    from magic_mirror_addon.errors import Cancelled
+
+    neutral, deltas = person
+    subject = _enrollment_folder(tmp_path / "subject", neutral, deltas, head)
+    asked = []
+    with pytest.raises(Cancelled):
+        bake_take(subject, _weights(140, head), BakeSettings(corrective=tmp_path / "c.pc2"),
+                  should_cancel=lambda: asked.append(1) or len(asked) > 1)
+    assert not (tmp_path / "c.pc2").exists() and list(tmp_path.glob("*.pc2*")) == []
+
+
 def test_pose_in_camera_applies_the_tracked_pose():
     v = np.random.default_rng(2).normal(size=(2, 5, 3)).astype(np.float32)
     R = np.stack([np.eye(3), np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])]).astype(np.float32)

@@ -91,14 +91,15 @@ def template_subject(folder: Path) -> Path:
 def measure_clip(clip: Path, subject: Path, log, out_dir: Path) -> dict:
     """Track alone, then the whole stream to posed caricature vertices; the take is saved for Blender."""
     from magic_mirror_addon.bake import rig
-    from magic_mirror_addon.enroll import load_enrollment
+    from magic_mirror_addon.bake.pipeline import bake_take
     from magic_mirror_addon.track import TrackInfo, subject_model, take_from_frames, track_video
+    from magic_mirror_addon.enroll import load_enrollment
     from magic_mirror_addon.track.take import save_take
     from magic_mirror_addon.translate import load_translator
 
     model = subject_model(subject)
     e = load_enrollment(subject)
-    translator = load_translator()
+    load_translator()  # loaded (and cached) before the memory is measured, as bake_take finds it
 
     log(f"{clip.name}: the take (and the camera's focal length, estimated from the first frames)")
     info = TrackInfo()
@@ -114,8 +115,6 @@ def measure_clip(clip: Path, subject: Path, log, out_dir: Path) -> dict:
 
     log(f"{clip.name}: end to end ({n} frames)")
     rss_before = _current_rss_mb()
-    caric = rig.make_rig(translator, e.neutral, e.expression_deltas, e.expression_names)
-    t0, c0 = time.perf_counter(), time.process_time()
     poses: list = []
 
     def weight_chunks():
@@ -128,20 +127,20 @@ def measure_clip(clip: Path, subject: Path, log, out_dir: Path) -> dict:
         if buf:
             yield _chunk(buf, poses)
 
-    dist = []
-    frames = 0
+    def pose(w, exact):
+        R, t = poses.pop(0)
+        rig.pose_in_camera(exact, R, t)  # what a renderer or a live preview would draw
+
+    # the engine's bake (the Bake operator's, without the corrective file), fed straight from the
+    # tracker: tracking the next chunk in a second thread while this one is translated
     with PeakRSS() as memory:
-        for w, exact in rig.caricature_frames(translator, e.neutral, e.expression_deltas,
-                                              rig.prefetch(weight_chunks())):
-            R, t = poses.pop(0)
-            posed = rig.pose_in_camera(exact, R, t)  # what a renderer or a live preview would draw
-            dist.append(np.linalg.norm(exact - rig.rig_vertices(caric, w), axis=-1).mean(1))
-            frames += len(posed)
-    e2e_s, e2e_cpu = time.perf_counter() - t0, time.process_time() - c0
+        baked = bake_take(e, rig.prefetch(weight_chunks()), on_frames=pose)
+    frames = baked.stats.frames
+    e2e_s, e2e_cpu = baked.timings["frames_s"], baked.timings["frames_cpu_s"]
     return {"frames": frames, "track_fps": n / track_s, "end_to_end_fps": frames / e2e_s,
             "track_fps_cpu": n / track_cpu, "end_to_end_fps_cpu": frames / e2e_cpu,
             "peak_memory_mb": memory.peak, "rss_before_mb": rss_before,
-            "rig_vs_exact_mm": float(np.concatenate(dist).mean() * 1000), "take": take_path,
+            "rig_vs_exact_mm": baked.stats.rig_vs_exact_mm, "take": take_path,
             "size": tuple(int(x) for x in info.image_size)}
 
 
