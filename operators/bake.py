@@ -31,9 +31,10 @@ from bpy.props import BoolProperty, FloatProperty, PointerProperty
 from bpy.types import Operator, Panel, PropertyGroup
 
 from . import animation
-from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
+from .common import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, load_image
 from .head_object import new_head_object
 from .jobs import BackgroundJob, ModalJobMixin
+from .panels import SidebarPanel
 
 BAKE_ID = "magic_mirror_bake_id"  # on every datablock a bake made
 BAKE_SOURCE = "magic_mirror_bake_source"  # on the caricature: the head object it was baked from
@@ -42,10 +43,10 @@ BAKE_STATS = "magic_mirror_rig_vs_exact_mm"  # on the caricature: mean distance 
 BAKE_TIMINGS = "magic_mirror_bake_timings"  # on the caricature: seconds of the engine part and the Blender part
 CORRECTIVE = "Magic Mirror Corrective"
 CARICATURE_TEXTURE = "caricature_texture.png"
-REGIONS = ("nose", "chin_jaw", "forehead", "ears", "eyes", "mouth")  # the translator's per-region strengths
 
 
-from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
+from ..magic_mirror_addon.errors import MagicMirrorError
+from ..magic_mirror_addon.translate.regions import REGIONS  # the translator's per-region strengths
 from ..magic_mirror_addon.translate.smoothing import SMOOTH_MU
 
 
@@ -207,7 +208,7 @@ def _caricature_material(label: str, enrollment_dir: Path, head, bake_id: str):
             return mat, None
     from .caricature_texture import caricature_material
 
-    image = _tag(_load_image(path, f"{label} Caricature"), bake_id)
+    image = _tag(load_image(path, f"{label} Caricature"), bake_id)
     mat = _tag(caricature_material(f"{label} Caricature", image), bake_id)
     return mat, None
 
@@ -383,14 +384,9 @@ class MAGIC_MIRROR_OT_bake_caricature(ModalJobMixin, Operator):
 
     def _finish(self, context):
         job = self._job
-        if isinstance(job.error, Cancelled):
-            self.report({"WARNING"}, "Bake cancelled; nothing was changed")
-            return {"CANCELLED"}
-        if job.error is not None:
-            if not isinstance(job.error, (MagicMirrorError, OSError)):  # OSError: e.g. the disk is full
-                raise job.error
-            self.report({"ERROR"}, str(job.error))
-            return {"CANCELLED"}
+        failed = self._job_failed("Bake cancelled; nothing was changed", (OSError,))  # OSError: e.g. the disk is full
+        if failed:
+            return failed
         head = bpy.data.objects.get(self._head_name)
         if head is None:
             Path(job.result[2].path).unlink(missing_ok=True)
@@ -405,12 +401,9 @@ class MAGIC_MIRROR_OT_bake_caricature(ModalJobMixin, Operator):
         return {"FINISHED"}
 
 
-class MAGIC_MIRROR_PT_bake(Panel):
+class MAGIC_MIRROR_PT_bake(SidebarPanel, Panel):
     bl_idname = "MAGIC_MIRROR_PT_bake"
     bl_label = "Bake Caricature"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Magic Mirror"
     bl_parent_id = "MAGIC_MIRROR_PT_workflow"
 
     def draw(self, context):

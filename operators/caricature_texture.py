@@ -17,9 +17,9 @@ from bpy.props import EnumProperty, FloatProperty, PointerProperty, StringProper
 from bpy.types import Operator, Panel, PropertyGroup
 
 from ..magic_mirror_addon import media_types as media
-from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
+from .common import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, load_image, textured_material
 from .jobs import BackgroundJob, ModalJobMixin
-from .panels import CATEGORY
+from .panels import SidebarPanel
 
 STYLE_SETTINGS = "magic_mirror_style"
 IMAGE_EXTENSIONS = set(media.IMAGE_EXTENSIONS)
@@ -73,33 +73,14 @@ def own_images(folder: str) -> list[Path]:
 
 
 def caricature_material(name: str, image):
-    """A Principled material whose base colour is ``image`` through the "UVMap" UVs."""
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender 4.x; 5.0 materials always have a node tree
-        mat.use_nodes = True
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
-    if bsdf is None:
-        bsdf = nodes.new("ShaderNodeBsdfPrincipled")
-        out = next((n for n in nodes if n.type == "OUTPUT_MATERIAL"), None) or nodes.new("ShaderNodeOutputMaterial")
-        links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-    bsdf.inputs["Roughness"].default_value = 0.6
-    uv = nodes.new("ShaderNodeUVMap")
-    uv.uv_map = "UVMap"
-    uv.location = (-700, 300)
-    tex = nodes.new("ShaderNodeTexImage")
-    tex.name = tex.label = "Caricature"
-    tex.image = image
-    tex.location = (-450, 300)
-    links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-    return mat
+    """A Principled material whose base colour is ``image`` (node "Caricature") through the "UVMap" UVs."""
+    return textured_material(name, image, "Caricature", 0.6)
 
 
 def apply_caricature_texture(obj, texture_path: Path, label: str):
     """Add "<label> Caricature" (the texture packed) as a new material slot of ``obj`` and assign it
     to every face; the other slots (the photo material) stay. Returns the material."""
-    image = _load_image(texture_path, f"{label} Caricature")
+    image = load_image(texture_path, f"{label} Caricature")
     mat = caricature_material(f"{label} Caricature", image)
     obj.data.materials.append(mat)
     index = len(obj.data.materials) - 1
@@ -132,7 +113,7 @@ class CaricatureJob(BackgroundJob):
         if self.cancelled():
             raise caricature.CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
         path = self.enrollment_dir / caricature.TEXTURE_FILE
-        caricature._write_png_atomic(path, result.texture)
+        caricature.write_png_atomic(path, result.texture)
         return path, result
 
 
@@ -181,17 +162,10 @@ class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
         return self.run_job(context, CaricatureJob(folder, **kwargs))
 
     def _finish(self, context):
-        from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
-
         job = self._job
-        if isinstance(job.error, Cancelled):
-            self.report({"WARNING"}, "Caricature texture cancelled; nothing changed")
-            return {"CANCELLED"}
-        if job.error is not None:
-            if not isinstance(job.error, (MagicMirrorError, ValueError, OSError)):
-                raise job.error
-            self.report({"ERROR"}, str(job.error))
-            return {"CANCELLED"}
+        failed = self._job_failed("Caricature texture cancelled; nothing changed", (ValueError, OSError))
+        if failed:
+            return failed
         obj = bpy.data.objects.get(self._object_name)
         if obj is None:
             self.report({"ERROR"}, f"{self._object_name} was removed while the texture was being made")
@@ -204,12 +178,9 @@ class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
         return {"FINISHED"}
 
 
-class MAGIC_MIRROR_PT_style(Panel):
+class MAGIC_MIRROR_PT_style(SidebarPanel, Panel):
     bl_idname = "MAGIC_MIRROR_PT_style"
     bl_label = "Style"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = CATEGORY
     bl_order = 10  # below the workflow
 
     def draw(self, context):

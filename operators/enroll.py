@@ -25,7 +25,8 @@ from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntPropert
 from bpy.types import Operator, OperatorFileListElement
 
 from ..magic_mirror_addon import media_types as media
-from ..magic_mirror_addon.errors import Cancelled, EnrollmentError, MagicMirrorError
+from ..magic_mirror_addon.errors import EnrollmentError, MagicMirrorError
+from .common import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, load_image, textured_material
 from .head_object import new_head_object
 from .jobs import BackgroundJob, ModalJobMixin
 
@@ -33,10 +34,6 @@ IMAGE_EXTENSIONS = set(media.IMAGE_EXTENSIONS)
 VIDEO_EXTENSIONS = set(media.VIDEO_EXTENSIONS)
 ENROLLMENT_FILE = "enrollment.npz"
 FILTER_GLOB = ";".join(f"*{e}" for e in sorted(IMAGE_EXTENSIONS | VIDEO_EXTENSIONS)) + f";{ENROLLMENT_FILE}"
-
-ENROLLMENT_PROPERTY = "magic_mirror_enrollment"  # on the head object: the enrollment folder (absolute)
-SUBJECT_PROPERTY = "magic_mirror_subject"
-
 
 class EnrollInputError(MagicMirrorError, ValueError):
     """The chosen files cannot be enrolled; the message says what to pick instead."""
@@ -134,53 +131,6 @@ class EnrollJob(BackgroundJob):
                             **self.kwargs)
 
 
-def _load_image(path: Path, name: str):
-    if not Path(path).is_file():
-        raise EnrollmentError(f"{path} is missing: the enrollment folder is incomplete, enroll again")
-    try:
-        image = bpy.data.images.load(str(path), check_existing=False)  # always a new datablock
-    except RuntimeError as exc:  # Blender cannot read the file
-        raise EnrollmentError(f"{path} cannot be read ({exc}): the enrollment folder is damaged, enroll again") from exc
-    image.name = name  # Blender appends .001... if the name is taken: never replaces one
-    try:
-        if image.size[0] == 0:  # Blender decodes lazily: an undecodable file has no size
-            raise RuntimeError("not an image Blender can decode")
-        image.pack()  # the .blend keeps the texture even if the enrollment folder moves
-    except RuntimeError as exc:
-        bpy.data.images.remove(image)
-        raise EnrollmentError(f"{path} cannot be read ({exc}): the enrollment folder is damaged, enroll again") from exc
-    return image
-
-
-def _photo_material(name: str, photo, albedo):
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender 4.x; 5.0 materials always have a node tree
-        mat.use_nodes = True
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
-    if bsdf is None:
-        bsdf = nodes.new("ShaderNodeBsdfPrincipled")
-        out = next((n for n in nodes if n.type == "OUTPUT_MATERIAL"), None) or nodes.new("ShaderNodeOutputMaterial")
-        links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-    bsdf.inputs["Roughness"].default_value = 0.55
-    uv = nodes.new("ShaderNodeUVMap")
-    uv.uv_map = "UVMap"
-    uv.location = (-700, 300)
-    tex = nodes.new("ShaderNodeTexImage")
-    tex.name = tex.label = "Photo"
-    tex.image = photo
-    tex.location = (-450, 300)
-    links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-    if albedo is not None:  # the unlit albedo, ready to swap in (not connected)
-        alb = nodes.new("ShaderNodeTexImage")
-        alb.name = alb.label = "Albedo (unlit)"
-        alb.image = albedo
-        alb.location = (-450, 0)
-        links.new(uv.outputs["UV"], alb.inputs["Vector"])
-    return mat
-
-
 def build_head_object(enrollment, name: str, context=None, head=None):
     """Create "<name> Head" from an Enrollment: mesh (hm08 quads), UVs, Basis + 46 shape keys, the
     head model's vertex groups, the "<name> Photo" material, the enrollment path as a custom
@@ -213,12 +163,14 @@ def build_head_object(enrollment, name: str, context=None, head=None):
 
     label = name.strip() or "Subject"
     data = head_mesh_data(head, neutral, deltas, names)
-    photo = _load_image(enrollment.photo_texture_path, f"{label} Photo")
+    photo = load_image(enrollment.photo_texture_path, f"{label} Photo")
     albedo = None
     try:
         albedo_path = getattr(enrollment, "albedo_texture_path", None)
-        albedo = _load_image(albedo_path, f"{label} Albedo") if albedo_path and Path(albedo_path).is_file() else None
-        material = _photo_material(f"{label} Photo", photo, albedo)
+        albedo = load_image(albedo_path, f"{label} Albedo") if albedo_path and Path(albedo_path).is_file() else None
+        # the unlit albedo beside the photo, ready to swap in
+        material = textured_material(f"{label} Photo", photo, "Photo", 0.55,
+                                     spare={"Albedo (unlit)": albedo} if albedo is not None else None)
     except BaseException:
         for image in (photo, albedo):
             if image is not None:
@@ -349,14 +301,9 @@ class MAGIC_MIRROR_OT_enroll(ModalJobMixin, Operator):
 
     def _finish(self, context):
         job = self._job
-        if isinstance(job.error, Cancelled):
-            self.report({"WARNING"}, "Enrollment cancelled; nothing was written")
-            return {"CANCELLED"}
-        if job.error is not None:
-            if not isinstance(job.error, MagicMirrorError):
-                raise job.error  # a bug: let Blender show the traceback
-            self.report({"ERROR"}, str(job.error))  # says what to do
-            return {"CANCELLED"}
+        failed = self._job_failed("Enrollment cancelled; nothing was written")
+        if failed:
+            return failed
         try:
             obj = build_head_object(job.result, self._name, context)
         except MagicMirrorError as exc:

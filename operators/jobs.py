@@ -96,6 +96,23 @@ class ModalJobMixin:
         self._end_ui(context)
         return self._finish(context)
 
+    def _job_failed(self, cancelled_message: str, expected: tuple = ()) -> set | None:
+        """For ``_finish``: {"CANCELLED"}, reported, when the job was cancelled (a warning) or failed
+        with an error that says what to do (``MagicMirrorError`` or one of ``expected``); any other
+        error is re-raised (a bug: Blender shows the traceback). None when the job succeeded."""
+        from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
+
+        error = self._job.error
+        if isinstance(error, Cancelled):
+            self.report({"WARNING"}, cancelled_message)
+            return {"CANCELLED"}
+        if error is not None:
+            if not isinstance(error, (MagicMirrorError, *expected)):
+                raise error
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        return None
+
     def cancel(self, context):
         """Blender ends the modal operator (file closed, window gone): stop the worker (it writes
         nothing once cancelled), remove the timer, clear the status text and the progress bar."""

@@ -2,8 +2,8 @@
 
 The workflow reads top to bottom, one button per step. A step whose operator has not landed yet is
 a placeholder operator (see ``placeholder_operators``): Blender greys its button out and the tooltip
-says why (the poll message). Tools may add their own panels to the tab with
-``bl_category = CATEGORY`` (or ``bl_parent_id = "MAGIC_MIRROR_PT_workflow"`` for a sub-panel).
+says why (the poll message). Tools add their own panels to the tab by
+deriving from ``SidebarPanel`` (with ``bl_parent_id = "MAGIC_MIRROR_PT_workflow"`` for a sub-panel).
 """
 
 import os
@@ -12,6 +12,14 @@ from dataclasses import dataclass
 from bpy.types import Operator, Panel
 
 CATEGORY = "Magic Mirror"
+
+
+class SidebarPanel:
+    """Mixin for a panel of the "Magic Mirror" sidebar tab: ``class MAGIC_MIRROR_PT_x(SidebarPanel, Panel)``."""
+
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = CATEGORY
 
 
 @dataclass(frozen=True)
@@ -78,12 +86,9 @@ def placeholder_operators(exclude: set[str]) -> list[type]:
     return result
 
 
-class MAGIC_MIRROR_PT_workflow(Panel):
+class MAGIC_MIRROR_PT_workflow(SidebarPanel, Panel):
     bl_idname = "MAGIC_MIRROR_PT_workflow"
     bl_label = "Workflow"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = CATEGORY
 
     def draw(self, context):
         col = self.layout.column(align=True)
@@ -94,12 +99,9 @@ class MAGIC_MIRROR_PT_workflow(Panel):
         row.operator("magic_mirror.apply_arkit_csv", text="Apply ARKit CSV...", icon="IMPORT")
 
 
-class MAGIC_MIRROR_PT_face_check(Panel):
+class MAGIC_MIRROR_PT_face_check(SidebarPanel, Panel):
     bl_idname = "MAGIC_MIRROR_PT_face_check"
     bl_label = "Face Check"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = CATEGORY
 
     def draw(self, context):
         layout = self.layout

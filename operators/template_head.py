@@ -11,7 +11,7 @@ from ..magic_mirror_addon.head import load_head
 from ..magic_mirror_addon.head.blender_mesh import OBJECT_NAME, template_mesh_data
 from .eyes import add_eyes_and_mouth
 from .head_object import new_head_object
-from .panels import CATEGORY
+from .panels import SidebarPanel
 
 
 def add_template_head(context, name: str = OBJECT_NAME):
@@ -41,12 +41,9 @@ class MAGIC_MIRROR_OT_add_template_head(Operator):
         return {"FINISHED"}
 
 
-class MAGIC_MIRROR_PT_template(Panel):
+class MAGIC_MIRROR_PT_template(SidebarPanel, Panel):
     bl_idname = "MAGIC_MIRROR_PT_template"
     bl_label = "Template"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = CATEGORY
     bl_options = {"DEFAULT_CLOSED"}
     bl_order = 100  # below the workflow and face-check panels
 

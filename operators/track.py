@@ -19,7 +19,7 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 from bpy.types import Operator
 
 from . import animation
-from .enroll import ENROLLMENT_PROPERTY
+from .common import ENROLLMENT_PROPERTY
 
 VIDEO_GLOB = "*.mp4;*.mov;*.avi;*.mkv;*.webm;*.m4v;*.mpg;*.mpeg;*.ogv"
 FRAMES_PER_TICK = 8

@@ -43,7 +43,7 @@ def _params(items: list[str]) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import MagicMirrorError
-    from .pipeline import TEXTURE_FILE, build_caricature_texture, _write_png_atomic
+    from .pipeline import TEXTURE_FILE, build_caricature_texture, write_png_atomic
 
     style = args.style
     if args.reference is not None and style == "cartoon":
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
                                           on_progress=lambda f, m: print(f"[{100 * f:3.0f}%] {m}", file=sys.stderr))
         out = args.output or args.subject / TEXTURE_FILE
         out.parent.mkdir(parents=True, exist_ok=True)
-        _write_png_atomic(out, result.texture)
+        write_png_atomic(out, result.texture)
     except (MagicMirrorError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -133,7 +133,8 @@ def stylize_views(images: Sequence[np.ndarray], style: str, strength: float = 1.
     return out, style, {}
 
 
-def _write_png_atomic(path: Path, rgb: np.ndarray) -> None:
+def write_png_atomic(path: Path, rgb: np.ndarray) -> None:
+    """Write an RGB image as PNG through a hidden temporary sibling renamed into place (never half a file)."""
     ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
     if not ok:
         raise CaricatureTextureError(f"could not encode {path}")
@@ -226,5 +227,5 @@ def make_caricature_texture(enrollment_dir, style: str = "cartoon", strength: fl
     ``caricature_texture.png`` in the folder (or to ``output``), atomically."""
     result = build_caricature_texture(enrollment_dir, style, strength, reference, images, size, **kwargs)
     path = Path(output) if output is not None else Path(enrollment_dir) / TEXTURE_FILE
-    _write_png_atomic(path, result.texture)
+    write_png_atomic(path, result.texture)
     return result.texture
