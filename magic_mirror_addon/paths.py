@@ -38,6 +38,21 @@ MEDIAPIPE_MODELS = {
 
 
 
+def read_arrays(path: Path | str, error: type, what: str, missing_fix: str, damaged_fix: str) -> dict:
+    """name -> array of a bundled .npz model file; ``error`` (a MagicMirrorError class) naming the
+    file and what to do when it is missing or cannot be read."""
+    import numpy as np
+
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{what} {path} is missing: {missing_fix}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as exc:  # zip / npy errors: say which file and what to do
+        raise error(f"{what} {path} cannot be read ({exc}): {damaged_fix}") from exc
+
+
 def md5_of(path: Path) -> str:
     return hashlib.md5(path.read_bytes()).hexdigest()
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import HeadModelError
 from ..mesh.rig import evaluate_rig
-from ..paths import MODELS_DIR
+from ..paths import MODELS_DIR, read_arrays
 from .embedding import embedded_landmarks
 from .identity import sample_identity as _sample_identity
 from .view_correction import shrunk, view_direction, view_offsets
@@ -134,14 +134,7 @@ def head_from_arrays(data: dict[str, np.ndarray], source: str = "head model") ->
 
 
 def read_head(path: Path | str = HEAD_FILE) -> HeadModel:
-    path = Path(path)
-    if not path.is_file():
-        raise HeadModelError(f"head model {path} is missing: {REBUILD_HINT}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except Exception as exc:  # zip/npy errors: say which file and what to do
-        raise HeadModelError(f"head model {path} cannot be read ({exc}): {REBUILD_HINT}") from exc
+    data = read_arrays(path, HeadModelError, "head model", REBUILD_HINT, REBUILD_HINT)
     return head_from_arrays(data, str(path))
 
 

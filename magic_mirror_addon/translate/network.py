@@ -21,7 +21,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from ..paths import MODELS_DIR
+from ..paths import MODELS_DIR, read_arrays
 from .errors import TranslatorError
 from .hierarchy import Hierarchy
 from .regions import strength_map
@@ -232,15 +232,9 @@ def file_sha256(path: Path) -> str:
 
 
 def read_translator(path: Path | str) -> Translator:
-    path = Path(path)
-    if not path.is_file():
-        raise TranslatorError(f"translator {path} is missing: restore models/translator/translator.npz from the "
-                              "repository or rebuild it with `python -m magic_mirror_addon train-translator`")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except Exception as exc:  # zip / npy errors: say which file and what to do
-        raise TranslatorError(f"translator {path} cannot be read ({exc}): restore or rebuild it") from exc
+    arrays = read_arrays(path, TranslatorError, "translator",
+                         "restore models/translator/translator.npz from the repository or rebuild it with "
+                         "`python -m magic_mirror_addon train-translator`", "restore or rebuild it")
     return Translator(arrays, str(path))
 
 
