@@ -25,8 +25,7 @@ COMMAND_MODULES = [
     "magic_mirror_addon.track.cli",  # track VIDEO --subject SUBJECT_DIR -o TAKE.npz
     "magic_mirror_addon.caricature_texture.cli",  # texture --subject SUBJECT_DIR --style NAME -o TEXTURE.png
     "magic_mirror_addon.translate.data_cli",  # synthesize-caricature-data -o DIR --seed S
-    "magic_mirror_addon.bake.caricature_cli",  # caricature --subject SUBJECT_DIR [--take TAKE.npz] -o CARI.npz
-    "magic_mirror_addon.translate.cli",  # train-translator
+    "magic_mirror_addon.bake.caricature_cli",  # caricature --subject SUBJECT_DIR [--take TAKE.npz] -o CARI.npz; train-translator
     "magic_mirror_addon.headless",  # bake --subject --take -o SCENE.blend; export SCENE.blend (headless Blender)
     "magic_mirror_addon.bench",  # bench STAGE
     "magic_mirror_addon.demo",  # demo

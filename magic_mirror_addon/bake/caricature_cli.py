@@ -1,6 +1,7 @@
 """``caricature --subject SUBJECT_DIR [--take TAKE.npz] -o CARI.npz``: the bake without Blender
 (``pipeline.bake_take``): the subject's caricature neutral and 46 expressions and, with a take,
-every frame's exact caricature, written to one .npz."""
+every frame's exact caricature, written to one .npz. (``train-translator`` is here until it moves to
+the development package.)"""
 
 from __future__ import annotations
 
@@ -94,6 +95,23 @@ def _caricature(args) -> int:
     return 0
 
 
+def _train(args) -> int:
+    try:
+        from ..translate.train_translator import main
+    except ImportError as exc:
+        print(f"error: training needs torch ({exc}): use the development environment (.venv)", file=sys.stderr)
+        return 2
+    try:
+        path = main(Path(args.data) if args.data else None, Path(args.out), args.minutes, args.resume, args.quick,
+                    Path(args.caricatures) if args.caricatures else None, Path(args.init) if args.init else None,
+                    args.seed, Path(args.retrain_gan) if args.retrain_gan else None)
+    except RuntimeError as exc:  # torch's (a TranslatorError reaches cli.main's handler)
+        print(f"error: training stopped: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({"translator": str(path)}))
+    return 0
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("caricature", help="a subject's caricature head, 46 expressions and take frames")
     p.add_argument("--subject", required=True, help="enrollment folder (enrollment.npz)")
@@ -105,3 +123,15 @@ def add_parser(sub) -> None:
     p.add_argument("--mu", type=float, default=SMOOTH_MU, help="temporal smoothing weight (0: off)")
     p.add_argument("--translator", help="translator.npz (default: the bundled one)")
     p.set_defaults(func=_caricature)
+    t = sub.add_parser("train-translator", help="train the VAE-CycleGAN translator (needs torch)")
+    t.add_argument("--data", help="data folder with x.npz, y1.npz, y2.npz (translate/data_format.py)")
+    t.add_argument("--minutes", type=float, default=60.0, help="time budget of the whole run")
+    t.add_argument("--out", default="out/translator", help="run folder: checkpoint, translator.npz, report")
+    t.add_argument("--resume", action="store_true", help="continue from the run folder's checkpoint")
+    t.add_argument("--quick", action="store_true", help="a small synthetic data set (smoke runs)")
+    t.add_argument("--caricatures", help="a folder of your own caricature OBJs (template topology) as domain Y")
+    t.add_argument("--init", help="start from a run's checkpoint.pt (its VAE_X is kept)")
+    t.add_argument("--retrain-gan", metavar="CHECKPOINT", help="keep a run's VAEs (its checkpoint.pt) and train "
+                                                                "only the CycleGAN again, for --minutes")
+    t.add_argument("--seed", type=int, default=0)
+    t.set_defaults(func=_train)
