@@ -21,6 +21,7 @@ import numpy as np
 from magic_mirror_addon.head import load_head
 from magic_mirror_addon.mesh.geometry import vertex_normals
 from magic_mirror_addon.mesh.rig import evaluate_rig
+from magic_mirror_addon.paths import CACHE_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 STRENGTHS = (0.5, 1.0, 1.5)
@@ -115,7 +116,7 @@ def sheet(data: Path, translator=None, size: int = 160) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", type=Path, default=Path("/work/coord/translator_data"))
+    p.add_argument("--data", type=Path, default=CACHE_DIR / "translator_data")
     p.add_argument("--translator", type=Path, default=None)
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "translator_caricatures.png")
     a = p.parse_args(argv)

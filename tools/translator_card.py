@@ -26,7 +26,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("run", type=Path)
     ap.add_argument("--npz", default="translator.npz")
-    ap.add_argument("--data", type=Path, default=Path("/work/coord/translator_data"))
+    ap.add_argument("--data", type=Path, default=ROOT / "models" / "cache" / "translator_data")
     ap.add_argument("--note", default="")
     ap.add_argument("--command", default="OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE "
                     "LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4 "

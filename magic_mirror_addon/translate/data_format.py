@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..paths import CACHE_DIR
 from .errors import TranslatorDataError
 
-DEFAULT_DATA_DIR = Path("/work/coord/translator_data")
+DEFAULT_DATA_DIR = CACHE_DIR / "translator_data"  # git-ignored: `synthesize-caricature-data -o` it
 DOMAINS = ("x", "y1", "y2")
 
 

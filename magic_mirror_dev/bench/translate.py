@@ -48,7 +48,7 @@ from magic_mirror_addon.translate import metrics
 from magic_mirror_addon.translate.data import head_ops, sparse_expression
 from . import Row
 
-DEFAULT_DATA = Path("/work/coord/translator_data")
+DEFAULT_DATA = MODELS_DIR / "cache" / "translator_data"  # git-ignored (synthesize-caricature-data -o)
 _ROOT = Path(__file__).resolve().parents[2]
 # the development media sit in ../shared/media beside the checkout (a worktree is one level deeper)
 DEFAULT_MEDIA = next((p for p in (_ROOT.parent / "shared" / "media", _ROOT.parent.parent / "shared" / "media")
