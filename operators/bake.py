@@ -402,7 +402,6 @@ class MAGIC_MIRROR_OT_bake_caricature(ModalJobMixin, Operator):
 
 
 class MAGIC_MIRROR_PT_bake(SidebarPanel, Panel):
-    bl_idname = "MAGIC_MIRROR_PT_bake"
     bl_label = "Bake Caricature"
     bl_parent_id = "MAGIC_MIRROR_PT_workflow"
 

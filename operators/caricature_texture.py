@@ -179,7 +179,6 @@ class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
 
 
 class MAGIC_MIRROR_PT_style(SidebarPanel, Panel):
-    bl_idname = "MAGIC_MIRROR_PT_style"
     bl_label = "Style"
     bl_order = 10  # below the workflow
 

@@ -15,7 +15,8 @@ CATEGORY = "Magic Mirror"
 
 
 class SidebarPanel:
-    """Mixin for a panel of the "Magic Mirror" sidebar tab: ``class MAGIC_MIRROR_PT_x(SidebarPanel, Panel)``."""
+    """Mixin for a panel of the "Magic Mirror" sidebar tab: ``class MAGIC_MIRROR_PT_x(SidebarPanel, Panel)``
+    (a panel's bl_idname is its class name)."""
 
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
@@ -87,7 +88,6 @@ def placeholder_operators(exclude: set[str]) -> list[type]:
 
 
 class MAGIC_MIRROR_PT_workflow(SidebarPanel, Panel):
-    bl_idname = "MAGIC_MIRROR_PT_workflow"
     bl_label = "Workflow"
 
     def draw(self, context):
@@ -100,7 +100,6 @@ class MAGIC_MIRROR_PT_workflow(SidebarPanel, Panel):
 
 
 class MAGIC_MIRROR_PT_face_check(SidebarPanel, Panel):
-    bl_idname = "MAGIC_MIRROR_PT_face_check"
     bl_label = "Face Check"
 
     def draw(self, context):

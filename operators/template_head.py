@@ -42,7 +42,6 @@ class MAGIC_MIRROR_OT_add_template_head(Operator):
 
 
 class MAGIC_MIRROR_PT_template(SidebarPanel, Panel):
-    bl_idname = "MAGIC_MIRROR_PT_template"
     bl_label = "Template"
     bl_options = {"DEFAULT_CLOSED"}
     bl_order = 100  # below the workflow and face-check panels
