@@ -1,4 +1,5 @@
-"""The shipped engine imports without Blender or torch, and its errors share one base class.
+"""The shipped engine imports without Blender or torch, its imports flow one way, and its errors
+share one base class.
 
 Each engine module is imported in a fresh interpreter (so nothing an earlier test imported counts)
 and must leave ``bpy`` and ``torch`` out of ``sys.modules``: the engine never imports bpy, and torch
@@ -8,6 +9,7 @@ included, loads without them.
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import subprocess
@@ -57,6 +59,146 @@ def test_importing_every_engine_module_leaves_out_bpy_and_torch():
                          timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads(out.stdout.strip().splitlines()[-1]) == {}
+
+
+# The engine's layers, bottom first: a module may import only from its own unit or from a lower
+# layer (units in one layer never import each other). The stages run face -> head -> enroll ->
+# track -> translate -> bake; the photo texture sits below the head and the enrollment that use it,
+# the caricature texture above the enrollment it reads; the commands sit at the top.
+LAYERS = [
+    {"errors", "media_types", "threads", "camera"},
+    {"paths", "mesh"},
+    {"texture"},
+    {"face"},
+    {"head"},
+    {"performance"},
+    {"enroll"},
+    {"caricature_texture", "track"},
+    {"translate"},
+    {"bake"},
+    {"setup_models", "headless", "rebuild_head", "bench"},
+    {"cli"},
+    {"demo", "__main__"},  # the demo runs the commands through cli.main
+]
+# the translator's training modules, which leave the engine for magic_mirror_dev/train/ (issue 15's
+# training move): their own file circle is not the engine's
+TRAINING = {f"magic_mirror_addon.translate.{m}" for m in ("train_translator", "report", "export")}
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph() -> dict[str, set[str]]:
+    """module -> the engine modules it imports (at the top or inside a function), from the source."""
+    paths = {module_name(p): p for p in ENGINE.rglob("*.py")}
+    graph = {}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        out = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parent = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    base = ".".join(parent + ([node.module] if node.module else []))
+                # ``from .x import y``: the module x.y where y is one, else x
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in paths else base for a in node.names]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                continue
+            for t in targets:
+                while t and t not in paths:
+                    t = t.rpartition(".")[0]
+                if t and t != name:
+                    out.add(t)
+        graph[name] = out
+    return graph
+
+
+def unit(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else parts[0]
+
+
+def layer_of(u: str) -> int:
+    for k, layer in enumerate(LAYERS):
+        if u in layer:
+            return k
+    raise AssertionError(f"magic_mirror_addon/{u} is in no layer of LAYERS: place it (tests/test_engine_imports.py)")
+
+
+def test_import_graph_sees_the_engines_imports():
+    graph = import_graph()
+    assert {"magic_mirror_addon.head", "magic_mirror_addon.mesh.rig"} <= graph["magic_mirror_addon.track.model"]
+    assert "magic_mirror_addon.texture.fill" in graph["magic_mirror_addon.enroll.pipeline"]  # a function-level import
+    assert "magic_mirror_addon.errors" in graph["magic_mirror_addon.paths"]
+
+
+def test_imports_flow_one_way_down_the_stages():
+    graph = import_graph()
+    up = [f"{a} -> {b}" for a, targets in graph.items() for b in targets
+          if unit(a) != unit(b) and layer_of(unit(b)) >= layer_of(unit(a))]
+    assert not up, "imports that reach the same or a higher layer:\n" + "\n".join(sorted(up))
+
+
+def test_no_import_cycles_between_engine_files():
+    graph = import_graph()
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles = []
+
+    def visit(v: str) -> None:  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1 and not set(component) <= TRAINING:
+                cycles.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    assert not cycles, f"import cycles: {cycles}"
+
+
+def _code_strings(tree: ast.AST) -> list[str]:
+    """The string constants of a module's code (docstrings left out: they may name any file)."""
+    docs = {id(n.body[0].value) for n in ast.walk(tree)
+            if isinstance(n, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and n.body
+            and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+    return [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+            and id(n) not in docs]
+
+
+def test_no_stage_package_reaches_the_blender_layer_or_the_tools():
+    """Only the command modules at the top (headless.py, rebuild_head.py) run operators/ or tools/."""
+    hits = []
+    for path in ENGINE.rglob("*.py"):
+        tree = ast.parse(path.read_text(), str(path))
+        names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level == 0]
+        strings = [s for s in _code_strings(tree) if s.split("/")[0] in ("operators", "tools")]
+        reach = [m for m in names if m.split(".")[0] in ("operators", "tools")] + strings
+        if reach and path.parent != ENGINE:
+            hits.append(f"{path.relative_to(ROOT)}: {reach}")
+        if path.name in ("headless.py", "rebuild_head.py"):
+            assert reach, f"{path.name} no longer names what it runs: update this test"
+    assert not hits, hits
 
 
 def test_every_engine_error_is_a_magic_mirror_error():
