@@ -46,6 +46,7 @@ from ..camera import Camera
 from ..face.metrics import eye_corner_distance
 from ..head import landmark_groups
 from ..mesh.geometry import vertex_normals
+from ..mesh.rig import evaluate_rig
 from ..texture.color import srgb_to_linear
 from ..threads import bounded
 
@@ -141,19 +142,6 @@ def visible_vertices(vertices: np.ndarray, normals: np.ndarray, cam: Camera, *, 
     return vis, cos
 
 
-def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
-    """Similarity (s, R, t) minimising ||s R src + t - dst||^2 (Umeyama 1991)."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    a, b = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
-    D = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        D[2, 2] = -1
-    R = U @ D @ Vt
-    s = float(np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean()) if with_scale else 1.0
-    return s, R, mu_d - s * R @ mu_s
-
-
 def landmark_basis(head) -> tuple[np.ndarray, np.ndarray]:
     """Embedded landmarks of the mean head (468, 3) and their identity basis (K, 468, 3)."""
     tri = head.triangles[head.landmark_triangles]          # (468, 3) vertex ids
@@ -164,7 +152,7 @@ def landmark_basis(head) -> tuple[np.ndarray, np.ndarray]:
 
 
 def identity_shape(head, identity: np.ndarray) -> np.ndarray:
-    return (head.vertices.astype(np.float64) + np.tensordot(identity, head.identity_basis, axes=1)).astype(np.float32)
+    return evaluate_rig(head.vertices.astype(np.float64), head.identity_basis, identity).astype(np.float32)
 
 
 def focal_px(phi: float, obs: ViewObservation) -> float:
@@ -292,7 +280,7 @@ class _Problem:
         a, poses, logphi = self.split(x)
         n_x = len(x)
         res, rows = [], []
-        lm_pts = self.lm_mean + np.tensordot(a, self.lm_basis, axes=1)
+        lm_pts = evaluate_rig(self.lm_mean, self.lm_basis, a)
         need_shape = any(p is not None for p in self.photo)
         verts = identity_shape(head, a).astype(np.float64) if need_shape else None
         for j, v in enumerate(self.views):
@@ -358,7 +346,7 @@ class _Problem:
 
 def _landmark_errors(prob: _Problem, x: np.ndarray) -> tuple[np.ndarray, list[Camera]]:
     a, poses, logphi = prob.split(x)
-    lm = prob.lm_mean + np.tensordot(a, prob.lm_basis, axes=1)
+    lm = evaluate_rig(prob.lm_mean, prob.lm_basis, a)
     errs, cams = [], []
     for j, v in enumerate(prob.views):
         cam = make_camera(poses[j, :3], poses[j, 3:], np.exp(logphi[v.focal_group]) * v.diagonal, v)
@@ -438,7 +426,7 @@ def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0,
         normals = vertex_normals(verts, head.triangles)
         lm_n = normals[lm_normals_tri].mean(1)
         lm_n /= np.linalg.norm(lm_n, axis=1, keepdims=True)
-        lm_pts = prob.lm_mean + np.tensordot(a, prob.lm_basis, axes=1)
+        lm_pts = evaluate_rig(prob.lm_mean, prob.lm_basis, a)
         for j, v in enumerate(views):
             # silhouette factor and Huber IRLS weight (k = 2 sigma)
             ray = cams[j].center[None] - lm_pts

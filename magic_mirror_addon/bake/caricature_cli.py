@@ -1,9 +1,9 @@
-"""``caricature``: a subject's caricature head, expressions and take (``train-translator`` is a development
-command: magic_mirror_dev/train/cli.py)."""
+"""``caricature --subject SUBJECT_DIR [--take TAKE.npz] -o CARI.npz``: the bake without Blender
+(``pipeline.bake_take``): the subject's caricature neutral and 46 expressions and, with a take,
+every frame's exact caricature, written to one .npz."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import TranslatorError
-from .smoothing import SMOOTH_MU
+from ..translate.errors import TranslatorError
+from ..translate.smoothing import SMOOTH_MU
 
 
 def _regions(text: str | None) -> dict[str, float] | None:
@@ -43,36 +43,38 @@ def read_take_weights(path: Path) -> tuple[np.ndarray, float, np.ndarray]:
 
 
 def make_caricature(subject: Path, out: Path, take: Path | None = None, strength: float = 1.0,
-                    region_strengths: dict | None = None, mu: float = SMOOTH_MU, translator_path: Path | None = None,
-                    chunk: int = 32) -> dict:
+                    region_strengths: dict | None = None, mu: float = SMOOTH_MU,
+                    translator_path: Path | None = None) -> dict:
     """Write CARI.npz: the subject's caricature neutral (V,3), its 46 expression deltas (46,V,3) and,
     with a take, every frame's caricature vertices (F,V,3) translated as a smoothed stream."""
-    from ..enroll.pipeline import load_enrollment
-    from .network import file_sha256, load_translator, translate_sequence
+    from ..enroll import load_enrollment
+    from ..translate.network import file_sha256, load_translator
+    from .pipeline import BakeSettings, bake_take
 
     enr = load_enrollment(subject)
     tr = load_translator(translator_path)
-    shapes = np.concatenate([enr.neutral[None], enr.neutral[None] + enr.expression_deltas]).astype(np.float32)
-    cari = tr.translate(shapes, strength, region_strengths)
-    arrays = {"neutral": cari[0], "expression_deltas": (cari[1:] - cari[0]).astype(np.float32),
-              "expression_names": np.array(enr.expression_names), "strength": np.float32(strength),
-              "region_strengths": np.array(json.dumps(region_strengths or {})),
-              "translator_sha256": np.array(file_sha256(tr.source)), "subject": np.array(str(subject))}
-    info = {"neutral_displacement_mm": float(np.linalg.norm(cari[0] - shapes[0], axis=1).mean() * 1000)}
+    w = fps = t = frames = None
     if take is not None:
         w, fps, t = read_take_weights(take)
         frames = np.empty((len(w), len(enr.neutral), 3), np.float32)
+    done = 0
 
-        def chunks():
-            for s in range(0, len(w), chunk):
-                yield enr.neutral[None] + np.tensordot(w[s:s + chunk], enr.expression_deltas, 1)
+    def keep(wc: np.ndarray, exact: np.ndarray) -> None:
+        nonlocal done
+        frames[done:done + len(exact)] = exact
+        done += len(exact)
+        print(f"\rframes {done}/{len(w)}", end="", file=sys.stderr, flush=True)
 
-        s = 0
-        for block in translate_sequence(tr, chunks(), mu, strength, region_strengths):
-            frames[s:s + len(block)] = block
-            s += len(block)
-            print(f"\rframes {s}/{len(w)}", end="", file=sys.stderr, flush=True)
+    baked = bake_take(enr, w, BakeSettings(strength, region_strengths, mu, translator=translator_path), on_frames=keep)
+    if take is not None:
         print(file=sys.stderr)
+    caric = baked.rig
+    arrays = {"neutral": caric.neutral, "expression_deltas": caric.deltas,
+              "expression_names": np.array(enr.expression_names), "strength": np.float32(strength),
+              "region_strengths": np.array(json.dumps(region_strengths or {})),
+              "translator_sha256": np.array(file_sha256(tr.source)), "subject": np.array(str(subject))}
+    info = {"neutral_displacement_mm": float(np.linalg.norm(caric.neutral - enr.neutral, axis=1).mean() * 1000)}
+    if take is not None:
         arrays.update(frames=frames, fps=np.float32(fps), time=t, smooth_mu=np.float32(mu))
         info["frames"] = len(w)
     out = Path(out)
