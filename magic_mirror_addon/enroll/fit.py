@@ -530,3 +530,30 @@ def reprojection_nme(head, vertices: np.ndarray, cameras: list[Camera], views: l
         return head.landmarks_for_view(vertices, c.R, c.t) if view_correction else head.landmarks(vertices)
     return np.array([100.0 * np.linalg.norm(c.project(lm(c)) - v.landmarks, axis=1).mean() / v.scale
                      for c, v in zip(cameras, views)])
+
+
+def repose_to_landmarks(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
+                        iterations: int = 3) -> list[Camera]:
+    """Each camera's pose re-solved on the detected landmarks for a fixed shape (intrinsics kept):
+    cv2.solvePnP (iterative LM from the current pose) on the well-detected landmarks, the view
+    correction re-evaluated at each new pose. The refinement's bundle adjustment (eq:bundle) poses
+    the cameras on photo correspondences only; this puts the landmarks back on the detections."""
+    import cv2
+
+    w = base_landmark_weights(head)
+    sel = w >= 0.5 * w.max()
+    out = []
+    for cam, obs in zip(cameras, views):
+        R, t = np.asarray(cam.R, np.float64), np.asarray(cam.t, np.float64)
+        img = np.asarray(obs.landmarks, np.float64)[sel].reshape(-1, 1, 2)
+        for _ in range(iterations):
+            pts = head.landmarks_for_view(vertices, R, t).astype(np.float64)[sel].reshape(-1, 1, 3)
+            rvec = cv2.Rodrigues(R)[0]
+            ok, rvec, tvec = cv2.solvePnP(pts, img, np.asarray(cam.K, np.float64), None, rvec.copy(),
+                                          t.reshape(3, 1).copy(), useExtrinsicGuess=True,
+                                          flags=cv2.SOLVEPNP_ITERATIVE)
+            if not ok or not np.all(np.isfinite(tvec)):
+                break
+            R, t = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        out.append(Camera(np.asarray(cam.K).copy(), R, t, cam.width, cam.height))
+    return out

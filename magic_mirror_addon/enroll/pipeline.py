@@ -35,7 +35,8 @@ from ..face.metrics import eye_corner_distance
 from ..mesh.geometry import vertex_normals
 from ..texture.color import linear_to_srgb, srgb_to_linear
 from ..threads import bounded
-from .fit import ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme
+from .fit import ViewObservation, camera_yaw_pitch, estimate_albedo_sh, fit_coarse, repose_to_landmarks, \
+    reprojection_nme
 from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
 from .views import View, choose_video_views, load_photo_views, observations
 
@@ -234,8 +235,11 @@ def _detect_views(run: _Run, photos: list[Path], video: Path | None, views: int,
         run.progress(0.12, f"choosing {views} views from {Path(video).name}")
         with run.timer.step("choose_views"):
             try:
+                notes: list[str] = []
                 vv = choose_video_views(Path(video), head, landmarker, views, should_cancel=run.should_cancel,
-                                        on_step=lambda i: run.progress(0.12 + 0.03 * min(i / 600, 1.0), f"video frame {i}"))
+                                        on_step=lambda i: run.progress(0.12 + 0.03 * min(i / 600, 1.0), f"video frame {i}"),
+                                        notes=notes)
+                run.warnings += notes
             except EnrollmentCancelled:
                 raise
             except Exception as e:  # MediaError and decoder failures
@@ -274,7 +278,13 @@ def _coarse_fit(run: _Run, head, all_views: list[View], photo_weight: float):
             id_info = identity_check(head, obs)
         for v, info in zip(used, id_info):
             v.extra.update({k: info[k] for k in ("identity_residual_percent",) if k in info})
-            if info.get("different_person"):
+            if info.get("different_person") and _same_video_track(v, used):
+                # frames followed through one video without a loss or cut are one person: a frame
+                # that fits the others poorly is kept, with a warning (motion blur, expression)
+                run.warnings.append(f"{v.source}: fits the other frames poorly (identity residual "
+                                    f"{info['identity_residual_percent']:.2f} NME points); kept, as the same "
+                                    "person was followed through the video")
+            elif info.get("different_person"):
                 # an expressive view of the same person can score high too, but a smiling stranger
                 # scores as high (measured: 1.9 vs 2.5 NME points): both are left out
                 expressive = any(w.startswith(("mouth open", "eyes (nearly) closed")) for w in v.warnings)
@@ -293,9 +303,31 @@ def _coarse_fit(run: _Run, head, all_views: list[View], photo_weight: float):
     return coarse, obs
 
 
-def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool):
+def _same_video_track(view, used) -> bool:
+    """Whether another used view is a frame of the same video, followed without a loss or cut."""
+    seg = view.extra.get("video_segment")
+    return seg is not None and any(u is not view and u.path == view.path and u.extra.get("video_segment") == seg
+                                   for u in used)
+
+
+# The refinement must never fit the landmarks worse than the coarse fit: per view and overall the
+# refined reprojection NME may exceed the coarse one by at most this factor, else the coarse fit is kept.
+REFINE_TOLERANCE = 1.02
+
+
+def refinement_accepted(coarse_nme: np.ndarray, refined_nme: np.ndarray,
+                        tolerance: float = REFINE_TOLERANCE) -> tuple[bool, list[int]]:
+    """(accepted, the views the refinement made worse than ``tolerance`` x their coarse NME)."""
+    coarse_nme, refined_nme = np.asarray(coarse_nme, float), np.asarray(refined_nme, float)
+    worse = [int(k) for k in np.flatnonzero(refined_nme > tolerance * coarse_nme)]
+    overall_worse = float(refined_nme.mean()) > tolerance * float(coarse_nme.mean())
+    return not worse and not overall_worse, worse
+
+
+def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, sources: list[str]):
     """Step 3: the multi-view refinement (eq:correspondence, eq:bundle, Laplacian deformation).
-    Returns (neutral, cameras, refinement stats or None)."""
+    A refinement that fits any view's landmarks worse than the coarse fit (REFINE_TOLERANCE) is
+    dropped for the coarse fit, with a warning. Returns (neutral, cameras, refinement stats or None)."""
     if len(obs) == 1:
         run.warnings.append("only one view: the depth of the face is guessed from the head model; "
                             "add photos from the side (about 30 degrees left and right) for a faithful shape")
@@ -309,8 +341,29 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool):
         if ref.stats.get("points", 0) == 0:
             run.warnings.append("the multi-view refinement found no reliable correspondences between the views "
                                 "(blurry, textureless or very different photos?): the shape is the coarse fit")
+        coarse_nme = reprojection_nme(head, coarse.vertices, coarse.cameras, obs)
+        cameras = ref.cameras
+        refined_nme = reprojection_nme(head, ref.vertices, cameras, obs)
+        if ref.stats.get("points", 0):
+            # eq:bundle posed the cameras on photo correspondences: pose them on the landmarks again
+            # (a better landmark fit of the same shape is kept only when it is one)
+            reposed = repose_to_landmarks(head, ref.vertices, ref.cameras, obs)
+            reposed_nme = reprojection_nme(head, ref.vertices, reposed, obs)
+            if reposed_nme.mean() < refined_nme.mean():
+                cameras, refined_nme = reposed, reposed_nme
     run.check()
-    return ref.vertices, ref.cameras, ref.stats
+    stats = dict(ref.stats, coarse_nme_percent=[round(float(x), 3) for x in coarse_nme],
+                 refined_nme_percent=[round(float(x), 3) for x in refined_nme])
+    accepted, worse = refinement_accepted(coarse_nme, refined_nme)
+    stats["fallback"] = not accepted
+    if not accepted:
+        named = ", ".join(f"{sources[k]} ({refined_nme[k]:.2f} % against {coarse_nme[k]:.2f} %)" for k in worse) \
+            or f"overall ({refined_nme.mean():.2f} % against {coarse_nme.mean():.2f} %)"
+        run.warnings.append(f"the multi-view refinement fitted the landmarks worse than the coarse fit in {named}: "
+                            "the shape is the coarse fit (photos with very different lighting, focus or expression "
+                            "confuse the refinement)")
+        return coarse.vertices, coarse.cameras, stats
+    return ref.vertices, cameras, stats
 
 
 def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool):
@@ -334,13 +387,41 @@ def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lid
     return neutral, view_landmarks, eyeballs, eye_error, iris
 
 
-def _warn_narrow_views(run: _Run, cameras) -> None:
-    if len(cameras) >= 2:
-        from .fit import camera_yaw_pitch
-        yaws = [camera_yaw_pitch(c)[0] for c in cameras]
-        if max(yaws) - min(yaws) < 15.0:
-            run.warnings.append(f"the views cover only {max(yaws) - min(yaws):.0f} degrees of head turn: the depth of the "
-                                "face is poorly determined; add views from about 30 degrees left and right")
+NARROW_YAW_DEG = 20.0     # views spanning less head turn than this leave the depth poorly determined
+SIDE_YAW_DEG = 12.0       # a view turned more than this shows one side of the face
+POOR_FIT_NME = 3.0        # a view whose NME exceeds this and POOR_FIT_RATIO x the others' median ...
+POOR_FIT_RATIO = 2.0      # ... is suspected of a strong expression or an occlusion
+
+
+def view_coverage_warnings(yaws: list[float]) -> list[str]:
+    """Warnings on the head turn the views cover (yaw: orbit_camera's convention, positive = the
+    camera on the subject's left): every view on one side (and which to add), or too narrow a span."""
+    out = []
+    yaws = [float(y) for y in yaws]
+    if yaws and (all(y > SIDE_YAW_DEG for y in yaws) or all(y < -SIDE_YAW_DEG for y in yaws)):
+        side, other = ("left", "right") if yaws[0] > 0 else ("right", "left")
+        out.append(f"every photo shows the person's {side} side (yaw {min(yaws):+.0f} to {max(yaws):+.0f} degrees): "
+                   f"their {other} side is mirrored from it; add a photo from the front and one from their {other} "
+                   "side (about 30 degrees) for a faithful head and texture")
+    if len(yaws) >= 2 and max(yaws) - min(yaws) < NARROW_YAW_DEG:
+        out.append(f"the views cover only {max(yaws) - min(yaws):.0f} degrees of head turn: the depth of the face is "
+                   "poorly determined; add views from about 30 degrees left and right")
+    return out
+
+
+def poor_fit_warnings(nme: np.ndarray, sources: list[str]) -> list[str]:
+    """A view whose landmarks the fitted head explains much worse than the others'."""
+    nme = np.asarray(nme, float)
+    if len(nme) < 2:
+        return []
+    out = []
+    for k, x in enumerate(nme):
+        others = float(np.median(np.delete(nme, k)))
+        if x > POOR_FIT_NME and x > POOR_FIT_RATIO * others:
+            out.append(f"{sources[k]}: the head fits this view poorly (NME {x:.2f} % against {others:.2f} % for the "
+                       "others): a strong expression, or something in front of the face (hair, a hand, glasses)? "
+                       "Replace it with a neutral, unobstructed photo")
+    return out
 
 
 def _blendshapes(run: _Run, head, neutral) -> np.ndarray:
@@ -447,10 +528,16 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     all_views = _detect_views(run, photos, video, views, head, landmarker)
     coarse, obs = _coarse_fit(run, head, all_views, photo_weight)
     used = [v for v in all_views if v.used]
-    neutral, cameras, refine_stats = _refine(run, head, coarse, obs, refine)
+    neutral, cameras, refine_stats = _refine(run, head, coarse, obs, refine, [v.source for v in used])
     neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids)
     nme = reprojection_nme(head, neutral, cameras, obs)
-    _warn_narrow_views(run, cameras)
+    run.warnings += view_coverage_warnings([camera_yaw_pitch(c)[0] for c in cameras])
+    run.warnings += poor_fit_warnings(nme, [v.source for v in used])
+    if video is not None:
+        asked = sum(1 for v in used if v.path == Path(video))
+        if asked < views and not any("views asked for" in w for w in run.warnings):
+            run.warnings.append(f"{Path(video).name}: {asked} of the {views} views asked for were used "
+                                "(the others were left out: see the views' reasons)")
     deltas = _blendshapes(run, head, neutral)
     photo, albedo, sh = _textures(run, head, neutral, cameras, obs, view_landmarks, texture_size, person_masks)
 
@@ -481,7 +568,8 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
         "version": REPORT_VERSION,
         "views": entries,
         "views_used": len(used),
-        "refined": refine_stats is not None,
+        "refined": refine_stats is not None and not refine_stats.get("fallback", False),
+        "refinement_fallback": bool(refine_stats and refine_stats.get("fallback")),
         "refinement": refine_stats,
         "coarse_reprojection_nme_percent": round(float(np.mean(coarse.nme)), 3),
         "reprojection_nme_percent": round(float(np.mean(nme)), 3),

@@ -3,8 +3,8 @@
 Each input becomes a :class:`View` that is either used or rejected with a reason the report names:
 unreadable file, no face, duplicate of another photo; warnings for several faces (the largest is
 used) and for an expressive face (landmark openness measures). Views of a video are picked by
-:func:`choose_video_views`: spread of yaw/pitch (farthest-point sampling on a quick per-frame PnP
-pose), sharpness (variance of the Laplacian on a face crop of fixed size) and a neutral expression.
+:func:`choose_video_views`: spread evenly over the yaw range the video covers (a quick per-frame PnP
+pose), sharp (variance of the Laplacian on a face crop of fixed size), with a neutral expression.
 """
 
 from __future__ import annotations
@@ -227,51 +227,114 @@ def quick_pose(head, lm: np.ndarray, width: int, height: int) -> tuple[float, fl
     return camera_yaw_pitch(make_camera(rvec, t, f, obs))
 
 
+VIEW_MIN_SEPARATION_DEG = 4.0    # two video views closer than this in yaw are near-duplicates
+PARTIAL_DECODE = 0.9             # fewer decoded frames than this share of the container's count: warn
+
+
+@dataclass
+class VideoCandidate:
+    frame: int
+    yaw: float
+    pitch: float
+    sharpness: float
+    openness: dict
+    segment: int                      # frames of one segment were followed without a loss or cut
+
+
+def spread_over_yaw(yaw: np.ndarray, sharp: np.ndarray, k: int,
+                    min_separation: float = VIEW_MIN_SEPARATION_DEG) -> list[int]:
+    """Indices of up to ``k`` candidates spread evenly over the yaw range they cover: the targets
+    are ``k`` evenly spaced yaws from the smallest to the largest, each taken by the candidate that
+    best trades closeness to it against sharpness; two picks are never within ``min_separation``
+    degrees of each other (no near-duplicate frames), so a narrow turn gives fewer views."""
+    if len(yaw) == 0 or k <= 0:
+        return []
+    lo, hi = float(yaw.min()), float(yaw.max())
+    n = int(min(k, len(yaw), 1 + np.floor((hi - lo) / min_separation)))
+    rel = sharp / max(float(sharp.max()), 1e-12)
+    if n <= 1:
+        # one view: the most frontal of the sharp ones
+        return [int(np.argmin(np.abs(yaw) / max(min_separation, 1e-6) - 2.0 * rel))]
+    targets = np.linspace(lo, hi, n)
+    spacing = (hi - lo) / (n - 1)
+    chosen: list[int] = []
+    # the frontal-most target first, so a front view is never lost to a neighbour's pick
+    for t in sorted(targets, key=abs):
+        cost = np.abs(yaw - t) / spacing - 0.5 * rel
+        for c in chosen:
+            cost[np.abs(yaw - yaw[c]) < min_separation] = np.inf
+        cost[np.abs(yaw - t) > 0.5 * spacing + 1e-9] = np.inf
+        if np.isfinite(cost).any():
+            chosen.append(int(np.argmin(cost)))
+    return sorted(chosen, key=lambda i: yaw[i])
+
+
 def choose_video_views(path: Path, head, landmarker, k: int, *, max_frames: int = 600,
                        should_cancel: Callable[[], bool] | None = None,
-                       on_step: Callable[[int], None] | None = None) -> list[View]:
-    """Pick ``k`` frames of a video: tracked landmarks per frame (every ``stride``-th frame for long
-    videos), quick PnP pose, sharpness, openness; candidates = neutral and sharp (>= 40 % of the
-    median sharpness); then farthest-point sampling in (yaw, pitch) starting from the most frontal,
-    each pick's distance multiplied by its relative sharpness."""
-    from ..face import FaceTracker, iter_video_frames
+                       on_step: Callable[[int], None] | None = None,
+                       notes: list[str] | None = None) -> list[View]:
+    """Pick ``k`` frames of a video of a head turn.
 
+    Every frame is decoded; landmarks are tracked on every ``stride``-th one (``stride`` keeps
+    their number at ``max_frames`` or below, so a long video is seen whole). Candidates are the
+    sharp (>= 40 % of the median sharpness) frames with a neutral face; :func:`spread_over_yaw`
+    spreads the picks over the yaw range. Each view records its tracking segment in
+    ``extra["video_segment"]``: frames followed without a loss or cut are one person. ``notes``
+    receives why fewer than ``k`` views came back, and a warning when the file decoded only in
+    part."""
+    from ..face import FaceTracker, iter_video_frames
+    from ..face.media import video_info
+
+    notes = notes if notes is not None else []
+    try:
+        _, n_container = video_info(path)
+    except Exception:
+        n_container = 0
+    stride = max(1, int(np.ceil(n_container / max_frames))) if n_container else 1
     tracker = FaceTracker(landmarker)
-    cands = []
-    n = 0
+    cands: list[VideoCandidate] = []
+    n_decoded, segment, last_events = 0, 0, 0
     for i, rgb in enumerate(iter_video_frames(path)):
-        n += 1
+        n_decoded += 1
         if should_cancel is not None and i % 10 == 0 and should_cancel():
             raise EnrollmentCancelled("enrollment cancelled")
+        if i % stride:
+            continue
         face = tracker.update(rgb)
+        s = tracker.stats
+        events = s.lost + s.scene_cuts + s.switches
+        if events != last_events:
+            segment, last_events = segment + 1, events
+        if on_step:
+            on_step(i)
         if face is None:
             continue
         lm = np.asarray(face.landmarks, np.float64)[:, :2]
-        op = openness(lm)
         yaw, pitch = quick_pose(head, lm, rgb.shape[1], rgb.shape[0])
-        cands.append((i, yaw, pitch, sharpness(rgb, np.asarray(face.bbox)), op))
-        if on_step:
-            on_step(i)
-        if i + 1 >= max_frames:
-            break
+        cands.append(VideoCandidate(i, yaw, pitch, sharpness(rgb, np.asarray(face.bbox)), openness(lm), segment))
+    if n_container and n_decoded < PARTIAL_DECODE * n_container:
+        notes.append(f"only {n_decoded} of the {n_container} frames of {path.name} could be decoded (a damaged file, "
+                     "or a codec OpenCV reads only in part): the views come from the decoded part; re-encode the "
+                     "video (for example to H.264 MP4) to use all of it")
     if not cands:
         return []
-    sharp = np.array([c[3] for c in cands])
-    neutral = np.array([not expression_warnings(c[4]) for c in cands])
+    sharp = np.array([c.sharpness for c in cands])
+    neutral = np.array([not expression_warnings(c.openness) for c in cands])
     ok = (sharp >= 0.4 * np.median(sharp)) & neutral
     if ok.sum() < min(k, len(cands)):
         ok = sharp >= 0.4 * np.median(sharp)
     idx = np.flatnonzero(ok)
-    ang = np.array([[cands[i][1], cands[i][2]] for i in idx])
-    rel = sharp[idx] / sharp[idx].max()
-    chosen = [int(np.argmin(np.hypot(ang[:, 0], ang[:, 1]) - 5.0 * rel))]
-    while len(chosen) < min(k, len(idx)):
-        d = np.min(np.linalg.norm(ang[:, None] - ang[chosen][None], axis=2), axis=1) * (0.5 + 0.5 * rel)
-        d[chosen] = -1
-        if d.max() < 3.0:   # no view left that adds at least 3 degrees of spread
-            break
-        chosen.append(int(np.argmax(d)))
-    frames = sorted(int(cands[idx[c]][0]) for c in chosen)
+    yaw = np.array([cands[i].yaw for i in idx])
+    picks = spread_over_yaw(yaw, sharp[idx], k)
+    frames = sorted(cands[idx[p]].frame for p in picks)
+    if len(frames) < k:
+        why = (f"only {len(idx)} frame(s) show a sharp face" if len(idx) < k else
+               f"the head turn covers only {yaw.max() - yaw.min():.0f} degrees of yaw ({yaw.min():+.0f} to "
+               f"{yaw.max():+.0f}), room for {len(frames)} distinct view(s) at least "
+               f"{VIEW_MIN_SEPARATION_DEG:.0f} degrees apart")
+        notes.append(f"{path.name}: {len(frames)} of the {k} views asked for: {why}; film a slow head turn from "
+                     "about 40 degrees left to 40 degrees right")
+    by_frame = {c.frame: c for c in cands}
     # second pass: fetch the chosen frames and detect them as stills (refined landmarks)
     views = []
     want = set(frames)
@@ -279,6 +342,7 @@ def choose_video_views(path: Path, head, landmarker, k: int, *, max_frames: int 
         if i in want:
             v = View(source=f"{path.name} frame {i}", path=path, frame=i, rgb=rgb)
             v.content_hash = hashlib.sha1(np.ascontiguousarray(rgb).tobytes()).hexdigest()
+            v.extra["video_segment"] = by_frame[i].segment
             _detect(v, landmarker)
             views.append(v)
         if i >= frames[-1]:
