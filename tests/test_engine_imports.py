@@ -76,13 +76,10 @@ LAYERS = [
     {"caricature_texture", "track"},
     {"translate"},
     {"bake"},
-    {"setup_models", "headless", "rebuild_head", "bench"},
+    {"setup_models", "headless", "rebuild_head", "bench", "dev_commands"},
     {"cli"},
     {"demo", "__main__"},  # the demo runs the commands through cli.main
 ]
-# the translator's training modules, which leave the engine for magic_mirror_dev/train/ (issue 15's
-# training move): their own file circle is not the engine's
-TRAINING = {f"magic_mirror_addon.translate.{m}" for m in ("train_translator", "report", "export")}
 
 
 def module_name(path: Path) -> str:
@@ -167,7 +164,7 @@ def test_no_import_cycles_between_engine_files():
                 component.append(w)
                 if w == v:
                     break
-            if len(component) > 1 and not set(component) <= TRAINING:
+            if len(component) > 1:
                 cycles.append(sorted(component))
 
     for v in graph:
