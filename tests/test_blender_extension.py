@@ -81,6 +81,10 @@ def test_zip_contents(extension_zip):
     with zipfile.ZipFile(extension_zip) as zf:
         names = zf.namelist()
         manifest = tomllib.loads(zf.read("blender_manifest.toml").decode())
+        # the translator's training (torch) is development code (magic_mirror_dev/train/): none ships
+        torch = [n for n in names if n.endswith(".py") and re.search(rb"(?m)^\s*(import|from)\s+torch\b", zf.read(n))]
+    assert not torch, torch
+    assert not [n for n in names if n.startswith("magic_mirror_addon/translate/train")]
     assert "__init__.py" in names and "operators/detect_face.py" in names
     assert "magic_mirror_addon/face/landmarker.py" in names
     for model in ("face_detection_short_range.tflite", "face_landmark.tflite"):

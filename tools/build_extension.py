@@ -74,7 +74,8 @@ PLATFORM_TAGS = {
 
 # What the extension ships, relative to the repository root (directories are copied whole, minus
 # caches and byte code). Tests, tools, docs, the development package magic_mirror_dev/ (benchmarks,
-# the MediaPipe oracle, synthetic renders, the head rebuild), .venv, dist/ and build/ never go in.
+# the MediaPipe oracle, synthetic renders, the head rebuild, the translator's training in
+# magic_mirror_dev/train/), .venv, dist/ and build/ never go in.
 PACKAGE_PATHS = ["__init__.py", "magic_mirror_addon", "operators", "models"]
 DEV_ONLY = ("magic_mirror_dev", "tests", "tools", "docs")
 # models/cache holds downloads (the two model files are added below); models/bench_data holds models
@@ -245,6 +246,11 @@ def stage(wheels_by_platform: dict[str, list[Path]], stage_dir: Path = STAGE_DIR
     leaked = [p for p in stage_dir.rglob("*") if p.relative_to(stage_dir).parts[0] in DEV_ONLY]
     if leaked:
         raise BuildError(f"development-only files staged: {leaked[:5]}")
+    # training code (torch) lives in magic_mirror_dev/train/: none of it may ship
+    training = [p for p in stage_dir.rglob("*.py")
+                if re.search(r"^\s*(import|from)\s+torch\b", p.read_text(encoding="utf-8", errors="replace"), re.M)]
+    if training:
+        raise BuildError(f"training code (it imports torch) staged: {training[:5]}; it belongs in magic_mirror_dev/train/")
     manifest = staged_manifest(list(wheels_by_platform), names)
     (stage_dir / "blender_manifest.toml").write_text(manifest, encoding="utf-8")
     return stage_dir
