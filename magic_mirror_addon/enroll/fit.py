@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..camera import Camera
+from ..camera import Camera, pixels, projection_jacobian
 from ..face.metrics import eye_corner_distance
 from ..head import landmark_groups
 from ..mesh.geometry import vertex_normals
@@ -192,15 +192,9 @@ def _project_jac(P: np.ndarray, dP_dalpha: np.ndarray | None, rvec: np.ndarray, 
     log phi (M,2)."""
     R, dR = cv2.Rodrigues(rvec)
     Xc = P @ R.T + t
-    z = Xc[:, 2]
-    x, y = Xc[:, 0] / z, Xc[:, 1] / z
-    uv = np.stack([f * x + c[0], f * y + c[1]], 1)
-    # d uv / d Xc  (M, 2, 3)
-    A = np.zeros((len(P), 2, 3))
-    A[:, 0, 0] = f / z
-    A[:, 0, 2] = -f * x / z
-    A[:, 1, 1] = f / z
-    A[:, 1, 2] = -f * y / z
+    K = np.array([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]])
+    uv = pixels(Xc, K)
+    A = projection_jacobian(Xc, K)  # d uv / d Xc  (M, 2, 3)
     dXc_dr = np.stack([P @ dR[m].reshape(3, 3).T for m in range(3)], axis=2)   # (M, 3, 3)
     J_r = A @ dXc_dr
     J_t = A

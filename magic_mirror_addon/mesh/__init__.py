@@ -1,4 +1,4 @@
-"""Sparse triangle-mesh helpers shared by the enrollment stages (refinement, blendshapes, texture).
+"""Triangle-mesh helpers shared by every stage (numpy + scipy.sparse).
 
 ``geometry``: normals, areas, edges, adjacency, connected components.
 ``align``: similarity alignment of point sets (Umeyama).
