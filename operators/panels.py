@@ -15,12 +15,16 @@ CATEGORY = "Magic Mirror"
 
 
 class SidebarPanel:
-    """Mixin for a panel of the "Magic Mirror" sidebar tab: ``class MAGIC_MIRROR_PT_x(SidebarPanel, Panel)``
-    (a panel's bl_idname is its class name)."""
+    """Mixin for a panel of the "Magic Mirror" sidebar tab: ``class MAGIC_MIRROR_PT_x(SidebarPanel, Panel)``.
+    Its ``bl_idname`` is its class name (the one name is not typed twice)."""
 
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = CATEGORY
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        cls.bl_idname = cls.__name__
 
 
 @dataclass(frozen=True)
