@@ -54,11 +54,11 @@ SEAL_RINGS_MOUTH = (3, 10)
 
 def hole_fade(head) -> np.ndarray:
     """(V,) 0 on the lids and lips next to the eye and mouth holes, rising smoothly to 1 beyond."""
-    from magic_mirror_addon.head.complete import _ring_distance, eye_loops, mouth_loop
+    from magic_mirror_addon.head.complete import ring_distance, eye_loops, mouth_loop
 
     out = np.ones(head.n_vertices)
     for seeds, (r0, r1) in ((np.concatenate(eye_loops(head)), SEAL_RINGS_EYES), (mouth_loop(head), SEAL_RINGS_MOUTH)):
-        x = np.clip((_ring_distance(head, seeds, r1).astype(np.float64) - r0) / (r1 - r0), 0.0, 1.0)
+        x = np.clip((ring_distance(head, seeds, r1).astype(np.float64) - r0) / (r1 - r0), 0.0, 1.0)
         out = np.minimum(out, x * x * (3 - 2 * x))
     return out
 

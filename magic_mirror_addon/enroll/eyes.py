@@ -60,12 +60,12 @@ def rim_arcs(head) -> list[RimArcs]:
     the midline). The margin is the loop one edge outside the eye hole: hm08's lids curl ~3 mm
     back into the socket to the hole's boundary, so the loop one edge out is the lid's front edge,
     the eye opening a camera sees (and it lies on the eyeball, 15-16 mm from its centre)."""
-    from ..head.complete import _ring_distance, eye_loops
+    from ..head.complete import ring_distance, eye_loops
     from ..mesh.geometry import boundary_loops
 
     out = []
     for hole in eye_loops(head):
-        d = _ring_distance(head, hole, 1)
+        d = ring_distance(head, hole, 1)
         strip = np.array([q for q in head.polygons if (d[q[q >= 0]] <= 1).all()])
         lp = [b for b in boundary_loops(strip) if (d[b] == 1).all()]
         if len(lp) != 1:
@@ -178,7 +178,7 @@ def fit_lids(head, vertices: np.ndarray, cameras: list[Camera], landmarks: np.nd
     the eyeball centres (default: ``head.complete.place_eyeballs`` on ``vertices``)."""
     import scipy.sparse as sp
 
-    from ..head.complete import _ring_distance, place_eyeballs
+    from ..head.complete import ring_distance, place_eyeballs
     from ..mesh.laplacian import LaplacianDeformer
     from .refine import adjacency
 
@@ -190,7 +190,7 @@ def fit_lids(head, vertices: np.ndarray, cameras: list[Camera], landmarks: np.nd
         centers = place_eyeballs(head, v0).centers
     arcs = rim_arcs(head)
     rims = np.concatenate([a.hole for a in arcs])
-    dist = _ring_distance(head, rims, LID_RINGS)
+    dist = ring_distance(head, rims, LID_RINGS)
     fixed = np.flatnonzero(dist > LID_RINGS)
     # each hole vertex moves with the margin vertices next to it (the lid's thickness moves as one)
     A = adjacency(head.triangles, len(v0))

@@ -74,7 +74,7 @@ def _loops(head: HeadModel):
     return eye_loops(head), mouth_loop(head)
 
 
-def _ring_distance(head: HeadModel, seeds: np.ndarray, max_rings: int) -> np.ndarray:
+def ring_distance(head: HeadModel, seeds: np.ndarray, max_rings: int) -> np.ndarray:
     """(V,) edge hops from ``seeds`` (max_rings + 1 beyond ``max_rings``)."""
     from scipy.sparse import coo_matrix
 
@@ -101,7 +101,7 @@ def eye_region(head: HeadModel, side: int) -> np.ndarray:
     EYE_BAND_RINGS rings around the eye just outside the lids (socket rim, brow, cheek, nose side),
     which the lid fit leaves in place."""
     loops, _ = _loops(head)
-    d = _ring_distance(head, loops[side], LID_RINGS + EYE_BAND_RINGS)
+    d = ring_distance(head, loops[side], LID_RINGS + EYE_BAND_RINGS)
     return np.flatnonzero((d > LID_RINGS) & (d <= LID_RINGS + EYE_BAND_RINGS))
 
 

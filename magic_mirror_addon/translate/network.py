@@ -34,7 +34,8 @@ EXTRA_FILE = MODELS_DIR / "bench_data" / "translator_vae_extra.npz"
 MAX_STRENGTH = 2.0
 
 
-def _elu(x: np.ndarray) -> np.ndarray:
+def elu(x: np.ndarray) -> np.ndarray:
+    """The exponential linear unit of the networks' hidden layers (torch.nn.ELU, alpha 1)."""
     return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
 
 
@@ -145,7 +146,7 @@ class Translator:
         u = V.reshape(len(V), -1) * 1000.0 - mean
         h = u.reshape(len(V), -1, 3)
         for i, conv in enumerate(convs):
-            h = _sparse_apply(self.downs[i], _elu(conv(h)))
+            h = _sparse_apply(self.downs[i], elu(conv(h)))
         return (h.reshape(len(V), -1) @ mu_wt + mu_b + (u @ pca_t) @ pca_wt).astype(np.float32)
 
     def _decode(self, zc: np.ndarray, dec) -> np.ndarray:
@@ -155,7 +156,7 @@ class Translator:
         for i, conv in enumerate(convs):
             h = conv(_sparse_apply(self.ups[n - 1 - i], h))
             if i < n - 1:
-                h = _elu(h)
+                h = elu(h)
         out = h.reshape(len(zc), -1) + (zc @ pca_wt) @ pca + mean
         return (out / 1000.0).reshape(len(zc), -1, 3).astype(np.float32)
 
@@ -167,7 +168,7 @@ class Translator:
         """(N, 200) regular codes -> (N, 350) caricature codes G(z)."""
         z = np.atleast_2d(np.asarray(z, np.float32))
         (ws, bs), (w1, b1), (w2, b2), (w3, b3) = self.g
-        return (z @ ws + bs + _elu(_elu(z @ w1 + b1) @ w2 + b2) @ w3 + b3).astype(np.float32)
+        return (z @ ws + bs + elu(elu(z @ w1 + b1) @ w2 + b2) @ w3 + b3).astype(np.float32)
 
     def decode_caricature(self, zc: np.ndarray) -> np.ndarray:
         """(N, 350) caricature codes -> (N, V, 3) caricature vertices D_Y(zc) (metres)."""

@@ -10,7 +10,7 @@ import numpy as np
 
 from .errors import TranslatorError
 from ..paths import MODELS_DIR
-from .network import _elu
+from .network import elu
 
 # benchmark-only data: not shipped in the extension (tools/build_extension.py skips models/bench_data)
 VERTEX_CYCLEGAN_FILE = MODELS_DIR / "bench_data" / "vertex_cyclegan.npz"
@@ -30,7 +30,7 @@ class VertexCycleGAN:
         Vb = V[None] if single else V
         u = Vb.reshape(len(Vb), -1) * 1000.0 - self.x_mean
         (w1, b1), (w2, b2), (w3, b3) = self.w
-        out = ((_elu(_elu(u @ w1 + b1) @ w2 + b2) @ w3 + b3 + self.y_mean) / 1000.0).reshape(Vb.shape).astype(np.float32)
+        out = ((elu(elu(u @ w1 + b1) @ w2 + b2) @ w3 + b3 + self.y_mean) / 1000.0).reshape(Vb.shape).astype(np.float32)
         return out[0] if single else out
 
 
