@@ -35,7 +35,7 @@ MAX_STRENGTH = 2.0
 
 
 def elu(x: np.ndarray) -> np.ndarray:
-    """The exponential linear unit of the networks' hidden layers (torch.nn.ELU, alpha 1)."""
+    """The exponential linear unit (alpha 1) of the networks' hidden layers."""
     return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
 
 
