@@ -350,12 +350,15 @@ def choose_video_views(path: Path, head, landmarker, k: int, *, max_frames: int 
     return views
 
 
-def view_masks(images: Iterable[np.ndarray], landmarks=None, person: bool = True) -> list[np.ndarray]:
+def view_masks(images: Iterable[np.ndarray], landmarks=None, person: bool = True,
+               eye_grow: float | None = None) -> list[np.ndarray]:
     """Per view (H, W) bool, the pixels that belong on the head's texture: the person (selfie
     segmentation, with ``person``) minus the detected eyes (the iris and sclera belong on the
-    eyeballs, not on the lids). ``landmarks``: one (468, 2) array per view, or None."""
+    eyeballs, not on the lids), grown by ``eye_grow`` x the eye-corner distance (None:
+    eyes.EYE_MASK_GROW). ``landmarks``: one (468, 2) array per view, or None."""
     from . import eyes as eyes_mod
 
+    grow = eyes_mod.EYE_MASK_GROW if eye_grow is None else eye_grow
     masks = []
     for k, img in enumerate(images):
         h, w = img.shape[:2]
@@ -365,6 +368,6 @@ def view_masks(images: Iterable[np.ndarray], landmarks=None, person: bool = True
             m &= person_mask(img)
         if landmarks is not None and k < len(landmarks):
             lm = np.asarray(landmarks[k])
-            m &= ~eyes_mod.eye_masks(lm, w, h, eyes_mod.EYE_MASK_GROW * eye_corner_distance(lm))
+            m &= ~eyes_mod.eye_masks(lm, w, h, grow * eye_corner_distance(lm))
         masks.append(m)
     return masks
