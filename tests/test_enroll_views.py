@@ -159,3 +159,5 @@ def test_one_sided_photos_warn_and_the_refinement_never_fits_worse(tmp_path, hea
         assert np.linalg.norm(e.neutral[still] - e.coarse_neutral[still], axis=1).mean() < 5e-5
     else:
         assert np.all(refined <= 1.02 * coarse), (refined, coarse)
+        assert 0.0 < ref["refinement_scale"] <= 1.0
+        assert (ref["refinement_scale"] < 1.0) == any("refinement was applied at" in w for w in e.report["warnings"])

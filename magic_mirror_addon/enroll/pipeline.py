@@ -341,18 +341,15 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, s
             run.warnings.append("the multi-view refinement found no reliable correspondences between the views "
                                 "(blurry, textureless or very different photos?): the shape is the coarse fit")
         coarse_nme = reprojection_nme(head, coarse.vertices, coarse.cameras, obs)
-        cameras = ref.cameras
-        refined_nme = reprojection_nme(head, ref.vertices, cameras, obs)
         if ref.stats.get("points", 0):
-            # eq:bundle posed the cameras on photo correspondences: pose them on the landmarks again
-            # (a better landmark fit of the same shape is kept only when it is one)
-            reposed = repose_to_landmarks(head, ref.vertices, ref.cameras, obs)
-            reposed_nme = reprojection_nme(head, ref.vertices, reposed, obs)
-            if reposed_nme.mean() < refined_nme.mean():
-                cameras, refined_nme = reposed, reposed_nme
+            vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras,
+                                                                     ref.vertices, ref.cameras, obs, coarse_nme)
+        else:
+            vertices, cameras, scale = ref.vertices, ref.cameras, 1.0
+            refined_nme = reprojection_nme(head, vertices, cameras, obs)
     run.check()
     stats = dict(ref.stats, coarse_nme_percent=[round(float(x), 3) for x in coarse_nme],
-                 refined_nme_percent=[round(float(x), 3) for x in refined_nme])
+                 refined_nme_percent=[round(float(x), 3) for x in refined_nme], refinement_scale=round(scale, 2))
     accepted, worse = refinement_accepted(coarse_nme, refined_nme)
     stats["fallback"] = not accepted
     if not accepted:
@@ -362,7 +359,44 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, s
                             "the shape is the coarse fit (photos with very different lighting, focus or expression "
                             "confuse the refinement)")
         return coarse.vertices, coarse.cameras, stats
-    return ref.vertices, cameras, stats
+    if scale < 1.0:
+        run.warnings.append(f"the multi-view refinement was applied at {100 * scale:.0f} %: in full it would have "
+                            "fitted some view's landmarks worse than the coarse fit")
+    return vertices, cameras, stats
+
+
+REFINE_SCALES = tuple(np.round(np.linspace(1.0, 0.1, 10), 2))
+
+
+def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, refined_vertices: np.ndarray,
+                     refined_cameras: list, obs: list[ViewObservation], coarse_nme: np.ndarray):
+    """The largest share beta of the refinement's shape change (coarse + beta (refined - coarse), beta
+    in REFINE_SCALES) whose landmark fit is within REFINE_TOLERANCE of the coarse fit in every view,
+    each view posed on the landmarks again (repose_to_landmarks, from eq:bundle's pose or the coarse
+    one, whichever fits better; the bundle's focal kept). Returns (vertices, cameras, NME per view,
+    beta); beta = 1 with the full refinement's figures when no share passes (the caller falls back)."""
+    first = None
+    for beta in REFINE_SCALES:
+        v = (coarse_vertices + beta * (refined_vertices - coarse_vertices)).astype(np.float32)
+        starts = [refined_cameras, [Camera(r.K, c.R, c.t, c.width, c.height)
+                                    for r, c in zip(refined_cameras, coarse_cameras)]]
+        if beta == 1.0:
+            starts.insert(0, None)   # eq:bundle's own cameras, unchanged
+        best_cams, best_nme = None, None
+        for start in starts:
+            cams = refined_cameras if start is None else repose_to_landmarks(head, v, start, obs)
+            nme = reprojection_nme(head, v, cams, obs)
+            if best_nme is None:
+                best_cams, best_nme = list(cams), nme
+            else:
+                better = nme < best_nme
+                best_cams = [c if b else o for c, o, b in zip(cams, best_cams, better)]
+                best_nme = np.where(better, nme, best_nme)
+        if first is None:
+            first = (v, best_cams, best_nme, float(beta))
+        if refinement_accepted(coarse_nme, best_nme)[0]:
+            return v, best_cams, best_nme, float(beta)
+    return first
 
 
 def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool):

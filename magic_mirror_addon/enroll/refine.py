@@ -57,6 +57,7 @@ SIGMA_POINT = 0.02                  # m, point prior in eq:bundle (gauge + grazi
 SIGMA_OBS = 0.004                   # of the eye-corner distance, observation noise in eq:bundle
 HANDLE_WEIGHT = 10.0                # Laplacian deformation: handle rows vs the (dimensionless) Laplacian rows
 OFFSET_SMOOTH_ITERS = 1
+REFINE_EXCLUDE = ("eyes",)          # head groups left to the coarse fit
 REFINE_ITERATIONS = 1               # bench (2 subjects, mm after 1/2/3 rounds): 1.145/1.149/1.143, 0.689/0.687/0.727
 SIGMA_LOGF_BA = 0.1                 # focal prior around the coarse fit (bench: the landmark fit underestimates f by ~15 %, eq:bundle recovers most of it)
 
@@ -407,7 +408,7 @@ def refine_once(head, vertices: np.ndarray, cameras: list[Camera], views: list[V
     A = adjacency(head.triangles, V)
     normals = vertex_normals(vertices.astype(np.float64), head.triangles)
     region = head.groups["face"].copy()
-    for g in ("eyes",):
+    for g in REFINE_EXCLUDE:
         if g in head.groups:
             region &= ~head.groups[g]
     ids = np.flatnonzero(region)

@@ -1,7 +1,8 @@
 """``bench enroll``: reconstruction error and speed of the enrollment on synthetic subjects.
 
-Subjects and the surface error: ``magic_mirror_dev/subjects.py`` (3 subjects, 5 views at 1024x1024;
-the 3-view and 1-view variants use subsets of them). The mean head and the coarse (identity-space)
+Subjects and the surface error: ``magic_mirror_dev/subjects.py``, here the hard subjects of issue 20
+(3 subjects at slider sigma 0.5 with 2 mm of free-form detail, 5 views at 1024x1024; the 3-view and
+1-view variants use subsets of them). The mean head and the coarse (identity-space)
 fit are printed beside the refined result. Also enrolls ../shared/media/mvfnet_{left,front,right}.jpg
 when present (development media, read only, never committed) and prints the per-view reprojection NME.
 
@@ -32,32 +33,44 @@ from . import Row
 
 # --------------------------------------------------------------------------------------- run ----
 
+# The hard subjects of issue 20: identities at MakeHuman slider sigma 0.5 (the head prior's sigma is
+# slider sigma 0.3, so 0.5 / 0.3 of it), 2 mm RMS of free-form detail the identity space cannot express.
+HARD_SIGMA = 0.5 / 0.3
+HARD_PERTURB_RMS = 0.002
+HARD_SEEDS = (0, 1, 2)
+
+
 def section_accuracy(args, head, lm) -> list[Row]:
     from magic_mirror_addon.enroll import run_enrollment
 
-    n_subjects = N_SUBJECTS
-    res = {k: [] for k in ("mean", "coarse5", "ref5", "ref3", "ref1", "sec5")}
+    res = {k: [] for k in ("mean", "coarse5", "ref5", "ref3", "ref1", "coarse3", "sec5", "nme5", "cnme5", "fallback")}
     work = Path(tempfile.mkdtemp(prefix="mm_bench_enroll_"))
     nme_rows = []
     try:
-        for seed in range(n_subjects):
+        for seed in HARD_SEEDS:
             print(f"[bench enroll] subject {seed}: rendering / cache", file=sys.stderr, flush=True)
-            gt, paths, _ = render_subject(head, seed, landmarker=lm)
+            gt, paths, _ = render_subject(head, seed, landmarker=lm, sigma=HARD_SIGMA, perturb_rms=HARD_PERTURB_RMS)
             res["mean"].append(surface_error_mm(head, head.vertices, gt))
             for n_views, sel in ((5, list(range(5))), (3, VIEWS_3), (1, VIEWS_1)):
                 t = time.perf_counter()
                 e = run_enrollment([paths[i] for i in sel], work / f"s{seed}_{n_views}", head=head, landmarker=lm)
                 dt = time.perf_counter() - t
                 err = surface_error_mm(head, e.neutral, gt)
-                print(f"[bench enroll] subject {seed} {n_views} views: {err:.3f} mm (coarse "
-                      f"{surface_error_mm(head, e.coarse_neutral, gt):.3f}, mean head {res['mean'][-1]:.3f}) "
-                      f"in {dt:.1f} s; {e.report['timings_s']}", file=sys.stderr, flush=True)
+                coarse = surface_error_mm(head, e.coarse_neutral, gt)
+                print(f"[bench enroll] subject {seed} {n_views} views: {err:.3f} mm (coarse {coarse:.3f}, mean head "
+                      f"{res['mean'][-1]:.3f}); NME {e.report['reprojection_nme_percent']:.2f} % (coarse "
+                      f"{e.report['coarse_reprojection_nme_percent']:.2f}); fallback "
+                      f"{e.report.get('refinement_fallback')}; in {dt:.1f} s", file=sys.stderr, flush=True)
                 if n_views == 5:
-                    res["coarse5"].append(surface_error_mm(head, e.coarse_neutral, gt))
+                    res["coarse5"].append(coarse)
                     res["sec5"].append(dt)
                     res["ref5"].append(err)
+                    res["nme5"].append(e.report["reprojection_nme_percent"])
+                    res["cnme5"].append(e.report["coarse_reprojection_nme_percent"])
+                    res["fallback"].append(bool(e.report.get("refinement_fallback")))
                 elif n_views == 3:
                     res["ref3"].append(err)
+                    res["coarse3"].append(coarse)
                 else:
                     res["ref1"].append(err)
         media = ROOT_DIR.parent / "shared" / "media"
@@ -69,17 +82,25 @@ def section_accuracy(args, head, lm) -> list[Row]:
                 nme_rows.append(Row(f"mvfnet_{v['source'].split('_')[-1].split('.')[0]}_nme_percent",
                                     v["reprojection_nme_percent"], "%",
                                     f"{v['status']}; shared/media (read only); coarse {v['coarse_reprojection_nme_percent']}"))
+            nme_rows.append(Row("mvfnet_refinement_fallback", int(bool(e.report.get("refinement_fallback"))), "",
+                                "1: the refinement fitted worse than the coarse fit and was dropped"))
     finally:
         shutil.rmtree(work, ignore_errors=True)
     m = lambda k: float(np.mean(res[k]))
-    base = f"mean head {m('mean'):.2f} mm (same {n_subjects} subjects)"
+    n = len(HARD_SEEDS)
+    base = f"mean head {m('mean'):.2f} mm (same {n} subjects: sigma 0.5, 2 mm detail)"
+    each = ", ".join(f"{x:.2f}" for x in res["ref5"])
     rows = [
-        Row("surface_error_mm_5views", m("ref5"), "mm", f"target <= 1.5; {base}; coarse {m('coarse5'):.2f}"),
-        Row("surface_error_mm_3views", m("ref3"), "mm", base),
+        Row("surface_error_mm_5views", m("ref5"), "mm", f"target <= 1.0 mean, <= 1.2 each ({each}); {base}; "
+                                                       f"coarse {m('coarse5'):.2f}"),
+        Row("surface_error_mm_5views_worst", float(np.max(res["ref5"])), "mm", "target <= 1.2"),
+        Row("surface_error_mm_3views", m("ref3"), "mm", f"{base}; coarse {m('coarse3'):.2f}"),
         Row("surface_error_mm_1view", m("ref1"), "mm", base),
         Row("coarse_surface_error_mm_5views", m("coarse5"), "mm", base),
         Row("mean_head_surface_error_mm", m("mean"), "mm", "baseline: the template's mean head"),
-        Row("enroll_seconds_5views", m("sec5"), "s", "target <= 30 s; paper ~180 s (GTX 1070)"),
+        Row("reprojection_nme_percent_5views", m("nme5"), "%", f"coarse fit {m('cnme5'):.2f} %; refinement dropped "
+                                                              f"for {sum(res['fallback'])} of {n}"),
+        Row("enroll_seconds_5views", m("sec5"), "s", "target <= 15 s idle; paper ~180 s (GTX 1070)"),
     ]
     return rows + nme_rows
 
