@@ -79,6 +79,51 @@ def scripted_performance(n_frames: int = 48, fps: float = 24.0, names: list[str]
     return Performance(np.clip(w, 0, 1).astype(np.float32), ypr, shift, float(fps), list(names))
 
 
+# the strong performance (bench track's truth): every performed unit reaches 0.6-1 on its own, more
+# than once at different amplitudes (so slope and correlation are measured per unit), head yaw +-30
+STRONG_EVENTS: tuple[tuple[tuple[str, ...], float, float, float], ...] = (
+    (("eyeBlinkLeft", "eyeBlinkRight"), 0.03, 0.018, 1.0),
+    (("jawOpen",), 0.09, 0.035, 1.0),
+    (("eyeBlinkLeft",), 0.15, 0.018, 1.0),
+    (("mouthSmileLeft", "mouthSmileRight"), 0.21, 0.04, 1.0),
+    (("browInnerUpLeft", "browInnerUpRight", "browOuterUpLeft", "browOuterUpRight"), 0.29, 0.035, 1.0),
+    (("eyeSquintLeft", "eyeSquintRight"), 0.36, 0.03, 1.0),
+    (("mouthPucker",), 0.43, 0.035, 1.0),
+    (("browDownLeft", "browDownRight"), 0.50, 0.035, 1.0),
+    (("eyeBlinkRight",), 0.56, 0.018, 0.7),
+    (("mouthFunnel",), 0.62, 0.035, 1.0),
+    (("eyeWideLeft", "eyeWideRight"), 0.68, 0.03, 1.0),
+    (("jawOpen",), 0.74, 0.03, 0.5),
+    (("mouthSmileLeft",), 0.80, 0.03, 0.7),
+    (("eyeBlinkLeft", "eyeBlinkRight"), 0.85, 0.018, 0.6),
+    (("browInnerUpLeft", "browInnerUpRight"), 0.90, 0.03, 0.7),
+    (("mouthPucker",), 0.96, 0.025, 0.6),
+)
+STRONG_YAW, STRONG_PITCH = 30.0, 10.0
+
+
+def strong_performance(n_frames: int = 120, fps: float = 30.0, names: list[str] | None = None) -> Performance:
+    """Strong, separated units (STRONG_EVENTS: blinks, squints, wide eyes, brow raises and frowns,
+    jaw, smiles, pucker, funnel, each up to 1), head yaw +-30 and pitch +-10 degrees: the truth that
+    shows whether the tracker carries the whole amplitude over."""
+    if names is None:
+        from magic_mirror_addon.head import load_head
+
+        names = list(load_head().expression_names)
+    u = np.linspace(0.0, 1.0, n_frames)
+    w = np.zeros((n_frames, len(names)), np.float64)
+    for keys, centre, half, amp in STRONG_EVENTS:
+        for k in keys:
+            w[:, names.index(k)] = np.maximum(w[:, names.index(k)], amp * _bump(u, centre, half))
+    ypr = np.zeros((n_frames, 3))
+    ypr[:, 0] = STRONG_YAW * np.sin(2 * np.pi * 1.5 * u)
+    ypr[:, 1] = STRONG_PITCH * np.sin(2 * np.pi * 1.1 * u + 0.5)
+    ypr[:, 2] = 0.5 * MAX_ROLL * np.sin(2 * np.pi * 0.7 * u + 1.0)
+    shift = np.zeros((n_frames, 3))
+    shift[:, 0] = 0.01 * np.sin(2 * np.pi * 0.5 * u)
+    return Performance(np.clip(w, 0, 1).astype(np.float32), ypr, shift, float(fps), list(names))
+
+
 def head_rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:
     """Head rotation in head (Blender) axes: yaw about +Z (up; positive turns the face toward +X,
     the subject's left), pitch about +X (positive looks up), roll about -Y (the face axis)."""

@@ -89,7 +89,12 @@ class MAGIC_MIRROR_PT_workflow(Panel):
         col = self.layout.column(align=True)
         col.scale_y = 1.4
         for step in WORKFLOW:
-            col.operator(step.idname, text=step.label, icon=step.icon)
+            op = col.operator(step.idname, text=step.label, icon=step.icon)
+            if step.idname == "magic_mirror.track" and hasattr(op, "performer"):
+                row = col.row(align=True)  # Performer: the enrolled person (Track) / someone else (retarget)
+                row.scale_y = 0.8
+                other = row.operator(step.idname, text="Performer: Someone Else", icon="USER")
+                other.performer = "OTHER"
         row = self.layout.row()
         row.operator("magic_mirror.apply_arkit_csv", text="Apply ARKit CSV...", icon="IMPORT")
 

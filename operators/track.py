@@ -4,9 +4,13 @@ Source: a video file, a Movie Clip, or the active movie strip of the Video Seque
 frame range and offset). The engine (``magic_mirror_addon.track``) is a generator of per-frame
 results; in the UI a timer steps it with a progress bar and Esc stops it (the finished frames
 are keyed as a shorter take); without an event loop (scripts, tests) it runs to the end at once.
-Each take gets a new Action named after the clip (older ones are kept, with a fake user), and a
-camera "<clip> Camera" with the footage's focal length and the clip as its background, so in the
-camera view the head sits on the face. "Apply ARKit CSV..." does the same from a Live Link Face CSV.
+Each take gets a new Action named after the footage file (its name without the extension, whatever
+the source; older ones are kept, with a fake user), and a camera "<clip> Camera" with the footage's
+focal length and the clip as its background, so in the camera view the head sits on the face. The
+scene's frame rate is set to the footage's, so that every keyed frame shows the video frame that was
+tracked (a Movie Clip's start frame and offset and a strip's start and trim are respected).
+Footage of someone other than the enrolled person is refused (nothing keyed) unless the Performer
+is "Someone else" (retargeting). "Apply ARKit CSV..." does the same from a Live Link Face CSV.
 
 ``key_take(head_obj, take, context, name)`` and ``add_take_camera(...)`` are plain functions for
 other tools (bake) and scripts.
@@ -102,13 +106,23 @@ def _active_head(context):
     return obj
 
 
+def match_scene_fps(scene, fps: float) -> None:
+    """Set the scene's frame rate to the footage's (29.97 as 30 / 1.001), so one video frame is one
+    scene frame: a Movie Clip or movie strip then shows, at each keyed frame, the frame tracked."""
+    if fps <= 0:
+        return
+    whole = max(1, int(round(fps)))
+    scene.render.fps = whole
+    scene.render.fps_base = whole / float(fps)
+
+
 def _source_from_strip(context):
     ed = context.scene.sequence_editor
     strip = getattr(ed, "active_strip", None) if ed else None
     if strip is None or strip.type != "MOVIE":
         raise ValueError("the Video Sequencer has no active movie strip: select one, or pick a video file")
     path = Path(bpy.path.abspath(strip.filepath))
-    return path, strip.name, float(strip.frame_start), int(strip.frame_offset_start), int(strip.frame_final_duration)
+    return path, float(strip.frame_start), int(strip.frame_offset_start), int(strip.frame_final_duration)
 
 
 def _clip(context, name: str):
@@ -119,10 +133,8 @@ def _clip(context, name: str):
         return clip
     space = getattr(context, "space_data", None)
     clip = getattr(space, "clip", None)
-    if clip is None and len(bpy.data.movieclips):
-        clip = bpy.data.movieclips[0]
-    if clip is None:
-        raise ValueError("there is no Movie Clip: open one in the Movie Clip Editor, or pick a video file")
+    if clip is None:  # never a guess among the .blend's clips
+        raise ValueError("name the Movie Clip to track (or run Track from the Movie Clip Editor showing it)")
     return clip
 
 
@@ -149,6 +161,12 @@ class MAGIC_MIRROR_OT_track(Operator):
                            description="Also match the head's texture to the footage (E_flow): steadier pose, slower")
     add_camera: BoolProperty(name="Add Camera", default=True,
                              description="Add a camera with the footage's focal length and the clip as background")
+    performer: EnumProperty(
+        name="Performer",
+        items=[("ENROLLED", "The Enrolled Person", "The footage shows the person this head was enrolled from"),
+               ("OTHER", "Someone Else", "Retarget: fit the performer's own face from the footage and drive this "
+                                         "head with their expressions and head motion")],
+        default="ENROLLED")
 
     def invoke(self, context, event):
         if self.source == "FILE" and not self.filepath:
@@ -157,22 +175,34 @@ class MAGIC_MIRROR_OT_track(Operator):
         return self.execute(context)
 
     def _prepare(self, context):
-        """(path, label, scene frame of video frame 0, first frame, frame count or None, clip)."""
+        """(path, label, scene frame of video frame 0, first frame, frame count or None, clip); the
+        scene's frame rate is set to the footage's first, so frames below are scene = video frames."""
+        track = _engine()
         if self.source == "STRIP":
-            path, label, frame_start, offset, duration = _source_from_strip(context)
+            path = _source_from_strip(context)[0]
+        elif self.source == "CLIP":
+            clip = _clip(context, self.clip_name)
+            path = Path(bpy.path.abspath(clip.filepath))
+        else:
+            if not self.filepath:
+                raise ValueError("pick a video file")
+            path = Path(bpy.path.abspath(self.filepath))
+        if not path.is_file():
+            raise ValueError(f"{path} does not exist: pick a video file")
+        fps = track.video_info(path)[0]
+        match_scene_fps(context.scene, fps)
+        label = path.stem  # one naming rule for the take's Actions and camera, whatever the source
+        if self.source == "STRIP":
+            path, frame_start, offset, duration = _source_from_strip(context)
             clip = bpy.data.movieclips.load(str(path), check_existing=True)
             return path, label, frame_start, offset, duration, clip
         if self.source == "CLIP":
-            clip = _clip(context, self.clip_name)
-            path = Path(bpy.path.abspath(clip.filepath))
-            return path, clip.name, float(clip.frame_start), int(clip.frame_offset), None, clip
-        if not self.filepath:
-            raise ValueError("pick a video file")
-        path = Path(bpy.path.abspath(self.filepath))
-        if not path.is_file():
-            raise ValueError(f"{path} does not exist: pick a video file")
+            # scene frame f shows video frame f - frame_start + frame_offset (Blender's clip user)
+            return path, label, float(clip.frame_start - clip.frame_offset), int(clip.frame_offset), None, clip
         clip = bpy.data.movieclips.load(str(path), check_existing=True) if self.add_camera else None
-        return path, path.stem, float(context.scene.frame_current), 0, None, clip
+        if clip is not None:
+            clip.frame_start = int(context.scene.frame_current)
+        return path, label, float(context.scene.frame_current), 0, None, clip
 
     def execute(self, context):
         try:
@@ -189,6 +219,10 @@ class MAGIC_MIRROR_OT_track(Operator):
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         self._info = track.TrackInfo()
+        self._model = model
+        if self.performer == "OTHER":
+            model = track.template_model()  # the performer's shape is fitted once the footage is read
+        self._track_model = model
         fps, total = track.video_info(path)
         fps = fps if fps > 0 else 30.0
         start = first / fps
@@ -253,9 +287,20 @@ class MAGIC_MIRROR_OT_track(Operator):
             self.report({"ERROR"}, str(self._error or f"{self._path}: no frame could be tracked"))
             return {"CANCELLED"}
         from ..magic_mirror_addon.head import load_head
+        from ..magic_mirror_addon.track.identity import check_footage, face_landmarks, performer_model, pick_frames
 
         info = self._info
-        take = track.take_from_frames(self._results, info.fps, info.K, info.image_size, str(self._path),
+        retarget = self.performer == "OTHER"
+        try:  # someone else's face (without retargeting) or no face at all: an error, nothing keyed
+            check_footage(self._results, self._track_model, info.K, self._label, retarget=retarget)
+        except track.TrackError as exc:
+            self.report({"ERROR"}, str(exc).replace("--retarget", "Performer: Someone Else"))
+            return {"CANCELLED"}
+        results = self._results
+        if retarget:
+            performer, _ = performer_model(load_head(), info.K, pick_frames(face_landmarks(results)))
+            results = track.resolve_frames(results, performer, info.K)
+        take = track.take_from_frames(results, info.fps, info.K, info.image_size, str(self._path),
                                       load_head().expression_names)
         key_take(self._head, take, context, self._label, self._frame0)
         if self.add_camera:

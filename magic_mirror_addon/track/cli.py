@@ -1,4 +1,9 @@
-"""``track VIDEO --subject SUBJECT_DIR -o TAKE.npz [--csv ARKIT.csv] [--start S --end E]``.
+"""``track VIDEO --subject SUBJECT_DIR -o TAKE.npz [--csv ARKIT.csv] [--start S --end E] [--retarget]``.
+
+Without ``--retarget`` the footage must show the enrolled person: another person's face is
+refused (exit 1, nothing written). With it, the performer's own identity is fitted from the
+footage and the take drives the subject's head with the performer's expressions and head motion.
+A failed run (no face, someone else, a video that stops early) never replaces an existing take.
 
 Also ``track --csv RECORDING.csv --subject SUBJECT_DIR -o TAKE.npz`` (no video): a Live Link Face
 CSV read back into a take for the enrolled head.
@@ -32,6 +37,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                                            "enrollment if same image size, else estimated)")
     p.add_argument("--fps", type=float, default=None, help="reading --csv: its frame rate (default: from the "
                                                          "timecodes, else 60)")
+    p.add_argument("--retarget", action="store_true", help="the performer is someone else: fit their identity from "
+                                                         "the footage and drive --subject's head with their "
+                                                         "expressions and head motion")
     p.add_argument("--threads", type=int, default=1, help="OpenCV threads")
     p.set_defaults(func=run)
 
@@ -66,11 +74,14 @@ def run(args: argparse.Namespace) -> int:
 def _track(args, head) -> int:
     from ..face import FaceLandmarker
     from .arkit_csv import write_arkit_csv
-    from .pipeline import TrackInfo, track_video
+    from .identity import check_footage, face_landmarks, performer_model, pick_frames
+    from .model import template_model
+    from .pipeline import TrackInfo, resolve_frames, track_video
     from .report import take_report
     from .take import save_take, take_from_frames
 
-    model = _model(args.subject)
+    # retargeting reads the footage with the template first, then with the performer's fitted shape
+    model = template_model(head) if args.retarget else _model(args.subject)
     info = TrackInfo()
     lm = FaceLandmarker(threads=args.threads)
     results, error = [], None
@@ -90,19 +101,29 @@ def _track(args, head) -> int:
     print("", file=sys.stderr)
     if not results:
         raise error or TrackError(f"{args.video}: no frame could be tracked")
+    identity = check_footage(results, model, info.K, str(args.video), retarget=args.retarget)
+    if args.retarget:
+        model, identity = performer_model(head, info.K, pick_frames(face_landmarks(results)))
+        results = resolve_frames(results, model, info.K)
     take = take_from_frames(results, info.fps, info.K, info.image_size, str(args.video), head.expression_names)
-    save_take(take, args.output)
     report = take_report(take, results, info, seconds)
-    if error is not None:
+    report["identity_gap"] = round(identity.gap, 3) if identity is not None else None
+    report["retarget"] = bool(args.retarget)
+    output = args.output
+    if error is not None:  # a failed run keeps what it read beside the take, never over it
         report["error"] = str(error)
-    (args.output.parent / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+        output = args.output.with_name(args.output.stem + ".partial.npz")
+    save_take(take, output)
+    (output.parent / (output.stem + ".report.json" if error is not None else "report.json")).write_text(
+        json.dumps(report, indent=1) + "\n")
     if args.csv:
         write_arkit_csv(take, args.csv, head.expression_to_arkit, head.arkit_names)
-    print(f"{take.n_frames} frames -> {args.output}: {report['valid_frames']} valid, {len(report['lost_frames'])} "
+    print(f"{take.n_frames} frames -> {output}: {report['valid_frames']} valid, {len(report['lost_frames'])} "
           f"without the person, {len(report['flagged_frames'])} flagged; reprojection NME median "
           f"{report['reprojection_nme_pct_median']} %; intrinsics {info.intrinsics_source} "
           f"(focal {info.K[0, 0]:.1f} px); {report['frames_per_second']} frames/s")
     if error is not None:
-        print(f"error: {error}", file=sys.stderr)
+        print(f"error: {error}; the {take.n_frames} frames read are in {output}, {args.output} is untouched",
+              file=sys.stderr)
         return 1
     return 0

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..head import HeadModel, load_head
+from ..paths import MODELS_DIR
 from .errors import TrackError
 
 
@@ -70,6 +71,25 @@ def _landmark_basis(head: HeadModel, neutral: np.ndarray, deltas: np.ndarray) ->
     return base, basis
 
 
+RESPONSE_FILE = MODELS_DIR / "track" / "detector_response.npz"
+_correction_cache: dict = {}
+
+
+def detector_correction(head: HeadModel) -> np.ndarray:
+    """(468, 3, 46) the detector's measured landmark motion per unit minus the geometric one, on the
+    template (magic_mirror_dev/track_response.py builds it from renders through the real detector;
+    models/track/README.md). Zeros when the file is missing or was built for other expressions."""
+    key = (str(RESPONSE_FILE), tuple(head.expression_names))
+    if key not in _correction_cache:
+        c = np.zeros((468, 3, len(head.expression_names)))
+        if RESPONSE_FILE.is_file():
+            with np.load(RESPONSE_FILE) as z:
+                if list(z["expression_names"]) == list(head.expression_names):
+                    c = z["correction"].astype(np.float64)
+        _correction_cache[key] = c
+    return _correction_cache[key]
+
+
 OFFSET_RIDGE = 1e-2  # enrollment landmark offsets: ridge relative to the views' mean curvature (a few mm at most)
 
 
@@ -98,9 +118,10 @@ def enrollment_landmark_offset(model: TrackModel, cameras, view_landmarks: np.nd
 
 def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None = None, cameras=None,
                source: str = "", texture: np.ndarray | None = None,
-               view_landmarks: np.ndarray | None = None) -> TrackModel:
+               view_landmarks: np.ndarray | None = None, detector_response: bool = True) -> TrackModel:
     """The tracking model of a neutral and its 46 deltas; with the enrollment's ``cameras`` and the
-    ``view_landmarks`` detected on them (one (468, 2) array per camera), its landmark offsets too."""
+    ``view_landmarks`` detected on them (one (468, 2) array per camera), its landmark offsets too;
+    ``detector_response``: the basis is the detector's measured motion (detector_correction)."""
     head = head or load_head()
     neutral = np.asarray(neutral, np.float32)
     deltas = np.asarray(deltas, np.float32)
@@ -108,6 +129,8 @@ def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None =
         raise TrackError(f"{source or 'the subject'} does not have the head model's topology "
                          f"({neutral.shape} / {deltas.shape}): enroll it again with this version")
     base, basis = _landmark_basis(head, neutral, deltas)
+    if detector_response:
+        basis = basis + detector_correction(head)
     lw = head.landmark_weights.astype(np.float64) if head.landmark_weights is not None else np.ones(468)
     model = TrackModel(head, neutral, deltas, base, basis, lw, list(head.expression_names), list(cameras or []), source,
                        texture)
@@ -118,10 +141,12 @@ def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None =
     return model
 
 
-def template_model(head: HeadModel | None = None, texture: np.ndarray | None = None) -> TrackModel:
+def template_model(head: HeadModel | None = None, texture: np.ndarray | None = None,
+                   detector_response: bool = True) -> TrackModel:
     """The template head as the subject (no enrollment; ``texture`` in its UV atlas for E_flow)."""
     head = head or load_head()
-    return make_model(head.vertices, head.expression_deltas, head, source="template", texture=texture)
+    return make_model(head.vertices, head.expression_deltas, head, source="template", texture=texture,
+                      detector_response=detector_response)
 
 
 def subject_model(subject_dir: Path | str, head: HeadModel | None = None) -> TrackModel:

@@ -311,3 +311,26 @@ def track_video(path: Path | str, model: TrackModel, *, start: float | None = No
 def _chain(first, rest):
     yield first
     yield from rest
+
+
+def resolve_frames(results: list[FrameResult], model: TrackModel, K: np.ndarray,
+                   params: Params | None = None) -> list[FrameResult]:
+    """The same frames solved again with another model from their detected landmarks (no detector
+    run): retargeting re-reads the footage with the performer's own fitted shape. The solver
+    restarts where the original track did (no face, a cut)."""
+    solver = Solver(model, K, params)
+    out, last = [], None
+    with bounded_blas(1):
+        for r in results:
+            if not np.isfinite(r.landmarks).all():
+                solver.reset()
+                out.append(_nan_result(r.index, r.time, last, len(model.expression_names), r.event or "no face"))
+                continue
+            if r.event == "cut":
+                solver.reset()
+            sol = solver.solve(r.landmarks.astype(np.float64))
+            res = FrameResult(r.index, r.time, True, sol.residual > FLAG_NME or sol.occluded > OCCLUDED_FRACTION,
+                              sol.R, sol.t, sol.w.astype(np.float32), sol.residual, r.landmarks, r.event, r.solve_ms)
+            out.append(res)
+            last = res
+    return out

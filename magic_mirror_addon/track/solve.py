@@ -85,6 +85,8 @@ class Params:
     pose_iterations: int = 1  # Gauss-Newton steps per alternation (2 measured no better)
     sweeps: int = 12  # projected Newton iterations at most per weight solve
     huber: float = HUBER
+    spa_power: float = 0.0  # mu_spa per unit x (unit response / median response)^spa_power (see unit_response)
+    sm_power: float = 0.0  # mu_sm per unit x (unit response / median response)^sm_power
 
 
 @dataclass
@@ -159,6 +161,10 @@ class Solver:
         self.K = np.asarray(K, np.float64)
         self.params = params or Params()
         self.n = len(model.expression_names)
+        r = unit_response(model)
+        rel = r / float(np.median(r))
+        self.mu_spa = self.params.mu_spa * rel ** self.params.spa_power
+        self.mu_sm = self.params.mu_sm * rel ** self.params.sm_power
         self.reset()
 
     def reset(self) -> None:
@@ -246,13 +252,23 @@ class Solver:
         Jw = J * sw[:, None]
         H = 2.0 * (Jw.T @ J).astype(np.float64)
         c = (r0 - J @ w0).astype(np.float32)
-        g = 2.0 * (Jw.T @ c).astype(np.float64) + p.mu_spa
+        g = 2.0 * (Jw.T @ c).astype(np.float64) + self.mu_spa
         if len(self.history) == 2 and p.mu_sm > 0:  # E_sm: w(k) near 2 w(k-1) - w(k-2)
             pred = 2.0 * self.history[-1] - self.history[-2]
-            H[np.diag_indices(self.n)] += 2.0 * p.mu_sm
-            g -= 2.0 * p.mu_sm * pred
+            H[np.diag_indices(self.n)] += 2.0 * self.mu_sm
+            g -= 2.0 * self.mu_sm * pred
         H[np.diag_indices(self.n)] += RIDGE
         return box_qp(H, g, w0, p.sweeps)
+
+
+def unit_response(model: TrackModel) -> np.ndarray:
+    """(46,) how strongly each unit moves the landmarks, in E_fea's units: sqrt of the weighted sum of
+    the squared image-plane (x, z in head axes: a frontal view) landmark motion per unit weight,
+    over the squared eye-corner distance. E_fea's curvature along unit k is 2 x its square."""
+    b = model.basis
+    iod = float(np.linalg.norm(model.base[EYE_CORNERS[0]] - model.base[EYE_CORNERS[1]]))
+    planar = b[:, 0] ** 2 + b[:, 2] ** 2  # (468, 46)
+    return np.sqrt(np.maximum((model.weights[:, None] * planar).sum(0), 1e-18)) / iod
 
 
 def box_qp(H: np.ndarray, g: np.ndarray, w0: np.ndarray, iterations: int = 12) -> np.ndarray:

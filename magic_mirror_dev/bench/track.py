@@ -5,8 +5,10 @@ Sections (``--only a,b``; default all):
 ``parity``     landmarks on video vs MediaPipe's own video mode (``.side-venv-mediapipe``), every frame of
                ``../shared/media/lp_*.mp4`` (development footage, read only): our tracker with its
                periodic safety check, and without any periodic detection as the reference.
-``synthetic``  the template head rendered by Blender performing the scripted sequence (weights, pose,
-               vertices known): weight_mae (+ the all-zero floor), vertex_error_mm, pose_error_deg, solve_ms.
+``synthetic``  a synthetic subject far from the template and the template head, rendered by Blender
+               performing the strong performance (every unit up to 1, yaw +-30; weights, pose, vertices
+               known): per performed unit corr and slope, weight_mae beside the all-zero floor and the
+               template tracked with itself, vertex_error_mm, pose_error_deg, solve_ms.
 ``real``       lp_*.mp4 with the template head: reprojection_nme_pct_median, jitter.
 ``hamilton``   the Hamilton clip (cuts, several faces): lost and other-person frames.
 ``speed``      end_to_end_fps (decode -> keyed weights) at 480x480, 1 and 2 threads, decode + landmarks beside.
@@ -108,8 +110,11 @@ def _shape_error_mm(model, results, truth) -> float:
     return float(1000 * np.mean(out))
 
 
-def _synthetic_subject(head, log):
-    """(shape for the renderer, the tracker's model) of enroll-bench subject 0, sealed (its free-form
+SUBJECT_SEED, SUBJECT_SIGMA = 0, 1.667  # x identity_sigma: MakeHuman slider sigma 0.5, far from the template
+
+
+def _synthetic_subject(head, log, seed: int = SUBJECT_SEED, sigma: float = SUBJECT_SIGMA):
+    """(shape for the renderer, the tracker's model) of a synthetic subject, sealed (its free-form
     detail kept off the lids and lips, so that its blinks close and its lips meet: subjects.py): its
     true neutral with the template's 46 expressions and the astronaut texture performs; the tracker
     uses its enrollment from its own 5 neutral views (magic_mirror_dev.subjects, cached)."""
@@ -119,13 +124,24 @@ def _synthetic_subject(head, log):
 
     from .. import subjects
 
-    verts, paths, _ = subjects.render_subject(head, 0, sealed=True)
-    out = CACHE_DIR / "track_bench" / f"enroll_subject0_{paths[0].parent.name}"
+    verts, paths, _ = subjects.render_subject(head, seed, sigma=sigma, sealed=True)
+    out = CACHE_DIR / "track_bench" / f"enroll_subject{seed}_{paths[0].parent.name}"
     if not (out / "enrollment.npz").is_file():
-        log(f"enrolling synthetic subject 0 from its 5 views into {out}")
+        log(f"enrolling synthetic subject {seed} from its 5 views into {out}")
         run_enrollment(list(paths), out, overwrite=True)
     tex = subjects.astronaut_texture(head, 1024)
     return (verts, head.expression_deltas, tex), subject_model(out)
+
+
+def unit_stats(W: np.ndarray, gt: np.ndarray, names: list[str], moving: np.ndarray) -> dict:
+    """Per performed unit: (correlation, least-squares slope of tracked on true, MAE, all-zero MAE)."""
+    out = {}
+    for k in np.flatnonzero(moving):
+        w, g = W[:, k].astype(np.float64), gt[:, k].astype(np.float64)
+        corr = float(np.corrcoef(w, g)[0, 1]) if w.std() > 1e-6 else 0.0
+        slope = float(np.polyfit(g, w, 1)[0])
+        out[names[k]] = (corr, slope, float(np.abs(w - g).mean()), float(g.mean()))
+    return out
 
 
 def _track_synthetic(model, rendered, truth, flow: bool) -> tuple[dict, list]:
@@ -138,68 +154,61 @@ def _track_synthetic(model, rendered, truth, flow: bool) -> tuple[dict, list]:
     W = np.stack([r.weights for r in results])
     gt = truth["weights"]
     moving = gt.max(0) > 0.05
-    names = list(model.expression_names)
-    units = {names[k]: (float(np.abs(W[:, k] - gt[:, k]).mean()), float(gt[:, k].mean()),
-                        float(np.corrcoef(W[:, k], gt[:, k])[0, 1]) if W[:, k].std() > 1e-6 else 0.0)
-             for k in np.flatnonzero(moving)}
+    units = unit_stats(W, gt, list(model.expression_names), moving)
     return {
         "units": units,
-        "mae": float(np.abs(W - gt)[:, moving].mean()),
-        "floor": float(gt[:, moving].mean()),
+        "mae": float(np.abs(W - gt).mean()),
+        "floor": float(gt.mean()),
+        "mae_moving": float(np.abs(W - gt)[:, moving].mean()),
+        "floor_moving": float(gt[:, moving].mean()),
         "moving": int(moving.sum()),
         "pose": float(np.mean([rotation_angle_deg(r.rotation, R) for r, R in zip(results, truth["rotation"])])),
         "vertex": _vertex_error_mm(model, results, truth),
         "shape": _shape_error_mm(model, results, truth),
-        "corr": float(np.mean([np.corrcoef(W[:, k], gt[:, k])[0, 1] if W[:, k].std() > 1e-6 else 0.0
-                               for k in np.flatnonzero(moving)])),
+        "corr": float(np.mean([v[0] for v in units.values()])),
         "solve_ms": float(np.median(info.solve_ms)),
     }, results
 
 
-def _unit_groups(units: dict) -> dict:
-    """Per-unit (MAE, all-zero MAE, corr) averaged over the eye and brow units and over the rest
-    (mouth and jaw): the landmarks see the two groups very differently."""
-    out = {}
-    for group, pick in (("eyes_brows", lambda n: n.startswith(("eye", "brow"))),
-                        ("mouth_jaw", lambda n: not n.startswith(("eye", "brow")))):
-        vals = [v for n, v in units.items() if pick(n)]
-        if vals:
-            a = np.array(vals)
-            out[group] = (float(a[:, 0].mean()), float(a[:, 1].mean()), float(a[:, 2].mean()), len(vals))
-    return out
+TARGET_CORR, TARGET_SLOPE = 0.85, (0.7, 1.3)
 
 
-def _worst_units(units: dict, n: int = 5) -> str:
-    order = sorted(units, key=lambda k: units[k][1] - units[k][0])[:n]
-    return ", ".join(f"{k}: {units[k][0]:.3f} ({units[k][1]:.3f}, {units[k][2]:+.2f})" for k in order)
+def _unit_rows(sub: dict, tpl: dict) -> list[Row]:
+    rows = []
+    for name, (corr, slope, mae, zero) in sub["units"].items():
+        ok = corr >= TARGET_CORR and TARGET_SLOPE[0] <= slope <= TARGET_SLOPE[1]
+        t = tpl["units"].get(name, (0.0, 0.0, 0.0, 0.0))
+        rows.append(Row(f"unit_{name}", corr, "corr", f"slope {slope:+.2f}; MAE {mae:.3f} (all-zero {zero:.3f}); "
+                        f"template: corr {t[0]:.2f} slope {t[1]:+.2f}; {'met' if ok else 'NOT met'} "
+                        f"(corr >= {TARGET_CORR}, slope {TARGET_SLOPE[0]}-{TARGET_SLOPE[1]})"))
+    return rows
 
 
 def section_synthetic(args, log) -> list[Row]:
-    """Two synthetic subjects rendered by Blender performing the scripted sequence (48 frames,
-    256 x 256, tracked with the true K): enroll-bench subject 0 tracked with its own 5-view
-    enrollment (the figures), and the template head tracked with itself (model error excluded)."""
+    """Two synthetic subjects rendered by Blender performing the strong performance (every unit up to 1,
+    yaw +-30; 120 frames 256 x 256 at 30 fps, tracked with the true K): a synthetic subject far from
+    the template tracked with its own 5-view enrollment (the figures), and the template head tracked
+    with itself (model error excluded)."""
     import time
 
     from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.performance import strong_performance
     from magic_mirror_addon.threads import bounded_blas
     from magic_mirror_addon.track import Solver, template_model
 
     from .. import subjects
-    from ..performance import cached_performance, load_truth, scripted_performance
+    from ..performance import cached_performance, load_truth
 
     head = load_head()
-    perf = scripted_performance(SYNTH_FRAMES, 24.0)
+    perf = strong_performance(SYNTH_FRAMES, 30.0)
     shape, enrolled_model = _synthetic_subject(head, log)
     r_sub = cached_performance(perf, size=256, samples=4, shape=shape)
     r_tpl = cached_performance(perf, size=256, samples=4)
     t_sub, t_tpl = load_truth(r_sub.truth), load_truth(r_tpl.truth)
     tpl_model = template_model(texture=subjects.astronaut_texture(head, 1024))
     sub, res_sub = _track_synthetic(enrolled_model, r_sub, t_sub, False)
-    sub_f, _ = _track_synthetic(enrolled_model, r_sub, t_sub, True)
     tpl, _ = _track_synthetic(tpl_model, r_tpl, t_tpl, False)
-    tpl_f, _ = _track_synthetic(tpl_model, r_tpl, t_tpl, True)
-    log(f"synthetic: subject {sub} / flow {sub_f}; template {tpl} / flow {tpl_f}")
-    groups = _unit_groups(sub["units"])
+    log(f"synthetic: subject {sub}; template {tpl}")
     # the solve alone, timed again on the same landmarks (best of 3 passes: the cores are shared)
     lms = [r.landmarks for r in res_sub]
     best, best_cpu = [], []
@@ -214,30 +223,26 @@ def section_synthetic(args, log) -> list[Row]:
             cpu.append(1000 * (time.process_time() - c0))
         best.append(float(np.median(ms)))
         best_cpu.append(float(np.median(cpu)))
-    src = f"{SYNTH_FRAMES} frames 256x256 rendered by Blender, subject enrolled from its own 5 views"
+    met = sum(c >= TARGET_CORR and TARGET_SLOPE[0] <= s <= TARGET_SLOPE[1] for c, s, _, _ in sub["units"].values())
+    src = (f"strong performance, {SYNTH_FRAMES} frames 256x256 rendered by Blender, subject (sigma "
+           f"{SUBJECT_SIGMA:.2f} x identity sigma) enrolled from its own 5 views")
     return [
-        Row("weight_mae", sub["mae"], "", f"target <= 0.05; all-zero weights {sub['floor']:.4f} over the "
-            f"{sub['moving']} moving units; with E_flow {sub_f['mae']:.4f}; {src}"),
-        Row("weight_mae_zero_floor", sub["floor"], "", "MAE of all-zero weights over the same units"),
-        *[Row(f"weight_mae_{g}", mae, "", f"{n} moving units; all-zero {floor:.4f}; mean corr {corr:.3f}")
-          for g, (mae, floor, corr, n) in groups.items()],
-        Row("weight_units_worst", _worst_units(sub["units"]), "", "unit: MAE (all-zero MAE, corr); largest MAE minus "
-            "all-zero first"),
-        Row("weight_mae_template", tpl["mae"], "", f"template head tracked with itself (no enrollment error); "
-            f"with E_flow {tpl_f['mae']:.4f}; floor {tpl['floor']:.4f}"),
-        Row("vertex_error_mm", sub["vertex"], "mm", f"face region, one similarity for the take; with E_flow "
-            f"{sub_f['vertex']:.3f}; template {tpl['vertex']:.3f}"),
+        Row("weight_mae", sub["mae"], "", f"target <= 0.4 x all-zero = {0.4 * sub['floor']:.4f}; all-zero weights "
+            f"{sub['floor']:.4f} (46 units); template tracked with itself {tpl['mae']:.4f}; {src}"),
+        Row("weight_mae_ratio", sub["mae"] / sub["floor"], "", "weight MAE / all-zero MAE (target <= 0.4)"),
+        Row("weight_mae_performed", sub["mae_moving"], "", f"over the {sub['moving']} performed units; all-zero "
+            f"{sub['floor_moving']:.4f}; template {tpl['mae_moving']:.4f}"),
+        Row("units_met", f"{met}/{len(sub['units'])}", "", f"performed units with corr >= {TARGET_CORR} and slope "
+            f"{TARGET_SLOPE[0]}-{TARGET_SLOPE[1]}"),
+        *_unit_rows(sub, tpl),
+        Row("weight_corr", sub["corr"], "", f"mean correlation over the performed units; template {tpl['corr']:.3f}"),
+        Row("vertex_error_mm", sub["vertex"], "mm", f"face region, one similarity for the take; template "
+            f"{tpl['vertex']:.3f}"),
         Row("vertex_error_mm_per_frame", sub["shape"], "mm", f"one similarity per frame (pose error removed); "
-            f"with E_flow {sub_f['shape']:.3f}; template {tpl['shape']:.3f}"),
-        Row("weight_corr", sub["corr"], "", f"mean correlation with the truth over the moving units (0 for a unit "
-            f"never moved); with E_flow {sub_f['corr']:.3f}; template {tpl['corr']:.3f}"),
-        Row("pose_error_deg", sub["pose"], "deg", f"mean rotation error, head turns up to 40 deg; with E_flow "
-            f"{sub_f['pose']:.3f}; template {tpl['pose']:.3f} / {tpl_f['pose']:.3f}"),
-        Row("flow_term_gain", sub["mae"] - sub_f["mae"], "", f"weight MAE without E_flow minus with it "
-            f"(template: {tpl['mae'] - tpl_f['mae']:+.4f})"),
+            f"template {tpl['shape']:.3f}"),
+        Row("pose_error_deg", sub["pose"], "deg", f"mean rotation error, yaw up to 30 deg; template {tpl['pose']:.3f}"),
         Row("solve_ms", min(best_cpu), "ms", f"target <= 3 ms per frame; the process's CPU time, 1 thread, median, "
-            f"best of 3 (wall {min(best):.2f} ms on the shared cores); with E_flow (render + flow + 2 solves) "
-            f"{sub_f['solve_ms']:.2f} ms wall"),
+            f"best of 3 (wall {min(best):.2f} ms on the shared cores)"),
     ]
 
 
@@ -377,7 +382,7 @@ def section_speed(args, log) -> list[Row]:
     return rows
 
 
-SYNTH_FRAMES = 48
+SYNTH_FRAMES = 120
 REAL_FRAMES = 120
 SECTIONS = {"parity": section_parity, "synthetic": section_synthetic, "real": section_real,
             "hamilton": section_hamilton, "speed": section_speed}

@@ -1,0 +1,142 @@
+"""Whose face is it? The performer's identity fitted from the footage's landmarks.
+
+Two uses: refusing footage of someone other than the enrolled person (``identity_gap``), and
+retargeting, where the performer is someone else on purpose and the tracker needs the
+performer's own shape to read the expressions (``performer_model``).
+
+With the poses and weights of a few tracked frames held, the landmarks are linear in a change
+d alpha of the head model's identity coefficients (the same embedding and shrink as the
+expressions, model.py): a ridge-regularized least squares over the frames (E_fea plus the
+identity prior of the enrollment's coarse fit, ``|d alpha / sigma|^2``), alternated with re-solving
+the frames. The size of the change, ``|d alpha / sigma|`` (RMS over the coefficients, in prior
+standard deviations), says how far the footage's face is from the model's: an enrolled person
+seen in their own footage needs almost none; another person needs about as much as two random
+people differ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..face.metrics import EYE_CORNERS
+from .model import TrackModel, make_model
+from .solve import Solver, _project, _projection_jacobian
+
+IDENTITY_FRAMES = 16  # frames (spread over the clip) the identity is fitted on
+IDENTITY_PRIOR = 2e-3  # weight of |d alpha / sigma|^2 against E_fea summed over the frames (per frame)
+IDENTITY_ROUNDS = 3
+
+
+@dataclass
+class IdentityFit:
+    delta: np.ndarray  # (K,) identity change that explains the footage
+    gap: float  # RMS of delta / sigma
+    nme_before: float
+    nme_after: float
+
+
+def identity_landmark_basis(model: TrackModel) -> np.ndarray:
+    """(468, 3, K) landmark motion per identity coefficient, shrunk as the model's landmarks."""
+    head = model.head
+    tri = head.triangles[head.landmark_triangles]
+    bary = head.landmark_barycentrics.astype(np.float64)
+    E = np.einsum("lk,nlkc->lcn", bary, head.identity_basis[:, tri].astype(np.float64))
+    s = head.landmark_shape_shrink
+    if s is not None:
+        E = E * (1.0 - s.astype(np.float64))[:, :, None]
+    return E
+
+
+def pick_frames(landmarks: list[np.ndarray], n: int = IDENTITY_FRAMES) -> list[np.ndarray]:
+    """Up to n landmark sets spread evenly over the clip (frames without a face skipped)."""
+    seen = [u for u in landmarks if u is not None and np.isfinite(u).all()]
+    if len(seen) <= n:
+        return seen
+    return [seen[int(i)] for i in np.linspace(0, len(seen) - 1, n).round()]
+
+
+def fit_identity(model: TrackModel, K: np.ndarray, landmarks: list[np.ndarray], rounds: int = IDENTITY_ROUNDS,
+                 prior: float = IDENTITY_PRIOR) -> IdentityFit:
+    """The identity change (head coefficients) that best explains ``landmarks`` (a few frames of
+    one face, (468, 2) px each) with ``model``, each frame's pose and weights re-solved per round."""
+    E = identity_landmark_basis(model)
+    sigma = model.head.identity_sigma.astype(np.float64)
+    nK = E.shape[2]
+    delta = np.zeros(nK)
+    trial = TrackModel(**{**model.__dict__})
+    base0 = model.base.copy()
+    before = after = float("nan")
+    for rnd in range(rounds + 1):
+        trial.base = base0 + E @ delta
+        H = np.zeros((nK, nK))
+        g = np.zeros(nK)
+        res = []
+        for u in landmarks:
+            sol = Solver(trial, K).solve(u)  # each frame on its own (no temporal terms)
+            res.append(sol.residual)
+            if rnd == rounds:
+                continue
+            P = trial.landmarks(sol.w, sol.R, sol.t)
+            X = P @ sol.R.T + sol.t
+            scale = max(float(np.linalg.norm(u[EYE_CORNERS[0]] - u[EYE_CORNERS[1]])), 1.0)
+            r = ((_project(X, K) - u[:, :2]) / scale).reshape(-1)
+            J = np.einsum("lij,ljn->lin", (_projection_jacobian(X, K) / scale) @ sol.R, E).reshape(-1, nK)
+            wt = np.repeat(model.weights, 2)
+            H += (J * wt[:, None]).T @ J
+            g += (J * wt[:, None]).T @ r
+        if rnd == 0:
+            before = float(np.mean(res))
+        after = float(np.mean(res))
+        if rnd == rounds:
+            break
+        lam = prior * len(landmarks) / sigma ** 2
+        # solve for the total delta: (H + lam) d = H delta - g (the prior pulls delta itself to 0)
+        delta = np.linalg.solve(H + np.diag(lam), H @ delta - g)
+    return IdentityFit(delta, float(np.sqrt(np.mean((delta / sigma) ** 2))), before, after)
+
+
+def performer_model(head, K: np.ndarray, landmarks: list[np.ndarray], rounds: int = IDENTITY_ROUNDS) -> tuple[TrackModel, IdentityFit]:
+    """Retargeting: the tracking model of the performer in the footage (no enrollment): the template
+    with the identity fitted from ``landmarks`` (the template's expressions on it)."""
+    from .model import template_model
+
+    tpl = template_model(head)
+    fit = fit_identity(tpl, K, landmarks, rounds)
+    neutral = head.shape(identity=fit.delta)
+    return make_model(neutral, head.expression_deltas, head, source="performer (fitted from the footage)"), fit
+
+
+# |d alpha / sigma| RMS above which the footage's face is not the enrolled person (calibrated in
+# bench track's "identity" section: see IDENTITY_GAP_NOTE there)
+OTHER_PERSON_GAP = 0.35
+MIN_FACE_FRAMES = 1
+
+
+def face_landmarks(results: list) -> list[np.ndarray]:
+    """The detected landmarks of the frames that saw a face."""
+    return [r.landmarks.astype(np.float64) for r in results if np.isfinite(r.landmarks).all()]
+
+
+def check_footage(results: list, model: TrackModel, K: np.ndarray, source: str, retarget: bool = False) -> IdentityFit | None:
+    """Raise TrackError when the footage cannot make a take for ``model``: no face at all, or (without
+    ``retarget``) the face is someone else's: most frames were followed as another person, or
+    the identity the footage asks for is far from the enrolled one (``OTHER_PERSON_GAP``)."""
+    from .errors import TrackError
+
+    faces = face_landmarks(results)
+    if len(faces) < MIN_FACE_FRAMES:
+        raise TrackError(f"{source}: no face found in any of its {len(results)} frames: pick footage that shows "
+                         "the person's face (at least about an eighth of the picture)")
+    if retarget:
+        return None
+    other = sum(r.event == "other person" for r in results)
+    fit = fit_identity(model, K, pick_frames(faces))
+    if other > 0.5 * len(faces) or fit.gap > OTHER_PERSON_GAP:
+        raise TrackError(
+            f"{source}: the face is not the enrolled person's ({model.source}): {other} of {len(faces)} frames with "
+            f"a face were followed as someone else, and the footage's face is {fit.gap:.2f} prior deviations from "
+            f"the enrolled one (the same person: below {OTHER_PERSON_GAP}). To drive this head with another "
+            "performer, track with --retarget (in the Track panel: Performer: someone else)")
+    return fit

@@ -1,0 +1,84 @@
+"""Refusing what is wrong: footage of someone else, footage without a face, a failed run over an
+existing take; and retargeting (the performer's identity fitted from the footage). The template
+head's Blender-rendered clip (track_helpers), run through the real landmark model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from track_helpers import performance as _performance
+
+
+@pytest.fixture(scope="module")
+def performance():
+    return _performance()
+
+
+@pytest.fixture(scope="module")
+def tracked(performance):
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.track import template_model, track_video
+
+    rendered, truth = performance
+    return list(track_video(rendered.video, template_model(), K=truth["K"], landmarker=FaceLandmarker(threads=1)))
+
+
+def _stranger(head, scale: float = 2.5):
+    """A model of someone else: the template moved 2.5 prior deviations along a fixed identity
+    direction (a long, wide face), the template's expressions on it."""
+    from magic_mirror_addon.track import make_model
+
+    rng = np.random.default_rng(5)
+    alpha = rng.normal(size=len(head.identity_sigma)) * head.identity_sigma * scale
+    return make_model(head.shape(identity=alpha), head.expression_deltas, head, source="stranger")
+
+
+def test_someone_else_is_refused_and_the_right_person_is_not(performance, tracked):
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import TrackError, resolve_frames, template_model
+    from magic_mirror_addon.track.identity import OTHER_PERSON_GAP, check_footage
+
+    rendered, truth = performance
+    head = load_head()
+    fit = check_footage(tracked, template_model(head), truth["K"], "clip")  # the template's own clip: accepted
+    assert fit is not None and fit.gap < OTHER_PERSON_GAP
+    stranger = _stranger(head)
+    as_stranger = resolve_frames(tracked, stranger, truth["K"])
+    with pytest.raises(TrackError, match="--retarget") as err:
+        check_footage(as_stranger, stranger, truth["K"], "clip")
+    assert "frames" in str(err.value)
+    assert check_footage(as_stranger, stranger, truth["K"], "clip", retarget=True) is None
+
+
+def test_retarget_fits_the_performer_and_recovers_the_weights(performance, tracked):
+    """The stranger's head is driven by the template's clip: the performer's identity is fitted from
+    the footage, and the re-solved weights follow the performance as well as tracking the template
+    with itself does."""
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import resolve_frames
+    from magic_mirror_addon.track.identity import face_landmarks, performer_model, pick_frames
+
+    rendered, truth = performance
+    head = load_head()
+    model, fit = performer_model(head, truth["K"], pick_frames(face_landmarks(tracked)))
+    assert fit.nme_after <= fit.nme_before
+    res = resolve_frames(tracked, model, truth["K"])
+    W = np.stack([r.weights for r in res])
+    W0 = np.stack([r.weights for r in tracked])
+    jaw = head.expression_names.index("jawOpen")
+    assert np.corrcoef(W[:, jaw], truth["weights"][:, jaw])[0, 1] > 0.8
+    assert np.abs(W - truth["weights"]).mean() < np.abs(W0 - truth["weights"]).mean() + 0.02
+
+
+def test_a_video_without_a_face_exits_1_and_an_existing_take_is_kept(tmp_path):
+    from magic_mirror_addon.cli import main
+    from magic_mirror_addon.performance import write_mp4
+
+    rng = np.random.default_rng(0)
+    noise = write_mp4(tmp_path / "noise.mp4", [rng.integers(0, 255, (160, 160, 3), np.uint8) for _ in range(12)], 30.0)
+    take = tmp_path / "take.npz"
+    take.write_bytes(b"an earlier take")
+    assert main(["track", str(noise), "-o", str(take)]) == 1
+    assert take.read_bytes() == b"an earlier take"
+    assert not (tmp_path / "report.json").exists()
