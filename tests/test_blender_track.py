@@ -87,7 +87,7 @@ def test_track_from_a_movie_clip_keys_shape_keys_and_transform(magic_mirror, per
     clip.frame_start = 5
     bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 24, 1.0
     assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name) == {"FINISHED"}
-    _check_keys(bpy, head, [5.0 + i for i in range(N_FRAMES)], clip.name)
+    _check_keys(bpy, head, [5.0 + i for i in range(N_FRAMES)], "performance")  # the file's stem, any source
     # the template head has no enrollment camera: the focal length is estimated from the footage
     lens_truth = truth["K"][0, 0] * 36.0 / 192
     assert 0.5 * lens_truth < bpy.context.scene.camera.data.lens < 2.0 * lens_truth
@@ -113,6 +113,57 @@ def test_track_from_the_active_sequencer_strip(magic_mirror, performance):
     ed.active_strip = strip
     assert bpy.ops.magic_mirror.track(source="STRIP") == {"FINISHED"}
     _check_keys(bpy, head, [20.0 + 3 + i for i in range(8)], "performance")
+
+
+def _shown_frame(bpy, tmp_path, frame: int, video_frames: list) -> int:
+    """The video frame the sequencer shows at scene ``frame`` (its render matched to the decoded frames)."""
+    from magic_mirror_addon.face import read_image
+
+    scene = bpy.context.scene
+    scene.frame_set(frame)
+    scene.render.use_sequencer = True
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.filepath = str(tmp_path / f"shown_{frame}.png")
+    bpy.ops.render.render(write_still=True)
+    img = read_image(scene.render.filepath).astype(np.float32)
+    return int(np.argmin([np.abs(img - v.astype(np.float32)).mean() for v in video_frames]))
+
+
+def test_keys_land_on_the_frames_the_strip_shows(magic_mirror, performance, tmp_path):
+    """30 fps footage in a 24 fps scene: the scene takes the footage's rate, and at every keyed frame
+    the sequencer shows the video frame that frame's key was tracked from."""
+    bpy = magic_mirror
+    from magic_mirror_addon.face import iter_video_frames
+    from magic_mirror_addon.performance import write_mp4
+
+    rendered, _ = performance
+    video = write_mp4(tmp_path / "clip30.mp4", rendered.frames, 30.0)
+    frames = list(iter_video_frames(video))
+    head = _template_head(bpy)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 24, 1.0
+    ed = scene.sequence_editor_create()
+    strips = ed.strips if hasattr(ed, "strips") else ed.sequences
+    strip = strips.new_movie("clip30.mp4", str(video), channel=1, frame_start=10)
+    strip.frame_offset_start = 2
+    strip.frame_final_duration = 9
+    ed.active_strip = strip
+    assert bpy.ops.magic_mirror.track(source="STRIP") == {"FINISHED"}
+    assert scene.render.fps / scene.render.fps_base == pytest.approx(30.0)
+    assert head.animation_data.action.name.startswith("clip30")  # the file's stem, not the strip's name
+    keyed = [k.co[0] for k in _curves(bpy, head)[("location", 0)].keyframe_points]
+    assert keyed == pytest.approx([12.0 + i for i in range(9)])
+    for j in (0, 4, 8):  # tracked video frames 2, 6, 10
+        assert _shown_frame(bpy, tmp_path, int(keyed[j]), frames) == 2 + j
+
+
+def test_a_movie_clip_source_needs_a_name(magic_mirror, performance):
+    bpy = magic_mirror
+    rendered, _ = performance
+    _template_head(bpy)
+    bpy.data.movieclips.load(str(rendered.video))
+    with pytest.raises(RuntimeError, match="name the Movie Clip"):
+        bpy.ops.magic_mirror.track(source="CLIP", clip_name="")
 
 
 def test_apply_arkit_csv(magic_mirror, tmp_path):
