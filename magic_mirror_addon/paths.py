@@ -29,6 +29,10 @@ MEDIAPIPE_MODELS = {
         "mediapipe/modules/face_landmark/face_landmark.tflite",
         "a2f063148e9ea5ac92e01c4734181a5e",
     ),
+    "iris_landmark.tflite": (  # eye contours and iris of the tracker (face/iris.py)
+        "mediapipe/modules/iris_landmark/iris_landmark.tflite",
+        "cd0a517bcf834005853eeb2254f95fa3",
+    ),
     "selfie_segmentation.tflite": (  # the person mask of the textures (texture/segment.py)
         "mediapipe/modules/selfie_segmentation/selfie_segmentation.tflite",
         "16db9d4b2d1b11a174af22cb5040817a",

@@ -7,10 +7,13 @@ fitting the geometric motion sees a third of a blink and reads it as a sixth of 
 the L1 term, none). Here the template head (astronaut texture, the performance camera) is rendered
 by Blender neutral and with each of the 46 units at RESPONSE_AMPLITUDES, from RESPONSE_YAWS, and
 the real detector runs on every render (a refined static pass, as the tracker's tracking mode). Per
-landmark and unit, the 3D head-frame motion whose projections best explain the detected 2D motion
-over all views and amplitudes (least squares, a ridge toward the geometric motion) is the
-*detected* response; the file stores it minus the geometric one (the correction the tracker adds
-to any subject's geometric basis, track/model.py).
+unit, the scale of its geometric landmark motion (projected into each view) that best explains the
+detected 2D motion over all views, after removing the small similarity by which two detector
+passes differ (``aligned``), is the unit's *detector gain*; the tracker scales any subject's
+geometric basis by it (track/model.py). A per-landmark 3D response (least squares per landmark,
+a ridge toward the geometric motion) was tried first: on the synthetic bench it tracked worse
+(the blink best explained at 0 with the true pose), its per-landmark noise (0.5-1 mm where the unit
+moves nothing) being as large as a lid's motion.
 
     .venv/bin/python -m magic_mirror_dev.track_response     # renders cached in models/cache/performances
 """
@@ -34,7 +37,7 @@ RESPONSE_UNITS = ("eyeBlinkLeft", "eyeBlinkRight", "eyeSquintLeft", "eyeSquintRi
                   "browOuterUpRight", "jawOpen", "mouthFunnel", "mouthPucker", "mouthSmileLeft", "mouthSmileRight",
                   "mouthFrownLeft", "mouthFrownRight", "mouthClose")
 RESPONSE_SIZE = 256
-RESPONSE_RIDGE = 0.05  # relative to the views' mean curvature: a landmark the views do not pin stays geometric
+GAIN_RANGE = (0.1, 1.5)
 OUT = MODELS_DIR / "track" / "detector_response.npz"
 
 
@@ -59,52 +62,61 @@ def response_performance(names: list[str]):
 
 
 def detect_all(frames: list[Path]) -> np.ndarray:
-    """(N, 468, 2) landmarks of the renders (NaN where no face)."""
+    """(N, 468, 2) landmarks of the renders (NaN where no face), the lids from the iris model."""
     import cv2
 
     from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.face.iris import IrisLandmarker
 
     lm = FaceLandmarker(threads=1)
+    iris = IrisLandmarker()  # the lids as the tracker sees them
     out = np.full((len(frames), 468, 2), np.nan)
     for i, p in enumerate(frames):
-        rgb = cv2.imread(str(p))[:, :, ::-1]
-        faces = lm.detect(np.ascontiguousarray(rgb), refine=True)
+        rgb = np.ascontiguousarray(cv2.imread(str(p))[:, :, ::-1])
+        faces = lm.detect(rgb, refine=True)
         if faces:
-            out[i] = faces[0].landmarks[:, :2]
+            out[i] = iris.refine(rgb, faces[0].landmarks)[0][:, :2]
     return out
 
 
-def solve_response(model, truth: dict, keys: list, detected: np.ndarray, ridge: float = RESPONSE_RIDGE) -> np.ndarray:
-    """(468, 3, 46) detected head-frame landmark motion per unit weight (see the module docstring)."""
-    from magic_mirror_addon.face.metrics import EYE_CORNERS
-    from magic_mirror_addon.track.solve import _project, _projection_jacobian
+STILL = 0.1  # landmarks a unit moves less than this fraction of its largest motion anchor the alignment
+
+
+def aligned(u: np.ndarray, u0: np.ndarray, motion: np.ndarray) -> np.ndarray:
+    """``u`` moved by the 2D similarity that best puts the landmarks the unit does not move onto
+    ``u0``: two detector passes on renders of the same pose differ by a small shift and scale of
+    the whole mesh (the crop is recomputed), about as large as a blink's lid motion; the pose
+    absorbs it while tracking, so it is no part of the unit's response."""
+    from magic_mirror_addon.enroll.fit import umeyama
+
+    g = np.linalg.norm(motion, axis=1)
+    still = g < STILL * g.max()
+    pad = lambda a: np.concatenate([a.astype(np.float64), np.zeros((len(a), 1))], 1)  # noqa: E731 (2D as z = 0)
+    s, R, t = umeyama(pad(u[still]), pad(u0[still]))
+    return (s * pad(u) @ R.T + t)[:, :2]
+
+
+def solve_gain(model, truth: dict, keys: list, detected: np.ndarray) -> np.ndarray:
+    """(46,) per unit: the least-squares scale of its geometric landmark motion, projected into each
+    view, that best explains the detected (aligned) motion, over the views; 1 for units not rendered."""
+    from magic_mirror_addon.track.solve import _projection_jacobian
 
     K = np.asarray(truth["K"], np.float64)
     n_units = model.basis.shape[2]
-    A = np.zeros((n_units, 468, 3, 3))
-    b = np.zeros((n_units, 468, 3))
+    num, den = np.zeros(n_units), np.zeros(n_units)
     neutral_of = {yaw: i for i, (yaw, k, a) in enumerate(keys) if k < 0}
     for i, (yaw, k, a) in enumerate(keys):
-        if k < 0:
-            continue
         j = neutral_of[yaw]
-        if np.isnan(detected[i]).any() or np.isnan(detected[j]).any():
+        if k < 0 or np.isnan(detected[i]).any() or np.isnan(detected[j]).any():
             continue
         R, t = truth["rotation"][j].astype(np.float64), truth["translation"][j].astype(np.float64)
         X = model.landmarks(np.zeros(n_units), R, t) @ R.T + t
-        J = a * (_projection_jacobian(X, K) @ R)  # (468, 2, 3): px per head metre of the unit's motion
-        u0 = detected[j]
-        s2 = max(float(np.sum((u0[EYE_CORNERS[0]] - u0[EYE_CORNERS[1]]) ** 2)), 1.0)
-        d = detected[i] - u0
-        A[k] += np.einsum("lij,lik->ljk", J, J) / s2
-        b[k] += np.einsum("lij,li->lj", J, d) / s2
-    lam = ridge * float(np.trace(A, axis1=2, axis2=3)[A.any((2, 3))].mean()) / 3.0
-    geo = np.moveaxis(model.basis, 2, 0)  # (46, 468, 3)
-    rhs = b + lam * geo
-    sol = np.linalg.solve(A + lam * np.eye(3), rhs[..., None])[..., 0]
-    measured = A.any((1, 2, 3))
-    sol[~measured] = geo[~measured]  # units not rendered keep their geometric motion
-    return np.moveaxis(sol, 0, 2)
+        geo = a * np.einsum("lij,lj->li", _projection_jacobian(X, K) @ R, model.basis[:, :, k])  # px
+        d = aligned(detected[i], detected[j], model.basis[:, :, k]) - detected[j]
+        lw = model.weights[:, None]
+        num[k] += float((lw * d * geo).sum())
+        den[k] += float((lw * geo * geo).sum())
+    return np.where(den > 0, num / np.maximum(den, 1e-12), 1.0)
 
 
 def build(out: Path = OUT, log=print) -> Path:
@@ -121,16 +133,14 @@ def build(out: Path = OUT, log=print) -> Path:
     log("detecting")
     detected = detect_all(rendered.frames)
     model = template_model(head, detector_response=False)
-    geometric = model.basis.copy()
-    response = solve_response(model, truth, keys, detected)
-    correction = (response - geometric).astype(np.float32)
-    gain = np.linalg.norm(response, axis=(0, 1)) / np.maximum(np.linalg.norm(geometric, axis=(0, 1)), 1e-12)
+    gain = np.clip(solve_gain(model, truth, keys, detected), GAIN_RANGE[0], GAIN_RANGE[1])
     for name, g in zip(head.expression_names, gain):
-        log(f"  {name:22s} detected / geometric landmark motion {g:.2f}")
+        if name in RESPONSE_UNITS:
+            log(f"  {name:22s} detected / geometric landmark motion {g:.2f}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out, correction=correction, expression_names=np.array(head.expression_names),
-                        yaws=np.array(RESPONSE_YAWS), amplitudes=np.array(RESPONSE_AMPLITUDES),
-                        size=np.int32(RESPONSE_SIZE), ridge=np.float64(RESPONSE_RIDGE),
+    np.savez_compressed(out, gain=gain.astype(np.float32), expression_names=np.array(head.expression_names),
+                        units=np.array(RESPONSE_UNITS), yaws=np.array(RESPONSE_YAWS),
+                        amplitudes=np.array(RESPONSE_AMPLITUDES), size=np.int32(RESPONSE_SIZE),
                         missed=np.int32(np.isnan(detected[:, 0, 0]).sum()))
     log(f"wrote {out} ({int(np.isnan(detected[:, 0, 0]).sum())} renders without a face)")
     return out

@@ -108,9 +108,11 @@ def performer_model(head, K: np.ndarray, landmarks: list[np.ndarray], rounds: in
     return make_model(neutral, head.expression_deltas, head, source="performer (fitted from the footage)"), fit
 
 
-# |d alpha / sigma| RMS above which the footage's face is not the enrolled person (calibrated in
-# bench track's "identity" section: see IDENTITY_GAP_NOTE there)
-OTHER_PERSON_GAP = 0.35
+# |d alpha / sigma| RMS above which the footage's face is not the enrolled person. Measured (bench
+# track, 256 px renders): a clip of the enrolled synthetic subject on its own model 0.08, the template's
+# clip on the template (no enrollment offsets) 0.16; the subject's clip (slider sigma 0.5 from the
+# template) on the template 0.34
+OTHER_PERSON_GAP = 0.25
 MIN_FACE_FRAMES = 1
 
 

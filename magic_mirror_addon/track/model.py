@@ -72,22 +72,25 @@ def _landmark_basis(head: HeadModel, neutral: np.ndarray, deltas: np.ndarray) ->
 
 
 RESPONSE_FILE = MODELS_DIR / "track" / "detector_response.npz"
-_correction_cache: dict = {}
+_gain_cache: dict = {}
 
 
-def detector_correction(head: HeadModel) -> np.ndarray:
-    """(468, 3, 46) the detector's measured landmark motion per unit minus the geometric one, on the
-    template (magic_mirror_dev/track_response.py builds it from renders through the real detector;
-    models/track/README.md). Zeros when the file is missing or was built for other expressions."""
+def detector_gain(head: HeadModel) -> np.ndarray:
+    """(46,) per unit, how much of its geometric landmark motion the detector (mesh + iris lids)
+    actually shows, measured on Blender renders of the template through the real models
+    (magic_mirror_dev/track_response.py; models/track/README.md): jawOpen 0.68, the blinks 0.75-0.8,
+    the smiles 0.5-0.64, the brows 0.14-0.37. The tracking basis is the geometric one times this, so
+    that a weight of 1 is a full unit as the detector sees it. Ones when the file is missing or was
+    built for other expressions."""
     key = (str(RESPONSE_FILE), tuple(head.expression_names))
-    if key not in _correction_cache:
-        c = np.zeros((468, 3, len(head.expression_names)))
+    if key not in _gain_cache:
+        g = np.ones(len(head.expression_names))
         if RESPONSE_FILE.is_file():
             with np.load(RESPONSE_FILE) as z:
                 if list(z["expression_names"]) == list(head.expression_names):
-                    c = z["correction"].astype(np.float64)
-        _correction_cache[key] = c
-    return _correction_cache[key]
+                    g = z["gain"].astype(np.float64)
+        _gain_cache[key] = g
+    return _gain_cache[key]
 
 
 OFFSET_RIDGE = 1e-2  # enrollment landmark offsets: ridge relative to the views' mean curvature (a few mm at most)
@@ -121,7 +124,7 @@ def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None =
                view_landmarks: np.ndarray | None = None, detector_response: bool = True) -> TrackModel:
     """The tracking model of a neutral and its 46 deltas; with the enrollment's ``cameras`` and the
     ``view_landmarks`` detected on them (one (468, 2) array per camera), its landmark offsets too;
-    ``detector_response``: the basis is the detector's measured motion (detector_correction)."""
+    ``detector_response``: the basis scaled by the detector's measured gain per unit (detector_gain)."""
     head = head or load_head()
     neutral = np.asarray(neutral, np.float32)
     deltas = np.asarray(deltas, np.float32)
@@ -130,7 +133,7 @@ def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None =
                          f"({neutral.shape} / {deltas.shape}): enroll it again with this version")
     base, basis = _landmark_basis(head, neutral, deltas)
     if detector_response:
-        basis = basis + detector_correction(head)
+        basis = basis * detector_gain(head)[None, None, :]
     lw = head.landmark_weights.astype(np.float64) if head.landmark_weights is not None else np.ones(468)
     model = TrackModel(head, neutral, deltas, base, basis, lw, list(head.expression_names), list(cameras or []), source,
                        texture)
@@ -164,4 +167,21 @@ def subject_model(subject_dir: Path | str, head: HeadModel | None = None) -> Tra
 
             texture = read_image(path)
             break
-    return make_model(e.neutral, e.expression_deltas, head, e.cameras, str(subject_dir), texture, e.view_landmarks)
+    return make_model(e.neutral, e.expression_deltas, head, e.cameras, str(subject_dir), texture,
+                      refined_view_landmarks(e.view_landmarks, e.view_paths))
+
+
+def refined_view_landmarks(view_landmarks, view_paths):
+    """The enrollment views' landmarks with the lids from the iris model, as the tracker sees them
+    (face/iris.py), so that the enrollment offsets are those of the same detector; as stored when
+    the view images are missing (an older enrollment folder)."""
+    if view_landmarks is None or not view_paths or len(view_paths) != len(view_landmarks):
+        return view_landmarks
+    from ..face import read_image
+    from ..face.iris import IrisLandmarker
+
+    try:
+        iris = IrisLandmarker()
+        return np.stack([iris.refine(read_image(p), u)[0] for p, u in zip(view_paths, view_landmarks)])
+    except Exception:  # a missing model file or an unreadable view: the stored ones
+        return view_landmarks

@@ -136,9 +136,10 @@ def _solve_with_flow(solver: Solver, flow_term, u: np.ndarray, rgb: np.ndarray, 
 def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *, K: np.ndarray | None = None,
                  landmarker: FaceLandmarker | None = None, params: Params | None = None, first_index: int = 0,
                  info: TrackInfo | None = None, flow: bool = False, should_cancel: Callable[[], bool] | None = None,
-                 focal: float | None = None, occlusion_check: bool = True) -> Iterator[FrameResult]:
+                 focal: float | None = None, occlusion_check: bool = True, eyes: bool = True) -> Iterator[FrameResult]:
     """Track RGB frames in order (a causal stream: each result depends on past frames only, except
-    that when K must be estimated the first FOCAL_FRAMES frames are held back until it is)."""
+    that when K must be estimated the first FOCAL_FRAMES frames are held back until it is).
+    ``eyes``: the lids from the iris model (face/iris.py; the mesh model barely closes them)."""
     info = info if info is not None else TrackInfo()
     info.fps = fps
     lm = landmarker or FaceLandmarker(threads=1)
@@ -156,6 +157,11 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         return min(faces, key=identity_residual)
 
     tracker = FaceTracker(lm, choose=choose)
+    iris = None
+    if eyes:
+        from ..face.iris import IrisLandmarker
+
+        iris = IrisLandmarker()
     appearance = None
     if model.texture is not None and occlusion_check:
         from .occlusion import AppearanceCheck
@@ -242,7 +248,9 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         cut = tracker.stats.scene_cuts > cuts_before
         switched = tracker.stats.switches > switches_before
         info.cuts += int(cut)
-        face_lm = None if face is None else face.landmarks[:, :2].astype(np.float64)
+        face_lm = None
+        if face is not None:
+            face_lm = (iris.refine(rgb, face.landmarks)[0] if iris is not None else face.landmarks)[:, :2].astype(np.float64)
         keep = flow_term is not None or appearance is not None
         pending.append((index, t, rgb if keep else None, face_lm, cut, switched))
         if info.K is None:
@@ -273,7 +281,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
 def track_video(path: Path | str, model: TrackModel, *, start: float | None = None, end: float | None = None,
                 K: np.ndarray | None = None, landmarker: FaceLandmarker | None = None, params: Params | None = None,
                 info: TrackInfo | None = None, flow: bool = False, focal: float | None = None,
-                should_cancel: Callable[[], bool] | None = None) -> Iterator[FrameResult]:
+                should_cancel: Callable[[], bool] | None = None, eyes: bool = True) -> Iterator[FrameResult]:
     """Stream a video file's frames (from ``start`` to ``end`` seconds) through :func:`track_frames`.
 
     A video that stops before its reported length raises TrackError after the frames it read were
@@ -301,7 +309,7 @@ def track_video(path: Path | str, model: TrackModel, *, start: float | None = No
             index += 1
 
     yield from track_frames(selected(), model, fps, K=K, landmarker=landmarker, params=params, first_index=i0,
-                            info=info, flow=flow, should_cancel=should_cancel, focal=focal)
+                            info=info, flow=flow, should_cancel=should_cancel, focal=focal, eyes=eyes)
     if info.frames_expected and info.frames_read < info.frames_expected - 1:
         info.stopped_early = (f"{path}: the video stopped at frame {i0 + info.frames_read} of {i0 + info.frames_expected} "
                               "(truncated or damaged); the frames before it were kept")

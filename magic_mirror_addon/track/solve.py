@@ -74,6 +74,8 @@ OUTLIER = 0.10  # a landmark this far off counts as occluded
 OCCLUDED_FRACTION = 0.12  # a frame with more occluded landmarks than this is flagged
 FLAG_NME = 0.05  # a frame whose reprojection NME is above this is flagged
 RIDGE = 1e-6  # keeps the weight QP strictly convex
+EYE_REFIT_UNITS: tuple[str, ...] = ("eyeBlink",)  # refitted on the lids alone (Solver._eye_refit)
+EYE_TAU = 0.1  # their L1 threshold there, in weight units
 
 
 @dataclass
@@ -85,8 +87,7 @@ class Params:
     pose_iterations: int = 1  # Gauss-Newton steps per alternation (2 measured no better)
     sweeps: int = 12  # projected Newton iterations at most per weight solve
     huber: float = HUBER
-    spa_power: float = 0.0  # mu_spa per unit x (unit response / median response)^spa_power (see unit_response)
-    sm_power: float = 0.0  # mu_sm per unit x (unit response / median response)^sm_power
+    eye_tau: float = EYE_TAU  # > 0: the blinks refitted on the lids (_eye_refit), L1 threshold in weight units
 
 
 @dataclass
@@ -161,10 +162,13 @@ class Solver:
         self.K = np.asarray(K, np.float64)
         self.params = params or Params()
         self.n = len(model.expression_names)
-        r = unit_response(model)
-        rel = r / float(np.median(r))
-        self.mu_spa = self.params.mu_spa * rel ** self.params.spa_power
-        self.mu_sm = self.params.mu_sm * rel ** self.params.sm_power
+        from ..face.iris import EYE_CONTOUR_INDICES, LIDS
+
+        names = list(model.expression_names)
+        self.eye_units = np.array([n.startswith(EYE_REFIT_UNITS) for n in names])
+        eye_lm = np.zeros(468, bool)
+        eye_lm[np.concatenate([np.array(i[:LIDS]) for i in EYE_CONTOUR_INDICES])] = True
+        self.eye_rows = np.repeat(eye_lm, 2)
         self.reset()
 
     def reset(self) -> None:
@@ -252,23 +256,38 @@ class Solver:
         Jw = J * sw[:, None]
         H = 2.0 * (Jw.T @ J).astype(np.float64)
         c = (r0 - J @ w0).astype(np.float32)
-        g = 2.0 * (Jw.T @ c).astype(np.float64) + self.mu_spa
+        g = 2.0 * (Jw.T @ c).astype(np.float64) + p.mu_spa
         if len(self.history) == 2 and p.mu_sm > 0:  # E_sm: w(k) near 2 w(k-1) - w(k-2)
             pred = 2.0 * self.history[-1] - self.history[-2]
-            H[np.diag_indices(self.n)] += 2.0 * self.mu_sm
-            g -= 2.0 * self.mu_sm * pred
+            H[np.diag_indices(self.n)] += 2.0 * p.mu_sm
+            g -= 2.0 * p.mu_sm * pred
         H[np.diag_indices(self.n)] += RIDGE
-        return box_qp(H, g, w0, p.sweeps)
+        w = box_qp(H, g, w0, p.sweeps)
+        if p.eye_tau > 0:
+            w = self._eye_refit(J, c, sw, w)
+        return w
 
-
-def unit_response(model: TrackModel) -> np.ndarray:
-    """(46,) how strongly each unit moves the landmarks, in E_fea's units: sqrt of the weighted sum of
-    the squared image-plane (x, z in head axes: a frontal view) landmark motion per unit weight,
-    over the squared eye-corner distance. E_fea's curvature along unit k is 2 x its square."""
-    b = model.basis
-    iod = float(np.linalg.norm(model.base[EYE_CORNERS[0]] - model.base[EYE_CORNERS[1]]))
-    planar = b[:, 0] ** 2 + b[:, 2] ** 2  # (468, 46)
-    return np.sqrt(np.maximum((model.weights[:, None] * planar).sum(0), 1e-18)) / iod
+    def _eye_refit(self, J, c, sw, w) -> np.ndarray:
+        """The blinks again, on the 16 lid points of each eye alone (from the iris model, face/iris.py),
+        the other units held: on the whole face a blink moves 28 of 936 residuals, and the other
+        units' small misfits elsewhere (and the halo and brow points, which the detector barely
+        moves in a blink) drown it under any L1 weight that keeps a still face still. Here each
+        unit's L1 weight is set so that its threshold is ``eye_tau`` weight units (mu_k = eye_tau x
+        its curvature)."""
+        n_lm = len(self.eye_rows)
+        rows = np.zeros(len(J), bool)
+        rows[:n_lm] = self.eye_rows
+        S = self.eye_units
+        Jr = J[rows].astype(np.float64)
+        swr = sw[rows].astype(np.float64)
+        cr = c[rows].astype(np.float64) + Jr[:, ~S] @ w[~S]
+        A = Jr[:, S]
+        H = 2.0 * (A * swr[:, None]).T @ A
+        g = 2.0 * (A * swr[:, None]).T @ cr + self.params.eye_tau * np.diag(H)
+        H[np.diag_indices(len(H))] += RIDGE
+        out = w.copy()
+        out[S] = box_qp(H, g, w[S], self.params.sweeps)
+        return out
 
 
 def box_qp(H: np.ndarray, g: np.ndarray, w0: np.ndarray, iterations: int = 12) -> np.ndarray:

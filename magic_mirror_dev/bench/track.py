@@ -207,8 +207,21 @@ def section_synthetic(args, log) -> list[Row]:
     t_sub, t_tpl = load_truth(r_sub.truth), load_truth(r_tpl.truth)
     tpl_model = template_model(texture=subjects.astronaut_texture(head, 1024))
     sub, res_sub = _track_synthetic(enrolled_model, r_sub, t_sub, False)
-    tpl, _ = _track_synthetic(tpl_model, r_tpl, t_tpl, False)
+    tpl, res_tpl = _track_synthetic(tpl_model, r_tpl, t_tpl, False)
     log(f"synthetic: subject {sub}; template {tpl}")
+    # retargeting: the subject's clip read with the performer's identity fitted from it (no enrollment)
+    from magic_mirror_addon.track import resolve_frames
+    from magic_mirror_addon.track.identity import face_landmarks, fit_identity, performer_model, pick_frames
+
+    performer, _ = performer_model(head, t_sub["K"], pick_frames(face_landmarks(res_sub)))
+    W_rt = np.stack([r.weights for r in resolve_frames(res_sub, performer, t_sub["K"])])
+    moving = t_sub["weights"].max(0) > 0.05
+    rt = unit_stats(W_rt, t_sub["weights"], list(head.expression_names), moving)
+    rt_corr = float(np.mean([v[0] for v in rt.values()]))
+    # who is it: the identity change each clip asks of each model (right person / someone else)
+    gaps = {(clip, who): fit_identity(m, t["K"], pick_frames(face_landmarks(res))).gap
+            for clip, res, t in (("subject", res_sub, t_sub), ("template", res_tpl, t_tpl))
+            for who, m in (("subject", enrolled_model), ("template", tpl_model))}
     # the solve alone, timed again on the same landmarks (best of 3 passes: the cores are shared)
     lms = [r.landmarks for r in res_sub]
     best, best_cpu = [], []
@@ -236,6 +249,14 @@ def section_synthetic(args, log) -> list[Row]:
             f"{TARGET_SLOPE[0]}-{TARGET_SLOPE[1]}"),
         *_unit_rows(sub, tpl),
         Row("weight_corr", sub["corr"], "", f"mean correlation over the performed units; template {tpl['corr']:.3f}"),
+        Row("retarget_corr", rt_corr, "", f"the subject's clip read with the performer's identity fitted from the "
+            f"footage (track --retarget), mean corr over the performed units (enrolled: {sub['corr']:.3f}); "
+            f"target >= 0.8; jawOpen {rt.get('jawOpen', (0,))[0]:.2f}"),
+        Row("identity_gap_right", max(gaps[("subject", "subject")], gaps[("template", "template")]), "",
+            f"identity change the footage asks of its own model (subject {gaps[('subject', 'subject')]:.3f}, template "
+            f"{gaps[('template', 'template')]:.3f}); someone else: subject clip on the template "
+            f"{gaps[('subject', 'template')]:.3f}, template clip on the subject {gaps[('template', 'subject')]:.3f}; "
+            f"refused above OTHER_PERSON_GAP"),
         Row("vertex_error_mm", sub["vertex"], "mm", f"face region, one similarity for the take; template "
             f"{tpl['vertex']:.3f}"),
         Row("vertex_error_mm_per_frame", sub["shape"], "mm", f"one similarity per frame (pose error removed); "
