@@ -188,3 +188,15 @@ def test_apply_arkit_csv(magic_mirror, tmp_path):
     shape = _curves(bpy, head.data.shape_keys)
     values = [k.co[1] for k in shape[('key_blocks["jawOpen"].value', 0)].keyframe_points]
     assert values == pytest.approx(np.linspace(0, 1, n), abs=1e-4)
+
+
+def test_performer_someone_else_retargets_onto_the_head(magic_mirror, performance):
+    """Performer: Someone Else: the performer's identity is fitted from the footage and its frames are
+    solved again with it; the head is keyed all the same (one key per frame, the jaw opening)."""
+    bpy = magic_mirror
+    rendered, truth = performance
+    head = _template_head(bpy)
+    clip = bpy.data.movieclips.load(str(rendered.video))
+    clip.frame_start = 1
+    assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name, performer="OTHER") == {"FINISHED"}
+    _check_keys(bpy, head, [1.0 + i for i in range(N_FRAMES)], "performance")

@@ -36,12 +36,14 @@ def _stranger(head, scale: float = 2.5):
 
 def test_someone_else_is_refused_and_the_right_person_is_not(performance, tracked):
     from magic_mirror_addon.head import load_head
-    from magic_mirror_addon.track import TrackError, resolve_frames, template_model
+    from magic_mirror_addon.track import TrackError, make_model, resolve_frames, template_model
     from magic_mirror_addon.track.identity import OTHER_PERSON_GAP, check_footage
 
     rendered, truth = performance
     head = load_head()
-    fit = check_footage(tracked, template_model(head), truth["K"], "clip")  # the template's own clip: accepted
+    assert check_footage(tracked, template_model(head), truth["K"], "clip") is None  # no one enrolled: anyone's
+    enrolled = make_model(head.vertices, head.expression_deltas, head, source="the template, as if enrolled")
+    fit = check_footage(tracked, enrolled, truth["K"], "clip")  # the template's own clip: accepted
     assert fit is not None and fit.gap < OTHER_PERSON_GAP
     stranger = _stranger(head)
     as_stranger = resolve_frames(tracked, stranger, truth["K"])

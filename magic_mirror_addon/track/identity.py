@@ -124,14 +124,15 @@ def face_landmarks(results: list) -> list[np.ndarray]:
 def check_footage(results: list, model: TrackModel, K: np.ndarray, source: str, retarget: bool = False) -> IdentityFit | None:
     """Raise TrackError when the footage cannot make a take for ``model``: no face at all, or (without
     ``retarget``) the face is someone else's: most frames were followed as another person, or
-    the identity the footage asks for is far from the enrolled one (``OTHER_PERSON_GAP``)."""
+    the identity the footage asks for is far from the enrolled one (``OTHER_PERSON_GAP``). The
+    template head (no one enrolled) takes anyone's footage."""
     from .errors import TrackError
 
     faces = face_landmarks(results)
     if len(faces) < MIN_FACE_FRAMES:
         raise TrackError(f"{source}: no face found in any of its {len(results)} frames: pick footage that shows "
                          "the person's face (at least about an eighth of the picture)")
-    if retarget:
+    if retarget or model.source == "template":  # retargeting, or no one enrolled (the template head)
         return None
     other = sum(r.event == "other person" for r in results)
     fit = fit_identity(model, K, pick_frames(faces))

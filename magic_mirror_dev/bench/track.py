@@ -394,6 +394,19 @@ def section_speed(args, log) -> list[Row]:
             tracker.update(rgb)
             m += 1
         ref, ref_cpu = m / (time.perf_counter() - t0), m / (time.process_time() - c0)
+        if threads == 1:  # what the iris model adds per frame (both eyes), on the same frames
+            from magic_mirror_addon.face.iris import IrisLandmarker
+
+            iris, tracker, iris_cpu = IrisLandmarker(), FaceTracker(lm), []
+            for rgb in iter_video_frames(clip):
+                face = tracker.update(rgb)
+                if face is not None:
+                    c0 = time.process_time()
+                    iris.refine(rgb, face.landmarks)
+                    iris_cpu.append(1000 * (time.process_time() - c0))
+            rows.append(Row("iris_ms", float(np.median(iris_cpu)), "ms", "iris model, both eyes, per frame (process CPU "
+                            f"time, median over {len(iris_cpu)} frames); decode + landmarks "
+                            f"{1000 / ref_cpu:.2f} ms, whole tracker {1000 / full_cpu:.2f} ms per frame (CPU time)"))
         os.environ.pop("MM_THREADS", None)
         target = 100 if threads == 2 else 60
         cpu = f"; from CPU time {full_cpu:.1f} fps (decode + landmarks {ref_cpu:.1f})" if threads == 1 else ""
