@@ -99,7 +99,7 @@ def aligned(u: np.ndarray, u0: np.ndarray, motion: np.ndarray) -> np.ndarray:
 def solve_gain(model, truth: dict, keys: list, detected: np.ndarray) -> np.ndarray:
     """(46,) per unit: the least-squares scale of its geometric landmark motion, projected into each
     view, that best explains the detected (aligned) motion, over the views; 1 for units not rendered."""
-    from magic_mirror_addon.track.solve import _projection_jacobian
+    from magic_mirror_addon.camera import projection_jacobian
 
     K = np.asarray(truth["K"], np.float64)
     n_units = model.basis.shape[2]
@@ -111,7 +111,7 @@ def solve_gain(model, truth: dict, keys: list, detected: np.ndarray) -> np.ndarr
             continue
         R, t = truth["rotation"][j].astype(np.float64), truth["translation"][j].astype(np.float64)
         X = model.landmarks(np.zeros(n_units), R, t) @ R.T + t
-        geo = a * np.einsum("lij,lj->li", _projection_jacobian(X, K) @ R, model.basis[:, :, k])  # px
+        geo = a * np.einsum("lij,lj->li", projection_jacobian(X, K) @ R, model.basis[:, :, k])  # px
         d = aligned(detected[i], detected[j], model.basis[:, :, k]) - detected[j]
         lw = model.weights[:, None]
         num[k] += float((lw * d * geo).sum())

@@ -22,7 +22,8 @@ import numpy as np
 
 from ..face.metrics import EYE_CORNERS
 from .model import TrackModel, make_model
-from .solve import Solver, _project, _projection_jacobian
+from ..camera import pixels, projection_jacobian
+from .solve import Solver
 
 IDENTITY_FRAMES = 16  # frames (spread over the clip) the identity is fitted on
 IDENTITY_PRIOR = 2e-3  # weight of |d alpha / sigma|^2 against E_fea summed over the frames (per frame)
@@ -81,8 +82,8 @@ def fit_identity(model: TrackModel, K: np.ndarray, landmarks: list[np.ndarray], 
             P = trial.landmarks(sol.w, sol.R, sol.t)
             X = P @ sol.R.T + sol.t
             scale = max(float(np.linalg.norm(u[EYE_CORNERS[0]] - u[EYE_CORNERS[1]])), 1.0)
-            r = ((_project(X, K) - u[:, :2]) / scale).reshape(-1)
-            J = np.einsum("lij,ljn->lin", (_projection_jacobian(X, K) / scale) @ sol.R, E).reshape(-1, nK)
+            r = ((pixels(X, K) - u[:, :2]) / scale).reshape(-1)
+            J = np.einsum("lij,ljn->lin", (projection_jacobian(X, K) / scale) @ sol.R, E).reshape(-1, nK)
             wt = np.repeat(model.weights, 2)
             H += (J * wt[:, None]).T @ J
             g += (J * wt[:, None]).T @ r
