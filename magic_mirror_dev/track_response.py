@@ -87,7 +87,7 @@ def aligned(u: np.ndarray, u0: np.ndarray, motion: np.ndarray) -> np.ndarray:
     ``u0``: two detector passes on renders of the same pose differ by a small shift and scale of
     the whole mesh (the crop is recomputed), about as large as a blink's lid motion; the pose
     absorbs it while tracking, so it is no part of the unit's response."""
-    from magic_mirror_addon.enroll.fit import umeyama
+    from magic_mirror_addon.mesh.align import umeyama
 
     g = np.linalg.norm(motion, axis=1)
     still = g < STILL * g.max()
