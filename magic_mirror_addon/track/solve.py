@@ -23,7 +23,8 @@ factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e
 MU_SM below were chosen on the synthetic performances and real footage; the measurements, and
 what was tried and not used, are in docs/tracking_history.md. The L1 threshold of a unit,
 mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (0.4 for the blinks, 4-7 for the
-brows) at 0 in this solve.
+brows) at 0 in this solve; the blinks are then refitted on the lid points alone (``_eye_refit``,
+docs/method.md section 5 says why and what else was measured).
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ OUTLIER = 0.10  # a landmark this far off counts as occluded
 OCCLUDED_FRACTION = 0.12  # a frame with more occluded landmarks than this is flagged
 FLAG_NME = 0.05  # a frame whose reprojection NME is above this is flagged
 RIDGE = 1e-6  # keeps the weight QP strictly convex
+EYE_REFIT_UNITS: tuple[str, ...] = ("eyeBlink",)  # refitted on the lids alone (Solver._eye_refit)
+EYE_TAU = 0.1  # their L1 threshold there, in weight units
 
 
 @dataclass
@@ -57,6 +60,7 @@ class Params:
     pose_iterations: int = 1  # Gauss-Newton steps per alternation (2 measured no better)
     sweeps: int = 12  # projected Newton iterations at most per weight solve
     huber: float = HUBER
+    eye_tau: float = EYE_TAU  # > 0: the blinks refitted on the lids (_eye_refit), L1 threshold in weight units
 
 
 @dataclass
@@ -115,6 +119,13 @@ class Solver:
         self.K = np.asarray(K, np.float64)
         self.params = params or Params()
         self.n = len(model.expression_names)
+        from ..face.iris import EYE_CONTOUR_INDICES, LIDS
+
+        names = list(model.expression_names)
+        self.eye_units = np.array([n.startswith(EYE_REFIT_UNITS) for n in names])
+        eye_lm = np.zeros(468, bool)
+        eye_lm[np.concatenate([np.array(i[:LIDS]) for i in EYE_CONTOUR_INDICES])] = True
+        self.eye_rows = np.repeat(eye_lm, 2)
         self.reset()
 
     def reset(self) -> None:
@@ -208,7 +219,32 @@ class Solver:
             H[np.diag_indices(self.n)] += 2.0 * p.mu_sm
             g -= 2.0 * p.mu_sm * pred
         H[np.diag_indices(self.n)] += RIDGE
-        return box_qp(H, g, w0, p.sweeps)
+        w = box_qp(H, g, w0, p.sweeps)
+        if p.eye_tau > 0:
+            w = self._eye_refit(J, c, sw, w)
+        return w
+
+    def _eye_refit(self, J, c, sw, w) -> np.ndarray:
+        """The blinks again, on the 16 lid points of each eye alone (from the iris model, face/iris.py),
+        the other units held: on the whole face a blink moves 28 of 936 residuals, and the other
+        units' small misfits elsewhere (and the halo and brow points, which the detector barely
+        moves in a blink) drown it under any L1 weight that keeps a still face still. Here each
+        unit's L1 weight is set so that its threshold is ``eye_tau`` weight units (mu_k = eye_tau x
+        its curvature)."""
+        n_lm = len(self.eye_rows)
+        rows = np.zeros(len(J), bool)
+        rows[:n_lm] = self.eye_rows
+        S = self.eye_units
+        Jr = J[rows].astype(np.float64)
+        swr = sw[rows].astype(np.float64)
+        cr = c[rows].astype(np.float64) + Jr[:, ~S] @ w[~S]
+        A = Jr[:, S]
+        H = 2.0 * (A * swr[:, None]).T @ A
+        g = 2.0 * (A * swr[:, None]).T @ cr + self.params.eye_tau * np.diag(H)
+        H[np.diag_indices(len(H))] += RIDGE
+        out = w.copy()
+        out[S] = box_qp(H, g, w[S], self.params.sweeps)
+        return out
 
 
 def box_qp(H: np.ndarray, g: np.ndarray, w0: np.ndarray, iterations: int = 12) -> np.ndarray:
