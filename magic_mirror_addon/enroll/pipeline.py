@@ -378,24 +378,31 @@ def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, re
     first = None
     for beta in REFINE_SCALES:
         v = (coarse_vertices + beta * (refined_vertices - coarse_vertices)).astype(np.float32)
-        starts = [refined_cameras, [Camera(r.K, c.R, c.t, c.width, c.height)
-                                    for r, c in zip(refined_cameras, coarse_cameras)]]
-        if beta == 1.0:
-            starts.insert(0, None)   # eq:bundle's own cameras, unchanged
-        best_cams, best_nme = None, None
-        for start in starts:
-            cams = refined_cameras if start is None else repose_to_landmarks(head, v, start, obs)
-            nme = reprojection_nme(head, v, cams, obs)
-            if best_nme is None:
-                best_cams, best_nme = list(cams), nme
-            else:
-                better = nme < best_nme
-                best_cams = [c if b else o for c, o, b in zip(cams, best_cams, better)]
-                best_nme = np.where(better, nme, best_nme)
+        # two families of cameras, each with one focal for all views: eq:bundle's focal (its poses,
+        # or each view re-posed from its bundle or its coarse pose) and the coarse fit's (its poses
+        # or re-posed)
+        bundle = [refined_cameras] if beta == 1.0 else []
+        bundle += [repose_to_landmarks(head, v, refined_cameras, obs),
+                   repose_to_landmarks(head, v, [Camera(r.K, c.R, c.t, c.width, c.height)
+                                                 for r, c in zip(refined_cameras, coarse_cameras)], obs)]
+        families = [bundle, [coarse_cameras, repose_to_landmarks(head, v, coarse_cameras, obs)]]
+        picks = []
+        for family in families:
+            best_cams, best_nme = None, None
+            for cams in family:
+                nme = reprojection_nme(head, v, cams, obs)
+                if best_nme is None:
+                    best_cams, best_nme = list(cams), nme
+                else:
+                    better = nme < best_nme
+                    best_cams = [c if b else o for c, o, b in zip(cams, best_cams, better)]
+                    best_nme = np.where(better, nme, best_nme)
+            picks.append((best_cams, best_nme))
         if first is None:
-            first = (v, best_cams, best_nme, float(beta))
-        if refinement_accepted(coarse_nme, best_nme)[0]:
-            return v, best_cams, best_nme, float(beta)
+            first = (v, *picks[0], float(beta))
+        for cams, nme in picks:
+            if refinement_accepted(coarse_nme, nme)[0]:
+                return v, cams, nme, float(beta)
     return first
 
 
