@@ -4,6 +4,9 @@ Each stage owns its sub-command in its own module, which exposes ``add_parser(su
 parser it adds sets ``func`` (called with the parsed args, returns an exit code). The engine's
 errors (``MagicMirrorError``: bad input, a missing or corrupt model file, an unwritable folder) are
 caught here, once, and printed as ``error: <what to do>`` with exit code 1; Ctrl-C exits with 130.
+An ``OSError`` that escapes a stage (a folder made read-only mid-run, a full disk) is reported the
+same way, naming the file: the user never sees a traceback. Each command checks its arguments and
+outputs first (``checks.py``) and writes all-or-nothing (``atomic.py``).
 """
 
 from __future__ import annotations
@@ -29,8 +32,15 @@ COMMAND_MODULES = [
 ]
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with the one rule: a bad argument is one ``error:`` line and exit code 1 (argparse's own is 2)."""
+
+    def error(self, message: str):
+        self.exit(1, f"error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="python -m magic_mirror_addon",
         description="Magic Mirror: photos and footage of a person to an animated 3D caricature.",
     )
@@ -51,4 +61,11 @@ def main(argv: list[str] | None = None) -> int:
         if sys.stderr.isatty():
             print(file=sys.stderr)  # end a progress line
         print(f"error: {err}", file=sys.stderr)
+        return 1
+    except OSError as err:  # e.g. the disk filled up or a folder became read-only during the run
+        if sys.stderr.isatty():
+            print(file=sys.stderr)
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"error: {where}{err.strerror or err}: check that the path exists, that you may write there "
+              "and that the disk has room, then run again (nothing was replaced)", file=sys.stderr)
         return 1

@@ -35,6 +35,7 @@ SUBMODULES = [
     "panels",
     "bake",  # after panels: its panel is a sub-panel of the Workflow panel
     "export",
+    "package",
 ]
 
 _registered: list[type] = []  # classes registered by register(), for unregister()

@@ -15,7 +15,10 @@ What the bake makes (every datablock tagged with ``obj["magic_mirror_bake_id"]``
   has none yet: the head's photo material, with a warning), and eyeballs when available.
 
 Re-baking the same head removes only what the earlier bake made (objects and datablocks with its
-tag that nothing else uses, its PC2 file) and builds the new one. Nothing else is changed.
+tag that nothing else uses) and builds the new one. Nothing else is changed. The earlier bake's PC2
+file is kept until the .blend is saved without it (``delete_unused_caches`` on save): reverting an
+unsaved re-bake must find the cache the saved file plays. Caches go in ``<name>_magic_mirror/``
+beside the saved .blend, with relative paths, so the scene moves with its folder (package.py).
 The engine part (the rig and the streamed corrective, no Blender data) runs in a worker thread in
 the UI (``BakeJob``; progress bar, Esc cancels and nothing is created) and in the calling thread
 headless (scripts, tests). ``bake_caricature()`` is the same as a plain function.
@@ -181,7 +184,8 @@ def previous_bakes(head) -> list:
 
 def remove_bake(caricature) -> None:
     """Remove what the bake of ``caricature`` made: its tagged objects, then its tagged datablocks
-    that nothing uses any more, and its PC2 file. Untagged data is never touched."""
+    that nothing uses any more, and its PC2 file: at once in an unsaved file, else when the .blend is
+    next saved (delete_unused_caches). Untagged data is never touched."""
     bake_id = caricature.get(BAKE_ID)
     cache = caricature.get(BAKE_CACHE)
     if not bake_id:
@@ -192,15 +196,50 @@ def remove_bake(caricature) -> None:
         for block in [b for b in collection if b.get(BAKE_ID) == bake_id and b.users == 0]:
             collection.remove(block)
     if cache and not any(o.get(BAKE_CACHE) == cache for o in bpy.data.objects):
-        Path(cache).unlink(missing_ok=True)
+        if bpy.data.filepath:  # the saved .blend may still play it: deleted once it is saved without it
+            _PENDING.add(str(Path(cache).resolve()))
+        else:  # no saved file can play it
+            Path(cache).unlink(missing_ok=True)
+
+
+_PENDING: set[str] = set()  # caches of replaced bakes that the saved .blend may still play
 
 
 def cache_folder(head) -> Path:
-    """Where the corrective's PC2 file goes: "Magic Mirror/<Name>" beside the saved .blend, else
-    the enrollment folder."""
+    """Where the corrective's PC2 file goes: "<name>_magic_mirror" beside the saved <name>.blend
+    (a relative path: the scene moves with its folder), else the enrollment folder."""
+    from .package import cache_dir_name
+
     if bpy.data.filepath:
-        return Path(bpy.path.abspath("//")) / "Magic Mirror" / bpy.path.clean_name(head.get(SUBJECT_PROPERTY, head.name))
+        return Path(bpy.path.abspath("//")) / cache_dir_name(Path(bpy.data.filepath).stem)
     return Path(head[ENROLLMENT_PROPERTY])
+
+
+def delete_unused_caches(blend_path: str | Path) -> list[Path]:
+    """After ``blend_path`` is saved: delete the bake caches in its "<name>_magic_mirror" folder
+    that no Mesh Cache modifier of the open file plays any more -> the deleted paths."""
+    from .package import cache_dir_name, mesh_caches
+
+    if not blend_path:
+        return []
+    folder = Path(blend_path).parent / cache_dir_name(Path(blend_path).stem)
+    used = {p for _, _, p in mesh_caches()}
+    candidates = {Path(p) for p in _PENDING} | (set(folder.glob("*-caricature-*.pc2")) if folder.is_dir() else set())
+    gone = []
+    for path in sorted(candidates):
+        if path.resolve() not in used:
+            path.unlink(missing_ok=True)
+            gone.append(path)
+        _PENDING.discard(str(path))
+    return gone
+
+
+@bpy.app.handlers.persistent
+def _on_save_post(filepath, *_):
+    from .package import saving_copy
+
+    if not saving_copy():
+        delete_unused_caches(filepath or bpy.data.filepath)
 
 
 def _key_series(id_data, paths: dict[str, np.ndarray], frames: np.ndarray, action_name: str, bake_id: str):
@@ -467,7 +506,10 @@ classes = (MagicMirrorBakeSettings, MAGIC_MIRROR_OT_bake_caricature, MAGIC_MIRRO
 
 def register() -> None:
     bpy.types.Scene.magic_mirror_bake = PointerProperty(type=MagicMirrorBakeSettings, name="Magic Mirror Bake")
+    bpy.app.handlers.save_post.append(_on_save_post)
 
 
 def unregister() -> None:
+    for handler in [h for h in bpy.app.handlers.save_post if getattr(h, "__name__", "") == "_on_save_post"]:
+        bpy.app.handlers.save_post.remove(handler)
     del bpy.types.Scene.magic_mirror_bake

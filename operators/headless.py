@@ -5,16 +5,26 @@ throw-away Blender user folder, and runs the add-on's own operators. The engine'
 
 Commands (JSON on the last stdout line: what was made, timings):
   bake SUBJECT_DIR TAKE.npz OUT.blend [--strength S] [--render OUT.mp4] [--gltf F.glb] [--abc F.abc]
-       [--preview DIR --footage DIR]   (input | tracked head | caricature, PNG frames and an MP4)
+       [--package DIR] [--preview DIR --footage DIR]   (input | tracked head | caricature, PNG frames and an MP4)
   export SCENE.blend [--gltf F.glb] [--abc F.abc] [--csv F.csv]
   render-take SUBJECT_DIR TAKE.npz OUT_DIR [--size N]   (footage: the enrolled head performing the take)
+
+Outputs are all-or-nothing (the engine's atomic.py): the .blend is saved as
+``.<name>.mm-tmp-<token>/<name>.blend`` beside the target with its caches in
+``<name>_magic_mirror/`` next to it (relative paths), the exports under temporary names, and
+everything is renamed into place together at the end; a failure or Ctrl-C leaves the old files
+byte-identical. Blender keeps no ``.blend1`` backups here (``save_version = 0``) and its user folder
+is removed when the process ends. Errors are one line (JSON ``{"error": ...}``, exit code 1;
+Ctrl-C 130); the traceback only with MM_DEBUG=1.
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -30,7 +40,10 @@ def load_extension():
     (bpy, the add-on package)."""
     import importlib
 
-    user = tempfile.mkdtemp(prefix="mm-headless-blender-")
+    user = os.environ.get("MM_HEADLESS_USER")  # made (and removed) by the calling command
+    if not user:
+        user = tempfile.mkdtemp(prefix="mm-headless-blender-")
+        atexit.register(shutil.rmtree, user, True)  # removed even when the run fails
     os.environ["BLENDER_USER_RESOURCES"] = user  # never the user's own Blender settings
     repo = Path(user) / "repo"
     repo.mkdir()
@@ -38,6 +51,7 @@ def load_extension():
     import bpy
 
     bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.context.preferences.filepaths.save_version = 0  # no .blend1 backups beside the user's files
     bpy.context.preferences.extensions.repos.new(name="headless", module="mm_headless",
                                                  custom_directory=str(repo), source="USER")
     bpy.ops.preferences.addon_enable(module=MODULE)
@@ -204,6 +218,18 @@ def save(bpy, path: Path) -> None:
     bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
 
 
+def _engine(addon, name: str):
+    import importlib
+
+    return importlib.import_module(f"{addon.__name__}.magic_mirror_addon.{name}")
+
+
+def _token() -> str:
+    import uuid
+
+    return os.environ.get("MM_OUTPUT_TOKEN") or uuid.uuid4().hex[:10]
+
+
 def render_animation(bpy, out: Path) -> Path:
     """The scene's animation through its camera with Workbench (textured, studio light) -> MP4."""
     scene = bpy.context.scene
@@ -219,59 +245,96 @@ def render_animation(bpy, out: Path) -> Path:
     return out
 
 
-def export(bpy, addon, gltf: Path | None = None, abc: Path | None = None, csv: Path | None = None) -> dict:
-    """Export the caricature (the active object's bake) with the add-on's export operators."""
+def export(bpy, addon, gltf: Path | None = None, abc: Path | None = None, csv: Path | None = None,
+           outs=None) -> dict:
+    """Export the caricature (the active object's bake) with the add-on's export operators; with
+    ``outs`` (atomic.Outputs) each file is written at a temporary name and committed by the caller."""
     made = {}
-    if gltf is not None:
-        bpy.ops.magic_mirror.export_caricature_gltf(filepath=str(gltf))
-        made["gltf"] = str(gltf)
-    if abc is not None:
-        bpy.ops.magic_mirror.export_caricature_alembic(filepath=str(abc))
-        made["alembic"] = str(abc)
-    if csv is not None:
-        bpy.ops.magic_mirror.export_arkit_csv(filepath=str(csv))
-        made["csv"] = str(csv)
+    for key, path, op in (("gltf", gltf, bpy.ops.magic_mirror.export_caricature_gltf),
+                          ("alembic", abc, bpy.ops.magic_mirror.export_caricature_alembic),
+                          ("csv", csv, bpy.ops.magic_mirror.export_arkit_csv)):
+        if path is not None:
+            target = outs.add(path) if outs is not None else path
+            if op(filepath=str(target)) != {"FINISHED"} or not Path(target).is_file():
+                raise RuntimeError(f"the {key} export to {path} failed")
+            made[key] = str(path)
     return made
+
+
+def _staged_cache_files(stage: Path, blend: Path) -> list[Path]:
+    from_addon = stage / (blend.stem + "_magic_mirror")
+    return sorted(from_addon.iterdir()) if from_addon.is_dir() else []
 
 
 def cmd_bake(args) -> dict:
     bpy, addon = load_extension()
+    atomic = _engine(addon, "atomic")
+    package = __import__(f"{addon.__name__}.operators.package", fromlist=["write_package"])
     t0 = time.perf_counter()
     folder = Path(args.subject).resolve().name
     name = args.name or folder[:1].upper() + folder[1:]
     out = Path(args.output).resolve()
-    save(bpy, out)  # first, so the corrective's cache lands beside the .blend with a relative path
-    head = build_tracked_head(bpy, addon, Path(args.subject).resolve(), Path(args.take).resolve(), name)
-    t_head = time.perf_counter() - t0
-    bpy.context.view_layer.objects.active = head
-    settings = bpy.context.scene.magic_mirror_bake
-    if args.strength is not None:
-        settings.strength = args.strength
-    t1 = time.perf_counter()
-    if bpy.ops.magic_mirror.bake_caricature() != {"FINISHED"}:
-        raise RuntimeError("the Bake Caricature operator did not finish")
-    t_bake = time.perf_counter() - t1
-    caricature = bpy.context.view_layer.objects.active
-    save(bpy, out)
-    made = {"blend": str(out), "head": head.name, "caricature": caricature.name,
-            "cache": caricature.get(addon.operators.bake.BAKE_CACHE),
-            "frames": int(caricature.get("magic_mirror_frames", 0)),
-            "rig_vs_exact_mm": float(caricature.get(addon.operators.bake.BAKE_STATS, float("nan"))),
-            "head_s": t_head, "bake_s": t_bake,
-            **{k: float(v) for k, v in caricature.get(addon.operators.bake.BAKE_TIMINGS, {}).items()}}
-    made.update(export(bpy, addon, Path(args.gltf) if args.gltf else None, Path(args.abc) if args.abc else None))
-    if args.render:
-        t2 = time.perf_counter()
-        made["render"] = str(render_animation(bpy, Path(args.render).resolve()))
-        made["render_s"] = time.perf_counter() - t2
-    if args.preview:
-        t3 = time.perf_counter()
-        scene = bpy.context.scene
-        made.update(preview(bpy, head, caricature, Path(args.footage or ""), Path(args.preview).resolve(),
-                            scene.render.fps / scene.render.fps_base))
-        made["preview_s"] = time.perf_counter() - t3
-        bpy.context.view_layer.objects.active = caricature
-        save(bpy, out)
+    token = _token()
+    # the .blend is built under its own name in a hidden folder beside the target, so the caches
+    # land in <name>_magic_mirror/ beside it with relative paths that stay right once both are
+    # renamed into place; the user's .blend is not touched until then
+    stage = out.parent / f".{out.stem}{atomic.TMP_TAG}{token}"
+    stage.mkdir(parents=True)
+    try:
+        with atomic.Outputs(token) as outs:
+            staged = stage / out.name
+            save(bpy, staged)
+            head = build_tracked_head(bpy, addon, Path(args.subject).resolve(), Path(args.take).resolve(), name)
+            t_head = time.perf_counter() - t0
+            bpy.context.view_layer.objects.active = head
+            settings = bpy.context.scene.magic_mirror_bake
+            if args.strength is not None:
+                settings.strength = args.strength
+            t1 = time.perf_counter()
+            if bpy.ops.magic_mirror.bake_caricature() != {"FINISHED"}:
+                raise RuntimeError("the Bake Caricature operator did not finish")
+            t_bake = time.perf_counter() - t1
+            caricature = bpy.context.view_layer.objects.active
+            bpy.context.scene.render.filepath = f"//render/{out.stem}_"  # a farm renders beside the .blend
+            save(bpy, staged)
+            cache_dir = out.parent / package.cache_dir_name(out.stem)
+            cache = Path(caricature.get(addon.operators.bake.BAKE_CACHE))
+            made = {"blend": str(out), "head": head.name, "caricature": caricature.name,
+                    "cache": str(cache_dir / cache.name), "frames": int(caricature.get("magic_mirror_frames", 0)),
+                    "rig_vs_exact_mm": float(caricature.get(addon.operators.bake.BAKE_STATS, float("nan"))),
+                    "head_s": t_head, "bake_s": t_bake,
+                    **{k: float(v) for k, v in caricature.get(addon.operators.bake.BAKE_TIMINGS, {}).items()}}
+            made.update(export(bpy, addon, Path(args.gltf) if args.gltf else None,
+                               Path(args.abc) if args.abc else None, outs=outs))
+            if args.package:  # before the render settings below change the scene
+                pkg = Path(args.package).resolve()
+                blend = package.stage_package(outs.add(pkg), out.stem)
+                made["package"] = str(pkg / blend.name)
+            if args.render:
+                t2 = time.perf_counter()
+                render_animation(bpy, outs.add(Path(args.render).resolve()))
+                made["render"] = str(Path(args.render).resolve())
+                made["render_s"] = time.perf_counter() - t2
+            if args.preview:
+                t3 = time.perf_counter()
+                scene = bpy.context.scene
+                made.update(preview(bpy, head, caricature, Path(args.footage or ""), Path(args.preview).resolve(),
+                                    scene.render.fps / scene.render.fps_base))
+                made["preview_s"] = time.perf_counter() - t3
+                bpy.context.view_layer.objects.active = caricature
+                save(bpy, staged)
+            # commit together: the exports, the caches (into <name>_magic_mirror/), the .blend
+            staged_caches = stage / package.cache_dir_name(out.stem)
+            for f in sorted(staged_caches.iterdir()) if staged_caches.is_dir() else ():
+                outs.add(cache_dir / f.name, f)
+            outs.add(out, staged)
+            outs.commit()
+        # the old .blend's caches: gone, now that the .blend that played them is replaced
+        for old in cache_dir.glob("*-caricature-*.pc2"):
+            if old.name != cache.name:
+                old.unlink(missing_ok=True)
+    finally:
+        atomic._remove(stage)
     return made
 
 
@@ -289,13 +352,27 @@ def cmd_render_take(args) -> dict:
 
 def cmd_export(args) -> dict:
     bpy, addon = load_extension()
-    bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
+    atomic = _engine(addon, "atomic")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()), load_ui=False)
+    except RuntimeError as exc:
+        raise RuntimeError(f"{args.blend} cannot be opened as a .blend ({_report(exc)}): give the .blend written "
+                           "by bake") from None
     caricatures = [o for o in bpy.data.objects if o.get(addon.operators.bake.BAKE_SOURCE) is not None]
     if not caricatures:
         raise RuntimeError(f"{args.blend} has no baked caricature: run bake first")
     bpy.context.view_layer.objects.active = caricatures[0]
-    return export(bpy, addon, Path(args.gltf) if args.gltf else None, Path(args.abc) if args.abc else None,
-                  Path(args.csv) if args.csv else None)
+    with atomic.Outputs(_token()) as outs:  # all the exports appear together or none does
+        made = export(bpy, addon, Path(args.gltf) if args.gltf else None, Path(args.abc) if args.abc else None,
+                      Path(args.csv) if args.csv else None, outs=outs)
+        outs.commit()
+    return made
+
+
+def _report(exc: BaseException) -> str:
+    """An operator's error report without Blender's "Error: " prefix and trailing lines."""
+    text = str(exc).strip().splitlines()
+    return " ".join(line.removeprefix("Error: ").strip() for line in text if line.strip()) or type(exc).__name__
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -310,6 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--render", default=None)
     b.add_argument("--gltf", default=None)
     b.add_argument("--abc", default=None)
+    b.add_argument("--package", default=None)
     b.add_argument("--preview", default=None)
     b.add_argument("--footage", default=None)
     b.set_defaults(func=cmd_bake)
@@ -328,11 +406,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         made = args.func(args)
-    except Exception as exc:  # one clear line for the calling CLI; the traceback above it
-        import traceback
+    except KeyboardInterrupt:
+        print(json.dumps({"error": "cancelled; nothing was replaced"}))
+        return 130
+    except Exception as exc:  # one clear line for the calling CLI; the traceback only when asked for
+        if os.environ.get("MM_DEBUG"):
+            import traceback
 
-        traceback.print_exc()
-        print(json.dumps({"error": str(exc)}))
+            traceback.print_exc()
+        print(json.dumps({"error": _report(exc)}))
         return 1
     print(json.dumps(made))
     return 0

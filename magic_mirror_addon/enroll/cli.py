@@ -24,12 +24,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .. import checks
     from .pipeline import run_enrollment
     from .report import summary
 
     if not args.photos and args.video is None:
-        print("error: give one or more photos, or --video", file=sys.stderr)
-        return 2
+        raise checks.ArgumentError("give one or more photos, or --video")
+    checks.integer("--views", args.views, 1, 60)
+    checks.integer("--texture-size", args.texture_size, 64, 8192)
+    for photo in args.photos:
+        checks.existing_file("PHOTO", photo, "photo of the person (a picture file)")
+    checks.existing_file("--video", args.video, "video of the person turning their head")
     tty = sys.stderr.isatty()
 
     def progress(frac: float, msg: str) -> None:

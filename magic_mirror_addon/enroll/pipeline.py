@@ -69,6 +69,9 @@ class Enrollment:
 
 
 VIEWS_DIR = "views"
+# what every enrollment.npz holds (load_enrollment refuses a file without them)
+ENROLLMENT_KEYS = ("neutral", "expression_deltas", "expression_names", "identity", "camera_K", "camera_R", "camera_t",
+                   "image_sizes", "sh")
 
 
 def view_image_paths(path: Path, n_views: int) -> list[Path] | None:
@@ -83,19 +86,32 @@ def load_enrollment(path: Path | str) -> Enrollment:
     npz = path / "enrollment.npz"
     if not npz.is_file():
         raise EnrollmentError(f"{path} is not an enrollment folder (no enrollment.npz): run `enroll` first")
-    d = np.load(npz, allow_pickle=False)
+    from ..checks import ArgumentError, load_npz
+
+    try:
+        d = load_npz(npz, ENROLLMENT_KEYS, "an enrollment", "enroll the person again (`enroll PHOTO... -o FOLDER`)")
+    except ArgumentError as exc:
+        raise EnrollmentError(str(exc)) from exc
     sizes = d["image_sizes"]
+    n_v = len(d["neutral"])
+    if d["neutral"].ndim != 2 or d["expression_deltas"].shape[1:] != (n_v, 3) or not np.isfinite(d["neutral"]).all() \
+            or not np.isfinite(d["expression_deltas"]).all() or len(d["expression_names"]) != len(d["expression_deltas"]):
+        raise EnrollmentError(f"{npz} is damaged (neutral {d['neutral'].shape}, expressions "
+                              f"{d['expression_deltas'].shape}, or non-finite values): enroll the person again")
     cams = [Camera(d["camera_K"][i], d["camera_R"][i], d["camera_t"][i], int(sizes[i][0]), int(sizes[i][1]))
             for i in range(len(sizes))]
     report_path = path / "report.json"
-    report = json.loads(report_path.read_text()) if report_path.is_file() else {}
+    try:
+        report = json.loads(report_path.read_text()) if report_path.is_file() else {}
+    except (OSError, ValueError):  # the report is for reading only: a damaged one does not stop the work
+        report = {}
     return Enrollment(path=path, neutral=d["neutral"], expression_deltas=d["expression_deltas"],
                       expression_names=[str(n) for n in d["expression_names"]], identity=d["identity"],
                       cameras=cams, sh=d["sh"], photo_texture_path=path / "photo_texture.png",
                       albedo_texture_path=path / "albedo_texture.png", report=report,
-                      coarse_neutral=d["coarse_neutral"] if "coarse_neutral" in d.files else None,
+                      coarse_neutral=d.get("coarse_neutral"),
                       **{k: d[k] for k in ("view_landmarks", "eyeball_centers", "eyeball_radius", "iris_rgb")
-                         if k in d.files},
+                         if k in d},
                       view_paths=view_image_paths(path, len(cams)))
 
 

@@ -154,6 +154,11 @@ def process(
 
 
 def run(args: argparse.Namespace) -> int:
+    from .. import checks
+
+    checks.integer("--threads", args.threads, 1, 256)
+    checks.writable_output("--json", args.json, inputs=args.inputs)
+    checks.writable_output("--overlay", args.overlay, folder=True)
     landmarker = FaceLandmarker(threads=args.threads)  # ModelFileError: reported by cli.main
     overlays = OverlayNamer(args.overlay, args.inputs) if args.overlay else None
     out = JsonStream(args.json)

@@ -37,7 +37,13 @@ def _params(items: list[str]) -> dict:
         if not sep:
             raise ValueError(f"--param {item!r}: write NAME=VALUE")
         low = value.lower()
-        out[name] = True if low == "true" else False if low == "false" else float(value) if "." in value else int(value)
+        try:
+            out[name] = True if low == "true" else False if low == "false" else float(value) if "." in value else int(value)
+        except ValueError:
+            try:
+                out[name] = float(value)  # "nan", "1e3": refused or kept by the range check in run()
+            except ValueError:
+                raise ValueError(f"--param {item!r}: give NAME=NUMBER, NAME=true or NAME=false") from None
     return out
 
 
@@ -45,6 +51,17 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import MagicMirrorError
     from .caricature import TEXTURE_FILE, build_caricature_texture, _write_png_atomic
 
+    from .. import checks
+
+    checks.number("--strength", args.strength, 0, 1)
+    if not (args.subject / "enrollment.npz").is_file():
+        raise checks.ArgumentError(f"--subject {args.subject} is not an enrollment folder (no enrollment.npz): "
+                                   "run `enroll` first")
+    checks.existing_file("--reference", args.reference, "caricature or painting to take the look from (a picture)")
+    for image in args.images or ():
+        checks.existing_file("--images", image, "stylized view (a picture)")
+    out = args.output or args.subject / TEXTURE_FILE
+    checks.writable_output("-o", out, inputs=[args.reference, *(args.images or ())])
     style = args.style
     if args.reference is not None and style == "cartoon":
         style = "reference"
@@ -52,10 +69,12 @@ def run(args: argparse.Namespace) -> int:
         style = "images"
     try:
         params = _params(args.param)
+        for name, value in params.items():
+            if not isinstance(value, bool):
+                checks.number(f"--param {name}", value)
         result = build_caricature_texture(args.subject, style, args.strength, args.reference, args.images, args.size,
                                           params=params, method=args.method,
                                           on_progress=lambda f, m: print(f"[{100 * f:3.0f}%] {m}", file=sys.stderr))
-        out = args.output or args.subject / TEXTURE_FILE
         out.parent.mkdir(parents=True, exist_ok=True)
         _write_png_atomic(out, result.texture)
     except (MagicMirrorError, ValueError) as exc:

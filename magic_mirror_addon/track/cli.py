@@ -42,19 +42,47 @@ def _model(subject: Path | None):
     return subject_model(subject) if subject else template_model()
 
 
+def check_args(args: argparse.Namespace) -> None:
+    """Refuse bad values and unwritable outputs before any work (checks.py: one rule for all commands)."""
+    from .. import checks
+
+    if args.video is None and not args.csv:
+        raise TrackError("give a VIDEO to track, or --csv RECORDING.csv to read a Live Link Face CSV")
+    checks.number("--start", args.start, 0)
+    checks.number("--end", args.end, 0, lo_open=True)
+    if args.start is not None and args.end is not None and args.end <= args.start:
+        raise checks.ArgumentError(f"--end {args.end} is not after --start {args.start}: give an end after the start")
+    checks.number("--focal", args.focal, 0, 1e6, lo_open=True)
+    checks.number("--fps", args.fps, 0, 1000, lo_open=True)
+    checks.integer("--threads", args.threads, 1, 256)
+    if args.video is not None:
+        checks.existing_file("VIDEO", args.video, "footage of the enrolled person (a video file)")
+        checks.writable_output("--csv", args.csv, inputs=[args.video])
+    else:
+        checks.existing_file("--csv", args.csv, "Live Link Face CSV recording")
+    if args.subject is not None and not (Path(args.subject) / "enrollment.npz").is_file():
+        raise checks.ArgumentError(f"--subject {args.subject} is not an enrollment folder (no enrollment.npz): "
+                                   "run `enroll` first, or leave --subject out for the template head")
+    checks.writable_output("-o", args.output, inputs=[args.video, args.csv if args.video is None else None])
+    checks.writable_output("report.json", args.output.parent / "report.json", inputs=[args.video])
+    checks.distinct_outputs(**{"-o": args.output, "--csv": args.csv if args.video is not None else None,
+                               "report.json": args.output.parent / "report.json"})
+
+
 def run(args: argparse.Namespace) -> int:
+    from ..atomic import atomic_path
     from ..head import load_head
     from .arkit_csv import read_arkit_csv, write_arkit_csv
     from .take import save_take
 
+    check_args(args)
     head = load_head()
     try:
         if args.video is None:
-            if not args.csv:
-                raise TrackError("give a VIDEO to track, or --csv RECORDING.csv to read a Live Link Face CSV")
             take = read_arkit_csv(args.csv, head.expression_to_arkit, head.arkit_names, fps=args.fps,
                                   expression_names=head.expression_names)
-            save_take(take, args.output)
+            with atomic_path(args.output) as tmp:
+                save_take(take, tmp)
             print(f"read {take.n_frames} frames of {args.csv} at {take.fps:g} fps -> {args.output}")
             return 0
         return _track(args, head)
@@ -64,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _track(args, head) -> int:
+    from ..atomic import Outputs
     from ..face import FaceLandmarker
     from .arkit_csv import write_arkit_csv
     from .pipeline import TrackInfo, track_video
@@ -84,20 +113,21 @@ def _track(args, head) -> int:
                 print(f"\rtracked {len(results)} frames", end="", file=sys.stderr, flush=True)
     except TrackError as e:
         error = e
-    except KeyboardInterrupt:
-        error = TrackError(f"cancelled after {len(results)} frames; those were kept")
+    # Ctrl-C (KeyboardInterrupt) reaches cli.main: exit 130, nothing written, the old take kept
     seconds = time.perf_counter() - t0
     print("", file=sys.stderr)
     if not results:
         raise error or TrackError(f"{args.video}: no frame could be tracked")
     take = take_from_frames(results, info.fps, info.K, info.image_size, str(args.video), head.expression_names)
-    save_take(take, args.output)
     report = take_report(take, results, info, seconds)
     if error is not None:
         report["error"] = str(error)
-    (args.output.parent / "report.json").write_text(json.dumps(report, indent=1) + "\n")
-    if args.csv:
-        write_arkit_csv(take, args.csv, head.expression_to_arkit, head.arkit_names)
+    with Outputs() as outs:  # take + report + CSV appear together or not at all
+        save_take(take, outs.add(args.output))
+        outs.add(args.output.parent / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+        if args.csv:
+            write_arkit_csv(take, outs.add(args.csv), head.expression_to_arkit, head.arkit_names)
+        outs.commit()
     print(f"{take.n_frames} frames -> {args.output}: {report['valid_frames']} valid, {len(report['lost_frames'])} "
           f"without the person, {len(report['flagged_frames'])} flagged; reprojection NME median "
           f"{report['reprojection_nme_pct_median']} %; intrinsics {info.intrinsics_source} "

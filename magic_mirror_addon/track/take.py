@@ -64,15 +64,22 @@ def save_take(take: Take, path: Path | str) -> Path:
 
 def load_take(path: Path | str) -> Take:
     """Read a take written by :func:`save_take`."""
+    from ..checks import ArgumentError, load_npz
+
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as e:
-        raise TrackError(f"{path} cannot be read as a take ({e}): write it with `track VIDEO -o TAKE.npz`") from e
-    missing = [k for k in ("fps", "time", "rotation", "translation", "weights", "valid", "K", "image_size") if k not in d]
-    if missing:
-        raise TrackError(f"{path} is not a take (lacks {', '.join(missing)}): write it with `track VIDEO -o TAKE.npz`")
+        d = load_npz(path, ("fps", "time", "rotation", "translation", "weights", "valid", "K", "image_size"),
+                     "a take", "write it with `track VIDEO -o TAKE.npz`")
+    except ArgumentError as e:
+        raise TrackError(str(e)) from e
+    n = len(d["time"])
+    w = d["weights"]
+    if w.ndim != 2 or len(w) != n or d["rotation"].shape != (n, 3, 3) or d["translation"].shape != (n, 3) or n == 0:
+        raise TrackError(f"{path} is a damaged take (weights {w.shape}, rotation {d['rotation'].shape} for {n} "
+                         "frames): track the video again")
+    if not (np.isfinite(w).all() and np.isfinite(d["rotation"]).all() and np.isfinite(d["translation"]).all()
+            and np.isfinite(float(d["fps"])) and float(d["fps"]) > 0):
+        raise TrackError(f"{path} is a damaged take (non-finite weights, poses or frame rate): track the video again")
     n = len(d["time"])
     return Take(
         fps=float(d["fps"]), time=d["time"], rotation=d["rotation"], translation=d["translation"],

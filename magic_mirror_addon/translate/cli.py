@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -29,13 +28,17 @@ def _regions(text: str | None) -> dict[str, float] | None:
 
 def read_take_weights(path: Path) -> tuple[np.ndarray, float, np.ndarray]:
     """(F, 46) weights, fps, (F,) time of a TAKE.npz (track/take.py format)."""
+    from ..checks import ArgumentError, load_npz
+
     try:
-        with np.load(path, allow_pickle=False) as z:
-            w = np.asarray(z["weights"], np.float32)
-            fps = float(z["fps"]) if "fps" in z.files else 30.0
-            t = np.asarray(z["time"], np.float64) if "time" in z.files else np.arange(len(w)) / fps
-    except (OSError, KeyError, ValueError) as exc:
-        raise TranslatorError(f"{path} is not a take (TAKE.npz with weights (F, 46)): run `track` first ({exc})") from exc
+        z = load_npz(path, ("weights",), "a take (TAKE.npz with weights (F, 46))", "run `track` first")
+    except ArgumentError as exc:
+        raise TranslatorError(str(exc)) from exc
+    w = np.asarray(z["weights"], np.float32)
+    fps = float(z["fps"]) if "fps" in z else 30.0
+    t = np.asarray(z["time"], np.float64) if "time" in z else np.arange(len(w)) / fps
+    if not np.isfinite(w).all() or not np.isfinite(fps) or fps <= 0:
+        raise TranslatorError(f"{path} is a damaged take (non-finite weights or frame rate): track the video again")
     if w.ndim != 2 or w.shape[1] != 46:
         raise TranslatorError(f"{path}: weights have shape {w.shape}, expected (F, 46)")
     return w, fps, t
@@ -50,6 +53,7 @@ def make_caricature(subject: Path, out: Path, take: Path | None = None, strength
     from .network import file_sha256, load_translator, translate_sequence
 
     enr = load_enrollment(subject)
+    w, fps, t = read_take_weights(take) if take is not None else (None, None, None)  # refused before any work
     tr = load_translator(translator_path)
     shapes = np.concatenate([enr.neutral[None], enr.neutral[None] + enr.expression_deltas]).astype(np.float32)
     cari = tr.translate(shapes, strength, region_strengths)
@@ -59,7 +63,6 @@ def make_caricature(subject: Path, out: Path, take: Path | None = None, strength
               "translator_sha256": np.array(file_sha256(tr.source)), "subject": np.array(str(subject))}
     info = {"neutral_displacement_mm": float(np.linalg.norm(cari[0] - shapes[0], axis=1).mean() * 1000)}
     if take is not None:
-        w, fps, t = read_take_weights(take)
         frames = np.empty((len(w), len(enr.neutral), 3), np.float32)
 
         def chunks():
@@ -74,16 +77,32 @@ def make_caricature(subject: Path, out: Path, take: Path | None = None, strength
         print(file=sys.stderr)
         arrays.update(frames=frames, fps=np.float32(fps), time=t, smooth_mu=np.float32(mu))
         info["frames"] = len(w)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, out)
+    from ..atomic import atomic_path
+
+    with atomic_path(Path(out)) as tmp:  # a failed or cancelled run leaves an existing CARI.npz as it was
+        np.savez_compressed(tmp, **arrays)
     return info
+
+
+def check_caricature_args(args) -> None:
+    """Refuse bad values, missing inputs and unwritable outputs before any work."""
+    from .. import checks
+
+    checks.number("--strength", args.strength, 0, 2)
+    checks.number("--mu", args.mu, 0, 1e6)
+    for name, value in (_regions(args.regions) or {}).items():
+        checks.number(f"--regions {name}", value, 0, 2)
+    if not (Path(args.subject) / "enrollment.npz").is_file():
+        raise checks.ArgumentError(f"--subject {args.subject} is not an enrollment folder (no enrollment.npz): "
+                                   "run `enroll` first")
+    checks.existing_file("--take", args.take, "TAKE.npz written by track")
+    checks.existing_file("--translator", args.translator, "translator.npz")
+    checks.writable_output("-o", Path(args.output), inputs=[args.take, Path(args.subject) / "enrollment.npz"])
 
 
 def _caricature(args) -> int:
     # a TranslatorError (a MagicMirrorError) reaches cli.main: one "error:" line, exit status 1
+    check_caricature_args(args)
     info = make_caricature(Path(args.subject), Path(args.output), Path(args.take) if args.take else None,
                            args.strength, _regions(args.regions), args.mu,
                            Path(args.translator) if args.translator else None)
