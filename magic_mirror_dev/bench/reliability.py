@@ -69,9 +69,12 @@ def make_world(root: Path) -> World:
     texture = cv2.resize(samples.astronaut(), (64, 64))
     for name in ("photo_texture.png", "albedo_texture.png", "caricature_texture.png"):
         cv2.imwrite(str(w.subject / name), texture[:, :, ::-1])
-    n = 4
+    n = 6
+    weights = np.zeros((n, len(head.expression_names)), np.float32)  # the jaw opens, a smile comes
+    weights[:, head.expression_names.index("jawOpen")] = np.linspace(0.0, 0.8, n)
+    weights[:, head.expression_names.index("mouthSmileLeft")] = np.linspace(0.5, 0.0, n)
     take = Take(fps=24.0, time=np.arange(n) / 24.0, rotation=np.repeat(np.eye(3)[None], n, 0),
-                translation=np.tile([0.0, 0.0, 0.6], (n, 1)), weights=np.zeros((n, 46), np.float32),
+                translation=np.tile([0.0, 0.0, 0.6], (n, 1)), weights=weights,
                 valid=np.ones(n, bool), flagged=np.zeros(n, bool), residual=np.zeros(n),
                 landmarks=np.full((n, 468, 2), np.nan, np.float32), K=np.eye(3), image_size=np.array([256, 256]),
                 source="made", expression_names=list(head.expression_names))
