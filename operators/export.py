@@ -5,10 +5,13 @@ vertex cache), Alembic (the evaluated mesh on every frame: the exact result with
 its current factor) and the take's weights as an ARKit CSV (Live Link Face layout).
 
 Exports select the caricature and its children for the exporter and restore the selection and
-the active object afterwards; nothing in the scene changes.
+the active object afterwards; nothing in the scene changes. Each file is written under a temporary
+name beside the target and renamed into place when complete (engine ``atomic.py``): a failed or
+cancelled export never leaves a truncated file or replaces a good one (a ``.gltf``, whose
+``.bin`` and textures are named after it, is written in place).
 """
 
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import bpy
@@ -16,6 +19,7 @@ from bpy.props import StringProperty
 from bpy.types import Operator
 from bpy_extras.io_utils import ExportHelper
 
+from ..magic_mirror_addon.atomic import atomic_path
 from .bake import BAKE_ID, BAKE_SOURCE, previous_bakes
 
 
@@ -90,14 +94,19 @@ class MAGIC_MIRROR_OT_export_caricature_gltf(_CaricatureExport, Operator, Export
         scene = context.scene
         saved = scene.frame_start, scene.frame_end
         path = Path(bpy.path.abspath(self.filepath))
+        separate = path.suffix == ".gltf"
         try:
             scene.frame_start, scene.frame_end = start, end
-            with selected_only(context, _with_children(obj)):
+            with selected_only(context, _with_children(obj)), \
+                    (nullcontext(path) if separate else atomic_path(path)) as tmp:
                 bpy.ops.export_scene.gltf(
-                    filepath=str(path), export_format="GLTF_SEPARATE" if path.suffix == ".gltf" else "GLB",
+                    filepath=str(tmp), export_format="GLTF_SEPARATE" if separate else "GLB",
                     use_selection=True, export_animations=True, export_morph=True, export_morph_animation=True,
                     export_apply=False, export_frame_range=True, export_force_sampling=True,
                     export_animation_mode="ACTIONS")
+        except (RuntimeError, OSError) as exc:
+            self.report({"ERROR"}, f"glTF export to {path} failed: {str(exc).strip().splitlines()[-1]}")
+            return {"CANCELLED"}
         finally:
             scene.frame_start, scene.frame_end = saved
         self.report({"INFO"}, f'Exported "{obj.name}" (frames {start}-{end}) to {path}')
@@ -117,12 +126,15 @@ class MAGIC_MIRROR_OT_export_caricature_alembic(_CaricatureExport, Operator, Exp
         obj = active_caricature(context)
         start, end = _frame_range(obj, context.scene)
         path = Path(bpy.path.abspath(self.filepath))
-        with selected_only(context, _with_children(obj)):
-            result = bpy.ops.wm.alembic_export(filepath=str(path), start=start, end=end, selected=True,
-                                               uvs=True, normals=True, face_sets=False, apply_subdiv=False,
-                                               evaluation_mode="RENDER")
-        if result != {"FINISHED"} or not path.is_file():
-            self.report({"ERROR"}, f"Alembic export to {path} failed")
+        try:
+            with selected_only(context, _with_children(obj)), atomic_path(path) as tmp:
+                result = bpy.ops.wm.alembic_export(filepath=str(tmp), start=start, end=end, selected=True,
+                                                   uvs=True, normals=True, face_sets=False, apply_subdiv=False,
+                                                   evaluation_mode="RENDER")
+                if result != {"FINISHED"} or not tmp.is_file():
+                    raise RuntimeError("the Alembic exporter wrote nothing")
+        except (RuntimeError, OSError) as exc:
+            self.report({"ERROR"}, f"Alembic export to {path} failed: {str(exc).strip().splitlines()[-1]}")
             return {"CANCELLED"}
         self.report({"INFO"}, f'Exported "{obj.name}" (frames {start}-{end}) to {path}')
         return {"FINISHED"}
@@ -169,7 +181,12 @@ class MAGIC_MIRROR_OT_export_arkit_csv(_CaricatureExport, Operator, ExportHelper
                     landmarks=np.full((n, 468, 2), np.nan, np.float32), K=np.eye(3), image_size=np.zeros(2),
                     source=obj.name, frame_index=np.arange(n), expression_names=list(head.expression_names))
         path = Path(bpy.path.abspath(self.filepath))
-        write_arkit_csv(take, path, head.expression_to_arkit, head.arkit_names)
+        try:
+            with atomic_path(path) as tmp:
+                write_arkit_csv(take, tmp, head.expression_to_arkit, head.arkit_names)
+        except OSError as exc:
+            self.report({"ERROR"}, f"Cannot write {path} ({exc.strerror or exc}): choose a folder you can write to")
+            return {"CANCELLED"}
         self.report({"INFO"}, f'Exported the expressions of "{obj.name}" (frames {start}-{end}) to {path}')
         return {"FINISHED"}
 
