@@ -118,10 +118,10 @@ def _track(args, head) -> int:
     print("", file=sys.stderr)
     if not results:
         raise error or TrackError(f"{args.video}: no frame could be tracked")
+    if error is not None:  # a failed run replaces nothing: the old take, report and CSV stay
+        raise TrackError(f"{error} (after {len(results)} frames; nothing was written)")
     take = take_from_frames(results, info.fps, info.K, info.image_size, str(args.video), head.expression_names)
     report = take_report(take, results, info, seconds)
-    if error is not None:
-        report["error"] = str(error)
     with Outputs() as outs:  # take + report + CSV appear together or not at all
         save_take(take, outs.add(args.output))
         outs.add(args.output.parent / "report.json").write_text(json.dumps(report, indent=1) + "\n")
@@ -132,7 +132,4 @@ def _track(args, head) -> int:
           f"without the person, {len(report['flagged_frames'])} flagged; reprojection NME median "
           f"{report['reprojection_nme_pct_median']} %; intrinsics {info.intrinsics_source} "
           f"(focal {info.K[0, 0]:.1f} px); {report['frames_per_second']} frames/s")
-    if error is not None:
-        print(f"error: {error}", file=sys.stderr)
-        return 1
     return 0

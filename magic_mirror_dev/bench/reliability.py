@@ -186,6 +186,14 @@ def _cases() -> list[Case]:
              "not an enrollment folder", old_take))
     add(Case("track", "output is the video", lambda w: ["track", w.out / "clip.mp4", "-o", w.out / "clip.mp4"],
              "also an input", lambda w: [w.out / "clip.mp4"]))
+    for kind in ("truncated", "incomplete", "empty", "nan"):
+        add(Case("track", f"subject {kind}",
+                 lambda w, k=kind: ["track", w.video, "--subject", w.bad_subjects[k], "-o", take_out(w)], "enroll",
+                 old_take))
+    add(Case("track", "csv is a video", lambda w: ["track", "--csv", w.bad_takes["mp4"], "-o", take_out(w)],
+             "Live Link Face CSV", old_take))
+    add(Case("track", "csv is a picture", lambda w: ["track", "--csv", w.photo, "-o", take_out(w)],
+             "Live Link Face CSV", old_take))
     add(Case("track", "nothing to track", lambda w: ["track", "-o", take_out(w)], "give a VIDEO", old_take))
     # texture
     tex = _o("texture.png")
