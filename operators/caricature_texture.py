@@ -10,6 +10,7 @@ timer-driven modal handler shows the progress; Esc cancels and nothing changes. 
 loop (scripts, tests) it runs in the calling thread. One run is one undo step.
 """
 
+import os
 from pathlib import Path
 
 import bpy
@@ -17,6 +18,7 @@ from bpy.props import EnumProperty, FloatProperty, PointerProperty, StringProper
 from bpy.types import Operator, Panel, PropertyGroup
 
 from ..magic_mirror_addon import media_types as media
+from ..magic_mirror_addon.atomic import temp_path
 from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
 from .jobs import BackgroundJob, ModalJobMixin
 from .panels import CATEGORY
@@ -116,7 +118,11 @@ def enrollment_of(obj) -> Path | None:
 
 
 class CaricatureJob(BackgroundJob):
-    """One caricature texture (engine only, no Blender data) that a modal operator polls."""
+    """One caricature texture (engine only, no Blender data) that a modal operator polls.
+
+    The PNG is written beside ``caricature_texture.png`` under a temporary name (``staged``); the
+    operator renames it into place only once the material is made (texture + material: all or
+    nothing), and removes it otherwise."""
 
     thread_name = "magic-mirror-caricature"
 
@@ -132,8 +138,15 @@ class CaricatureJob(BackgroundJob):
         if self.cancelled():
             raise caricature.CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
         path = self.enrollment_dir / caricature.TEXTURE_FILE
-        caricature._write_png_atomic(path, result.texture)
+        self.staged = temp_path(path)
+        caricature._write_png_atomic(self.staged, result.texture)
         return path, result
+
+    staged: Path | None = None
+
+    def discard(self) -> None:
+        if self.staged is not None:
+            self.staged.unlink(missing_ok=True)
 
 
 class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
@@ -185,19 +198,35 @@ class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
 
         job = self._job
         if isinstance(job.error, Cancelled):
+            job.discard()
             self.report({"WARNING"}, "Caricature texture cancelled; nothing changed")
             return {"CANCELLED"}
         if job.error is not None:
+            job.discard()
             if not isinstance(job.error, (MagicMirrorError, ValueError, OSError)):
                 raise job.error
             self.report({"ERROR"}, str(job.error))
             return {"CANCELLED"}
         obj = bpy.data.objects.get(self._object_name)
         if obj is None:
+            job.discard()
             self.report({"ERROR"}, f"{self._object_name} was removed while the texture was being made")
             return {"CANCELLED"}
         path, result = job.result
-        mat = apply_caricature_texture(obj, path, self._label)
+        try:
+            mat = apply_caricature_texture(obj, job.staged, self._label)
+        except MagicMirrorError as exc:
+            job.discard()
+            self.report({"ERROR"}, f"The caricature texture was not applied ({exc}); nothing changed")
+            return {"CANCELLED"}
+        image = mat.node_tree.nodes["Caricature"].image
+        try:
+            os.replace(job.staged, path)  # the material is made: now the texture file replaces the old one
+            image.filepath_raw = str(path)  # packed; the name on disk is the final one
+        except OSError as exc:
+            job.discard()
+            self.report({"WARNING"}, f"The texture is applied (packed in the .blend) but {path} was not updated "
+                                     f"({exc.strerror or exc}): bake uses the file, make the texture again")
         chosen = f" (nearest built-in style: {result.style})" if job.kwargs["style"] == "reference" else ""
         self.report({"INFO"}, f'"{mat.name}" on {obj.name}: style {job.kwargs["style"]}{chosen}, '
                               f'{result.texture.shape[0]} px, {result.timings.get("total_s", 0):.1f} s; saved {path}')

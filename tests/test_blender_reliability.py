@@ -202,3 +202,13 @@ def test_rebake_in_a_saved_file_keeps_the_old_cache_until_saved(magic_mirror, in
     assert first_cache.is_file() and second_cache.is_file()  # the saved shot.blend still plays the first
     bpy.ops.wm.save_mainfile()
     assert not first_cache.exists() and second_cache.is_file()
+    # File > Export > Magic Mirror Package: the folder holds the .blend and the cache it plays; the
+    # open file is left as it was (its modifier still plays its own cache)
+    car = bpy.context.view_layer.objects.active
+    before = car.modifiers["Magic Mirror Corrective"].filepath
+    assert bpy.ops.magic_mirror.export_package(directory=str(tmp_path / "pkg")) == {"FINISHED"}
+    assert sorted(p.name for p in (tmp_path / "pkg").iterdir()) == ["shot.blend", "shot_magic_mirror"]
+    assert [p.name for p in (tmp_path / "pkg" / "shot_magic_mirror").iterdir()] == [second_cache.name]
+    assert car.modifiers["Magic Mirror Corrective"].filepath == before and bpy.data.filepath.endswith("shot.blend")
+    with pytest.raises(RuntimeError, match="not an empty folder"):  # a second package never mixes into the first
+        importlib.import_module(f"{installed_extension}.operators.package").write_package(tmp_path / "pkg")
