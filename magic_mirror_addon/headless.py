@@ -1,5 +1,7 @@
 """``bake`` and ``export`` on the command line: headless Blender (the bpy module) in a subprocess
-running ``operators/headless.py``, so this package never imports bpy.
+running ``operators/headless.py``, so the engine never imports bpy. These commands write Blender
+data, so they live here at the top, beside the dispatcher, and not in a stage package (the engine's
+bake is ``bake.pipeline.bake_take``, which the Blender layer's Bake operator calls).
 
     python -m magic_mirror_addon bake --subject subjects/anna --take take.npz -o anna.blend \\
         [--render anna.mp4] [--strength 1.2] [--gltf anna.glb] [--abc anna.abc]
@@ -22,10 +24,10 @@ import sys
 import uuid
 from pathlib import Path
 
-from .. import checks
-from ..atomic import TMP_TAG, temp_dir
-from ..errors import MagicMirrorError
-from ..paths import ROOT_DIR
+from . import checks
+from .atomic import TMP_TAG, temp_dir
+from .errors import MagicMirrorError
+from .paths import ROOT_DIR
 
 HEADLESS = ROOT_DIR / "operators" / "headless.py"
 
@@ -70,7 +72,7 @@ def run_headless(args: list[str], echo: bool = True, outputs: list[Path | None] 
 
 
 def _remove_staged(outputs, token: str) -> None:
-    from ..atomic import _remove
+    from .atomic import _remove
 
     for folder in {Path(p).absolute().parent for p in outputs if p is not None}:
         if folder.is_dir():
@@ -108,8 +110,8 @@ def _check(path: Path, what: str) -> None:
 def check_bake_args(args: argparse.Namespace) -> None:
     """Everything bake needs, checked before Blender starts: the numbers, the subject and the take
     (read whole: a truncated or wrong file is refused here), and every output writable and distinct."""
-    from ..enroll import load_enrollment
-    from ..track.take import load_take
+    from .enroll import load_enrollment
+    from .track.take import load_take
 
     checks.number("--strength", args.strength, 0, 2)
     _check(args.subject / "enrollment.npz", "enrollment folder (run enroll first)")

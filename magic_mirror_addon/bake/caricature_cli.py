@@ -1,16 +1,17 @@
-"""``caricature`` (a subject's caricature head, expressions and take) and ``train-translator``."""
+"""``caricature --subject SUBJECT_DIR [--take TAKE.npz] -o CARI.npz``: the bake without Blender
+(``pipeline.bake_take``): the subject's caricature neutral and 46 expressions and, with a take,
+every frame's exact caricature, written to one .npz."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from .errors import TranslatorError
-from .smoothing import SMOOTH_MU
+from ..translate.errors import TranslatorError
+from ..translate.smoothing import SMOOTH_MU
 
 
 def _regions(text: str | None) -> dict[str, float] | None:
@@ -45,36 +46,38 @@ def read_take_weights(path: Path) -> tuple[np.ndarray, float, np.ndarray]:
 
 
 def make_caricature(subject: Path, out: Path, take: Path | None = None, strength: float = 1.0,
-                    region_strengths: dict | None = None, mu: float = SMOOTH_MU, translator_path: Path | None = None,
-                    chunk: int = 32) -> dict:
+                    region_strengths: dict | None = None, mu: float = SMOOTH_MU,
+                    translator_path: Path | None = None) -> dict:
     """Write CARI.npz: the subject's caricature neutral (V,3), its 46 expression deltas (46,V,3) and,
     with a take, every frame's caricature vertices (F,V,3) translated as a smoothed stream."""
-    from ..enroll.pipeline import load_enrollment
-    from .network import file_sha256, load_translator, translate_sequence
+    from ..enroll import load_enrollment
+    from ..translate.network import file_sha256, load_translator
+    from .pipeline import BakeSettings, bake_take
 
     enr = load_enrollment(subject)
     w, fps, t = read_take_weights(take) if take is not None else (None, None, None)  # refused before any work
     tr = load_translator(translator_path)
-    shapes = np.concatenate([enr.neutral[None], enr.neutral[None] + enr.expression_deltas]).astype(np.float32)
-    cari = tr.translate(shapes, strength, region_strengths)
-    arrays = {"neutral": cari[0], "expression_deltas": (cari[1:] - cari[0]).astype(np.float32),
+    frames = None
+    if take is not None:
+        frames = np.empty((len(w), len(enr.neutral), 3), np.float32)
+    done = 0
+
+    def keep(wc: np.ndarray, exact: np.ndarray) -> None:
+        nonlocal done
+        frames[done:done + len(exact)] = exact
+        done += len(exact)
+        print(f"\rframes {done}/{len(w)}", end="", file=sys.stderr, flush=True)
+
+    baked = bake_take(enr, w, BakeSettings(strength, region_strengths, mu, translator=translator_path), on_frames=keep)
+    if take is not None:
+        print(file=sys.stderr)
+    caric = baked.rig
+    arrays = {"neutral": caric.neutral, "expression_deltas": caric.deltas,
               "expression_names": np.array(enr.expression_names), "strength": np.float32(strength),
               "region_strengths": np.array(json.dumps(region_strengths or {})),
               "translator_sha256": np.array(file_sha256(tr.source)), "subject": np.array(str(subject))}
-    info = {"neutral_displacement_mm": float(np.linalg.norm(cari[0] - shapes[0], axis=1).mean() * 1000)}
+    info = {"neutral_displacement_mm": float(np.linalg.norm(caric.neutral - enr.neutral, axis=1).mean() * 1000)}
     if take is not None:
-        frames = np.empty((len(w), len(enr.neutral), 3), np.float32)
-
-        def chunks():
-            for s in range(0, len(w), chunk):
-                yield enr.neutral[None] + np.tensordot(w[s:s + chunk], enr.expression_deltas, 1)
-
-        s = 0
-        for block in translate_sequence(tr, chunks(), mu, strength, region_strengths):
-            frames[s:s + len(block)] = block
-            s += len(block)
-            print(f"\rframes {s}/{len(w)}", end="", file=sys.stderr, flush=True)
-        print(file=sys.stderr)
         arrays.update(frames=frames, fps=np.float32(fps), time=t, smooth_mu=np.float32(mu))
         info["frames"] = len(w)
     from ..atomic import atomic_path
@@ -110,23 +113,6 @@ def _caricature(args) -> int:
     return 0
 
 
-def _train(args) -> int:
-    try:
-        from .train_translator import main
-    except ImportError as exc:
-        print(f"error: training needs torch ({exc}): use the development environment (.venv)", file=sys.stderr)
-        return 2
-    try:
-        path = main(Path(args.data) if args.data else None, Path(args.out), args.minutes, args.resume, args.quick,
-                    Path(args.caricatures) if args.caricatures else None, Path(args.init) if args.init else None,
-                    args.seed, Path(args.retrain_gan) if args.retrain_gan else None)
-    except RuntimeError as exc:  # torch's (a TranslatorError reaches cli.main's handler)
-        print(f"error: training stopped: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps({"translator": str(path)}))
-    return 0
-
-
 def add_parser(sub) -> None:
     p = sub.add_parser("caricature", help="a subject's caricature head, 46 expressions and take frames")
     p.add_argument("--subject", required=True, help="enrollment folder (enrollment.npz)")
@@ -138,15 +124,3 @@ def add_parser(sub) -> None:
     p.add_argument("--mu", type=float, default=SMOOTH_MU, help="temporal smoothing weight (0: off)")
     p.add_argument("--translator", help="translator.npz (default: the bundled one)")
     p.set_defaults(func=_caricature)
-    t = sub.add_parser("train-translator", help="train the VAE-CycleGAN translator (needs torch)")
-    t.add_argument("--data", help="data folder with x.npz, y1.npz, y2.npz (translate/data_format.py)")
-    t.add_argument("--minutes", type=float, default=60.0, help="time budget of the whole run")
-    t.add_argument("--out", default="out/translator", help="run folder: checkpoint, translator.npz, report")
-    t.add_argument("--resume", action="store_true", help="continue from the run folder's checkpoint")
-    t.add_argument("--quick", action="store_true", help="a small synthetic data set (smoke runs)")
-    t.add_argument("--caricatures", help="a folder of your own caricature OBJs (template topology) as domain Y")
-    t.add_argument("--init", help="start from a run's checkpoint.pt (its VAE_X is kept)")
-    t.add_argument("--retrain-gan", metavar="CHECKPOINT", help="keep a run's VAEs (its checkpoint.pt) and train "
-                                                                "only the CycleGAN again, for --minutes")
-    t.add_argument("--seed", type=int, default=0)
-    t.set_defaults(func=_train)
