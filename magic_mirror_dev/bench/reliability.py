@@ -10,14 +10,21 @@ A case passes when all of these hold: exit code 1; exactly one ``error:`` line, 
 expected words (which say what is wrong); no traceback and no exception escaping ``main``; every
 old output that was in place before the run byte-identical after it; no temporary file
 (``.mm-tmp-``) left beside the outputs. ``tests/test_reliability.py`` runs the same table, one
-test per case. Figures: ``<command>_cases`` tried and ``<command>_passed``, per command; floor:
-all cases passed (the issue's target), beside the count.
+test per case. Figures: ``<command>_cases`` tried and ``<command>_passed``, per command, beside the
+target (all of them). ``--floor CHECKOUT`` also runs the same cases, in a subprocess, against another
+checkout's engine (e.g. ``git worktree add /tmp/before <commit>``: the code before these checks) and
+prints its passes beside ours as the floor; a case there gets ``--case-timeout`` seconds (an old
+bake that runs Blender on bad input counts as failed when cut off).
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import json
+import signal
+import subprocess
+import sys
 import tempfile
 import traceback
 from dataclasses import dataclass, field
@@ -340,23 +347,79 @@ def run_case(case: Case, world: World) -> Outcome:
 
 def add_arguments(parser) -> None:
     parser.add_argument("--only-command", help="run the cases of one command only")
+    parser.add_argument("--floor", type=Path, help="another checkout whose engine runs the same cases (the floor)")
+    parser.add_argument("--case-timeout", type=float, default=60.0, help="seconds per case in the --floor run")
+
+
+def run_all(only: str | None = None, timeout: float | None = None) -> list[tuple[Case, Outcome]]:
+    """Every case (of ``only``) on a fresh world; ``timeout``: seconds per case (SIGALRM) or none."""
+
+    def alarm(*_):
+        raise TimeoutError(f"took over {timeout:g} s")
+
+    with tempfile.TemporaryDirectory(prefix="mm-reliability-") as tmp:
+        world = make_world(Path(tmp))
+        results = []
+        for case in CASES:
+            if only not in (None, case.command):
+                continue
+            if timeout:
+                signal.signal(signal.SIGALRM, alarm)
+                signal.alarm(int(timeout))
+            try:
+                outcome = run_case(case, world)
+            except TimeoutError as exc:
+                outcome = Outcome(False, [str(exc)], None, "")
+            finally:
+                if timeout:
+                    signal.alarm(0)
+            results.append((case, outcome))
+    return results
+
+
+def _floor(checkout: Path, only: str | None, timeout: float) -> dict[str, int]:
+    """{command: passes} of the same cases against ``checkout``'s engine (in a subprocess)."""
+    script = f"""
+import importlib.util, json, sys
+sys.path.insert(0, {str(checkout.resolve())!r})
+import magic_mirror_addon, magic_mirror_dev.bench
+spec = importlib.util.spec_from_file_location("magic_mirror_dev.bench.reliability", {__file__!r})
+mod = importlib.util.module_from_spec(spec)
+sys.modules[spec.name] = mod
+spec.loader.exec_module(mod)
+res = mod.run_all({only!r}, {timeout!r})
+out = {{}}
+for case, o in res:
+    out.setdefault(case.command, 0)
+    out[case.command] += int(o.passed)
+print("FLOOR " + json.dumps(out))
+"""
+    proc = subprocess.run([sys.executable, "-c", script], cwd=str(checkout), capture_output=True, text=True)
+    line = next((ln for ln in proc.stdout.splitlines()[::-1] if ln.startswith("FLOOR ")), None)
+    if line is None:
+        print(f"the --floor run failed (exit {proc.returncode}): {proc.stderr[-2000:]}", file=sys.stderr)
+        return {}
+    return json.loads(line[6:])
 
 
 def run(args) -> list[Row]:
-    with tempfile.TemporaryDirectory(prefix="mm-reliability-") as tmp:
-        world = make_world(Path(tmp))
-        only = getattr(args, "only_command", None)
-        results = [(case, run_case(case, world)) for case in CASES if only in (None, case.command)]
+    only = getattr(args, "only_command", None)
+    results = run_all(only)
+    floor = _floor(args.floor, only, args.case_timeout) if getattr(args, "floor", None) else {}
     rows = []
     commands = list(dict.fromkeys(case.command for case, _ in results))
     for command in commands:
         mine = [o for case, o in results if case.command == command]
         rows.append(Row(f"{command}_cases", len(mine), "cases", "bad inputs tried"))
+        ref = f"floor (before, same cases): {floor[command]}; " if command in floor else ""
         rows.append(Row(f"{command}_passed", sum(o.passed for o in mine), "cases",
-                        f"floor/target: all {len(mine)} refused cleanly, nothing lost"))
+                        f"{ref}target: all {len(mine)} refused cleanly, nothing lost"))
     total = sum(o.passed for _, o in results)
     rows.append(Row("all_cases", len(results), "cases", ""))
-    rows.append(Row("all_passed", total, "cases", f"target {len(results)}"))
+    ref = f"floor (before, same cases): {sum(floor.values())}; " if floor else ""
+    rows.append(Row("all_passed", total, "cases", f"{ref}target {len(results)}"))
+    if floor:
+        rows.append(Row("floor_all_passed", sum(floor.values()), "cases", f"the --floor checkout {args.floor}"))
     for case, o in results:
         if not o.passed:
             print(f"FAILED {case.command}: {case.name}: {'; '.join(o.problems)}")
