@@ -97,7 +97,7 @@ def test_ctrl_c_during_a_bake_keeps_the_old_scene(world, scene):
 def test_a_bake_failing_inside_blender_keeps_the_old_scene(world, scene):
     """The engine's run_headless (what bake and the demo call) given a truncated take, as if the
     command-line checks had let it through: one message naming the take, the old files as they were."""
-    from magic_mirror_addon.bake.cli import BakeCommandError, run_headless
+    from magic_mirror_addon.headless import BakeCommandError, run_headless
 
     out, _ = scene
     before = _snapshot(out)

@@ -35,7 +35,7 @@ def test_demo_runs_end_to_end(tmp_path):
     # the baked scene and its corrective cache beside it
     blend = out / "demo.blend"
     assert blend.is_file() and blend.stat().st_size > 1_000_000
-    assert list((out / "Magic Mirror").rglob("*.pc2"))
+    assert list((out / "demo_magic_mirror").glob("*.pc2"))
     # the preview: input | tracked head | caricature, every frame, and the MP4 Blender made of them
     frames = sorted((out / "preview").glob("preview_*.png"))
     assert len(frames) >= FRAMES - 1
