@@ -5,11 +5,12 @@ checks run before any work, so a case takes milliseconds) on real files made her
 enrollment and take, and broken copies of them (empty, truncated, not a zip, a video renamed
 ``.npz``, members missing, NaN weights), out-of-range and non-finite numbers, outputs that cannot
 be written (a path under a file, a folder where a file goes) and outputs that collide with inputs.
+What a subprocess (headless Blender) prints to the terminal is read as well.
 
 A case passes when all of these hold: exit code 1; exactly one ``error:`` line, holding the
 expected words (which say what is wrong); no traceback and no exception escaping ``main``; every
 old output that was in place before the run byte-identical after it; no temporary file
-(``.mm-tmp-``) left beside the outputs. ``tests/test_reliability.py`` runs the same table, one
+(``.mm-tmp-``, ``.part``) or ``.blend1`` left beside the outputs. ``tests/test_reliability.py`` runs the same table, one
 test per case. Figures: ``<command>_cases`` tried and ``<command>_passed``, per command, beside the
 target (all of them). ``--floor CHECKOUT`` also runs the same cases, in a subprocess, against another
 checkout's engine (e.g. ``git worktree add /tmp/before <commit>``: the code before these checks) and
@@ -22,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -319,14 +321,22 @@ def run_case(case: Case, world: World) -> Outcome:
     err, out = io.StringIO(), io.StringIO()
     problems: list[str] = []
     rc = None
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+    with tempfile.TemporaryFile() as child_err:  # what subprocesses (headless Blender) print reaches the user too
+        saved = os.dup(2)
+        os.dup2(child_err.fileno(), 2)
         try:
-            rc = main(argv)
-        except SystemExit as exc:  # argparse
-            rc = exc.code if isinstance(exc.code, int) else 1
-        except BaseException:  # noqa: BLE001 - a traceback reaching the user is what this bench counts
-            problems.append("an exception escaped: " + traceback.format_exc().splitlines()[-1])
-    text = err.getvalue()
+            with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+                try:
+                    rc = main(argv)
+                except SystemExit as exc:  # argparse
+                    rc = exc.code if isinstance(exc.code, int) else 1
+                except BaseException:  # noqa: BLE001 - a traceback reaching the user is what this bench counts
+                    problems.append("an exception escaped: " + traceback.format_exc().splitlines()[-1])
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        child_err.seek(0)
+        text = err.getvalue() + child_err.read().decode("utf-8", "replace")
     if rc != 1:
         problems.append(f"exit code {rc}, not 1")
     if "Traceback" in text:
@@ -339,7 +349,8 @@ def run_case(case: Case, world: World) -> Outcome:
     for p, data in before.items():
         if not p.exists() or p.read_bytes() != data:
             problems.append(f"{p.name} was changed or removed")
-    left = [p.name for p in world.out.iterdir() if ".mm-tmp-" in p.name or p.name.endswith((".part", ".tmp.npz"))]
+    left = [p.name for p in world.out.iterdir()
+            if ".mm-tmp-" in p.name or p.name.endswith((".part", ".tmp.npz", ".blend1"))]
     if left:
         problems.append(f"temporaries left: {left}")
     return Outcome(not problems, problems, rc, text)
@@ -377,8 +388,9 @@ def run_all(only: str | None = None, timeout: float | None = None) -> list[tuple
     return results
 
 
-def _floor(checkout: Path, only: str | None, timeout: float) -> dict[str, int]:
-    """{command: passes} of the same cases against ``checkout``'s engine (in a subprocess)."""
+def _floor(checkout: Path, only: str | None, timeout: float) -> dict[str, list[int]]:
+    """{command: [passes, passes when the wording of the error line is not judged]} of the same
+    cases against ``checkout``'s engine (in a subprocess)."""
     script = f"""
 import importlib.util, json, sys
 sys.path.insert(0, {str(checkout.resolve())!r})
@@ -390,8 +402,9 @@ spec.loader.exec_module(mod)
 res = mod.run_all({only!r}, {timeout!r})
 out = {{}}
 for case, o in res:
-    out.setdefault(case.command, 0)
-    out[case.command] += int(o.passed)
+    strict, loose = out.setdefault(case.command, [0, 0])
+    out[case.command] = [strict + int(o.passed),
+                         loose + int(all(p.startswith("the error line lacks") for p in o.problems))]
 print("FLOOR " + json.dumps(out))
 """
     proc = subprocess.run([sys.executable, "-c", script], cwd=str(checkout), capture_output=True, text=True)
@@ -411,15 +424,18 @@ def run(args) -> list[Row]:
     for command in commands:
         mine = [o for case, o in results if case.command == command]
         rows.append(Row(f"{command}_cases", len(mine), "cases", "bad inputs tried"))
-        ref = f"floor (before, same cases): {floor[command]}; " if command in floor else ""
+        ref = (f"floor (before, same cases): {floor[command][0]} ({floor[command][1]} not judging the wording); "
+               if command in floor else "")
         rows.append(Row(f"{command}_passed", sum(o.passed for o in mine), "cases",
                         f"{ref}target: all {len(mine)} refused cleanly, nothing lost"))
     total = sum(o.passed for _, o in results)
     rows.append(Row("all_cases", len(results), "cases", ""))
-    ref = f"floor (before, same cases): {sum(floor.values())}; " if floor else ""
+    strict, loose = (sum(v[0] for v in floor.values()), sum(v[1] for v in floor.values())) if floor else (0, 0)
+    ref = f"floor (before, same cases): {strict} ({loose} not judging the wording); " if floor else ""
     rows.append(Row("all_passed", total, "cases", f"{ref}target {len(results)}"))
     if floor:
-        rows.append(Row("floor_all_passed", sum(floor.values()), "cases", f"the --floor checkout {args.floor}"))
+        rows.append(Row("floor_all_passed", strict, "cases", f"the --floor checkout {args.floor.name}"))
+        rows.append(Row("floor_all_clean", loose, "cases", "the same, not judging the wording of the error line"))
     for case, o in results:
         if not o.passed:
             print(f"FAILED {case.command}: {case.name}: {'; '.join(o.problems)}")
