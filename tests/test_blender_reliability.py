@@ -2,8 +2,8 @@
 
 - ``bake`` run twice on one output replaces the scene whole: no ``.blend1``, no staging folder,
   no ``mm-headless-blender-*`` user folder left in the temp folder, the old cache gone with the
-  .blend that played it; Ctrl-C during a bake, or a bake that fails inside Blender, leaves the
-  old .blend, its cache and its exports byte-identical (exit 130 / one ``error:`` line).
+  .blend that played it; Ctrl-C during a bake or an export, or a bake that fails inside Blender,
+  leaves the old .blend, its cache and its exports byte-identical (exit 130 / one ``error:`` line).
 - ``bake --package DIR``: the folder copied elsewhere, the enrollment deleted, opened with bpy:
   every external path is inside the folder, the textures are packed, the caricature plays the
   engine's exact per-frame result, and one small frame renders to the scene's relative output.
@@ -91,6 +91,25 @@ def test_ctrl_c_during_a_bake_keeps_the_old_scene(world, scene):
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     assert _snapshot(out) == before and not list(out.glob(".*"))
+    assert not list(tmp.glob("mm-headless-blender-*"))
+
+
+def test_ctrl_c_during_an_export_keeps_the_old_exports(scene, tmp_path):
+    out, tmp = scene
+    for name in ("x.glb", "x.abc", "x.csv"):
+        (tmp_path / name).write_bytes(b"old " + name.encode())
+    before = _snapshot(tmp_path)
+    proc = _cli(["export", out / "scene.blend", "--gltf", tmp_path / "x.glb", "--abc", tmp_path / "x.abc",
+                 "--csv", tmp_path / "x.csv"], tmp, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while not [p for p in tmp_path.iterdir() if ".mm-tmp-" in p.name] and proc.poll() is None \
+            and time.monotonic() < deadline:
+        time.sleep(0.02)  # the first export is being written
+    assert proc.poll() is None, proc.communicate()[1]
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert _snapshot(tmp_path) == before and not list(tmp_path.glob(".*"))
     assert not list(tmp.glob("mm-headless-blender-*"))
 
 
@@ -212,3 +231,25 @@ def test_rebake_in_a_saved_file_keeps_the_old_cache_until_saved(magic_mirror, in
     assert car.modifiers["Magic Mirror Corrective"].filepath == before and bpy.data.filepath.endswith("shot.blend")
     with pytest.raises(RuntimeError, match="not an empty folder"):  # a second package never mixes into the first
         importlib.import_module(f"{installed_extension}.operators.package").write_package(tmp_path / "pkg")
+
+
+def test_bake_of_a_head_whose_enrollment_broke_reports_it(magic_mirror, installed_extension, world, tmp_path):
+    """The enrollment file truncated after Enroll (a copy cut short): the Bake button reports what
+    to do, as an ERROR without a traceback, and makes nothing."""
+    bpy = magic_mirror
+    track = importlib.import_module(f"{installed_extension}.operators.track")
+    from magic_mirror_addon.track.take import load_take
+
+    subject = tmp_path / "Ada"
+    shutil.copytree(world.subject, subject)
+    assert bpy.ops.magic_mirror.enroll(filepath=str(subject / "enrollment.npz"), subject_name="Ada") == {"FINISHED"}
+    head = bpy.context.view_layer.objects.active
+    take = load_take(world.take)
+    track.key_take(head, take, bpy.context, name="clip", frame_start=1)
+    (subject / "enrollment.npz").write_bytes((world.bad_subjects["truncated"] / "enrollment.npz").read_bytes())
+    before = {k: len(getattr(bpy.data, k)) for k in ("objects", "meshes", "materials", "images", "actions")}
+    with pytest.raises(RuntimeError, match="cannot be read as an enrollment .*enroll the person again") as info:
+        bpy.ops.magic_mirror.bake_caricature()
+    assert "Traceback" not in str(info.value)
+    assert {k: len(getattr(bpy.data, k)) for k in before} == before
+    assert not list(subject.glob("*.pc2"))
