@@ -211,6 +211,51 @@ def delete_unused_caches(blend_path: str | Path) -> list[Path]:
     return gone
 
 
+def adopt_caches(blend_path: str | Path) -> list[Path]:
+    """Before ``blend_path`` is saved: copy every bake cache that is not yet in its
+    "<name>_magic_mirror" folder there (a bake made before the file was first saved keeps its cache
+    in the enrollment folder) and point the modifier at it with a path relative to ``blend_path``,
+    so the saved scene moves with its folder. Returns the copies made."""
+    import os
+    import shutil
+
+    from .package import cache_dir_name
+
+    if not blend_path:
+        return []
+    new_dir = Path(blend_path).absolute().parent
+    folder = new_dir / cache_dir_name(Path(blend_path).stem)
+    old_dir = Path(bpy.data.filepath).absolute().parent if bpy.data.filepath else None
+    made = []
+    for obj in bpy.data.objects:
+        mod = obj.modifiers.get(CORRECTIVE) if obj.get(BAKE_ID) else None
+        if mod is None or not mod.filepath or obj.library is not None:
+            continue
+        src = Path(bpy.path.abspath(mod.filepath)).resolve()
+        if not src.is_file():
+            continue
+        dst = folder / src.name
+        if src != dst.resolve():
+            folder.mkdir(parents=True, exist_ok=True)
+            if not dst.is_file():
+                shutil.copy2(src, dst)
+                made.append(dst)
+        # relative to where Blender resolves it now: a Save As elsewhere rebases relative paths
+        # from the old folder to the new one; an unsaved file has no old folder
+        base = old_dir if old_dir is not None and old_dir != new_dir else new_dir
+        mod.filepath = "//" + os.path.relpath(dst, base).replace(os.sep, "/")
+        obj[BAKE_CACHE] = str(dst)
+    return made
+
+
+@bpy.app.handlers.persistent
+def _on_save_pre(filepath, *_):
+    from .package import saving_copy
+
+    if not saving_copy():
+        adopt_caches(filepath)
+
+
 @bpy.app.handlers.persistent
 def _on_save_post(filepath, *_):
     from .package import saving_copy
@@ -484,10 +529,12 @@ classes = (MagicMirrorBakeSettings, MAGIC_MIRROR_OT_bake_caricature, MAGIC_MIRRO
 
 def register() -> None:
     bpy.types.Scene.magic_mirror_bake = PointerProperty(type=MagicMirrorBakeSettings, name="Magic Mirror Bake")
+    bpy.app.handlers.save_pre.append(_on_save_pre)
     bpy.app.handlers.save_post.append(_on_save_post)
 
 
 def unregister() -> None:
-    for handler in [h for h in bpy.app.handlers.save_post if getattr(h, "__name__", "") == "_on_save_post"]:
-        bpy.app.handlers.save_post.remove(handler)
+    for handlers, name in ((bpy.app.handlers.save_pre, "_on_save_pre"), (bpy.app.handlers.save_post, "_on_save_post")):
+        for handler in [h for h in handlers if getattr(h, "__name__", "") == name]:
+            handlers.remove(handler)
     del bpy.types.Scene.magic_mirror_bake

@@ -253,3 +253,45 @@ def test_bake_of_a_head_whose_enrollment_broke_reports_it(magic_mirror, installe
     assert "Traceback" not in str(info.value)
     assert {k: len(getattr(bpy.data, k)) for k in before} == before
     assert not list(subject.glob("*.pc2"))
+
+
+def test_a_bake_made_before_the_first_save_moves_with_the_file(magic_mirror, installed_extension, world, tmp_path):
+    """Baked in an unsaved file (the cache goes to the enrollment folder), then saved, saved again
+    elsewhere, moved, the enrollment deleted: the cache went with each save, by a relative path."""
+    from magic_mirror_addon.bake.pc2 import read_pc2
+    from magic_mirror_addon.track.take import load_take
+
+    bpy = magic_mirror
+    track = importlib.import_module(f"{installed_extension}.operators.track")
+    subject = tmp_path / "Ada"
+    shutil.copytree(world.subject, subject)
+    assert bpy.ops.magic_mirror.enroll(filepath=str(subject / "enrollment.npz"), subject_name="Ada") == {"FINISHED"}
+    head = bpy.context.view_layer.objects.active
+    take = load_take(world.take)
+    bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, take.n_frames
+    track.key_take(head, take, bpy.context, name="clip", frame_start=1)
+    assert bpy.ops.magic_mirror.bake_caricature() == {"FINISHED"}
+    car = bpy.context.view_layer.objects.active
+    mod = car.modifiers["Magic Mirror Corrective"]
+    name = Path(mod.filepath).name
+    assert Path(mod.filepath).parent == subject  # no saved file yet: beside the enrollment
+    (tmp_path / "shots").mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "shots" / "a.blend"))
+    assert mod.filepath == f"//a_magic_mirror/{name}" and (tmp_path / "shots" / "a_magic_mirror" / name).is_file()
+    (tmp_path / "other").mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "other" / "b.blend"))
+    assert mod.filepath == f"//b_magic_mirror/{name}" and (tmp_path / "other" / "b_magic_mirror" / name).is_file()
+    exact, _, _ = read_pc2(tmp_path / "other" / "b_magic_mirror" / name)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    shutil.move(str(tmp_path / "other"), str(tmp_path / "moved"))
+    shutil.rmtree(subject)
+    shutil.rmtree(tmp_path / "shots")
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "moved" / "b.blend"), load_ui=False)
+    car = next(o for o in bpy.data.objects if o.get("magic_mirror_bake_source") is not None)
+    bpy.context.scene.frame_set(take.n_frames)
+    ev = car.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = ev.to_mesh()
+    co = np.zeros(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", co)
+    ev.to_mesh_clear()
+    np.testing.assert_allclose(co.reshape(-1, 3), exact[-1], atol=1e-6)
