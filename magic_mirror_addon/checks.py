@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 import zipfile
 import zlib
 from pathlib import Path
@@ -99,6 +100,13 @@ def writable_output(option: str, path: Path | None, *, folder: bool = False,
     if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
         raise ArgumentError(f"{option} {path}: cannot write there ({anc} is not a folder you can write to): "
                             "choose another output path")
+    try:  # the permission bits do not tell everything (root, read-only mounts, /proc): try it
+        fd, probe = tempfile.mkstemp(prefix=".mm-tmp-probe-", dir=str(anc))
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ArgumentError(f"{option} {path}: cannot write there ({anc}: {exc.strerror or exc}): "
+                            "choose another output path") from None
     if path.exists() and not os.access(path.parent, os.W_OK | os.X_OK):
         raise ArgumentError(f"{option} {path}: cannot replace it ({path.parent} is read-only): "
                             "choose another output path")

@@ -132,6 +132,13 @@ def _check_writable(out_dir: Path) -> None:
     if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
         raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({anc} is not a folder you can write to): "
                               "choose another output folder")
+    from ..checks import ArgumentError, writable_output
+
+    try:  # the permission bits do not tell everything (root, a read-only mount): a real probe
+        writable_output("-o", out_dir, folder=True)
+    except ArgumentError:
+        raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({anc} refuses new files): "
+                              "choose another output folder") from None
 
 
 def _commit(tmp: Path, out_dir: Path, overwrite: bool) -> None:

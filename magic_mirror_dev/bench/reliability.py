@@ -288,6 +288,23 @@ def _cases() -> list[Case]:
              lambda w: [w.out / "scene.blend"]))
     add(Case("export", "gltf not .glb", lambda w: ["export", w.out / "scene.blend", "--gltf", w.out / "scene.txt"],
              ".glb", lambda w: [w.out / "scene.blend"]))
+    if Path("/proc/self").is_dir():  # a file system that refuses every new file, even to root
+        ro = Path("/proc")
+        add(Case("landmarks", "json on a read-only file system", lambda w: ["landmarks", w.photo, "--json",
+                                                                          ro / "lm.json"], "cannot write"))
+        add(Case("enroll", "output on a read-only file system", lambda w: ["enroll", w.photo, "-o", ro / "anna"],
+                 "cannot write"))
+        add(Case("track", "output on a read-only file system", lambda w: ["track", w.video, "-o", ro / "t.npz"],
+                 "cannot write"))
+        add(Case("texture", "output on a read-only file system",
+                 lambda w: ["texture", "--subject", w.subject, "-o", ro / "t.png"], "cannot write"))
+        add(Case("caricature", "output on a read-only file system",
+                 lambda w: ["caricature", "--subject", w.subject, "--take", w.take, "-o", ro / "c.npz"], "cannot write"))
+        add(Case("bake", "output on a read-only file system",
+                 lambda w: ["bake", "--subject", w.subject, "--take", w.take, "-o", ro / "s.blend"], "cannot write"))
+        add(Case("export", "gltf on a read-only file system",
+                 lambda w: ["export", w.out / "scene.blend", "--gltf", ro / "x.glb"], "cannot write",
+                 lambda w: [w.out / "scene.blend"]))
     return c
 
 
