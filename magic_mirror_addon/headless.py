@@ -72,11 +72,18 @@ def run_headless(args: list[str], echo: bool = True, outputs: list[Path | None] 
 
 
 def _remove_staged(outputs, token: str) -> None:
+    """Remove what a killed run staged; an old file it had moved aside mid-commit goes back."""
     from .atomic import _remove
 
     for folder in {Path(p).absolute().parent for p in outputs if p is not None}:
-        if folder.is_dir():
-            for leftover in folder.glob(f".*{TMP_TAG}*{token}*"):
+        if not folder.is_dir():
+            continue
+        for leftover in sorted(folder.glob(f".*{TMP_TAG}*{token}*")):
+            name = leftover.name
+            old_tag = f"{TMP_TAG}old-{token}"
+            if name.endswith(old_tag) and not (folder / name[1:-len(old_tag)]).exists():
+                os.rename(leftover, folder / name[1:-len(old_tag)])  # the user's old file, back in place
+            else:
                 _remove(leftover)
 
 

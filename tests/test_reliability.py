@@ -181,3 +181,18 @@ def test_track_writes_take_report_and_csv_together(tmp_path, world):
     out = tmp_path / "out" / "take.npz"
     assert main(["track", "--csv", str(rec), "-o", str(out)]) == 0
     np.testing.assert_allclose(load_take(out).weights, load_take(world.take).weights, atol=1e-3)
+
+
+def test_a_run_killed_mid_commit_gets_the_old_file_back(tmp_path):
+    """What the bake command does after its Blender died (SIGKILL) between the two renames of a
+    commit: the old .blend it had moved aside goes back, the staged new files go."""
+    from magic_mirror_addon.headless import _remove_staged
+
+    (tmp_path / ".scene.blend.mm-tmp-old-TOKEN").write_bytes(b"old blend")
+    (tmp_path / ".scene.mm-tmp-TOKEN").mkdir()  # the staged .blend and its caches
+    (tmp_path / ".scene.mm-tmp-TOKEN" / "scene.blend").write_bytes(b"new")
+    (tmp_path / ".scene.mm-tmp-TOKEN.glb").write_bytes(b"new")
+    (tmp_path / ".other.mm-tmp-ANOTHER.glb").write_bytes(b"another run's")
+    _remove_staged([tmp_path / "scene.blend", tmp_path / "scene.glb"], "TOKEN")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.mm-tmp-ANOTHER.glb", "scene.blend"]
+    assert (tmp_path / "scene.blend").read_bytes() == b"old blend"
