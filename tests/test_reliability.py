@@ -40,7 +40,7 @@ def test_every_command_has_cases():
     assert {"landmarks", "enroll", "track", "texture", "caricature", "bake", "export"} <= commands
 
 
-def test_the_bench_counts_a_failing_case(world, monkeypatch):
+def test_the_bench_counts_a_failing_case(world):
     """The runner must fail a case whose old output changed or that exits 0 (it is not a stub)."""
     case = reliability.Case("track", "a good CSV read", lambda w: ["track", "--csv", w.out / "rec.csv", "-o",
                                                                    w.out / "take.npz"], "x",
@@ -168,8 +168,8 @@ def test_ctrl_c_in_track_exits_130_and_keeps_the_old_take(tmp_path, long_video):
     assert sorted(x.name for x in tmp_path.iterdir()) == ["report.json", "take.csv", "take.npz"]
 
 
-def test_track_writes_take_report_and_csv_together(tmp_path, world):
-    """A good run replaces all three; an unwritable --csv (refused first) replaces none."""
+def test_track_reads_a_csv_into_a_take(tmp_path, world):
+    """A good run (a CSV read back into a take) writes its take through the same all-or-nothing path."""
     from magic_mirror_addon.cli import main
     from magic_mirror_addon.head import load_head
     from magic_mirror_addon.track import write_arkit_csv
