@@ -49,7 +49,7 @@ def _params(items: list[str]) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import MagicMirrorError
-    from .pipeline import TEXTURE_FILE, build_caricature_texture, _write_png_atomic
+    from .pipeline import TEXTURE_FILE, build_caricature_texture, write_png_atomic
 
     from .. import checks
 
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
                                           params=params, method=args.method,
                                           on_progress=lambda f, m: print(f"[{100 * f:3.0f}%] {m}", file=sys.stderr))
         out.parent.mkdir(parents=True, exist_ok=True)
-        _write_png_atomic(out, result.texture)
+        write_png_atomic(out, result.texture)
     except (MagicMirrorError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
