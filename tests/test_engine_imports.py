@@ -67,7 +67,7 @@ def test_importing_every_engine_module_leaves_out_bpy_and_torch():
 # the caricature texture above the enrollment it reads; the commands sit at the top.
 LAYERS = [
     {"errors", "media_types", "threads", "camera"},
-    {"paths", "mesh"},
+    {"paths", "mesh", "checks", "atomic"},  # checks, atomic: what every command checks first and how it writes
     {"texture"},
     {"face"},
     {"head"},

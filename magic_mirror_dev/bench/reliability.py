@@ -13,7 +13,7 @@ old output that was in place before the run byte-identical after it; no temporar
 (``.mm-tmp-``, ``.part``) or ``.blend1`` left beside the outputs. ``tests/test_reliability.py`` runs the same table, one
 test per case. Figures: ``<command>_cases`` tried and ``<command>_passed``, per command, beside the
 target (all of them). ``--floor CHECKOUT`` also runs the same cases, in a subprocess, against another
-checkout's engine (e.g. ``git worktree add /tmp/before <commit>``: the code before these checks) and
+checkout's engine (e.g. ``git worktree add ../before <commit>``: the code before these checks) and
 prints its passes beside ours as the floor; a case there gets ``--case-timeout`` seconds (an old
 bake that runs Blender on bad input counts as failed when cut off).
 """
