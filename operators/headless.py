@@ -33,6 +33,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 MODULE = "bl_ext.mm_headless.magic_mirror"
+_OWN_USER_DIRS: list[str] = []  # Blender user folders this process made (removed when it ends)
 
 
 def load_extension():
@@ -43,6 +44,7 @@ def load_extension():
     user = os.environ.get("MM_HEADLESS_USER")  # made (and removed) by the calling command
     if not user:
         user = tempfile.mkdtemp(prefix="mm-headless-blender-")
+        _OWN_USER_DIRS.append(user)
         atexit.register(shutil.rmtree, user, True)  # removed even when the run fails
     os.environ["BLENDER_USER_RESOURCES"] = user  # never the user's own Blender settings
     repo = Path(user) / "repo"
@@ -421,4 +423,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    # bpy 4.2 can crash (SIGSEGV) while the interpreter tears its modules down after the glTF
+    # exporter ran, after everything was written and reported: end here, with the real exit code
+    sys.stdout.flush()
+    sys.stderr.flush()
+    for folder in _OWN_USER_DIRS:
+        shutil.rmtree(folder, ignore_errors=True)
+    os._exit(code)

@@ -29,6 +29,7 @@ import pytest
 from magic_mirror_dev.bench import reliability
 
 ROOT = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.blender  # the command-line tests run bpy in subprocesses: both Blender versions
 
 
 @pytest.fixture(scope="module")
