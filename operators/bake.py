@@ -15,10 +15,13 @@ What the bake makes (every datablock tagged with ``obj["magic_mirror_bake_id"]``
   has none yet: the head's photo material, with a warning), and eyeballs when available.
 
 Re-baking the same head removes only what the earlier bake made (objects and datablocks with its
-tag that nothing else uses, its PC2 file) and builds the new one. Nothing else is changed.
-The engine part (the rig and the streamed corrective, no Blender data) runs in a worker thread in
-the UI (``BakeJob``; progress bar, Esc cancels and nothing is created) and in the calling thread
-headless (scripts, tests). ``bake_caricature()`` is the same as a plain function.
+tag that nothing else uses) and builds the new one. Nothing else is changed. The earlier bake's PC2
+file is kept until the .blend is saved without it (``delete_unused_caches`` on save): reverting an
+unsaved re-bake must find the cache the saved file plays. Caches go in ``<name>_magic_mirror/``
+beside the saved .blend, with relative paths, so the scene moves with its folder (package.py).
+The engine part (``bake.pipeline.bake_take``: the rig and the streamed corrective, no Blender data)
+runs in a worker thread in the UI (``BakeJob``; progress bar, Esc cancels and nothing is created)
+and in the calling thread headless (scripts, tests). ``bake_caricature()`` is the same as a plain function.
 """
 
 import time
@@ -31,9 +34,10 @@ from bpy.props import BoolProperty, FloatProperty, PointerProperty
 from bpy.types import Operator, Panel, PropertyGroup
 
 from . import animation
-from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
+from .common import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, load_image
 from .head_object import new_head_object
 from .jobs import BackgroundJob, ModalJobMixin
+from .panels import SidebarPanel
 
 BAKE_ID = "magic_mirror_bake_id"  # on every datablock a bake made
 BAKE_SOURCE = "magic_mirror_bake_source"  # on the caricature: the head object it was baked from
@@ -42,23 +46,15 @@ BAKE_STATS = "magic_mirror_rig_vs_exact_mm"  # on the caricature: mean distance 
 BAKE_TIMINGS = "magic_mirror_bake_timings"  # on the caricature: seconds of the engine part and the Blender part
 CORRECTIVE = "Magic Mirror Corrective"
 CARICATURE_TEXTURE = "caricature_texture.png"
-REGIONS = ("nose", "chin_jaw", "forehead", "ears", "eyes", "mouth")  # the translator's per-region strengths
 
 
-from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
+from ..magic_mirror_addon.errors import MagicMirrorError
+from ..magic_mirror_addon.translate.regions import REGIONS  # the translator's per-region strengths
 from ..magic_mirror_addon.translate.smoothing import SMOOTH_MU
 
 
 class BakeError(MagicMirrorError, RuntimeError):
     """The bake cannot run; the message says what to do."""
-
-
-def _engine():
-    from ..magic_mirror_addon import enroll, head
-    from ..magic_mirror_addon.bake import rig
-    from ..magic_mirror_addon.translate import load_translator
-
-    return enroll, head, rig, load_translator
 
 
 # ---- reading the tracked head ----------------------------------------------------------------
@@ -119,9 +115,10 @@ def sample_transform(obj, frames: np.ndarray) -> dict[str, np.ndarray]:
 # ---- the engine part -------------------------------------------------------------------------
 
 class BakeJob(BackgroundJob):
-    """The rig and the streamed corrective for one head's take (engine only, no Blender data).
+    """The rig and the streamed corrective for one head's take: the engine's
+    ``bake.pipeline.bake_take`` in a worker thread (no Blender data).
 
-    ``progress``/``message`` for the UI, ``result`` (rig, stats) or ``error`` when done;
+    ``progress``/``message`` for the UI, ``result`` (enrollment, rig, stats) or ``error`` when done;
     ``cancel()`` stops after the current chunk and removes the partial cache file."""
 
     thread_name = "magic-mirror-bake"
@@ -139,32 +136,16 @@ class BakeJob(BackgroundJob):
         self.seconds = 0.0
 
     def work(self):
-        t0 = time.perf_counter()
-        enroll, head_module, rig, load_translator = _engine()
-        self.message = "loading the translator"
-        e = enroll.load_enrollment(self.enrollment_dir)
-        translator = load_translator()
-        self.message = "translating the neutral and the 46 expressions"
-        caric = rig.make_rig(translator, e.neutral, e.expression_deltas, e.expression_names,
-                             self.strength, self.region_strengths)
-        self.progress = 0.05
-        total = max(len(self.weights), 1)
+        from ..magic_mirror_addon.bake.pipeline import BakeSettings, bake_take
 
-        def chunks():
-            for w in rig.weight_chunks(self.weights):
-                if self.cancelled():
-                    raise Cancelled("the bake was cancelled; nothing was changed")
-                yield w
+        def on_progress(fraction, message):
+            self.progress, self.message = fraction, message
 
-        def on_frame(done):
-            self.progress = 0.05 + 0.95 * done / total
-            self.message = f"translating frame {done}/{total}"
-
-        frames = rig.caricature_frames(translator, e.neutral, e.expression_deltas, chunks(), mu=self.mu,
-                                       strength=self.strength, region_strengths=self.region_strengths)
-        stats = rig.write_corrective(self.cache_path, caric, frames, self.first_frame, on_frame)
-        self.seconds = time.perf_counter() - t0
-        return e, caric, stats
+        settings = BakeSettings(self.strength, self.region_strengths, self.mu, self.cache_path, self.first_frame)
+        result = bake_take(self.enrollment_dir, self.weights, settings, on_progress=on_progress,
+                           should_cancel=self.cancelled)
+        self.seconds = result.timings["total_s"]
+        return result.enrollment, result.rig, result.stats
 
 
 # ---- the Blender part ------------------------------------------------------------------------
@@ -181,7 +162,8 @@ def previous_bakes(head) -> list:
 
 def remove_bake(caricature) -> None:
     """Remove what the bake of ``caricature`` made: its tagged objects, then its tagged datablocks
-    that nothing uses any more, and its PC2 file. Untagged data is never touched."""
+    that nothing uses any more, and its PC2 file: at once in an unsaved file, else when the .blend is
+    next saved (delete_unused_caches). Untagged data is never touched."""
     bake_id = caricature.get(BAKE_ID)
     cache = caricature.get(BAKE_CACHE)
     if not bake_id:
@@ -192,15 +174,95 @@ def remove_bake(caricature) -> None:
         for block in [b for b in collection if b.get(BAKE_ID) == bake_id and b.users == 0]:
             collection.remove(block)
     if cache and not any(o.get(BAKE_CACHE) == cache for o in bpy.data.objects):
-        Path(cache).unlink(missing_ok=True)
+        if bpy.data.filepath:  # the saved .blend may still play it: deleted once it is saved without it
+            _PENDING.add(str(Path(cache).resolve()))
+        else:  # no saved file can play it
+            Path(cache).unlink(missing_ok=True)
+
+
+_PENDING: set[str] = set()  # caches of replaced bakes that the saved .blend may still play
 
 
 def cache_folder(head) -> Path:
-    """Where the corrective's PC2 file goes: "Magic Mirror/<Name>" beside the saved .blend, else
-    the enrollment folder."""
+    """Where the corrective's PC2 file goes: "<name>_magic_mirror" beside the saved <name>.blend
+    (a relative path: the scene moves with its folder), else the enrollment folder."""
+    from .package import cache_dir_name
+
     if bpy.data.filepath:
-        return Path(bpy.path.abspath("//")) / "Magic Mirror" / bpy.path.clean_name(head.get(SUBJECT_PROPERTY, head.name))
+        return Path(bpy.path.abspath("//")) / cache_dir_name(Path(bpy.data.filepath).stem)
     return Path(head[ENROLLMENT_PROPERTY])
+
+
+def delete_unused_caches(blend_path: str | Path) -> list[Path]:
+    """After ``blend_path`` is saved: delete the bake caches in its "<name>_magic_mirror" folder
+    that no Mesh Cache modifier of the open file plays any more -> the deleted paths."""
+    from .package import cache_dir_name, mesh_caches
+
+    if not blend_path:
+        return []
+    folder = Path(blend_path).parent / cache_dir_name(Path(blend_path).stem)
+    used = {p for _, _, p in mesh_caches()}
+    candidates = {Path(p) for p in _PENDING} | (set(folder.glob("*-caricature-*.pc2")) if folder.is_dir() else set())
+    gone = []
+    for path in sorted(candidates):
+        if path.resolve() not in used:
+            path.unlink(missing_ok=True)
+            gone.append(path)
+        _PENDING.discard(str(path))
+    return gone
+
+
+def adopt_caches(blend_path: str | Path) -> list[Path]:
+    """Before ``blend_path`` is saved: copy every bake cache that is not yet in its
+    "<name>_magic_mirror" folder there (a bake made before the file was first saved keeps its cache
+    in the enrollment folder) and point the modifier at it with a path relative to ``blend_path``,
+    so the saved scene moves with its folder. Returns the copies made."""
+    import os
+    import shutil
+
+    from .package import cache_dir_name
+
+    if not blend_path:
+        return []
+    new_dir = Path(blend_path).absolute().parent
+    folder = new_dir / cache_dir_name(Path(blend_path).stem)
+    old_dir = Path(bpy.data.filepath).absolute().parent if bpy.data.filepath else None
+    made = []
+    for obj in bpy.data.objects:
+        mod = obj.modifiers.get(CORRECTIVE) if obj.get(BAKE_ID) else None
+        if mod is None or not mod.filepath or obj.library is not None:
+            continue
+        src = Path(bpy.path.abspath(mod.filepath)).resolve()
+        if not src.is_file():
+            continue
+        dst = folder / src.name
+        if src != dst.resolve():
+            folder.mkdir(parents=True, exist_ok=True)
+            if not dst.is_file():
+                shutil.copy2(src, dst)
+                made.append(dst)
+        # relative to where Blender resolves it now: a Save As elsewhere rebases relative paths
+        # from the old folder to the new one; an unsaved file has no old folder
+        base = old_dir if old_dir is not None and old_dir != new_dir else new_dir
+        mod.filepath = "//" + os.path.relpath(dst, base).replace(os.sep, "/")
+        obj[BAKE_CACHE] = str(dst)
+    return made
+
+
+@bpy.app.handlers.persistent
+def _on_save_pre(filepath, *_):
+    from .package import saving_copy
+
+    if not saving_copy():
+        adopt_caches(filepath)
+
+
+@bpy.app.handlers.persistent
+def _on_save_post(filepath, *_):
+    from .package import saving_copy
+
+    if not saving_copy():
+        delete_unused_caches(filepath or bpy.data.filepath)
 
 
 def _key_series(id_data, paths: dict[str, np.ndarray], frames: np.ndarray, action_name: str, bake_id: str):
@@ -230,7 +292,7 @@ def _caricature_material(label: str, enrollment_dir: Path, head, bake_id: str):
             return mat, None
     from .caricature_texture import caricature_material
 
-    image = _tag(_load_image(path, f"{label} Caricature"), bake_id)
+    image = _tag(load_image(path, f"{label} Caricature"), bake_id)
     mat = _tag(caricature_material(f"{label} Caricature", image), bake_id)
     return mat, None
 
@@ -309,8 +371,9 @@ def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: s
 
 def prepare(head, strength: float = 1.0, region_strengths: dict | None = None, mu: float | None = None):
     """(job, frames, bake_id) for ``head``: the keyed weights read, the cache path chosen."""
-    _, head_module, _, _ = _engine()
-    names = list(head_module.load_head().expression_names)
+    from ..magic_mirror_addon.head import load_head
+
+    names = list(load_head().expression_names)
     first, last = keyed_frames(head)
     frames = np.arange(first, last + 1)
     weights = sample_weights(head, names, frames)
@@ -405,14 +468,9 @@ class MAGIC_MIRROR_OT_bake_caricature(ModalJobMixin, Operator):
 
     def _finish(self, context):
         job = self._job
-        if isinstance(job.error, Cancelled):
-            self.report({"WARNING"}, "Bake cancelled; nothing was changed")
-            return {"CANCELLED"}
-        if job.error is not None:
-            if not isinstance(job.error, (MagicMirrorError, OSError)):  # OSError: e.g. the disk is full
-                raise job.error
-            self.report({"ERROR"}, str(job.error))
-            return {"CANCELLED"}
+        failed = self._job_failed("Bake cancelled; nothing was changed", (OSError,))  # OSError: e.g. the disk is full
+        if failed:
+            return failed
         head = bpy.data.objects.get(self._head_name)
         if head is None:
             Path(job.result[2].path).unlink(missing_ok=True)
@@ -427,12 +485,8 @@ class MAGIC_MIRROR_OT_bake_caricature(ModalJobMixin, Operator):
         return {"FINISHED"}
 
 
-class MAGIC_MIRROR_PT_bake(Panel):
-    bl_idname = "MAGIC_MIRROR_PT_bake"
+class MAGIC_MIRROR_PT_bake(SidebarPanel, Panel):
     bl_label = "Bake Caricature"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Magic Mirror"
     bl_parent_id = "MAGIC_MIRROR_PT_workflow"
 
     def draw(self, context):
@@ -467,7 +521,12 @@ classes = (MagicMirrorBakeSettings, MAGIC_MIRROR_OT_bake_caricature, MAGIC_MIRRO
 
 def register() -> None:
     bpy.types.Scene.magic_mirror_bake = PointerProperty(type=MagicMirrorBakeSettings, name="Magic Mirror Bake")
+    bpy.app.handlers.save_pre.append(_on_save_pre)
+    bpy.app.handlers.save_post.append(_on_save_post)
 
 
 def unregister() -> None:
+    for handlers, name in ((bpy.app.handlers.save_pre, "_on_save_pre"), (bpy.app.handlers.save_post, "_on_save_post")):
+        for handler in [h for h in handlers if getattr(h, "__name__", "") == name]:
+            handlers.remove(handler)
     del bpy.types.Scene.magic_mirror_bake

@@ -1,6 +1,6 @@
 """``magic_mirror.caricature_texture`` and the sidebar's **Style** panel: re-style the enrolled
 head's views and fuse them into the caricature texture (engine:
-``magic_mirror_addon.texture.caricature``), without enrolling again.
+``magic_mirror_addon.caricature_texture``), without enrolling again.
 
 The result is the material "<Name> Caricature" on the head (the texture packed into the .blend),
 added as a new material slot and assigned to every face; the photo material stays in its slot, so
@@ -10,6 +10,7 @@ timer-driven modal handler shows the progress; Esc cancels and nothing changes. 
 loop (scripts, tests) it runs in the calling thread. One run is one undo step.
 """
 
+import os
 from pathlib import Path
 
 import bpy
@@ -17,16 +18,18 @@ from bpy.props import EnumProperty, FloatProperty, PointerProperty, StringProper
 from bpy.types import Operator, Panel, PropertyGroup
 
 from ..magic_mirror_addon import media_types as media
-from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
+from ..magic_mirror_addon.atomic import temp_path
+from ..magic_mirror_addon.errors import MagicMirrorError
+from .common import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, load_image, textured_material
 from .jobs import BackgroundJob, ModalJobMixin
-from .panels import CATEGORY
+from .panels import SidebarPanel
 
 STYLE_SETTINGS = "magic_mirror_style"
 IMAGE_EXTENSIONS = set(media.IMAGE_EXTENSIONS)
 
 
 def _engine():
-    from ..magic_mirror_addon.texture import caricature, stylize
+    from ..magic_mirror_addon.caricature_texture import pipeline as caricature, stylize
 
     return caricature, stylize
 
@@ -73,33 +76,14 @@ def own_images(folder: str) -> list[Path]:
 
 
 def caricature_material(name: str, image):
-    """A Principled material whose base colour is ``image`` through the "UVMap" UVs."""
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender 4.x; 5.0 materials always have a node tree
-        mat.use_nodes = True
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
-    if bsdf is None:
-        bsdf = nodes.new("ShaderNodeBsdfPrincipled")
-        out = next((n for n in nodes if n.type == "OUTPUT_MATERIAL"), None) or nodes.new("ShaderNodeOutputMaterial")
-        links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-    bsdf.inputs["Roughness"].default_value = 0.6
-    uv = nodes.new("ShaderNodeUVMap")
-    uv.uv_map = "UVMap"
-    uv.location = (-700, 300)
-    tex = nodes.new("ShaderNodeTexImage")
-    tex.name = tex.label = "Caricature"
-    tex.image = image
-    tex.location = (-450, 300)
-    links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-    return mat
+    """A Principled material whose base colour is ``image`` (node "Caricature") through the "UVMap" UVs."""
+    return textured_material(name, image, "Caricature", 0.6)
 
 
 def apply_caricature_texture(obj, texture_path: Path, label: str):
     """Add "<label> Caricature" (the texture packed) as a new material slot of ``obj`` and assign it
     to every face; the other slots (the photo material) stay. Returns the material."""
-    image = _load_image(texture_path, f"{label} Caricature")
+    image = load_image(texture_path, f"{label} Caricature")
     mat = caricature_material(f"{label} Caricature", image)
     obj.data.materials.append(mat)
     index = len(obj.data.materials) - 1
@@ -116,7 +100,11 @@ def enrollment_of(obj) -> Path | None:
 
 
 class CaricatureJob(BackgroundJob):
-    """One caricature texture (engine only, no Blender data) that a modal operator polls."""
+    """One caricature texture (engine only, no Blender data) that a modal operator polls.
+
+    The PNG is written beside ``caricature_texture.png`` under a temporary name (``staged``); the
+    operator renames it into place only once the material is made (texture + material: all or
+    nothing), and removes it otherwise."""
 
     thread_name = "magic-mirror-caricature"
 
@@ -132,8 +120,15 @@ class CaricatureJob(BackgroundJob):
         if self.cancelled():
             raise caricature.CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
         path = self.enrollment_dir / caricature.TEXTURE_FILE
-        caricature._write_png_atomic(path, result.texture)
+        self.staged = temp_path(path)
+        caricature.write_png_atomic(self.staged, result.texture)
         return path, result
+
+    staged: Path | None = None
+
+    def discard(self) -> None:
+        if self.staged is not None:
+            self.staged.unlink(missing_ok=True)
 
 
 class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
@@ -181,35 +176,39 @@ class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
         return self.run_job(context, CaricatureJob(folder, **kwargs))
 
     def _finish(self, context):
-        from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
-
         job = self._job
-        if isinstance(job.error, Cancelled):
-            self.report({"WARNING"}, "Caricature texture cancelled; nothing changed")
-            return {"CANCELLED"}
-        if job.error is not None:
-            if not isinstance(job.error, (MagicMirrorError, ValueError, OSError)):
-                raise job.error
-            self.report({"ERROR"}, str(job.error))
-            return {"CANCELLED"}
+        failed = self._job_failed("Caricature texture cancelled; nothing changed", (ValueError, OSError))
+        if failed:
+            job.discard()
+            return failed
         obj = bpy.data.objects.get(self._object_name)
         if obj is None:
+            job.discard()
             self.report({"ERROR"}, f"{self._object_name} was removed while the texture was being made")
             return {"CANCELLED"}
         path, result = job.result
-        mat = apply_caricature_texture(obj, path, self._label)
+        try:
+            mat = apply_caricature_texture(obj, job.staged, self._label)
+        except MagicMirrorError as exc:
+            job.discard()
+            self.report({"ERROR"}, f"The caricature texture was not applied ({exc}); nothing changed")
+            return {"CANCELLED"}
+        image = mat.node_tree.nodes["Caricature"].image
+        try:
+            os.replace(job.staged, path)  # the material is made: now the texture file replaces the old one
+            image.filepath_raw = str(path)  # packed; the name on disk is the final one
+        except OSError as exc:
+            job.discard()
+            self.report({"WARNING"}, f"The texture is applied (packed in the .blend) but {path} was not updated "
+                                     f"({exc.strerror or exc}): bake uses the file, make the texture again")
         chosen = f" (nearest built-in style: {result.style})" if job.kwargs["style"] == "reference" else ""
         self.report({"INFO"}, f'"{mat.name}" on {obj.name}: style {job.kwargs["style"]}{chosen}, '
                               f'{result.texture.shape[0]} px, {result.timings.get("total_s", 0):.1f} s; saved {path}')
         return {"FINISHED"}
 
 
-class MAGIC_MIRROR_PT_style(Panel):
-    bl_idname = "MAGIC_MIRROR_PT_style"
+class MAGIC_MIRROR_PT_style(SidebarPanel, Panel):
     bl_label = "Style"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = CATEGORY
     bl_order = 10  # below the workflow
 
     def draw(self, context):

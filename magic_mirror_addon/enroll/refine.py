@@ -57,6 +57,7 @@ SIGMA_POINT = 0.02                  # m, point prior in eq:bundle (gauge + grazi
 SIGMA_OBS = 0.004                   # of the eye-corner distance, observation noise in eq:bundle
 HANDLE_WEIGHT = 10.0                # Laplacian deformation: handle rows vs the (dimensionless) Laplacian rows
 OFFSET_SMOOTH_ITERS = 1
+REFINE_EXCLUDE = ("eyes",)          # head groups left to the coarse fit
 REFINE_ITERATIONS = 1               # bench (2 subjects, mm after 1/2/3 rounds): 1.145/1.149/1.143, 0.689/0.687/0.727
 SIGMA_LOGF_BA = 0.1                 # focal prior around the coarse fit (bench: the landmark fit underestimates f by ~15 %, eq:bundle recovers most of it)
 
@@ -351,7 +352,7 @@ def _back_to_coarse_frame(X: np.ndarray, prior: np.ndarray, cams: list[Camera]):
     """Remove the similarity gauge drift of eq:bundle: map the points onto the coarse frame with
     the similarity (Umeyama) that best aligns them to their coarse vertices, and the cameras with it
     (x_cam = R_j X + t_j = (R_j R^T X' + s t_j - R_j R^T t) / s: same pixels)."""
-    from .fit import umeyama
+    from ..mesh.align import umeyama
 
     s, R, t = umeyama(X, prior)
     Xn = s * X @ R.T + t
@@ -407,7 +408,7 @@ def refine_once(head, vertices: np.ndarray, cameras: list[Camera], views: list[V
     A = adjacency(head.triangles, V)
     normals = vertex_normals(vertices.astype(np.float64), head.triangles)
     region = head.groups["face"].copy()
-    for g in ("eyes",):
+    for g in REFINE_EXCLUDE:
         if g in head.groups:
             region &= ~head.groups[g]
     ids = np.flatnonzero(region)

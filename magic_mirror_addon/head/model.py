@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import HeadModelError
-from ..paths import MODELS_DIR
+from ..mesh.rig import evaluate_rig
+from ..paths import MODELS_DIR, read_arrays
 from .embedding import embedded_landmarks
 from .identity import sample_identity as _sample_identity
 from .view_correction import shrunk, view_direction, view_offsets
@@ -56,9 +57,9 @@ class HeadModel:
         """(V, 3) float32: vertices + basis^T identity + deltas^T expression (weights may be None)."""
         v = self.vertices.astype(np.float32, copy=True)
         if identity is not None:
-            v += np.tensordot(np.asarray(identity, np.float32), self.identity_basis, 1)
+            v = evaluate_rig(v, self.identity_basis, identity)
         if expression is not None:
-            v += np.tensordot(np.asarray(expression, np.float32), self.expression_deltas, 1)
+            v = evaluate_rig(v, self.expression_deltas, expression)
         return v
 
     def landmarks(self, vertices: np.ndarray | None = None) -> np.ndarray:
@@ -133,14 +134,7 @@ def head_from_arrays(data: dict[str, np.ndarray], source: str = "head model") ->
 
 
 def read_head(path: Path | str = HEAD_FILE) -> HeadModel:
-    path = Path(path)
-    if not path.is_file():
-        raise HeadModelError(f"head model {path} is missing: {REBUILD_HINT}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except Exception as exc:  # zip/npy errors: say which file and what to do
-        raise HeadModelError(f"head model {path} cannot be read ({exc}): {REBUILD_HINT}") from exc
+    data = read_arrays(path, HeadModelError, "head model", REBUILD_HINT, REBUILD_HINT)
     return head_from_arrays(data, str(path))
 
 
