@@ -85,6 +85,20 @@ def test_bundled_translator_exaggerates_the_person_and_stays_clean(head, ops, ne
     assert d["scalp"] < d["face"] and d["neck"] < d["face"]
 
 
+def test_limiter_cleans_the_worst_bench_faces(head, ops):
+    """Held-out identities 47 and 89 of the bench set fold at strength 2 without the fold-aware limiter
+    (nostril into upper lip; 6 flipped triangles); with it they are clean, and the limiter is what did it."""
+    from magic_mirror_dev.bench._likeness import clean
+
+    tr = load_translator()
+    V = np.stack([make_x_identity(0, "X_heldout", i, 1)["vertices"][0] for i in (47, 89)])
+    raw = V + tr.displacement(tr.encode_regular(V), 2.0)
+    assert not any(clean(ops, v, c) for v, c in zip(V, raw))
+    C = tr.translate(V, 2.0)
+    assert all(clean(ops, v, c) for v, c in zip(V, C))
+    assert np.abs(C - raw).max() > 1e-4
+
+
 def test_clean_check_catches_a_fold(head, ops, neutrals):
     from magic_mirror_dev.bench._likeness import clean
 

@@ -29,6 +29,59 @@ from .smoothing import SMOOTH_MU, LatentSmoother
 
 KIND = "paired"
 MAX_STRENGTH = 2.0
+GAP_RADIUS_M = 0.012  # vertex pairs this close on the template head are watched for closing gaps
+GAP_KEEP = 0.5  # the caricature may close a watched pair's gap to this fraction of the input's, no more
+SEAM_M = 0.008  # pairs with both ends this close to the mouth or eye holes may close (lips and lids touch)
+LIMIT_ITERS = 4
+LIMIT_SPREAD = 3  # rings over which an attenuation fades out
+
+
+def gap_pairs(head, radius: float = GAP_RADIUS_M, seam: float = SEAM_M) -> np.ndarray:
+    """(P, 2) vertex pairs of the face within ``radius`` on the template (edges and the pairs across thin
+    gaps: nostril wing and cheek, nostril and upper lip), less those across the mouth and eye holes."""
+    from scipy.spatial import cKDTree
+
+    v, tri = np.asarray(head.vertices, np.float64), np.asarray(head.triangles)
+    face = np.asarray(head.groups["face"], bool) | np.asarray(head.groups["nose"], bool)
+    edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), 1)
+    uniq, count = np.unique(edges, axis=0, return_counts=True)
+    rim = np.unique(uniq[count == 1])
+    rim = rim[(np.asarray(head.groups["mouth"], bool) | np.asarray(head.groups["eyes"], bool))[rim]]
+    near_hole = cKDTree(v[rim]).query(v)[0] < seam if len(rim) else np.zeros(len(v), bool)
+    idx = np.flatnonzero(face)
+    pairs = idx[cKDTree(v[idx]).query_pairs(radius, output_type="ndarray")]
+    return pairs[~(near_hole[pairs[:, 0]] & near_hole[pairs[:, 1]])].astype(np.int32)
+
+
+def limit_gaps(V: np.ndarray, D: np.ndarray, pairs: np.ndarray, keep: float = GAP_KEEP,
+               iters: int = LIMIT_ITERS, smoother=None, spread: int = LIMIT_SPREAD) -> np.ndarray:
+    """Fold-aware limiter: (N, V, 3) inputs and displacements -> displacements that never close a watched pair's
+    gap e = x_j - x_i below ``keep`` of the input's along e (``e . (e + dD) >= keep |e|^2``), so the output does
+    not fold or cut through itself where the input is thin. Each vertex's displacement is scaled by the smallest
+    factor its pairs ask for; a few passes since a pair's ends scale differently."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    out = D.copy()
+    for n in range(len(V)):
+        e = V[n, j] - V[n, i]
+        ee = (e * e).sum(1)
+        d = out[n]
+        for _ in range(iters):
+            closing = -(e * (d[j] - d[i])).sum(1)
+            over = closing > (1.0 - keep) * ee
+            if not over.any():
+                break
+            lam = np.ones(len(d), np.float32)
+            f = ((1.0 - keep) * ee[over] / closing[over]).astype(np.float32)
+            np.minimum.at(lam, i[over], f)
+            np.minimum.at(lam, j[over], f)
+            if smoother is not None and spread:  # a smooth attenuation (a hard one would crease the mesh)
+                a = 1.0 - lam
+                for _ in range(spread):
+                    a = np.maximum(a, smoother @ a)
+                lam = (1.0 - a).astype(np.float32)
+            d = d * lam[:, None]
+        out[n] = d
+    return out
 
 
 class PairedTranslator:
@@ -50,6 +103,16 @@ class PairedTranslator:
         self.n_vertices = int(self.meta["n_vertices"])
         self.latent_x = self.latent_y = int(self.encoder.shape[1])
         self._head = None
+        self._limiter = None
+
+    def _limit(self, V: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """The fold-aware limiter (``limit_gaps``) on the template's watched pairs, built once."""
+        if self._limiter is None:
+            from .regions import _smoother
+
+            self._limiter = (gap_pairs(self.head), _smoother(self.head).astype(np.float32))
+        pairs, smoother = self._limiter
+        return limit_gaps(V, D, pairs, smoother=smoother)
 
     # ---- the three stages
     def _vertices(self, V: np.ndarray) -> np.ndarray:
@@ -132,7 +195,7 @@ class PairedTranslator:
         if np.isscalar(s) and s == 0:
             out = Vb.copy()
         else:
-            out = (Vb + self.displacement(self.encode_regular(Vb), s)).astype(np.float32)
+            out = (Vb + self._limit(Vb, self.displacement(self.encode_regular(Vb), s))).astype(np.float32)
         return out[0] if single else out
 
     def translate_sequence(self, frames: Iterable[np.ndarray], mu: float = SMOOTH_MU, strength: float = 1.0,
@@ -144,5 +207,5 @@ class PairedTranslator:
             single = np.asarray(chunk).ndim == 2
             V = self._vertices(chunk)
             z = np.stack([smoother(c) for c in self.encode_regular(V)])
-            out = V if (np.isscalar(s) and s == 0) else (V + self.displacement(z, s)).astype(np.float32)
+            out = V if (np.isscalar(s) and s == 0) else (V + self._limit(V, self.displacement(z, s))).astype(np.float32)
             yield out[0] if single else out
