@@ -9,7 +9,10 @@ regular face it was made from, so G is learned with a supervised L_pair instead 
 * G_s and D_Y, one matrix per trained exaggeration level s (0.5, 1, 1.5, 2): the caricature's
   displacement ``W_s [z, 1]`` (per-vertex metres), a ridge fit of (caricature of level s - input);
 * the detail the code does not hold (free-form shape, the expression) is the input itself: the
-  output is ``x + W_s [z, 1]``.
+  output is ``x + W_s [z, 1]``;
+* a fold-aware limiter (``limit_gaps``): where the input is thin (nostril wing against the cheek or
+  the upper lip), the displacement may not close a nearby vertex pair's gap below half the input's;
+  the vertices that would are attenuated smoothly. Most faces are untouched.
 
 Strength ``s`` picks the caricature of exaggeration level s, interpolated between the two nearest
 trained levels (level 0 is the input): strength 2 is the level-2 caricature the data was made at,
