@@ -97,6 +97,12 @@ def test_limiter_cleans_the_worst_bench_faces(head, ops):
     C = tr.translate(V, 2.0)
     assert all(clean(ops, v, c) for v, c in zip(V, C))
     assert np.abs(C - raw).max() > 1e-4
+    # faces that already cut through themselves at the nostril (synthetic subjects 5 and 2) stay clean too
+    from magic_mirror_dev.subjects import subject_shape
+
+    for seed, s in ((5, 1.0), (2, 2.0)):
+        v = subject_shape(head, seed)[1].astype(np.float32)
+        assert clean(ops, v, tr.translate(v, s))
 
 
 def test_clean_check_catches_a_fold(head, ops, neutrals):

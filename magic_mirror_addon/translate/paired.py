@@ -34,9 +34,9 @@ KIND = "paired"
 MAX_STRENGTH = 2.0
 GAP_RADIUS_M = 0.012  # vertex pairs this close on the template head are watched for closing gaps
 GAP_KEEP = 0.5  # the caricature may close a watched pair's gap to this fraction of the input's, no more
-SEAM_M = 0.008  # pairs with both ends this close to the mouth or eye holes may close (lips and lids touch)
-LIMIT_ITERS = 4
-LIMIT_SPREAD = 3  # rings over which an attenuation fades out
+SEAM_M = 0.012  # pairs with both ends this close to the mouth or eye holes may close (lips and lids touch)
+LIMIT_ITERS = 6
+LIMIT_SPREAD = 6  # rings over which an attenuation fades out
 
 
 def gap_pairs(head, radius: float = GAP_RADIUS_M, seam: float = SEAM_M) -> np.ndarray:
