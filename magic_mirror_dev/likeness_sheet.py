@@ -1,0 +1,124 @@
+"""docs/caricature_likeness.jpg: six enrolled people, each as input | strength 1 | strength 2, textured
+with their own photo texture, from the front and from 40 degrees (issue 16's README picture).
+
+People, all from media the project may redistribute (its own Blender renders and scikit-image's
+public-domain astronaut): the astronaut enrolled from her one photo (as ``./mm demo`` does), the
+default enrollment-bench subject 0 (5 views), the three hard subjects of ``bench enroll`` (slider
+sigma 0.5, 2 mm of free-form detail; 5 views) and the enrollment tests' subject 7 (3 views at 384
+px). Renders come from the caches of those benches and tests (made when absent, which takes a few
+CPU minutes each); the enrollments are cached in models/cache/bench_translate/, where ``bench
+translate`` finds them and adds them to its enrolled people. The heads are rendered by
+headless Blender (tools/blender_render.py, Cycles on the CPU) with their photo texture.
+
+    .venv/bin/python -m magic_mirror_dev.likeness_sheet [--out docs/caricature_likeness.jpg] [--size 256]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from magic_mirror_addon.camera import orbit_camera
+from magic_mirror_addon.paths import CACHE_DIR, ROOT_DIR
+
+STRENGTHS = (0.0, 1.0, 2.0)
+YAWS = (0.0, 40.0)
+DISTANCE = 0.40  # m from the orbit pivot: the head fills the frame at the subjects' 50 mm lens
+WORK = CACHE_DIR / "bench_translate"  # where bench translate finds enrolled people (its likeness rows)
+
+
+def _people(head, landmarker) -> list[tuple[str, list[Path]]]:
+    from magic_mirror_dev.bench.enroll import HARD_PERTURB_RMS, HARD_SIGMA
+    from magic_mirror_dev.subjects import render_subject
+
+    out = []
+    astronaut = WORK / "astronaut.png"
+    if not astronaut.is_file():
+        from skimage import data
+
+        from magic_mirror_addon.face.draw import write_png
+        WORK.mkdir(parents=True, exist_ok=True)
+        write_png(astronaut, data.astronaut())
+    out.append(("astronaut (1 photo)", [astronaut]))
+    out.append(("subject 0 (5 views)", render_subject(head, 0, landmarker=landmarker)[1]))
+    for seed in (0, 1, 2):
+        _, paths, _ = render_subject(head, seed, landmarker=landmarker, sigma=HARD_SIGMA, perturb_rms=HARD_PERTURB_RMS)
+        out.append((f"hard subject {seed} (5 views)", paths))
+    _, paths, _ = render_subject(head, 7, size=384, samples=8, views=[(0.0, 0.0), (-30.0, 0.0), (30.0, 0.0)],
+                                 cache_dir=CACHE_DIR / "enroll_tests", texture_size=512, landmarker=landmarker)
+    out.append(("subject 7 (3 views)", paths))
+    return out
+
+
+def _enroll(head, landmarker, name: str, photos: list[Path]):
+    from magic_mirror_addon.enroll import load_enrollment, run_enrollment
+
+    folder = WORK / name.split(" (")[0].replace(" ", "_")
+    if (folder / "enrollment.npz").is_file():
+        return load_enrollment(folder)
+    return run_enrollment(photos, folder, head=head, landmarker=landmarker, texture_size=1024, overwrite=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(ROOT_DIR / "docs" / "caricature_likeness.jpg"))
+    ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--samples", type=int, default=12)
+    args = ap.parse_args(argv)
+
+    from magic_mirror_addon.face import FaceLandmarker, read_image
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.translate import load_translator
+    from magic_mirror_addon.head.complete import place_eyeballs
+    from magic_mirror_dev.head_build import renders as head_renders
+    from magic_mirror_dev.subjects import LENS_MM, SENSOR_MM, face_pivot
+
+    sys.path.insert(0, str(ROOT_DIR / "tools"))
+    from blender_render import render_views
+
+    head, lm = load_head(), FaceLandmarker()
+    translator = load_translator()
+    f = LENS_MM / SENSOR_MM * args.size
+    pivot = face_pivot(head)
+    rows = []
+    for name, photos in _people(head, lm):
+        e = _enroll(head, lm, name, photos)
+        print(f"[likeness sheet] {name}: enrolled", file=sys.stderr, flush=True)
+        shapes = [e.neutral if s == 0 else translator.translate(e.neutral[None], s)[0] for s in STRENGTHS]
+        texture = read_image(e.photo_texture_path)
+        cams, verts, eyes, cavities = [], [], [], []
+        for shape in shapes:
+            # the eyeballs in each shape's own sockets, the mouth cavity behind its own lips
+            eyeballs = place_eyeballs(head, shape)
+            cavity = shape[head_renders.mouth_loop(head)].mean(0) + head_renders.MOUTH_CAVITY_OFFSET
+            for yaw in YAWS:
+                cams.append(orbit_camera(yaw, 0.0, DISTANCE, pivot, f, args.size, args.size))
+                verts.append(shape)
+                eyes.append(eyeballs.centers)
+                cavities.append(cavity)
+        images = render_views(np.stack(verts), head.triangles, cams, uv=head.uv, triangle_uv=head.triangle_uv,
+                              texture=texture, samples=args.samples, threads=2, cavity_centers=np.stack(cavities),
+                              eyeball_centers=np.stack(eyes), eyeball_radius=eyeballs.radius)
+        row = np.concatenate(images, axis=1)
+        label = np.full((28, row.shape[1], 3), 255, np.uint8)
+        cv2.putText(label, name, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+        rows.append(np.concatenate([label, row], axis=0))
+    header = np.full((30, rows[0].shape[1], 3), 255, np.uint8)
+    for k, s in enumerate(STRENGTHS):
+        text = "input" if s == 0 else f"strength {s:g}"
+        cv2.putText(header, f"{text}: front | 40 deg", (k * 2 * args.size + 8, 21), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
+                    (0, 0, 0), 1, cv2.LINE_AA)
+    sheet = np.concatenate([header] + rows, axis=0)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 88])
+    print(f"[likeness sheet] {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
