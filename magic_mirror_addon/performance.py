@@ -49,19 +49,31 @@ def _bump(u: np.ndarray, centre: float, half: float) -> np.ndarray:
     return 0.5 * (1.0 + np.cos(np.pi * x))  # smooth raised cosine, 0 outside [centre +- half]
 
 
-def scripted_performance(n_frames: int = 48, fps: float = 24.0, names: list[str] | None = None,
-                         pose: bool = True) -> Performance:
-    """The scripted sequence: blinks, jaw, smiles, brows, pucker, wide eyes, speech-like lips, and head
-    turns up to 40 degrees of yaw (plus some pitch, roll and a small drift)."""
+def _names(names: list[str] | None) -> list[str]:
     if names is None:
         from magic_mirror_addon.head import load_head
 
         names = list(load_head().expression_names)
-    u = np.linspace(0.0, 1.0, n_frames)
-    w = np.zeros((n_frames, len(names)), np.float64)
-    for keys, centre, half, amp in EVENTS:
+    return names
+
+
+def _event_weights(u: np.ndarray, names: list[str], events) -> np.ndarray:
+    """(F, len(names)) weights: each (units, centre, half width, amplitude) event a smooth bump in time."""
+    w = np.zeros((len(u), len(names)), np.float64)
+    for keys, centre, half, amp in events:
         for k in keys:
-            w[:, names.index(k)] = np.maximum(w[:, names.index(k)], amp * _bump(u, centre, half))
+            j = names.index(k)
+            w[:, j] = np.maximum(w[:, j], amp * _bump(u, centre, half))
+    return w
+
+
+def scripted_performance(n_frames: int = 48, fps: float = 24.0, names: list[str] | None = None,
+                         pose: bool = True) -> Performance:
+    """The scripted sequence: blinks, jaw, smiles, brows, pucker, wide eyes, speech-like lips, and head
+    turns up to 40 degrees of yaw (plus some pitch, roll and a small drift)."""
+    names = _names(names)
+    u = np.linspace(0.0, 1.0, n_frames)
+    w = _event_weights(u, names, EVENTS)
     inside = (u >= SPEECH[0]) & (u <= SPEECH[1])
     phase = 2 * np.pi * (u - SPEECH[0]) / (SPEECH[1] - SPEECH[0]) * 3.0
     env = _bump(u, sum(SPEECH) / 2, (SPEECH[1] - SPEECH[0]) / 2) * inside
@@ -106,15 +118,9 @@ def strong_performance(n_frames: int = 120, fps: float = 30.0, names: list[str] 
     """Strong, separated units (STRONG_EVENTS: blinks, squints, wide eyes, brow raises and frowns,
     jaw, smiles, pucker, funnel, each up to 1), head yaw +-30 and pitch +-10 degrees: the truth that
     shows whether the tracker carries the whole amplitude over."""
-    if names is None:
-        from magic_mirror_addon.head import load_head
-
-        names = list(load_head().expression_names)
+    names = _names(names)
     u = np.linspace(0.0, 1.0, n_frames)
-    w = np.zeros((n_frames, len(names)), np.float64)
-    for keys, centre, half, amp in STRONG_EVENTS:
-        for k in keys:
-            w[:, names.index(k)] = np.maximum(w[:, names.index(k)], amp * _bump(u, centre, half))
+    w = _event_weights(u, names, STRONG_EVENTS)
     ypr = np.zeros((n_frames, 3))
     ypr[:, 0] = STRONG_YAW * np.sin(2 * np.pi * 1.5 * u)
     ypr[:, 1] = STRONG_PITCH * np.sin(2 * np.pi * 1.1 * u + 0.5)

@@ -124,21 +124,14 @@ def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
 
 
 def _check_writable(out_dir: Path) -> None:
-    """Fail before any work when the folder cannot be made: its nearest existing ancestor must be a
-    folder this process may write into."""
-    anc = out_dir.absolute().parent
-    while not anc.exists() and anc != anc.parent:
-        anc = anc.parent
-    if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
-        raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({anc} is not a folder you can write to): "
-                              "choose another output folder")
+    """Fail before any work when the folder cannot be made (``checks.writable_output``: its nearest
+    existing ancestor must be a folder that takes new files)."""
     from ..checks import ArgumentError, writable_output
 
-    try:  # the permission bits do not tell everything (root, a read-only mount): a real probe
+    try:
         writable_output("-o", out_dir, folder=True)
-    except ArgumentError:
-        raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({anc} refuses new files): "
-                              "choose another output folder") from None
+    except ArgumentError as exc:
+        raise EnrollmentError(f"cannot write the enrollment into {out_dir}: {exc}") from None
 
 
 def _commit(tmp: Path, out_dir: Path, overwrite: bool) -> None:
