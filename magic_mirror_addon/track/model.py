@@ -40,6 +40,7 @@ class TrackModel:
     source: str = "template"
     texture: np.ndarray | None = None  # (H, W, 3) uint8 subject texture in the head's UV atlas (for E_flow)
     landmark_offset: np.ndarray | None = None  # (468, 3) the enrollment's landmark offsets, already in base
+    unit_gain: np.ndarray | None = None  # (46,) the detector gain the basis was scaled by (detector_gain), or None
 
     def landmarks(self, w: np.ndarray, R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
         """(468, 3) head-coordinate landmarks for weights ``w`` seen from pose (R, t)."""
@@ -130,11 +131,12 @@ def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None =
         raise TrackError(f"{source or 'the subject'} does not have the head model's topology "
                          f"({neutral.shape} / {deltas.shape}): enroll it again with this version")
     base, basis = _landmark_basis(head, neutral, deltas)
-    if detector_response:
-        basis = basis * detector_gain(head)[None, None, :]
+    gain = detector_gain(head) if detector_response else None
+    if gain is not None:
+        basis = basis * gain[None, None, :]
     lw = head.landmark_weights.astype(np.float64) if head.landmark_weights is not None else np.ones(468)
     model = TrackModel(head, neutral, deltas, base, basis, lw, list(head.expression_names), list(cameras or []), source,
-                       texture)
+                       texture, unit_gain=gain)
     if view_landmarks is not None and cameras and len(view_landmarks) == len(cameras):
         offset = enrollment_landmark_offset(model, cameras, view_landmarks)
         model.base = base + offset

@@ -126,6 +126,13 @@ class Solver:
         eye_lm = np.zeros(468, bool)
         eye_lm[np.concatenate([np.array(i[:LIDS]) for i in EYE_CONTOUR_INDICES])] = True
         self.eye_rows = np.repeat(eye_lm, 2)
+        # E_spa in the detector's units: with the basis scaled by a unit's detector gain g_k, mu_spa g_k
+        # hides the same landmark displacement as mu_spa did on the geometric basis (the threshold in
+        # weight units grows by 1/g_k, as the weights do). Measured on bench track's strong performance:
+        # smile slopes 0.37 / 0.41 -> 0.65 / 0.66, pucker 0.01 -> 0.37 (mu_spa g_k^2: 0.79 / 0.84 and
+        # 0.49, but false mouthFrown / mouthClose of 0.1-0.14 on still frames)
+        gain = model.unit_gain if model.unit_gain is not None else np.ones(self.n)
+        self.mu_spa = self.params.mu_spa * np.asarray(gain, np.float64)
         self.reset()
 
     def reset(self) -> None:
@@ -213,7 +220,7 @@ class Solver:
         Jw = J * sw[:, None]
         H = 2.0 * (Jw.T @ J).astype(np.float64)
         c = (r0 - J @ w0).astype(np.float32)
-        g = 2.0 * (Jw.T @ c).astype(np.float64) + p.mu_spa
+        g = 2.0 * (Jw.T @ c).astype(np.float64) + self.mu_spa
         if len(self.history) == 2 and p.mu_sm > 0:  # E_sm: w(k) near 2 w(k-1) - w(k-2)
             pred = 2.0 * self.history[-1] - self.history[-2]
             H[np.diag_indices(self.n)] += 2.0 * p.mu_sm
