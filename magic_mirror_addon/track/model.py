@@ -177,11 +177,12 @@ def refined_view_landmarks(view_landmarks, view_paths):
     the view images are missing (an older enrollment folder)."""
     if view_landmarks is None or not view_paths or len(view_paths) != len(view_landmarks):
         return view_landmarks
+    from ..errors import MagicMirrorError
     from ..face import read_image
     from ..face.iris import IrisLandmarker
 
     try:
         iris = IrisLandmarker()
         return np.stack([iris.refine(read_image(p), u)[0] for p, u in zip(view_paths, view_landmarks)])
-    except Exception:  # a missing model file or an unreadable view: the stored ones
+    except (OSError, ValueError, MagicMirrorError):  # a missing model file or an unreadable view: the stored ones
         return view_landmarks
