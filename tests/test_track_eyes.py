@@ -62,6 +62,30 @@ def test_the_iris_model_closes_the_lids_the_mesh_model_barely_closes(blink_clip)
     assert mesh_shut > iris_shut  # the mesh model's own lids stay further apart
 
 
+def test_the_gated_iris_model_gives_the_same_lids_and_skips_still_eyes(blink_clip):
+    """GatedIris runs the iris model when the mesh's lids move (the blink) and carries its lids
+    otherwise: the lid apertures match those of running it on every frame, and a repeated frame
+    does not run it again."""
+    from magic_mirror_addon.face import FaceLandmarker, FaceTracker, read_image
+    from magic_mirror_addon.face.iris import GatedIris, IrisLandmarker
+
+    rendered, _ = blink_clip
+    iris = IrisLandmarker()
+    gated, tracker = GatedIris(iris), FaceTracker(FaceLandmarker(threads=1))
+    for i in range(N):
+        rgb = read_image(rendered.frames[i])
+        mesh = tracker.update(rgb).landmarks
+        full, carried = iris.refine(rgb, mesh)[0], gated.refine(rgb, mesh)
+        iod = np.linalg.norm(mesh[33, :2] - mesh[263, :2])
+        for up, lo in ((159, 145), (386, 374)):
+            gap = [np.linalg.norm(p[up, :2] - p[lo, :2]) / iod for p in (full, carried)]
+            assert abs(gap[0] - gap[1]) < 0.015, (i, gap)
+    runs = gated.runs
+    gated.refine(rgb, mesh)  # the same frame again: the lids have not moved
+    assert gated.runs == runs
+    assert runs < 2 * N + 1
+
+
 def test_blinks_are_tracked_and_a_still_face_stays_still(tracked, blink_clip):
     from magic_mirror_addon.head import load_head
 

@@ -78,3 +78,66 @@ class IrisLandmarker:
             out[idx, :2] = contour[keep, :2]
             irises.append(iris)
         return out, np.stack(irises)
+
+
+# GatedIris: the iris model runs again on an eye when a lid of the face mesh has moved by more than
+# IRIS_GATE (eye-corner distances, any of the 14 lid points, in the eye's own frame) since its last
+# run, when its last lids were not open (aperture below IRIS_OPEN of the largest it has seen: in a
+# blink the mesh's lids barely move between a half and a full close), and every IRIS_REFRESH frames;
+# in between, the iris model's last lids ride on the mesh's.
+IRIS_GATE = 0.012
+IRIS_OPEN = 0.8
+IRIS_REFRESH = 15
+
+
+def _eye_frame(landmarks: np.ndarray, which: int) -> tuple[complex, complex]:
+    """The eye's own frame: origin the first corner, unit the corner-to-corner vector (as complex)."""
+    a, b = (complex(*landmarks[i, :2]) for i in EYE_CORNERS[which])
+    return a, (b - a) if b != a else 1.0
+
+
+def _lid_index(which: int) -> np.ndarray:
+    return np.array([EYE_CONTOUR_INDICES[which][k] for k in range(LIDS) if k not in CORNERS])
+
+
+class GatedIris:
+    """``IrisLandmarker.refine``'s lids at a fraction of its cost on video: per eye, the iris model runs
+    only while the eye is not open, when the face mesh's own lids moved since its last run (a blink
+    or a squint starting), or every ``refresh`` frames; otherwise the last run's lid shape (its
+    offset from the mesh's lids in the eye's corner frame) is carried onto the mesh's current lids.
+    ``reset`` at a cut or a loss."""
+
+    def __init__(self, iris: IrisLandmarker | None = None, gate: float = IRIS_GATE, open_share: float = IRIS_OPEN,
+                 refresh: int = IRIS_REFRESH):
+        self.iris = iris or IrisLandmarker()
+        self.gate, self.open_share, self.refresh = gate, open_share, refresh
+        self.runs = 0  # eyes the model ran on
+        self.reset()
+
+    def reset(self) -> None:
+        # per eye: (mesh lids at the last run, iris - mesh lids, frames since, iris aperture), eye frame
+        self.state: list[tuple | None] = [None, None]
+        self.open = [0.0, 0.0]  # the largest iris aperture seen per eye
+
+    def refine(self, rgb: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
+        """(468, 3) landmarks with the lids from the iris model (run or carried), as ``refine(lids_only=True)``."""
+        out = np.array(landmarks, np.float32, copy=True)
+        for which in (0, 1):
+            idx = _lid_index(which)
+            a, d = _eye_frame(landmarks, which)
+            mesh = (landmarks[idx, 0] + 1j * landmarks[idx, 1] - a) / d
+            st = self.state[which]
+            if (st is None or st[2] + 1 >= self.refresh or st[3] < self.open_share * self.open[which]
+                    or np.max(np.abs(mesh - st[0])) > self.gate):
+                contour, _ = self.iris.eye(rgb, landmarks, which)
+                keep = [k for k in range(LIDS) if k not in CORNERS]
+                lids = (contour[keep, 0] + 1j * contour[keep, 1] - a) / d
+                aperture = float(lids.imag.max() - lids.imag.min())
+                self.open[which] = max(self.open[which], aperture)
+                self.state[which] = (mesh, lids - mesh, 0, aperture)
+                self.runs += 1
+            else:
+                self.state[which] = (st[0], st[1], st[2] + 1, st[3])
+            p = a + d * (mesh + self.state[which][1])
+            out[idx, 0], out[idx, 1] = p.real, p.imag
+        return out

@@ -64,6 +64,7 @@ class TrackInfo:
     cuts: int = 0
     stopped_early: str = ""
     solve_ms: list[float] = field(default_factory=list)
+    iris_runs: int = 0  # eyes the iris model ran on (GatedIris: when the mesh's lids moved)
 
 
 def enrollment_intrinsics(model: TrackModel, width: int, height: int) -> np.ndarray | None:
@@ -139,7 +140,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                  focal: float | None = None, occlusion_check: bool = True, eyes: bool = True) -> Iterator[FrameResult]:
     """Track RGB frames in order (a causal stream: each result depends on past frames only, except
     that when K must be estimated the first FOCAL_FRAMES frames are held back until it is).
-    ``eyes``: the lids from the iris model (face/iris.py; the mesh model barely closes them)."""
+    ``eyes``: the lids from the iris model (face/iris.py; the mesh model barely closes them), run
+    when the mesh's lids move (GatedIris)."""
     info = info if info is not None else TrackInfo()
     info.fps = fps
     lm = landmarker or FaceLandmarker(threads=1)
@@ -159,9 +161,9 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
     tracker = FaceTracker(lm, choose=choose)
     iris = None
     if eyes:
-        from ..face.iris import IrisLandmarker
+        from ..face.iris import GatedIris
 
-        iris = IrisLandmarker()
+        iris = GatedIris()
     appearance = None
     if model.texture is not None and occlusion_check:
         from .occlusion import AppearanceCheck
@@ -249,8 +251,11 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         switched = tracker.stats.switches > switches_before
         info.cuts += int(cut)
         face_lm = None
+        if iris is not None and (face is None or cut or switched):
+            iris.reset()
         if face is not None:
-            face_lm = (iris.refine(rgb, face.landmarks)[0] if iris is not None else face.landmarks)[:, :2].astype(np.float64)
+            face_lm = (iris.refine(rgb, face.landmarks) if iris is not None else face.landmarks)[:, :2].astype(np.float64)
+            info.iris_runs = iris.runs if iris is not None else 0
         keep = flow_term is not None or appearance is not None
         pending.append((index, t, rgb if keep else None, face_lm, cut, switched))
         if info.K is None:

@@ -385,7 +385,8 @@ def section_speed(args, log) -> list[Row]:
         os.environ["MM_THREADS"] = str(threads)  # the engine bounds its pools to this (threads.py)
         lm = FaceLandmarker(threads=threads)
         t0, c0 = time.perf_counter(), time.process_time()
-        n = sum(1 for _ in track_video(clip, model, landmarker=lm, info=TrackInfo()))
+        tinfo = TrackInfo()
+        n = sum(1 for _ in track_video(clip, model, landmarker=lm, info=tinfo))
         full, full_cpu = n / (time.perf_counter() - t0), n / (time.process_time() - c0)
         tracker = FaceTracker(lm)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -405,7 +406,8 @@ def section_speed(args, log) -> list[Row]:
                     iris.refine(rgb, face.landmarks)
                     iris_cpu.append(1000 * (time.process_time() - c0))
             rows.append(Row("iris_ms", float(np.median(iris_cpu)), "ms", "iris model, both eyes, per frame (process CPU "
-                            f"time, median over {len(iris_cpu)} frames); decode + landmarks "
+                            f"time, median over {len(iris_cpu)} frames); the tracker ran it on {tinfo.iris_runs} of "
+                            f"{2 * n} eyes (GatedIris); decode + landmarks "
                             f"{1000 / ref_cpu:.2f} ms, whole tracker {1000 / full_cpu:.2f} ms per frame (CPU time)"))
         os.environ.pop("MM_THREADS", None)
         target = 100 if threads == 2 else 60
