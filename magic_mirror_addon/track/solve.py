@@ -49,6 +49,19 @@ FLAG_NME = 0.05  # a frame whose reprojection NME is above this is flagged
 RIDGE = 1e-6  # keeps the weight QP strictly convex
 EYE_REFIT_UNITS: tuple[str, ...] = ("eyeBlink",)  # refitted on the lids alone (Solver._eye_refit)
 EYE_TAU = 0.1  # their L1 threshold there, in weight units
+# The two blinks are fused there (an L1 weight on eyeBlinkLeft - eyeBlinkRight with a threshold of
+# EYE_FUSE weight units): one eye closing alone needs that much more evidence than both together.
+# On bench track's strong performance the lids of one eye read as closing at some head poses (right
+# eye: 0.3-0.6 at yaw -25..+9 and pitch -10, with the left open); fused at 0.25: eyeBlinkRight corr
+# 0.57 -> 0.78, MAE 0.111 -> 0.046 (all-zero 0.041), eyeBlinkLeft 0.82 -> 0.79, slopes 0.67-0.69
+# (0.15: 0.83 / 0.71; 0.4: 0.74 / 0.79, its one-eyed blinks lost)
+EYE_FUSE = 0.25
+# E_spa's per-unit scale (the detector gain, Solver.__init__) floored here: the units the detector
+# barely moves (mouthClose 0.39, the frowns 0.36-0.38, brows 0.14-0.37) otherwise get an L1 weight
+# so low that they absorb the other units' misfit (mouthClose 0.07 weight MAE with all-zero truth):
+# at 0.6, mouthClose 0.072 -> 0.040, weight MAE 1.29 -> 1.23 x all-zero; at 1 the smiles' slopes
+# fell back to 0.42-0.52
+GAIN_FLOOR = 0.6
 
 
 @dataclass
@@ -61,6 +74,8 @@ class Params:
     sweeps: int = 12  # projected Newton iterations at most per weight solve
     huber: float = HUBER
     eye_tau: float = EYE_TAU  # > 0: the blinks refitted on the lids (_eye_refit), L1 threshold in weight units
+    gain_floor: float = GAIN_FLOOR  # E_spa's per-unit scale is max(detector gain, this)
+    eye_fuse: float = EYE_FUSE  # the refit's L1 threshold on eyeBlinkLeft - eyeBlinkRight, weight units
 
 
 @dataclass
@@ -132,7 +147,7 @@ class Solver:
         # smile slopes 0.37 / 0.41 -> 0.65 / 0.66, pucker 0.01 -> 0.37 (mu_spa g_k^2: 0.79 / 0.84 and
         # 0.49, but false mouthFrown / mouthClose of 0.1-0.14 on still frames)
         gain = model.unit_gain if model.unit_gain is not None else np.ones(self.n)
-        self.mu_spa = self.params.mu_spa * np.asarray(gain, np.float64)
+        self.mu_spa = self.params.mu_spa * np.maximum(np.asarray(gain, np.float64), self.params.gain_floor)
         self.reset()
 
     def reset(self) -> None:
@@ -250,8 +265,28 @@ class Solver:
         g = 2.0 * (A * swr[:, None]).T @ cr + self.params.eye_tau * np.diag(H)
         H[np.diag_indices(len(H))] += RIDGE
         out = w.copy()
-        out[S] = box_qp(H, g, w[S], self.params.sweeps)
+        if self.params.eye_fuse > 0 and len(H) == 2:
+            out[S] = fused_pair_qp(H, g, self.params.eye_fuse * 0.5 * (H[0, 0] + H[1, 1]), w[S], self.params.sweeps)
+        else:
+            out[S] = box_qp(H, g, w[S], self.params.sweeps)
         return out
+
+
+def fused_pair_qp(H: np.ndarray, g: np.ndarray, mu: float, w0: np.ndarray, iterations: int = 12) -> np.ndarray:
+    """min 1/2 w'Hw + g'w + mu |w_0 - w_1| over 0 <= w <= 1 for two weights (the fused lasso of a
+    left/right pair): convex, so its minimum is that of the smooth problem of one side of the line
+    w_0 = w_1 when that lands on its side, else on the line."""
+    def f(x):
+        return 0.5 * x @ H @ x + g @ x + mu * abs(x[0] - x[1])
+
+    one = np.ones(2)
+    s = float(np.clip(-(one @ g) / max(one @ H @ one, 1e-12), 0.0, 1.0))
+    best = np.array([s, s])
+    for sign in (1.0, -1.0):
+        x = box_qp(H, g + mu * sign * np.array([1.0, -1.0]), w0, iterations)
+        if sign * (x[0] - x[1]) >= 0.0 and f(x) < f(best):
+            best = x
+    return best
 
 
 def box_qp(H: np.ndarray, g: np.ndarray, w0: np.ndarray, iterations: int = 12) -> np.ndarray:
