@@ -22,8 +22,8 @@ squared pixels over 68 landmarks; ours is in squared eye-corner distances over 4
 factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. MU_SPA and
 MU_SM below were chosen on the synthetic performances and real footage; the measurements, and
 what was tried and not used, are in docs/tracking_history.md. The L1 threshold of a unit,
-mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (0.4 for the blinks, 4-7 for the
-brows) at 0 in this solve; the blinks are then refitted on the lid points alone (``_eye_refit``,
+mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (about 1 for the blinks, 10-20 for
+the brows at MU_SPA 8e-2) at 0 in this solve; the blinks are then refitted on the lid points alone (``_eye_refit``,
 docs/method.md section 5 says why and what else was measured).
 """
 
@@ -39,7 +39,12 @@ from ..camera import pixels, projection_jacobian
 from ..face.metrics import EYE_CORNERS
 from .model import TrackModel
 
-MU_SPA = 3e-2
+# E_spa: 3e-2 until the blinks were fused and E_spa's gain scale floored (below); then, on bench
+# track's strong performance, 3e-2 / 5e-2 / 8e-2 / 1e-1: weight MAE 1.23 / 1.06 / 0.98 / 0.95 x
+# all-zero (the false jawForward, mouthRight, mouthClose, mouthPress gone at 8e-2), jawOpen
+# 0.86/0.82 -> 0.87/0.79, smiles 0.81/0.67, 0.78/0.78 -> 0.77/0.61, 0.92/1.04; mouthPucker and
+# mouthFunnel (slopes 0.19 and 0.08 at 3e-2) no longer cross it
+MU_SPA = 8e-2
 MU_SM = 0.1
 MU_FLOW = 1.0
 HUBER = 0.04  # residuals above 4 % of the eye-corner distance are down-weighted (Huber)
