@@ -57,10 +57,12 @@ EYE_TAU = 0.1  # their L1 threshold there, in weight units
 # The two blinks are fused there (an L1 weight on eyeBlinkLeft - eyeBlinkRight with a threshold of
 # EYE_FUSE weight units): one eye closing alone needs that much more evidence than both together.
 # On bench track's strong performance the lids of one eye read as closing at some head poses (right
-# eye: 0.3-0.6 at yaw -25..+9 and pitch -10, with the left open); fused at 0.25: eyeBlinkRight corr
-# 0.57 -> 0.78, MAE 0.111 -> 0.046 (all-zero 0.041), eyeBlinkLeft 0.82 -> 0.79, slopes 0.67-0.69
-# (0.15: 0.83 / 0.71; 0.4: 0.74 / 0.79, its one-eyed blinks lost)
-EYE_FUSE = 0.25
+# eye: 0.3-0.6 at yaw -25..+9 and pitch -10, with the left open); fused at 0.2 (MU_SPA 8e-2):
+# eyeBlinkRight corr 0.57 -> 0.76, MAE 0.111 -> 0.051 (all-zero 0.041), eyeBlinkLeft 0.82 -> 0.81,
+# slopes 0.70-0.71 (0.15: corr 0.84 / 0.72, weight MAE 1.00 x all-zero; 0.25: 0.79 / 0.79, slopes
+# 0.68 / 0.70, 0.98; 0.4 at MU_SPA 3e-2: 0.74 / 0.79, the one-eyed blinks flattened). On lp_d19 a
+# one-eyed close peaks at 0.56 / 0.50 / 0.44 at fuse 0.15 / 0.2 / 0.25
+EYE_FUSE = 0.2
 # E_spa's per-unit scale (the detector gain, Solver.__init__) floored here: the units the detector
 # barely moves (mouthClose 0.39, the frowns 0.36-0.38, brows 0.14-0.37) otherwise get an L1 weight
 # so low that they absorb the other units' misfit (mouthClose 0.07 weight MAE with all-zero truth):
