@@ -203,3 +203,24 @@ def test_a_hidden_mouth_is_flagged(frames, performance, landmarker):
     flagged = [i for i, r in enumerate(res) if r.event.startswith("occluded")]
     assert set(flagged) <= {3, 4, 5, 6} and len(flagged) >= 3, [(r.index, r.event) for r in res]
     assert all(res[i].flagged and res[i].valid for i in flagged)
+
+
+def test_the_fused_blink_pair_is_solved_exactly():
+    """solve.fused_pair_qp (the lid refit's two blinks with an L1 term on their difference) against
+    a fine grid over the box, on random problems: one eye alone, both together, and in between."""
+    from magic_mirror_addon.track.solve import fused_pair_qp
+
+    rng = np.random.default_rng(3)
+    grid = np.stack(np.meshgrid(np.linspace(0, 1, 401), np.linspace(0, 1, 401)), -1).reshape(-1, 2)
+    for _ in range(20):
+        A = rng.normal(size=(2, 2))
+        H = A @ A.T + 0.1 * np.eye(2)
+        g, mu = rng.normal(size=2), float(rng.uniform(0.0, 1.0))
+
+        def f(x):
+            x = np.atleast_2d(x)
+            return 0.5 * np.einsum("ni,ij,nj->n", x, H, x) + x @ g + mu * np.abs(x[:, 0] - x[:, 1])
+
+        w = fused_pair_qp(H, g, mu, np.zeros(2))
+        assert np.all((w >= 0) & (w <= 1))
+        assert f(w)[0] <= f(grid).min() + 1e-6
