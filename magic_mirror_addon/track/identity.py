@@ -114,6 +114,13 @@ def performer_model(head, K: np.ndarray, landmarks: list[np.ndarray], rounds: in
 # clip on the template (no enrollment offsets) 0.16; the subject's clip (slider sigma 0.5 from the
 # template) on the template 0.34
 OTHER_PERSON_GAP = 0.25
+# ... and above this share of the change the same frames ask of the template head: a weakly
+# determined enrollment (one photo) leaves its own person's footage a gap of 0.35 (the demo's
+# astronaut, 0.58 on the template: 0.60), while someone else asks about as much of the enrolled
+# model as of the template or more (lp_d19 / lp_d6 on lp_d18's enrollment 0.38 / 0.51 against 0.37 /
+# 0.32 on the template: 1.04 / 1.57; lp_d18 on lp_d6's 1.47; bench track's template clip on the
+# synthetic subject 0.31 against 0.19: 1.6); lp_d18 on its own 0.15 (0.37)
+OTHER_PERSON_SHARE = 0.8
 MIN_FACE_FRAMES = 1
 
 
@@ -135,12 +142,18 @@ def check_footage(results: list, model: TrackModel, K: np.ndarray, source: str, 
                          "the person's face (at least about an eighth of the picture)")
     if retarget or model.source == "template":  # retargeting, or no one enrolled (the template head)
         return None
+    from .model import template_model
+
     other = sum(r.event == "other person" for r in results)
-    fit = fit_identity(model, K, pick_frames(faces))
-    if other > 0.5 * len(faces) or fit.gap > OTHER_PERSON_GAP:
+    frames = pick_frames(faces)
+    fit = fit_identity(model, K, frames)
+    far = fit.gap > OTHER_PERSON_GAP
+    template_gap = fit_identity(template_model(model.head), K, frames).gap if far else float("nan")
+    if other > 0.5 * len(faces) or (far and fit.gap > OTHER_PERSON_SHARE * template_gap):
         raise TrackError(
             f"{source}: the face is not the enrolled person's ({model.source}): {other} of {len(faces)} frames with "
             f"a face were followed as someone else, and the footage's face is {fit.gap:.2f} prior deviations from "
-            f"the enrolled one (the same person: below {OTHER_PERSON_GAP}). To drive this head with another "
+            f"the enrolled one (the same person: below {OTHER_PERSON_GAP}, or below {OTHER_PERSON_SHARE} x the "
+            f"{template_gap:.2f} it is from the template head). To drive this head with another "
             "performer, track with --retarget (in the Track panel: Performer: someone else)")
     return fit
