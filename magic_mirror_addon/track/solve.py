@@ -22,8 +22,8 @@ squared pixels over 68 landmarks; ours is in squared eye-corner distances over 4
 factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. MU_SPA and
 MU_SM below were chosen on the synthetic performances and real footage; the measurements, and
 what was tried and not used, are in docs/tracking_history.md. The L1 threshold of a unit,
-mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (0.4 for the blinks, 4-7 for the
-brows) at 0 in this solve; the blinks are then refitted on the lid points alone (``_eye_refit``,
+mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (about 1 for the blinks, 10-20 for
+the brows at MU_SPA 8e-2) at 0 in this solve; the blinks are then refitted on the lid points alone (``_eye_refit``,
 docs/method.md section 5 says why and what else was measured).
 """
 
@@ -39,7 +39,12 @@ from ..camera import pixels, projection_jacobian
 from ..face.metrics import EYE_CORNERS
 from .model import TrackModel
 
-MU_SPA = 3e-2
+# E_spa: 3e-2 until the blinks were fused and E_spa's gain scale floored (below); then, on bench
+# track's strong performance, 3e-2 / 5e-2 / 8e-2 / 1e-1: weight MAE 1.23 / 1.06 / 0.98 / 0.95 x
+# all-zero (the false jawForward, mouthRight, mouthClose, mouthPress gone at 8e-2), jawOpen
+# 0.86/0.82 -> 0.87/0.79, smiles 0.81/0.67, 0.78/0.78 -> 0.77/0.61, 0.92/1.04; mouthPucker and
+# mouthFunnel (slopes 0.19 and 0.08 at 3e-2) no longer cross it
+MU_SPA = 8e-2
 MU_SM = 0.1
 MU_FLOW = 1.0
 HUBER = 0.04  # residuals above 4 % of the eye-corner distance are down-weighted (Huber)
@@ -49,6 +54,21 @@ FLAG_NME = 0.05  # a frame whose reprojection NME is above this is flagged
 RIDGE = 1e-6  # keeps the weight QP strictly convex
 EYE_REFIT_UNITS: tuple[str, ...] = ("eyeBlink",)  # refitted on the lids alone (Solver._eye_refit)
 EYE_TAU = 0.1  # their L1 threshold there, in weight units
+# The two blinks are fused there (an L1 weight on eyeBlinkLeft - eyeBlinkRight with a threshold of
+# EYE_FUSE weight units): one eye closing alone needs that much more evidence than both together.
+# On bench track's strong performance the lids of one eye read as closing at some head poses (right
+# eye: 0.3-0.6 at yaw -25..+9 and pitch -10, with the left open); fused at 0.2 (MU_SPA 8e-2):
+# eyeBlinkRight corr 0.57 -> 0.76, MAE 0.111 -> 0.051 (all-zero 0.041), eyeBlinkLeft 0.82 -> 0.81,
+# slopes 0.70-0.71 (0.15: corr 0.84 / 0.72, weight MAE 1.00 x all-zero; 0.25: 0.79 / 0.79, slopes
+# 0.68 / 0.70, 0.98; 0.4 at MU_SPA 3e-2: 0.74 / 0.79, the one-eyed blinks flattened). On lp_d19 a
+# one-eyed close peaks at 0.56 / 0.50 / 0.44 at fuse 0.15 / 0.2 / 0.25
+EYE_FUSE = 0.2
+# E_spa's per-unit scale (the detector gain, Solver.__init__) floored here: the units the detector
+# barely moves (mouthClose 0.39, the frowns 0.36-0.38, brows 0.14-0.37) otherwise get an L1 weight
+# so low that they absorb the other units' misfit (mouthClose 0.07 weight MAE with all-zero truth):
+# at 0.6, mouthClose 0.072 -> 0.040, weight MAE 1.29 -> 1.23 x all-zero; at 1 the smiles' slopes
+# fell back to 0.42-0.52
+GAIN_FLOOR = 0.6
 
 
 @dataclass
@@ -61,6 +81,8 @@ class Params:
     sweeps: int = 12  # projected Newton iterations at most per weight solve
     huber: float = HUBER
     eye_tau: float = EYE_TAU  # > 0: the blinks refitted on the lids (_eye_refit), L1 threshold in weight units
+    gain_floor: float = GAIN_FLOOR  # E_spa's per-unit scale is max(detector gain, this)
+    eye_fuse: float = EYE_FUSE  # the refit's L1 threshold on eyeBlinkLeft - eyeBlinkRight, weight units
 
 
 @dataclass
@@ -126,6 +148,13 @@ class Solver:
         eye_lm = np.zeros(468, bool)
         eye_lm[np.concatenate([np.array(i[:LIDS]) for i in EYE_CONTOUR_INDICES])] = True
         self.eye_rows = np.repeat(eye_lm, 2)
+        # E_spa in the detector's units: with the basis scaled by a unit's detector gain g_k, mu_spa g_k
+        # hides the same landmark displacement as mu_spa did on the geometric basis (the threshold in
+        # weight units grows by 1/g_k, as the weights do). Measured on bench track's strong performance:
+        # smile slopes 0.37 / 0.41 -> 0.65 / 0.66, pucker 0.01 -> 0.37 (mu_spa g_k^2: 0.79 / 0.84 and
+        # 0.49, but false mouthFrown / mouthClose of 0.1-0.14 on still frames)
+        gain = model.unit_gain if model.unit_gain is not None else np.ones(self.n)
+        self.mu_spa = self.params.mu_spa * np.maximum(np.asarray(gain, np.float64), self.params.gain_floor)
         self.reset()
 
     def reset(self) -> None:
@@ -213,7 +242,7 @@ class Solver:
         Jw = J * sw[:, None]
         H = 2.0 * (Jw.T @ J).astype(np.float64)
         c = (r0 - J @ w0).astype(np.float32)
-        g = 2.0 * (Jw.T @ c).astype(np.float64) + p.mu_spa
+        g = 2.0 * (Jw.T @ c).astype(np.float64) + self.mu_spa
         if len(self.history) == 2 and p.mu_sm > 0:  # E_sm: w(k) near 2 w(k-1) - w(k-2)
             pred = 2.0 * self.history[-1] - self.history[-2]
             H[np.diag_indices(self.n)] += 2.0 * p.mu_sm
@@ -243,8 +272,28 @@ class Solver:
         g = 2.0 * (A * swr[:, None]).T @ cr + self.params.eye_tau * np.diag(H)
         H[np.diag_indices(len(H))] += RIDGE
         out = w.copy()
-        out[S] = box_qp(H, g, w[S], self.params.sweeps)
+        if self.params.eye_fuse > 0 and len(H) == 2:
+            out[S] = fused_pair_qp(H, g, self.params.eye_fuse * 0.5 * (H[0, 0] + H[1, 1]), w[S], self.params.sweeps)
+        else:
+            out[S] = box_qp(H, g, w[S], self.params.sweeps)
         return out
+
+
+def fused_pair_qp(H: np.ndarray, g: np.ndarray, mu: float, w0: np.ndarray, iterations: int = 12) -> np.ndarray:
+    """min 1/2 w'Hw + g'w + mu |w_0 - w_1| over 0 <= w <= 1 for two weights (the fused lasso of a
+    left/right pair): convex, so its minimum is that of the smooth problem of one side of the line
+    w_0 = w_1 when that lands on its side, else on the line."""
+    def f(x):
+        return 0.5 * x @ H @ x + g @ x + mu * abs(x[0] - x[1])
+
+    one = np.ones(2)
+    s = float(np.clip(-(one @ g) / max(one @ H @ one, 1e-12), 0.0, 1.0))
+    best = np.array([s, s])
+    for sign in (1.0, -1.0):
+        x = box_qp(H, g + mu * sign * np.array([1.0, -1.0]), w0, iterations)
+        if sign * (x[0] - x[1]) >= 0.0 and f(x) < f(best):
+            best = x
+    return best
 
 
 def box_qp(H: np.ndarray, g: np.ndarray, w0: np.ndarray, iterations: int = 12) -> np.ndarray:
