@@ -78,6 +78,21 @@ class _CaricatureExport:
             return False
         return True
 
+    def _export(self, context, label: str, write) -> set:
+        """``write(obj, start, end, path)`` under one report: the exporter's last error line, or what
+        was written; the caricature and its eyeballs are the only selection while it runs."""
+        obj = active_caricature(context)
+        start, end = _frame_range(obj, context.scene)
+        path = Path(bpy.path.abspath(self.filepath))
+        try:
+            with selected_only(context, _with_children(obj)):
+                write(obj, start, end, path)
+        except (RuntimeError, OSError) as exc:
+            self.report({"ERROR"}, f"{label} export to {path} failed: {str(exc).strip().splitlines()[-1]}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f'Exported "{obj.name}" (frames {start}-{end}) to {path}')
+        return {"FINISHED"}
+
 
 class MAGIC_MIRROR_OT_export_caricature_gltf(_CaricatureExport, Operator, ExportHelper):
     """Export the baked caricature as glTF 2.0: mesh, shape keys as morph targets with their animation, eyeballs"""
@@ -89,28 +104,23 @@ class MAGIC_MIRROR_OT_export_caricature_gltf(_CaricatureExport, Operator, Export
     filter_glob: StringProperty(default="*.glb;*.gltf", options={"HIDDEN"})
 
     def execute(self, context):
-        obj = active_caricature(context)
-        start, end = _frame_range(obj, context.scene)
         scene = context.scene
-        saved = scene.frame_start, scene.frame_end
-        path = Path(bpy.path.abspath(self.filepath))
-        separate = path.suffix == ".gltf"
-        try:
-            scene.frame_start, scene.frame_end = start, end
-            with selected_only(context, _with_children(obj)), \
-                    (nullcontext(path) if separate else atomic_path(path)) as tmp:
-                bpy.ops.export_scene.gltf(
-                    filepath=str(tmp), export_format="GLTF_SEPARATE" if separate else "GLB",
-                    use_selection=True, export_animations=True, export_morph=True, export_morph_animation=True,
-                    export_apply=False, export_frame_range=True, export_force_sampling=True,
-                    export_animation_mode="ACTIONS")
-        except (RuntimeError, OSError) as exc:
-            self.report({"ERROR"}, f"glTF export to {path} failed: {str(exc).strip().splitlines()[-1]}")
-            return {"CANCELLED"}
-        finally:
-            scene.frame_start, scene.frame_end = saved
-        self.report({"INFO"}, f'Exported "{obj.name}" (frames {start}-{end}) to {path}')
-        return {"FINISHED"}
+
+        def write(obj, start, end, path):
+            separate = path.suffix == ".gltf"
+            saved = scene.frame_start, scene.frame_end
+            try:
+                scene.frame_start, scene.frame_end = start, end
+                with nullcontext(path) if separate else atomic_path(path) as tmp:
+                    bpy.ops.export_scene.gltf(
+                        filepath=str(tmp), export_format="GLTF_SEPARATE" if separate else "GLB",
+                        use_selection=True, export_animations=True, export_morph=True,
+                        export_morph_animation=True, export_apply=False, export_frame_range=True,
+                        export_force_sampling=True, export_animation_mode="ACTIONS")
+            finally:
+                scene.frame_start, scene.frame_end = saved
+
+        return self._export(context, "glTF", write)
 
 
 class MAGIC_MIRROR_OT_export_caricature_alembic(_CaricatureExport, Operator, ExportHelper):
@@ -123,21 +133,15 @@ class MAGIC_MIRROR_OT_export_caricature_alembic(_CaricatureExport, Operator, Exp
     filter_glob: StringProperty(default="*.abc", options={"HIDDEN"})
 
     def execute(self, context):
-        obj = active_caricature(context)
-        start, end = _frame_range(obj, context.scene)
-        path = Path(bpy.path.abspath(self.filepath))
-        try:
-            with selected_only(context, _with_children(obj)), atomic_path(path) as tmp:
+        def write(obj, start, end, path):
+            with atomic_path(path) as tmp:
                 result = bpy.ops.wm.alembic_export(filepath=str(tmp), start=start, end=end, selected=True,
                                                    uvs=True, normals=True, face_sets=False, apply_subdiv=False,
                                                    evaluation_mode="RENDER")
                 if result != {"FINISHED"} or not tmp.is_file():
                     raise RuntimeError("the Alembic exporter wrote nothing")
-        except (RuntimeError, OSError) as exc:
-            self.report({"ERROR"}, f"Alembic export to {path} failed: {str(exc).strip().splitlines()[-1]}")
-            return {"CANCELLED"}
-        self.report({"INFO"}, f'Exported "{obj.name}" (frames {start}-{end}) to {path}')
-        return {"FINISHED"}
+
+        return self._export(context, "Alembic", write)
 
 
 class MAGIC_MIRROR_OT_export_arkit_csv(_CaricatureExport, Operator, ExportHelper):
