@@ -2,9 +2,10 @@
 ``add_eyes_and_mouth(head_obj, ...)``. The geometry comes from the engine
 (``magic_mirror_addon.head.complete``); this module only writes it into Blender:
 
-- "<head> Eye R" / "<head> Eye L": UV spheres parented to the head at the eyeball centres, a
-  procedural sclera / iris / pupil material "<head> Eyes" (the iris colour from the photos), and a
-  driver on each eyeball's X rotation from the head's ``eyesLookUp`` / ``eyesLookDown`` shape keys
+- "<head> Eye R" / "<head> Eye L": UV spheres (poles on the gaze axis) parented to the head at the
+  eyeball centres, moved back behind the lids where needed (``head.complete.eyeballs_behind_lids``),
+  with the material "<head> Eyes": the engine's eyeball image (sclera, iris with the colour from the
+  photos, pupil) packed into the .blend, so every renderer shows the iris; and a driver on each eyeball's X rotation from the head's ``eyesLookUp`` / ``eyesLookDown`` shape keys
   (simple expressions: they run without Python auto-execution);
 - "<head> Mouth Interior": a dark pouch behind the lips, parented to the head, with one shape key
   per head key driven by the head key's value, so it opens with jawOpen and follows every key.
@@ -16,13 +17,12 @@ import bpy
 import numpy as np
 
 from ..magic_mirror_addon.head import load_head
-from ..magic_mirror_addon.head.complete import mouth_bag, place_eyeballs, srgb_to_linear
+from ..magic_mirror_addon.head.complete import (SCLERA_RGB, eyeball_mesh, eyeball_texture, eyeballs_behind_lids,
+                                                 mouth_bag, place_eyeballs, srgb_to_linear)
 
 DEFAULT_IRIS_RGB = (84, 56, 38)
-SCLERA = (0.75, 0.72, 0.70)
-PUPIL = (0.004, 0.004, 0.004)
 MOUTH = (0.03, 0.008, 0.008)
-IRIS_COS, PUPIL_COS = 0.915, 0.99  # iris / pupil edges: cosines of the angle from the gaze axis (-Y)
+EYE_IMAGE_NODE = "Eye Texture"
 
 
 def _node_material(name: str):
@@ -32,34 +32,33 @@ def _node_material(name: str):
     return mat
 
 
+def eye_image(name: str, iris_rgb=DEFAULT_IRIS_RGB):
+    """The engine's eyeball texture (sclera, iris, pupil; ``head.complete.eyeball_texture``) as a
+    new image packed into the .blend (it has no file of its own)."""
+    rgb = eyeball_texture(iris_rgb)
+    h, w = rgb.shape[:2]
+    image = bpy.data.images.new(name, w, h, alpha=False)
+    px = np.ones((h, w, 4), np.float32)
+    px[..., :3] = rgb[::-1] / 255.0  # Blender's rows run bottom-up; byte images hold sRGB values
+    image.pixels.foreach_set(px.ravel())
+    image.pack()
+    return image
+
+
 def eye_material(name: str, iris_rgb=DEFAULT_IRIS_RGB):
-    """Sclera, iris and pupil from the angle to the eyeball's -Y axis (object space, unit sphere)."""
+    """A Principled material whose base colour is the eyeball image through the sphere's UVs: an
+    image texture, so Workbench (Texture colour), EEVEE and Cycles all draw the iris and pupil."""
     mat = _node_material(name)
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     bsdf = nodes.get("Principled BSDF") or nodes.new("ShaderNodeBsdfPrincipled")
     bsdf.inputs["Roughness"].default_value = 0.2
-    coords = nodes.new("ShaderNodeTexCoord")
-    unit = nodes.new("ShaderNodeVectorMath")  # the exact direction on the sphere: a round pupil on flat faces
-    unit.operation = "NORMALIZE"
-    sep = nodes.new("ShaderNodeSeparateXYZ")
-    neg = nodes.new("ShaderNodeMath")
-    neg.operation = "MULTIPLY"
-    neg.inputs[1].default_value = -1.0
-    ramp = nodes.new("ShaderNodeValToRGB")
-    ramp.label = "Sclera / Iris / Pupil"
-    iris = srgb_to_linear(iris_rgb)
-    cr = ramp.color_ramp
-    cr.interpolation = "LINEAR"
-    cr.elements[0].position, cr.elements[0].color = 0.0, (*SCLERA, 1.0)
-    cr.elements[1].position, cr.elements[1].color = IRIS_COS - 0.004, (*SCLERA, 1.0)
-    for pos, col in ((IRIS_COS, iris), (PUPIL_COS - 0.002, iris), (PUPIL_COS, PUPIL)):
-        cr.elements.new(pos).color = (*col, 1.0)
-    links.new(coords.outputs["Object"], unit.inputs[0])
-    links.new(unit.outputs["Vector"], sep.inputs["Vector"])
-    links.new(sep.outputs["Y"], neg.inputs[0])
-    links.new(neg.outputs["Value"], ramp.inputs["Fac"])
-    links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
-    mat.diffuse_color = (*SCLERA, 1.0)
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.name = tex.label = EYE_IMAGE_NODE
+    tex.image = eye_image(name, iris_rgb)
+    tex.location = (-400, 300)
+    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    nodes.active = tex  # Workbench's Texture colour draws the active image node
+    mat.diffuse_color = (*srgb_to_linear(SCLERA_RGB), 1.0)
     return mat
 
 
@@ -73,14 +72,14 @@ def mouth_material(name: str):
 
 
 def _sphere_mesh(name: str):
-    import bmesh
-
+    """The engine's eyeball sphere (``head.complete.eyeball_mesh``) with its UVs as "UVMap"."""
+    m = eyeball_mesh()
     mesh = bpy.data.meshes.new(name)
-    b = bmesh.new()
-    bmesh.ops.create_uvsphere(b, u_segments=32, v_segments=16, radius=1.0)
-    b.to_mesh(mesh)
-    b.free()
+    mesh.from_pydata(m.vertices.tolist(), [], m.faces)
+    uv = mesh.uv_layers.new(name="UVMap")
+    uv.data.foreach_set("uv", m.loop_uv.ravel())
     mesh.polygons.foreach_set("use_smooth", np.ones(len(mesh.polygons), bool))
+    mesh.update()
     return mesh
 
 
@@ -132,8 +131,12 @@ def add_eyes_and_mouth(head_obj, context=None, *, iris_rgb=None, eyeball_centers
     head = head or load_head()
     basis, deltas = _head_shape(head_obj, head.n_vertices)
     eyes = place_eyeballs(head, basis)
-    centers = eyes.centers if eyeball_centers is None else np.asarray(eyeball_centers, np.float64)
-    radius = eyes.radius if eyeball_radius is None else np.asarray(eyeball_radius, np.float64)
+    if eyeball_centers is not None:
+        eyes.centers = np.asarray(eyeball_centers, np.float64)
+    if eyeball_radius is not None:
+        eyes.radius = np.asarray(eyeball_radius, np.float64)
+    eyes = eyeballs_behind_lids(head, basis, eyes, deltas)   # never in front of a lid, open or blinking
+    centers, radius = eyes.centers, eyes.radius
     label = head_obj.name
     key = head_obj.data.shape_keys
     key_names = set(deltas)

@@ -125,7 +125,7 @@ def test_lid_fit_puts_the_eye_holes_on_the_eyes_of_a_rendered_subject(head, land
     from magic_mirror_addon.paths import CACHE_DIR
     from magic_mirror_dev.subjects import render_subject
 
-    _, paths, _ = render_subject(head, 7, size=384, samples=8, views=[(0.0, 0.0), (-30.0, 0.0), (30.0, 0.0)],
+    _, paths, cams = render_subject(head, 7, size=384, samples=8, views=[(0.0, 0.0), (-30.0, 0.0), (30.0, 0.0)],
                                  cache_dir=CACHE_DIR / "enroll_tests", texture_size=512, landmarker=landmarker)
     e = run_enrollment(paths, tmp_path / "s7", head=head, landmarker=landmarker)
     err = e.report["eye_opening_error_px"]
@@ -137,3 +137,122 @@ def test_lid_fit_puts_the_eye_holes_on_the_eyes_of_a_rendered_subject(head, land
     cos = np.einsum("ij,ij->i", face_normals(e.neutral, head.triangles), face_normals(e.coarse_neutral, head.triangles))
     assert cos.min() > 0.0, cos.min()
     assert e.iris_rgb is not None and e.eyeball_centers.shape == (2, 3)
+    # the measured iris against the rendered one: the render's iris texels seen inside the detected
+    # eye contours (the eyeballs' iris band projected with the true cameras)
+    truth = _rendered_iris(head, paths, cams, e.view_landmarks)
+    de = _delta_e(e.iris_rgb, truth)
+    floor = _delta_e(eyes.DEFAULT_IRIS_RGB, truth)
+    print(f"iris delta-E {de:.1f} (floor: the default brown {floor:.1f}); measured {tuple(e.iris_rgb)}, rendered {truth}")
+    assert de <= 10.0 and de < floor, (de, floor, tuple(e.iris_rgb), truth)
+
+
+def _delta_e(a, b) -> float:
+    """CIE76 colour difference of two sRGB 0-255 colours."""
+    from skimage.color import rgb2lab
+
+    la, lb = (rgb2lab(np.asarray(c, np.float64).reshape(1, 1, 3) / 255.0)[0, 0] for c in (a, b))
+    return float(np.linalg.norm(la - lb))
+
+
+def _rendered_iris(head, paths, cams, landmarks):
+    """sRGB median of the rendered iris: points of the render's eyeballs (tools/blender_render.py:
+    iris between cos 0.915 and 0.99 of the gaze axis) that face the camera and land inside the eye
+    contour shrunk by a fifth of its height."""
+    import cv2
+    from PIL import Image
+
+    from magic_mirror_dev.head_build.renders import eyeball_centers
+    from magic_mirror_dev.subjects import subject_shape
+
+    _, verts = subject_shape(head, 7)
+    centers = eyeball_centers(head, verts)
+    radius = head.extras["eyeball_radius"]
+    g = np.random.default_rng(0).normal(size=(20000, 3))
+    g /= np.linalg.norm(g, axis=1, keepdims=True)
+    iris = g[(-g[:, 1] > 0.925) & (-g[:, 1] < 0.985)]
+    pix = []
+    for path, cam, lm in zip(paths, cams, landmarks):
+        img = np.asarray(Image.open(path).convert("RGB"))
+        for side in range(2):
+            pts = centers[side] + radius[side] * iris
+            facing = np.einsum("ij,ij->i", iris, cam.center - pts) > 0
+            uv = cam.project(pts[facing])
+            poly = eyes.eye_contour(lm, side)
+            m = np.zeros(img.shape[:2], np.uint8)
+            cv2.fillPoly(m, [np.rint(poly).astype(np.int32)], 1)
+            r = max(1, int(round(0.2 * np.ptp(poly[:, 1]))))
+            m = cv2.erode(m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+            ij = np.rint(uv).astype(int)
+            ok = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < img.shape[1]) & (ij[:, 1] < img.shape[0])
+            ij = ij[ok]
+            ij = ij[m[ij[:, 1], ij[:, 0]] > 0]
+            pix.append(img[ij[:, 1], ij[:, 0]])
+    pix = np.concatenate(pix)
+    assert len(pix) > 50
+    return tuple(int(x) for x in np.median(pix, 0))
+
+
+def test_eyeball_mesh_and_texture():
+    """The eyeball's rings are circles about the gaze axis (-Y) and its v coordinate is the angle
+    from it, so the texture's rows are pupil, iris, sclera; faces wind outward."""
+    from magic_mirror_addon.head.complete import IRIS_DEG, PUPIL_DEG, eyeball_mesh, eyeball_texture
+
+    m = eyeball_mesh()
+    assert np.allclose(np.linalg.norm(m.vertices, axis=1), 1.0)
+    k = 0
+    for f in m.faces:
+        p = m.vertices[f]
+        n = np.cross(p[1] - p[0], p[2] - p[0])
+        assert n @ p.mean(0) > 0                                        # outward
+        ang = np.degrees(np.arccos(np.clip(-p[:, 1], -1, 1)))
+        assert np.allclose(1.0 - ang / 180.0, m.loop_uv[k:k + len(f), 1], atol=1e-5)
+        k += len(f)
+    assert k == len(m.loop_uv)
+    tex = eyeball_texture((40, 90, 160))
+    rows = (np.arange(tex.shape[0]) + 0.5) / tex.shape[0] * 180
+    assert tex[rows < PUPIL_DEG - 1].max() < 20                          # pupil
+    band = tex[(rows > PUPIL_DEG) & (rows < IRIS_DEG)].reshape(-1, 3)
+    assert np.abs(np.median(band, 0) - (40, 90, 160)).max() <= 3          # the measured iris
+    assert band.std(0).max() > 5                                         # fibres, not one flat colour
+    assert tex[(rows > IRIS_DEG + 2) & (rows < 60)].min() > 200          # white sclera
+
+
+def _eye_shapes(head):
+    """The template, a sampled person and an exaggerated caricature of them (identity offset x2.5),
+    each with its 46 expressions moved onto it by deformation transfer."""
+    from magic_mirror_addon.enroll.blendshapes import transfer_expressions
+
+    identity = head.sample_identity(np.random.default_rng(5))
+    out = {"template": head.vertices.astype(np.float64)}
+    out["person"] = head.shape(identity=identity).astype(np.float64)
+    out["caricature"] = head.shape(identity=2.5 * identity).astype(np.float64)
+    shapes = {}
+    for name, v in out.items():
+        d = transfer_expressions(head.vertices, head.expression_deltas, v.astype(np.float32), head.triangles)
+        shapes[name] = (v, {n: np.asarray(d[i], np.float64) for i, n in enumerate(head.expression_names)})
+    return shapes
+
+
+def test_eyeballs_never_show_through_the_lids(head):
+    """No eyeball vertex in front of the lid skin, for the neutral, every eye key (blinks, squints,
+    wide, gaze with the eyeballs turned) at 0.25-1 and blinks with gaze, on the template, a person
+    and a caricature; an eyeball placed 2 mm forward is caught and moved back."""
+    from magic_mirror_addon.head.complete import Eyeballs, eyeballs_behind_lids, lid_penetration
+
+    weights = (0.25, 0.5, 0.75, 1.0)
+    for name, (v, deltas) in _eye_shapes(head).items():
+        placed = place_eyeballs(head, v)
+        fixed = eyeballs_behind_lids(head, v, placed, deltas)
+        depth = lid_penetration(head, v, fixed, deltas, weights)
+        assert (depth == 0).all(), (name, depth)
+        moved = fixed.centers - placed.centers
+        assert np.abs(moved[:, [0, 2]]).max() == 0 and (moved[:, 1] >= 0).all() and moved[:, 1].max() < (0.01 if name == "caricature" else 0.005), (name, moved)
+        forward = Eyeballs(fixed.centers - [0.0, 0.002, 0.0], fixed.radius, fixed.look_up_rad, fixed.look_down_rad)
+        assert (lid_penetration(head, v, forward, deltas) > 0.0005).all(), name   # the check can fail
+        if name == "caricature":   # the caricature's eyes sit in its own sockets, not the person's
+            assert np.linalg.norm(fixed.centers - place_eyeballs(head, _eye_shapes_person(head)).centers, axis=1).min() > 0.002
+
+
+def _eye_shapes_person(head):
+    identity = head.sample_identity(np.random.default_rng(5))
+    return head.shape(identity=identity).astype(np.float64)

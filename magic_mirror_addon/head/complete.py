@@ -194,10 +194,197 @@ def mouth_bag(head: HeadModel, vertices: np.ndarray | None = None,
 
 
 
+# ------------------------------------------------------------------ the eyeball mesh and texture ----
+
+EYE_SEGMENTS, EYE_RINGS = 32, 24  # eyeball sphere: meridians, rings from the gaze pole to the back pole
+PUPIL_DEG, IRIS_DEG = 8.5, 29.0    # angular radii from the gaze axis (an iris ~12 mm wide on a 12 mm eyeball)
+SCLERA_RGB = (232, 226, 218)       # sRGB
+PUPIL_RGB = (8, 7, 7)
+
+
+@dataclass
+class EyeballMesh:
+    vertices: np.ndarray   # (n, 3) float64 unit sphere, poles on the gaze axis: vertex 0 at -Y (the front)
+    faces: list[list[int]]  # triangles at the poles, quads between rings, outward winding
+    loop_uv: np.ndarray    # (sum of face sizes, 2) float32 UVs per face corner, in face order
+
+
+def eyeball_mesh(segments: int = EYE_SEGMENTS, rings: int = EYE_RINGS) -> EyeballMesh:
+    """A unit UV sphere whose poles lie on the gaze axis (-Y front, +Y back), with UVs
+    u = meridian / segments and v = 1 - (angle from -Y) / pi. The rings are circles about the
+    gaze axis, so ``eyeball_texture``'s rows (one angle each) are drawn without distortion: a
+    round pupil and iris in every renderer, Workbench included (it reads image textures only)."""
+    theta = np.pi * np.arange(1, rings) / rings
+    phi = 2 * np.pi * np.arange(segments) / segments
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    ring = np.stack([st * np.cos(phi)[None], np.broadcast_to(-ct, (rings - 1, segments)),
+                     st * np.sin(phi)[None]], -1).reshape(-1, 3)
+    verts = np.concatenate([[[0.0, -1.0, 0.0]], ring, [[0.0, 1.0, 0.0]]])
+    back = len(verts) - 1
+    vid = lambda k, j: 1 + (k - 1) * segments + (j % segments)  # ring k = 1 .. rings-1
+    v_of = lambda k: 1.0 - k / rings
+    faces, uv = [], []
+    for j in range(segments):   # front fan: normal toward -Y
+        faces.append([0, vid(1, j), vid(1, j + 1)])
+        uv += [((j + 0.5) / segments, 1.0), (j / segments, v_of(1)), ((j + 1) / segments, v_of(1))]
+    for k in range(1, rings - 1):
+        for j in range(segments):
+            faces.append([vid(k, j), vid(k + 1, j), vid(k + 1, j + 1), vid(k, j + 1)])
+            uv += [(j / segments, v_of(k)), (j / segments, v_of(k + 1)), ((j + 1) / segments, v_of(k + 1)),
+                   ((j + 1) / segments, v_of(k))]
+    for j in range(segments):   # back fan
+        faces.append([vid(rings - 1, j), back, vid(rings - 1, j + 1)])
+        uv += [(j / segments, v_of(rings - 1)), ((j + 0.5) / segments, 0.0), ((j + 1) / segments, v_of(rings - 1))]
+    return EyeballMesh(verts, faces, np.asarray(uv, np.float32))
+
+
+def _smoothstep(a: float, b: float, x: np.ndarray) -> np.ndarray:
+    t = np.clip((x - a) / (b - a), 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def eyeball_texture(iris_rgb, width: int = 512, height: int = 256, seed: int = 3) -> np.ndarray:
+    """(height, width, 3) uint8 sRGB image for ``eyeball_mesh``'s UVs (row 0 = v 1 = the gaze pole,
+    the usual top-down image order): pupil, iris, sclera as bands of the angle from the gaze axis.
+    The iris is ``iris_rgb`` (measured from the photos) with radial fibres (periodic in u), a
+    lighter collarette round the pupil and a dark limbal ring at its edge, scaled so that its
+    median is the measured colour (``enroll.eyes.iris_color`` reads the photos' median iris); the sclera darkens slightly toward its back."""
+    from ..texture.color import linear_to_srgb, srgb_to_linear as to_linear
+
+    ang = (np.arange(height) + 0.5) / height * 180.0          # degrees from the gaze axis, per row
+    u = (np.arange(width) + 0.5) / width
+    rng = np.random.default_rng(seed)
+    fib = np.zeros(width)
+    for f in (23, 37, 61, 97):   # periodic fibres: whole cycles around the iris
+        fib += rng.uniform(0.5, 1.0) * np.sin(2 * np.pi * (f * u + rng.uniform()))
+    fib = fib / np.abs(fib).max()
+    r = np.clip((ang - PUPIL_DEG) / (IRIS_DEG - PUPIL_DEG), 0.0, 1.0)[:, None]   # 0 pupil edge .. 1 limbus
+    shade = (1.0 + 0.18 * (1 - _smoothstep(0.2, 0.45, r)) - 0.45 * _smoothstep(0.8, 1.0, r)
+             + 0.16 * fib[None] * (0.4 + 0.6 * r))
+    band = (ang > PUPIL_DEG) & (ang < IRIS_DEG)
+    shade = shade / np.median(shade[band])   # the typical iris texel is the measured colour
+    iris = to_linear(np.asarray(iris_rgb, np.float64) / 255.0)[None, None] * shade[..., None]
+    sclera = to_linear(np.asarray(SCLERA_RGB, np.float64) / 255.0) * (1.0 - 0.25 * _smoothstep(60, 150, ang))[:, None]
+    pupil = to_linear(np.asarray(PUPIL_RGB, np.float64) / 255.0)
+    a = ang[:, None, None]
+    out = pupil + (iris - pupil) * _smoothstep(PUPIL_DEG - 0.6, PUPIL_DEG + 0.6, a)
+    out = out + (sclera[:, None] - out) * _smoothstep(IRIS_DEG - 0.8, IRIS_DEG + 0.8, a)
+    return np.clip(np.rint(linear_to_srgb(out) * 255), 0, 255).astype(np.uint8)
+
+
+# ------------------------------------------------------------------------ eyeballs behind the lids ----
+
+LID_CLEARANCE = 0.0003  # m: an eyeball is pushed back until it stays this far behind the lid skin
+EYE_KEYS = ("eyeBlinkLeft", "eyeBlinkRight", "eyeSquintLeft", "eyeSquintRight", "eyeWideLeft", "eyeWideRight",
+            "eyesLookUp", "eyesLookDown")
+KEY_WEIGHTS = (0.25, 0.5, 0.75, 1.0)  # the key values checked (the lids move along straight lines between)
+
+
+def lid_triangles(head: HeadModel, side: int, rings: int = LID_RINGS) -> np.ndarray:
+    """(T, 3) the skin triangles around one eye that a viewer sees in front of the eyeball: every
+    vertex 1 to ``rings`` edges from the eye hole (the hole's own loop curls back into the socket
+    behind the eyeball and is left out)."""
+    loops, _ = _loops(head)
+    d = _ring_distance(head, loops[side], rings)
+    tri = head.triangles
+    dt = d[tri]
+    return tri[(dt >= 1).all(1) & (dt <= rings).all(1)]
+
+
+def eyeball_points(center, radius: float, rotation_x: float = 0.0) -> np.ndarray:
+    """(n, 3) the vertices of ``eyeball_mesh`` placed at ``center`` with ``radius``, turned by
+    ``rotation_x`` radians about X (the gaze drivers)."""
+    c, s = np.cos(rotation_x), np.sin(rotation_x)
+    R = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    return np.asarray(center, np.float64) + radius * eyeball_mesh().vertices @ R.T
+
+
+def eyeball_in_front_of_lids(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(n,) depth in m by which each eyeball point lies in front of the lid skin (0 where it does
+    not): a ray from the point straight back (+Y, into the head) that first meets the front face
+    of a lid triangle (outward normal toward the ray's origin) starts outside the skin, so the
+    point shows through the lid; the depth is the distance to that hit (Moller-Trumbore)."""
+    V = np.asarray(vertices, np.float64)
+    a, b, c = V[triangles[:, 0]], V[triangles[:, 1]], V[triangles[:, 2]]
+    e1, e2 = b - a, c - a
+    n = np.cross(e1, e2)
+    d = np.array([0.0, 1.0, 0.0])
+    pv = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, pv)
+    ok = np.abs(det) > 1e-14
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    P = np.asarray(points, np.float64)
+    out = np.zeros(len(P))
+    for s0 in range(0, len(P), 256):   # (points x triangles) at once, in chunks
+        tv = P[s0:s0 + 256, None] - a[None]
+        u = np.einsum("pij,ij->pi", tv, pv) * inv
+        qv = np.cross(tv, e1[None])
+        v = qv[..., 1] * inv
+        t = np.einsum("ij,pij->pi", e2, qv) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+        tt = np.where(hit, t, np.inf)
+        k = np.argmin(tt, axis=1)
+        first = np.isfinite(tt[np.arange(len(k)), k])
+        front = first & (n[k, 1] < 0)   # the skin's outside faces the point: it is in front of the skin
+        out[s0:s0 + 256] = np.where(front, tt[np.arange(len(k)), k], 0.0)
+    return out
+
+
+def _eye_key_poses(key_deltas: dict[str, np.ndarray], eyes: Eyeballs, weights=KEY_WEIGHTS):
+    """(vertex offset (V, 3) or 0, eyeball turn about X) for the neutral, each eye key at each of
+    ``weights``, and full blinks with each gaze key."""
+    poses = [(0.0, 0.0)]
+    turn = {"eyesLookUp": -eyes.look_up_rad, "eyesLookDown": eyes.look_down_rad}
+    for name in EYE_KEYS:
+        if name in key_deltas:
+            for w in weights:
+                poses.append((w * np.asarray(key_deltas[name], np.float64), w * turn.get(name, 0.0)))
+    for blink in ("eyeBlinkLeft", "eyeBlinkRight"):
+        for gaze in ("eyesLookUp", "eyesLookDown"):
+            if blink in key_deltas and gaze in key_deltas:
+                poses.append((np.asarray(key_deltas[blink], np.float64) + key_deltas[gaze], turn[gaze]))
+    return poses
+
+
+def lid_penetration(head: HeadModel, vertices: np.ndarray, eyes: Eyeballs,
+                    key_deltas: dict[str, np.ndarray] | None = None, weights=KEY_WEIGHTS) -> np.ndarray:
+    """(2,) per eye, the largest depth (m) by which an eyeball vertex lies in front of the lid skin
+    over the neutral and the eye keys (``_eye_key_poses``); 0 when the lids always cover it."""
+    v = np.asarray(vertices, np.float64)
+    out = np.zeros(2)
+    for side in range(2):
+        tri = lid_triangles(head, side)
+        c, r = np.asarray(eyes.centers[side], np.float64), float(eyes.radius[side])
+        for offset, turn in _eye_key_poses(key_deltas or {}, eyes, weights):
+            pts = eyeball_points(c, r, turn)
+            pts = pts[pts[:, 1] < c[1] + 0.3 * r]   # the back of the eyeball sits deep in the socket
+            vv = v + offset
+            # only triangles over the eyeball's silhouette (seen along Y) can cover it
+            near = (np.linalg.norm(vv[tri][:, :, [0, 2]] - c[[0, 2]], axis=2) < 1.2 * r).any(1)
+            out[side] = max(out[side], float(eyeball_in_front_of_lids(pts, vv, tri[near]).max()))
+    return out
+
+
+def eyeballs_behind_lids(head: HeadModel, vertices: np.ndarray, eyes: Eyeballs,
+                         key_deltas: dict[str, np.ndarray] | None = None, iterations: int = 4) -> Eyeballs:
+    """``eyes`` with each eyeball moved straight back (+Y) until none of its vertices lies in front
+    of the lid skin for the neutral or any eye key (a lid fit or a caricature's exaggeration can
+    bring a lid corner in front of an eyeball placed from the socket around it)."""
+    centers = np.array(eyes.centers, np.float64)
+    for _ in range(iterations):
+        depth = lid_penetration(head, vertices, Eyeballs(centers, eyes.radius, eyes.look_up_rad, eyes.look_down_rad),
+                                key_deltas)
+        if (depth <= 0).all():
+            break
+        centers[:, 1] += np.where(depth > 0, depth + LID_CLEARANCE, 0.0)
+    return Eyeballs(centers, np.array(eyes.radius, np.float64), eyes.look_up_rad, eyes.look_down_rad)
+
+
 def srgb_to_linear(rgb) -> tuple[float, float, float]:
     """sRGB 0-255 -> linear 0-1 (Blender's colour sockets are linear)."""
     from ..texture.color import srgb_to_linear as to_linear
 
     return tuple(float(x) for x in to_linear(np.asarray(rgb, np.float64) / 255.0))
 
-__all__ = ["Eyeballs", "MouthBag", "hole_loops", "mouth_loop", "eye_loops", "place_eyeballs", "gaze_angles", "mouth_bag", "eye_region", "srgb_to_linear"]
+__all__ = ["Eyeballs", "MouthBag", "EyeballMesh", "eyeball_mesh", "eyeball_texture", "eyeballs_behind_lids",
+           "lid_penetration", "lid_triangles", "eyeball_points", "eyeball_in_front_of_lids", "hole_loops", "mouth_loop", "eye_loops", "place_eyeballs", "gaze_angles", "mouth_bag", "eye_region", "srgb_to_linear"]
