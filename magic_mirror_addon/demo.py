@@ -16,7 +16,9 @@ the development media is used. Steps, each timed (``[demo] ...`` lines), results
 6. ``bake`` (headless Blender, the add-on's own operators): "Astronaut Head" tracked,
    "Astronaut Caricature" baked (rig + corrective), saved as ``demo.blend`` with its ``.pc2``
    cache beside it, and the preview ``preview/preview_*.png`` + ``preview/preview.mp4`` (made by
-   Blender): input frame | tracked head | textured caricature.
+   Blender): input frame | tracked head | textured caricature;
+7. ``eyes``: the landmark detector on every preview panel, the share of eye-contour pixels darker
+   than 0.55x the face median (``report.json``; target >= 0.25 in every open-eyed face).
 """
 
 from __future__ import annotations
@@ -88,6 +90,53 @@ def _caricature_texture(enrollment: Path) -> str:
     return str(enrollment / "caricature_texture.png")
 
 
+PANELS = ("input", "head", "caricature")
+EYE_DARK_TARGET = 0.25
+OPEN_EYE = 0.18  # eye contour height / width: below it the eyes are (half) closed: a blink frame
+
+
+def preview_eye_darkness(preview_dir: Path, photo: Path | None = None, landmarker=None) -> dict:
+    """The eyes of the preview as a viewer sees them: the landmark detector run on each panel
+    (input | head | caricature) of every ``preview_*.png``, and per face the share of eye-contour
+    pixels darker than 0.55x the face's median (``enroll.eyes.eye_dark_share``). Per panel: the
+    faces found, min / mean share over the open-eye frames (blinks left out: a closed lid is
+    skin), frames below the target; beside it the same figure on the enrollment ``photo``."""
+    import cv2
+
+    from .enroll.eyes import eye_contour, eye_dark_share
+    from .face import FaceLandmarker
+
+    landmarker = landmarker or FaceLandmarker()
+    shares: dict[str, list[float]] = {p: [] for p in PANELS}
+    found = {p: 0 for p in PANELS}
+    frames = sorted(Path(preview_dir).glob("preview_*.png"))
+    for path in frames:
+        img = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+        w = img.shape[1] // len(PANELS)
+        for k, name in enumerate(PANELS):
+            panel = np.ascontiguousarray(img[:, k * w:(k + 1) * w])
+            faces = landmarker.detect(panel, refine=True)
+            if not faces:
+                continue
+            found[name] += 1
+            lm = faces[0].landmarks[:, :2]
+            opening = min(np.ptp(eye_contour(lm, s)[:, 1]) / max(np.ptp(eye_contour(lm, s)[:, 0]), 1e-6) for s in (0, 1))
+            if opening >= OPEN_EYE:
+                shares[name].append(eye_dark_share(panel, lm))
+    out = {"frames": len(frames), "target": EYE_DARK_TARGET}
+    for name in PANELS:
+        v = np.array([x for x in shares[name] if np.isfinite(x)])
+        out[name] = {"faces": found[name], "open_eye_frames": int(len(v)),
+                     "min": round(float(v.min()), 3) if len(v) else None,
+                     "mean": round(float(v.mean()), 3) if len(v) else None,
+                     "below_target": int((v < EYE_DARK_TARGET).sum())}
+    if photo is not None:
+        img = cv2.cvtColor(cv2.imread(str(photo)), cv2.COLOR_BGR2RGB)
+        faces = landmarker.detect(img, refine=True)
+        out["photo"] = round(eye_dark_share(img, faces[0].landmarks[:, :2]), 3) if faces else None
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     from .cli import main as cli_main
     from .errors import MagicMirrorError
@@ -149,11 +198,18 @@ def run(args: argparse.Namespace) -> int:
                           "--preview", str(out / "preview"), "--footage", str(footage)])
         step("bake", t0, f"{made['caricature']!r}: {made.get('frames')} frames, rig alone vs exact "
                          f"{made.get('rig_vs_exact_mm', float('nan')):.2f} mm; preview {made.get('preview_mp4')}")
+        t0 = time.perf_counter()
+        eyes = preview_eye_darkness(out / "preview", photo)
+        step("eyes", t0, "eye-contour pixels darker than 0.55x the face median (target >= "
+                         f"{EYE_DARK_TARGET}; the photo: {eyes.get('photo')}): " + ", ".join(
+                             f"{p} min {eyes[p]['min']} mean {eyes[p]['mean']} ({eyes[p]['faces']} faces, "
+                             f"{eyes[p]['open_eye_frames']} open-eyed)" for p in PANELS))
     except (MagicMirrorError, RuntimeError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     total = time.perf_counter() - t_all
     (out / "timings.json").write_text(json.dumps({**timings, "total": total}, indent=1))
+    (out / "report.json").write_text(json.dumps({"eye_dark_share": eyes}, indent=1))
     print(f"[demo] done in {total:.0f} s: {blend} and {out / 'preview' / 'preview.mp4'}")
     return 0
 

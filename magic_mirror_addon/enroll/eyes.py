@@ -318,5 +318,28 @@ def iris_color(images: list[np.ndarray], landmarks: np.ndarray) -> tuple[int, in
     return tuple(int(x) for x in np.clip(np.rint(rgb), 0, 255))
 
 
-__all__ = ["fit_lids", "rim_arcs", "eye_opening_error_px", "iris_color", "eye_masks", "contour_distance",
+EYE_DARK_FACTOR = 0.55  # an eye pixel counts as iris / pupil / lash when darker than this x the face's median
+
+
+def eye_dark_share(image: np.ndarray, landmarks: np.ndarray, factor: float = EYE_DARK_FACTOR) -> float:
+    """Share of the pixels inside both detected eye contours that are darker (grey level) than
+    ``factor`` times the median of the face (inside the landmark face oval): how much of the eye
+    a viewer sees as iris, pupil and lashes. Photos of people give about 0.6; a white eyeball
+    (no iris) 0. NaN when the eyes cover fewer than 8 pixels."""
+    from ..head.landmark_groups import FACE_OVAL
+
+    img = np.asarray(image)
+    grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float64)
+    h, w = grey.shape
+    lm = np.asarray(landmarks, np.float64)[:, :2]
+    face = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(face, [np.rint(lm[list(FACE_OVAL)] * 16).astype(np.int32)], 1, shift=4)
+    eye = eye_masks(lm, w, h)
+    face_px = grey[(face > 0) & ~eye]
+    if eye.sum() < 8 or face_px.size < 8:
+        return float("nan")
+    return float((grey[eye] < factor * np.median(face_px)).mean())
+
+
+__all__ = ["fit_lids", "eye_dark_share",  "rim_arcs", "eye_opening_error_px", "iris_color", "eye_masks", "contour_distance",
            "DEFAULT_IRIS_RGB"]

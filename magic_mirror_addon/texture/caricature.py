@@ -23,7 +23,7 @@ from ..errors import Cancelled, MagicMirrorError
 from ..threads import bounded
 from . import stylize as st
 from .fuse import METHODS, FusedTexture, TextureGeometry, complete_texture, fuse_views, view_directions
-from .photo import project_views, unwrap_views
+from .photo import erode_samples, project_views, unwrap_views
 
 TEXTURE_FILE = "caricature_texture.png"
 # Views are unwrapped and fused at most at this size, the result resized to the output size: the
@@ -66,6 +66,9 @@ def enrollment_views(enrollment) -> list[np.ndarray]:
     return [read_rgb(p) for p in enrollment.view_paths]
 
 
+STYLE_EYE_GROW = 0.05  # x the eye-corner distance: the eye masks of the caricature texture
+
+
 def view_masks(enrollment, images: Sequence[np.ndarray], person: bool = True) -> list[np.ndarray]:
     """Per view (H, W) bool: the person (selfie segmentation) minus the detected eyes (the iris
     and sclera belong on the eyeballs, not on the lids)."""
@@ -81,7 +84,8 @@ def view_masks(enrollment, images: Sequence[np.ndarray], person: bool = True) ->
             from ..enroll import eyes as eyes_mod
             from ..face.metrics import eye_corner_distance
             lm = np.asarray(lms[k])
-            m &= ~eyes_mod.eye_masks(lm, w, h, eyes_mod.EYE_MASK_GROW * eye_corner_distance(lm))
+            # grown past the lashes: a lash pixel on the lid's texels is a dark fleck in every style
+            m &= ~eyes_mod.eye_masks(lm, w, h, STYLE_EYE_GROW * eye_corner_distance(lm))
         masks.append(m)
     return masks
 
@@ -101,23 +105,30 @@ def head_box(landmarks: np.ndarray, width: int, height: int, margin: float = 1.3
 
 
 def stylize_head(img: np.ndarray, style: str, strength: float, box: tuple[int, int, int, int] | None,
-                 **params) -> np.ndarray:
+                 landmarks: np.ndarray | None = None, **params) -> np.ndarray:
     """The view with its head stylized at STYLE_FACE_SIZE: a style's strokes and lines then have
     the same size relative to the face whatever the photo's resolution and framing (a face a fifth
     of the frame wide otherwise gets ink blots as wide as its eyes). Pixels outside ``box`` never
     reach a head texel and keep the photo."""
     if box is None:
-        return st.stylize(img, style, strength, **params)
+        return _clean(st.stylize(img, style, strength, landmarks=landmarks, **params), style)
     x0, y0, x1, y1 = box
     crop = img[y0:y1, x0:x1]
     h, w = crop.shape[:2]
     scale = STYLE_FACE_SIZE / max(h, w)
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
     up = cv2.resize(crop, size, interpolation=cv2.INTER_CUBIC if scale > 1 else cv2.INTER_AREA)
-    styled = st.stylize(up, style, strength, **params)
+    lm = None if landmarks is None else (np.asarray(landmarks, np.float64)[:, :2] - (x0, y0)) * (size[0] / w, size[1] / h)
+    styled = _clean(st.stylize(up, style, strength, landmarks=lm, **params), style)
     out = img.copy()
     out[y0:y1, x0:x1] = cv2.resize(styled, (w, h), interpolation=cv2.INTER_AREA if scale > 1 else cv2.INTER_LINEAR)
     return out
+
+
+def _clean(styled: np.ndarray, style: str) -> np.ndarray:
+    """Every style but the photo loses its small dark flecks (``stylize.despeckle``): thresholded
+    pores and noise read as dirt on a face, not as drawing."""
+    return styled if style == "photo" else st.despeckle(styled)
 
 
 def stylize_views(images: Sequence[np.ndarray], style: str, strength: float = 1.0, *, reference=None,
@@ -145,11 +156,82 @@ def stylize_views(images: Sequence[np.ndarray], style: str, strength: float = 1.
     for k, img in enumerate(images):
         if should_cancel is not None and should_cancel():
             raise CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
-        box = None
+        box, lm = None, None
         if landmarks is not None and k < len(landmarks) and landmarks[k] is not None:
-            box = head_box(landmarks[k], img.shape[1], img.shape[0])
-        out.append(stylize_head(img, style, strength, box, **params))
+            lm = np.asarray(landmarks[k])
+            box = head_box(lm, img.shape[1], img.shape[0])
+        out.append(stylize_head(img, style, strength, box, lm, **params))
     return out, style, {}
+
+
+# ------------------------------------------------------------------------- feature ink lines ----
+
+INK_RGB = (34, 24, 22)
+# strokes along landmark contours (MediaPipe indices, in drawing order): (ids, width, opacity);
+# width in units of the eye-corner distance in the texture
+FEATURE_STROKES = (
+    ((70, 63, 105, 66, 107), 0.030, 0.85), ((300, 293, 334, 296, 336), 0.030, 0.85),    # brows (upper edges)
+    ((46, 53, 52, 65, 55), 0.018, 0.6), ((276, 283, 282, 295, 285), 0.018, 0.6),       # brows (lower edges)
+    ((78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308), 0.020, 0.9),                   # mouth line
+    ((61, 146, 91, 181, 84, 17, 314, 405, 321, 375, 291), 0.011, 0.45),                 # lower lip
+    ((61, 185, 40, 39, 37, 0, 267, 269, 270, 409, 291), 0.010, 0.4),                    # upper lip
+    ((129, 64, 98, 97, 2), 0.016, 0.75), ((358, 294, 327, 326, 2), 0.016, 0.75),       # nostril wings
+    ((58, 172, 136, 150, 149, 176, 148, 152, 377, 400, 378, 379, 365, 397, 288), 0.016, 0.6),   # jaw
+)
+LID_STROKES = ((0.026, 0.9), (0.012, 0.55))  # upper, lower lid margins (from the mesh's eye holes)
+
+
+def _vertex_uv(head) -> np.ndarray:
+    """(V, 2) one UV per vertex (the first face corner using it)."""
+    uv = np.zeros((head.n_vertices, 2))
+    tri, tuv = head.triangles.ravel(), head.triangle_uv.ravel()
+    first = np.unique(tri, return_index=True)[1]
+    uv[tri[first]] = head.uv[tuv[first]]
+    return uv
+
+
+def _stroke(alpha: np.ndarray, pts: np.ndarray, width: float, opacity: float) -> None:
+    """A tapered brush stroke along ``pts`` (texel coordinates) into ``alpha`` (max-composited):
+    discs along the polyline resampled every quarter width, full width in the middle, thinning to
+    30 % at both ends."""
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    if s[-1] <= 0:
+        return
+    n = max(2, int(s[-1] / max(width / 4, 0.5)) + 1)
+    t = np.linspace(0, s[-1], n)
+    p = np.stack([np.interp(t, s, pts[:, 0]), np.interp(t, s, pts[:, 1])], 1)
+    taper = 0.3 + 0.7 * np.clip(np.sin(np.pi * t / s[-1]), 0.0, 1.0) ** 0.6
+    layer = np.zeros_like(alpha)
+    for (x, y), k in zip(p, taper):
+        cv2.circle(layer, (int(round(x * 16)), int(round(y * 16))), max(1, int(round(8 * width * k))), 1.0, -1,
+                   cv2.LINE_AA, shift=4)
+    np.maximum(alpha, opacity * layer, out=alpha)
+
+
+def feature_lines(texture: np.ndarray, head, smooth: bool = True) -> np.ndarray:
+    """Ink lines drawn on the fused texture along the features, in the UV atlas, so every view
+    agrees on them: the lid margins from the mesh's eye holes (enroll.eyes.rim_arcs), the brows,
+    mouth, lips, nostril wings and jaw from the landmarks embedded on the mesh (the template's
+    landmark barycentrics). Widths scale with the eye-corner distance in the texture."""
+    from ..enroll.eyes import rim_arcs
+
+    size = texture.shape[0]
+    tri_uv = head.triangle_uv[head.landmark_triangles]
+    lm_uv = np.einsum("lk,lkc->lc", head.landmark_barycentrics, head.uv[tri_uv])
+    px = lambda uv: np.stack([uv[:, 0] * size - 0.5, (1 - uv[:, 1]) * size - 0.5], 1)
+    lm = px(lm_uv)
+    unit = float(np.linalg.norm(lm[33] - lm[263]))
+    alpha = np.zeros(texture.shape[:2], np.float32)
+    for ids, width, opacity in FEATURE_STROKES:
+        _stroke(alpha, lm[list(ids)], width * unit, opacity)
+    vuv = px(_vertex_uv(head))
+    for arcs in rim_arcs(head):
+        for arc, (width, opacity) in zip((arcs.upper, arcs.lower), LID_STROKES):
+            _stroke(alpha, vuv[arc], width * unit, opacity)
+    a = alpha[..., None]
+    out = texture.astype(np.float32) * (1 - a) + np.asarray(INK_RGB, np.float32) * a
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
 
 def fill_unseen(texture: np.ndarray, seen: np.ndarray, geometry: TextureGeometry) -> np.ndarray:
@@ -226,6 +308,7 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
     sample = min(size, SAMPLE_SIZE)
     proj = project_views(enrollment.neutral, head.triangles, head.uv, head.triangle_uv, enrollment.cameras, sample,
                          view_masks=masks)
+    proj = erode_samples(proj, max(1, sample // 512))
     # exposure gains from the photos (a style may change colours on purpose; the photos tell the
     # cameras' exposure apart)
     gains = unwrap_views(proj, views).gains
@@ -241,6 +324,11 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
                              cv2.resize(fused.labels, (size, size), interpolation=cv2.INTER_NEAREST),
                              cv2.resize(fused.seen.astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST) > 0,
                              fused.timings)
+    if applied != "photo":   # the flecks the fusion's resampling makes of a style's fine strokes go too
+        fused = FusedTexture(st.despeckle(fused.texture), fused.labels, fused.seen, fused.timings)
+    style_def = st.available_styles().get(applied)
+    if style_def is not None and style_def.face_aware:   # lines at the output size: crisp at any size
+        fused = FusedTexture(feature_lines(fused.texture, head), fused.labels, fused.seen, fused.timings)
     timings["fuse_s"] = round(time.perf_counter() - t, 3)
     timings.update({f"fuse_{k}": v for k, v in fused.timings.items()})
     timings["total_s"] = round(time.perf_counter() - t0, 3)

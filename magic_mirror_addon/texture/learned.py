@@ -37,6 +37,10 @@ def run_style_network(img: np.ndarray, path: Path | str) -> np.ndarray:
     hh, ww = work.shape[:2]
     ph, pw = (-hh) % 4, (-ww) % 4
     work = cv2.copyMakeBorder(work, 0, ph, 0, pw, cv2.BORDER_REFLECT)
+    # edge-preserving smoothing first: the networks draw a stroke for every pore and grain of
+    # noise (dark flecks, streaks under the eyes); the features survive it
+    for _ in range(2):
+        work = cv2.bilateralFilter(work, d=7, sigmaColor=25, sigmaSpace=5)
     net = _net(str(path))
     net.setInput(np.ascontiguousarray(work.astype(np.float32).transpose(2, 0, 1)[None] / 255.0))
     out = np.asarray(net.forward())[0].transpose(1, 2, 0)[:hh, :ww]

@@ -110,6 +110,23 @@ def depth_buffer(vertices: np.ndarray, triangles: np.ndarray, camera: Camera, sc
     return r.depth
 
 
+def fill_depth_cracks(zb: np.ndarray) -> np.ndarray:
+    """The depth buffer with its pinholes closed: a background pixel with 6 or more covered
+    neighbours (of 8) is a crack between two triangles (a pixel centre no triangle claims), not
+    the edge of the head; it gets the nearest depth around it. Left open, every such pixel reads
+    as a silhouette, its texels go unseen and the fill puts a dark fleck there."""
+    finite = np.isfinite(zb)
+    count = cv2.filter2D(finite.astype(np.float32), -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
+    holes = ~finite & (count >= 6.0)
+    if not holes.any():
+        return zb
+    far = float(zb[finite].max()) * 2.0 + 1.0
+    near = cv2.erode(np.where(finite, zb, far).astype(np.float32), np.ones((3, 3), np.uint8))
+    out = zb.copy()
+    out[holes] = near[holes]
+    return out
+
+
 def view_samples(points: np.ndarray, normals: np.ndarray, vertices: np.ndarray, triangles: np.ndarray,
                  camera: Camera, *, power: float = 3.0, depth_tolerance: float | None = None,
                  feather_fraction: float = 0.04, zbuffer_size: int = 512) -> ViewSamples:
@@ -145,7 +162,7 @@ def view_samples(points: np.ndarray, normals: np.ndarray, vertices: np.ndarray, 
     r = center[None, :] - pts
     cos = np.einsum("md,md->m", normals[idx], r) / np.maximum(np.linalg.norm(r, axis=1), 1e-30)
 
-    zb = depth_buffer(v, triangles, camera, zbuffer_scale)
+    zb = fill_depth_cracks(depth_buffer(v, triangles, camera, zbuffer_scale))
     h, w = zb.shape
     finite = np.isfinite(zb)
     far = float(zb[finite].max() * 2.0 + 1.0) if finite.any() else 1.0
@@ -395,6 +412,27 @@ class ViewProjection:
     samples: list  # per view ViewSamples
     footprints: list  # per view photo pixels per texel step
     sizes: list  # per view (width, height) of its camera
+
+
+def erode_samples(projection: ViewProjection, texels: int = 2) -> ViewProjection:
+    """Each view's seen texels less the ``texels``-wide band along the edges of what it sees
+    (silhouettes, occlusions, the masks): those texels sample pixels half on the face and half
+    on hair, lashes or a nostril, and come out as dark flecks; the fusion fills them from the
+    other views or from the smooth surroundings."""
+    r = projection.raster
+    n = r.size * r.size
+    kernel = np.ones((2 * texels + 1, 2 * texels + 1), np.uint8)
+    covered = np.zeros(n, np.uint8)
+    covered[r.texels] = 1
+    out = []
+    for s in projection.samples:
+        m = np.zeros(n, np.uint8)
+        m[r.texels[s.index]] = 1
+        # the atlas's own chart edges are not edges of the view: count uncovered texels as seen
+        m = cv2.erode(np.maximum(m, 1 - covered).reshape(r.size, r.size), kernel).ravel()
+        keep = m[r.texels[s.index]] > 0
+        out.append(ViewSamples(s.index[keep], s.x[keep], s.y[keep], s.weight[keep], s.quality[keep]))
+    return ViewProjection(r, projection.normals, out, projection.footprints, projection.sizes)
 
 
 def project_views(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, triangle_uv: np.ndarray,

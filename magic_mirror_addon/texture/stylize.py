@@ -41,11 +41,14 @@ def _odd(x: float) -> int:
     return k if k % 2 else k + 1
 
 
-def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 8, line_width: float = 1.5,
+def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width: float = 1.5,
             line_strength: float = 1.0) -> np.ndarray:
-    """Flat colours and ink lines: repeated bilateral filtering, uniform quantization of each
-    channel into ``levels`` steps, and dark lines where an adaptive threshold of the blurred
-    luminance finds edges (``line_width`` pixels at 512, ``line_strength`` 0 turns them off)."""
+    """Flat colours and ink lines: repeated bilateral filtering, the lightness quantized into
+    ``levels`` steps (the chroma kept smooth, so skin does not posterize into coloured patches),
+    the step map cleaned of blobs under ~0.1 % of the image, and ink where a difference of
+    Gaussians of the smoothed lightness finds dark ridges in long connected strokes (``line_width``
+    pixels at 512; ``line_strength`` 0 turns them off). No adaptive threshold: that drew every
+    pore as a fleck."""
     s = _scale(img)
     small = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if s > 1.5 else img
     f = small.copy()
@@ -53,16 +56,29 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 8, line_width
         f = cv2.bilateralFilter(f, d=_odd(5 * _scale(small)), sigmaColor=40 * smoothing, sigmaSpace=6 * _scale(small))
     if f.shape != img.shape:
         f = cv2.resize(f, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_LINEAR)
+    lab = cv2.cvtColor(f, cv2.COLOR_RGB2LAB).astype(np.float32)
     levels = int(np.clip(levels, 2, 64))
     step = 256.0 / levels
-    q = np.clip(np.floor(f.astype(np.float32) / step) * step + step / 2, 0, 255)
+    L = cv2.GaussianBlur(lab[..., 0], (0, 0), 1.5 * s)
+    q = np.clip(np.floor(L / step), 0, levels - 1).astype(np.uint8)
+    q = cv2.medianBlur(q, _odd(5 * s))
+    lab[..., 0] = q.astype(np.float32) * step + step / 2
+    for c in (1, 2):
+        lab[..., c] = cv2.GaussianBlur(lab[..., c], (0, 0), 3 * s)
+    out = cv2.cvtColor(np.clip(lab, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB).astype(np.float32)
+    out = cv2.GaussianBlur(out, (0, 0), 0.6 * s)
     if line_strength > 0:
-        gray = cv2.medianBlur(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), _odd(5 * s))
-        block = _odd(9 * s * max(line_width, 0.5))
-        edges = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, 4)
-        ink = 1.0 - (255 - edges).astype(np.float32) / 255.0 * float(np.clip(line_strength, 0, 1))
-        q = q * ink[..., None]
-    return np.clip(q, 0, 255).astype(np.uint8)
+        g = cv2.cvtColor(f, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        dog = cv2.GaussianBlur(g, (0, 0), 1.0 * s * line_width) - cv2.GaussianBlur(g, (0, 0), 2.5 * s * line_width)
+        ridge = (dog < -4.0).astype(np.uint8)
+        n, lab_c, stats, _ = cv2.connectedComponentsWithStats(ridge, connectivity=8)
+        long_ = np.zeros(n, bool)
+        extent = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
+        long_[1:] = extent[1:] >= 14 * s   # strokes, not dots
+        ink = cv2.GaussianBlur(long_[lab_c].astype(np.float32), (0, 0), 0.7 * s)
+        ink = np.clip(ink * 1.6, 0, 1) * float(np.clip(line_strength, 0, 1))
+        out = out * (1.0 - 0.85 * ink[..., None])
+    return np.clip(out, 0, 255).astype(np.uint8)
 
 
 def oil(img: np.ndarray, brush: float = 1.0, dynamics: int = 1) -> np.ndarray:
@@ -104,6 +120,111 @@ def watercolour(img: np.ndarray, flatness: float = 1.0, wash: float = 0.45, grai
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
+def despeckle(img: np.ndarray, max_area: float = 20.0, dark: float = 0.85) -> np.ndarray:
+    """Small isolated dark flecks removed (an area opening of the dark side): pixels darker than
+    ``dark`` x their 7-pixel (at 512) median neighbourhood, in 8-connected blobs of at most
+    ``max_area`` pixels at 512, replaced by that median. Ink lines and shadow regions are large
+    blobs and stay; the flecks a filter makes of skin pores and photo noise go."""
+    s = _scale(img)
+    k = _odd(7 * s)
+    ref = cv2.medianBlur(img, k)
+    grey, rgrey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), cv2.cvtColor(ref, cv2.COLOR_RGB2GRAY)
+    m = (grey.astype(np.float32) < dark * rgrey.astype(np.float32)).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    small = np.zeros(n, bool)
+    small[1:] = stats[1:, cv2.CC_STAT_AREA] <= max_area * s * s
+    sel = small[lab]
+    sel = cv2.dilate(sel.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0   # their soft rims too
+    out = img.copy()
+    out[sel] = ref[sel]
+    return out
+
+
+def _poly_mask(shape, landmarks: np.ndarray, ids, grow: float = 0.0) -> np.ndarray:
+    m = np.zeros(shape[:2], np.uint8)
+    cv2.fillPoly(m, [np.rint(np.asarray(landmarks)[list(ids), :2] * 16).astype(np.int32)], 1, shift=4)
+    if grow > 0:
+        r = int(round(grow))
+        m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    return m > 0
+
+
+def _clean_labels(labels: np.ndarray, n: int, min_area: int, k: int) -> np.ndarray:
+    """A tone map without specks: median-filtered, then every blob under ``min_area`` pixels
+    merged into the middle tone."""
+    lab = cv2.medianBlur(labels.astype(np.uint8), k)
+    for t in range(n):
+        if t == 1:
+            continue
+        cnt, comp, stats, _ = cv2.connectedComponentsWithStats((lab == t).astype(np.uint8), connectivity=8)
+        tiny = np.zeros(cnt, bool)
+        tiny[1:] = stats[1:, cv2.CC_STAT_AREA] < min_area
+        lab[tiny[comp]] = 1
+    return lab
+
+
+def toon(img: np.ndarray, landmarks: np.ndarray | None = None, shadow: float = 0.3, highlight: float = 0.12,
+         flatness: float = 1.0) -> np.ndarray:
+    """Face-aware flat tones (the ink lines are drawn on the fused texture from the mesh,
+    caricature.feature_lines): the photo smoothed (bilateral, then mean shift), cut into regions
+    from the 468 landmarks (skin: the face oval less brows, lips and eyes; lips; brows; the rest:
+    hair, ears, neck), each region three flat tones (shadow, base, highlight: its darkest
+    ``shadow`` and lightest ``highlight`` fractions of smoothed lightness, cleaned of blobs
+    smaller than ~1/400 of the face), each tone one colour (the region's median chroma; the rest
+    keeps its smoothed chroma, since hair and clothes differ)."""
+    from ..head import landmark_groups as lg
+
+    s = _scale(img)
+    f = img.copy()
+    for _ in range(max(1, int(round(2 * flatness)))):
+        f = cv2.bilateralFilter(f, d=_odd(7 * s), sigmaColor=30, sigmaSpace=7 * s)
+    f = cv2.pyrMeanShiftFiltering(f, sp=max(2, int(round(6 * s))), sr=18 * flatness)
+    lab = cv2.cvtColor(f, cv2.COLOR_RGB2LAB).astype(np.float32)
+    L = cv2.GaussianBlur(lab[..., 0], (0, 0), 2.0 * s)
+    h, w = img.shape[:2]
+    regions = []
+    if landmarks is not None:
+        lm = np.asarray(landmarks, np.float64)[:, :2]
+        eye_d = float(np.linalg.norm(lm[33] - lm[263]))
+        face = _poly_mask(img.shape, lm, lg.FACE_OVAL)
+        lips = _poly_mask(img.shape, lm, lg.LIPS_OUTER) & ~_poly_mask(img.shape, lm, lg.LIPS_INNER)
+        mouth = _poly_mask(img.shape, lm, lg.LIPS_INNER)
+        brows = np.zeros((h, w), bool)
+        for b in (lg.LEFT_EYEBROW, lg.RIGHT_EYEBROW):   # lower edge outer -> inner, then the upper edge
+            brows |= _poly_mask(img.shape, lm, b[:5] + b[5:][::-1], 0.01 * eye_d)
+        eyes = _poly_mask(img.shape, lm, lg.LEFT_EYE, 0.02 * eye_d) | _poly_mask(img.shape, lm, lg.RIGHT_EYE, 0.02 * eye_d)
+        skin = face & ~lips & ~mouth & ~brows & ~eyes
+        regions = [(skin, True), (lips, True), (brows, True), (mouth | eyes, True)]
+        rest = ~face
+        min_area = max(12, int(eye_d * eye_d / 60))
+    else:
+        rest = np.ones((h, w), bool)
+        min_area = int(120 * s * s)
+    regions.append((rest, False))
+    out = lab.copy()
+    k = _odd(5 * s)
+    chroma_s = np.stack([cv2.GaussianBlur(lab[..., c], (0, 0), 6 * s) for c in (1, 2)], -1)
+    for mask, flat in regions:
+        if mask.sum() < 16:
+            continue
+        Lm = L[mask]
+        lo, hi = np.quantile(Lm, [shadow, 1.0 - highlight])
+        tones = np.where(L < lo, 0, np.where(L > hi, 2, 1))
+        tones = _clean_labels(np.where(mask, tones, 1), 3, min_area, k)
+        ab = np.median(lab[mask][:, 1:], 0) if flat else None
+        for t in range(3):
+            sel = mask & (tones == t)
+            if not sel.any():
+                continue
+            out[..., 0][sel] = float(np.median(L[sel]))
+            if flat:
+                out[..., 1][sel], out[..., 2][sel] = ab[0], ab[1]
+            else:
+                out[..., 1][sel], out[..., 2][sel] = chroma_s[sel][:, 0], chroma_s[sel][:, 1]
+    rgb = cv2.cvtColor(np.clip(out, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB)
+    return cv2.GaussianBlur(rgb, (0, 0), 0.7 * s)   # tone edges antialiased
+
+
 def photo(img: np.ndarray) -> np.ndarray:
     """No stylization: the photo itself."""
     return img.copy()
@@ -116,16 +237,21 @@ class Style:
     description: str
     apply: Callable[..., np.ndarray]
     params: dict = field(default_factory=dict)  # defaults of the parameters ``apply`` takes
+    face_aware: bool = False  # ``apply`` takes the view's 468 landmarks (``landmarks=``), and the
+    #                           fused texture gets the feature ink lines (caricature.feature_lines)
 
 
 BUILTIN_STYLES: dict[str, Style] = {
     s.name: s for s in (
         Style("cartoon", "Cartoon", "flat colours and ink lines", cartoon,
-              {"smoothing": 1.0, "levels": 8, "line_width": 1.5, "line_strength": 1.0}),
+              {"smoothing": 1.0, "levels": 6, "line_width": 1.5, "line_strength": 1.0}),
         Style("oil", "Oil Paint", "oil paint strokes", oil, {"brush": 1.0, "dynamics": 1}),
         Style("pencil", "Pencil Sketch", "pencil strokes on paper", pencil, {"detail": 1.0, "shade": 0.04, "color": False}),
         Style("watercolour", "Watercolour", "flat washes on grainy paper", watercolour,
               {"flatness": 1.0, "wash": 0.45, "grain": 0.5}),
+        Style("toon", "Toon", "face-aware: flat tones for skin, hair and lips, ink lines along the eyes, brows, "
+              "nose, lips and jaw (from the landmarks and the mesh)", toon,
+              {"shadow": 0.3, "highlight": 0.12, "flatness": 1.0}, face_aware=True),
         Style("photo", "Photo", "the photos themselves (no stylization)", photo, {}),
     )
 }
@@ -156,8 +282,11 @@ def blend(photo_img: np.ndarray, styled: np.ndarray, strength: float) -> np.ndar
     return cv2.addWeighted(photo_img, 1.0 - s, styled, s, 0.0)
 
 
-def stylize(img: np.ndarray, style: str | Style, strength: float = 1.0, **params) -> np.ndarray:
-    """One view in a style; same size and pixel grid as ``img`` (RGB uint8)."""
+def stylize(img: np.ndarray, style: str | Style, strength: float = 1.0, landmarks: np.ndarray | None = None,
+            **params) -> np.ndarray:
+    """One view in a style; same size and pixel grid as ``img`` (RGB uint8). ``landmarks``
+    (468, 2) px of the view's face, used by face-aware styles (without them a face-aware style
+    treats the whole view as one region)."""
     img = np.asarray(img)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise StyleError(f"stylize needs an RGB uint8 image (H, W, 3); got {img.dtype} {img.shape}")
@@ -168,7 +297,10 @@ def stylize(img: np.ndarray, style: str | Style, strength: float = 1.0, **params
     if unknown:
         raise StyleError(f"style {st.name!r} has no parameter {', '.join(sorted(unknown))}; "
                          f"its parameters: {', '.join(st.params) or 'none'}")
-    out = st.apply(img, **{**st.params, **params})
+    kw = {**st.params, **params}
+    if st.face_aware:
+        kw["landmarks"] = landmarks
+    out = st.apply(img, **kw)
     return blend(img, out, strength)
 
 

@@ -58,6 +58,40 @@ def seam_score(texture: np.ndarray, labels: np.ndarray, seams: np.ndarray) -> tu
     return float(j.mean()) if j.size else 0.0, int(j.size)
 
 
+SPECKLE_SIZE = 1024        # speckles are counted on the texture resized to this
+SPECKLE_DARK = 0.75        # a texel is dark below this x the median of its neighbourhood
+SPECKLE_MAX_AREA = 40      # texels at SPECKLE_SIZE: a blob up to ~7 texels across (~1.5 mm of face)
+
+
+def speckles(texture: np.ndarray, face: np.ndarray) -> float:
+    """Small isolated dark blobs per 10k face texels: the texture's grey level at SPECKLE_SIZE,
+    texels darker than SPECKLE_DARK x the median of a 21-texel (~5 mm) neighbourhood, their
+    8-connected components of 2 to SPECKLE_MAX_AREA texels inside the face (its chart edge left
+    out by 3 texels) that are isolated (the 2-texel ring round them is light: its 20th percentile
+    at least 0.85x the neighbourhood median). An ink line or a shadow region is one large
+    component, a fragment along its edge is not isolated; a fleck of thresholded noise counts."""
+    t = cv2.resize(texture, (SPECKLE_SIZE, SPECKLE_SIZE), interpolation=cv2.INTER_AREA)
+    f = cv2.resize(face.astype(np.uint8), (SPECKLE_SIZE, SPECKLE_SIZE), interpolation=cv2.INTER_NEAREST)
+    f = cv2.erode(f, np.ones((7, 7), np.uint8)) > 0
+    grey = cv2.cvtColor(t, cv2.COLOR_RGB2GRAY)
+    ref = cv2.medianBlur(grey, 21).astype(np.float32)
+    dark = ((grey.astype(np.float32) < SPECKLE_DARK * ref) & f).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+    g = grey.astype(np.float32)
+    count = 0
+    for i in range(1, n):
+        if not 2 <= stats[i, cv2.CC_STAT_AREA] <= SPECKLE_MAX_AREA:
+            continue
+        x, y, w, h = stats[i, :4]
+        x0, y0 = max(x - 3, 0), max(y - 3, 0)
+        comp = (lab[y0:y + h + 3, x0:x + w + 3] == i).astype(np.uint8)
+        ring = (cv2.dilate(comp, np.ones((5, 5), np.uint8)) > 0) & (comp == 0)
+        # isolated: light all round (a fragment along the edge of an ink line or a shadow is not)
+        if np.percentile(g[y0:y + h + 3, x0:x + w + 3][ring], 20) >= 0.85 * float(ref[y + h // 2, x + w // 2]):
+            count += 1
+    return 1e4 * count / max(int(f.sum()), 1)
+
+
 def _boundaries(labels: np.ndarray) -> np.ndarray:
     b = np.zeros(labels.shape, bool)
     d = (labels[:, 1:] != labels[:, :-1]) & (labels[:, 1:] >= 0) & (labels[:, :-1] >= 0)
