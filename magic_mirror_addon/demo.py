@@ -11,7 +11,8 @@ the development media is used. Steps, each timed (``[demo] ...`` lines), results
 3. footage: headless Blender renders the head performing the script (``footage/frame_*.png``,
    ``footage.mp4``; the scripted truth in ``performance_truth.npz``);
 4. ``track``: the footage back into a take (``take.npz``, ``take.csv``, ``take_report.json``);
-5. the caricature texture of the enrollment (``astronaut/caricature_texture.png``), when the
+5. the caricature texture of the enrollment in the face-aware Toon style
+   (``astronaut/caricature_toon.png``), when the
    texture stage is installed;
 6. ``bake`` (headless Blender, the add-on's own operators): "Astronaut Head" tracked,
    "Astronaut Caricature" baked (rig + corrective), saved as ``demo.blend`` with its ``.pc2``
@@ -35,6 +36,7 @@ from .paths import ROOT_DIR
 
 NAME = "Astronaut"
 FRAMES, FPS, SIZE = 48, 24.0, 320  # 2 seconds of footage at 320 x 320
+STYLE = "toon"  # the demo caricature's texture: the face-aware style
 
 
 def astronaut_path(out_dir: Path) -> Path:
@@ -86,8 +88,11 @@ def _caricature_texture(enrollment: Path) -> str:
         from .texture.caricature import make_caricature_texture
     except ImportError:
         return "skipped (the caricature texture stage is not installed: the caricature uses the photo)"
-    make_caricature_texture(enrollment, style="cartoon", size=1024)
-    return str(enrollment / "caricature_texture.png")
+    from .texture.caricature import style_texture_path
+
+    path = style_texture_path(enrollment, STYLE)
+    make_caricature_texture(enrollment, style=STYLE, size=1024, output=path)
+    return str(path)
 
 
 PANELS = ("input", "head", "caricature")

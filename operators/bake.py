@@ -214,24 +214,31 @@ def _key_series(id_data, paths: dict[str, np.ndarray], frames: np.ndarray, actio
 
 
 def _caricature_material(label: str, enrollment_dir: Path, head, bake_id: str):
-    """(material, warning or None): a new "<label> Caricature" material with the enrollment's
-    caricature texture, else the head's own photo material."""
-    path = Path(enrollment_dir) / CARICATURE_TEXTURE
-    if not path.is_file():
+    """(material, warning or None): the caricature material the head shows (its active slot, else
+    its last caricature slot: the latest style run), shared; else a new one from the enrollment's
+    newest caricature texture file; else the head's own photo material."""
+    def is_caricature(mat):
+        return mat is not None and mat.node_tree is not None and getattr(
+            mat.node_tree.nodes.get("Caricature"), "image", None) is not None
+
+    if is_caricature(head.active_material):
+        return head.active_material, None
+    shown = [s.material for s in head.material_slots if is_caricature(s.material)]
+    if shown:
+        return shown[-1], None
+    from ..magic_mirror_addon.texture.caricature import latest_texture
+
+    path = latest_texture(enrollment_dir)
+    if path is None:
         photo = head.active_material
         return photo, (f"{enrollment_dir} has no caricature texture yet: the caricature uses the photo "
                        f"material {photo.name!r} (make the caricature texture, then bake again)" if photo else
                        f"{enrollment_dir} has no caricature texture: the caricature has no material")
-    for slot in head.material_slots:  # the head already shows this texture (Enroll, Style): share it
-        mat = slot.material
-        node = mat.node_tree.nodes.get("Caricature") if mat is not None and mat.node_tree else None
-        image = getattr(node, "image", None)
-        if image is not None and Path(bpy.path.abspath(image.filepath)).resolve() == path.resolve():
-            return mat, None
-    from .caricature_texture import caricature_material
+    from .caricature_texture import caricature_material, style_label
 
-    image = _tag(_load_image(path, f"{label} Caricature"), bake_id)
-    mat = _tag(caricature_material(f"{label} Caricature", image), bake_id)
+    name = " ".join(x for x in (f"{label} Caricature", style_label(path)) if x)
+    image = _tag(_load_image(path, name), bake_id)
+    mat = _tag(caricature_material(name, image), bake_id)
     return mat, None
 
 
@@ -320,6 +327,66 @@ def prepare(head, strength: float = 1.0, region_strengths: dict | None = None, m
     return job, frames, bake_id
 
 
+STAGE_LIGHT = "Magic Mirror Key Light"
+STAGE_WORLD = "Magic Mirror World"
+STAGE_TAG = "magic_mirror_stage"
+
+
+def hide_source(head) -> None:
+    """The source head and its eyes and mouth hidden in the viewport and the render (kept: the
+    take's keys live on it; unhide it in the outliner), so it does not overlap the caricature."""
+    for o in [head] + list(head.children_recursive):
+        try:
+            o.hide_set(True)
+        except RuntimeError:  # not in the view layer
+            pass
+        o.hide_render = True
+
+
+def stage(context, caricature) -> None:
+    """A light and world of the add-on's own, so the caricature renders lit whatever the scene
+    held: an area key light 1 m from the face toward the scene camera (or the face's front),
+    30 degrees up and to the side, aimed at the caricature; a neutral grey world. Made once per
+    scene and reused by later bakes; the scene's earlier world is kept (fake user)."""
+    from mathutils import Vector
+
+    scene = context.scene
+    context.view_layer.update()
+    centre = caricature.matrix_world @ (sum((Vector(c) for c in caricature.bound_box), Vector()) / 8.0)
+    cam = scene.camera
+    towards = (cam.matrix_world.translation - centre) if cam is not None else Vector((0.0, -1.0, 0.0))
+    if towards.length < 1e-6:
+        towards = Vector((0.0, -1.0, 0.0))
+    towards.normalize()
+    side = towards.cross(Vector((0.0, 0.0, 1.0)))
+    if side.length < 1e-6:
+        side = Vector((1.0, 0.0, 0.0))
+    side.normalize()
+    where = centre + 1.0 * (0.75 * towards + 0.45 * side + 0.5 * Vector((0.0, 0.0, 1.0))).normalized()
+    light = next((o for o in scene.objects if o.get(STAGE_TAG) == "light"), None)
+    if light is None:
+        data = bpy.data.lights.new(STAGE_LIGHT, "AREA")
+        data.energy, data.size = 60.0, 0.6
+        light = bpy.data.objects.new(STAGE_LIGHT, data)
+        light[STAGE_TAG] = "light"
+        scene.collection.objects.link(light)
+    light.location = where
+    light.rotation_euler = (centre - where).to_track_quat("-Z", "Y").to_euler()
+    world = bpy.data.worlds.get(STAGE_WORLD)
+    if world is None:
+        world = bpy.data.worlds.new(STAGE_WORLD)
+        world.color = (0.18, 0.19, 0.21)
+        if world.node_tree is None:
+            world.use_nodes = True
+        bg = next((n for n in world.node_tree.nodes if n.type == "BACKGROUND"), None)
+        if bg is not None:
+            bg.inputs["Color"].default_value = (0.18, 0.19, 0.21, 1.0)
+            bg.inputs["Strength"].default_value = 1.0
+    if scene.world is not None and scene.world != world:
+        scene.world.use_fake_user = True   # the scene's own world stays in the file
+    scene.world = world
+
+
 def finish(context, head, job: BakeJob, frames, bake_id):
     """Replace the earlier bakes of ``head`` with the finished job's result -> (object, warnings)."""
     t0 = time.perf_counter()
@@ -330,6 +397,8 @@ def finish(context, head, job: BakeJob, frames, bake_id):
     except BaseException:
         Path(job.result[2].path).unlink(missing_ok=True)
         raise
+    hide_source(head)
+    stage(context, obj)
     obj[BAKE_TIMINGS] = {"engine_s": job.seconds, "blender_s": time.perf_counter() - t0}
     return obj, warnings
 

@@ -2,10 +2,11 @@
 head's views and fuse them into the caricature texture (engine:
 ``magic_mirror_addon.texture.caricature``), without enrolling again.
 
-The result is the material "<Name> Caricature" on the head (the texture packed into the .blend),
-added as a new material slot and assigned to every face; the photo material stays in its slot, so
-switching back is one click in the material slots. Every run makes new datablocks (".001" names):
-nothing existing is replaced. In the UI the work runs in a worker thread (engine only) while a
+The result is the material "<Name> Caricature <Style>" on the head (the texture, written to a new
+``caricature_<style>.png`` of the enrollment folder, packed into the .blend), added as a new
+material slot and assigned to every face; the photo material and earlier styles stay in their
+slots, so switching back is one click in the material slots, and Bake uses the one the head shows.
+Every run makes new datablocks and a new file: nothing existing is replaced. In the UI the work runs in a worker thread (engine only) while a
 timer-driven modal handler shows the progress; Esc cancels and nothing changes. Without an event
 loop (scripts, tests) it runs in the calling thread. One run is one undo step.
 """
@@ -96,11 +97,28 @@ def caricature_material(name: str, image):
     return mat
 
 
+def style_label(texture_path: Path) -> str:
+    """"Cartoon", "Toon 2"... from caricature_<style>[_N].png ("" for the older caricature_texture.png)."""
+    stem = Path(texture_path).stem.removeprefix("caricature_")
+    if stem == "texture":
+        return ""
+    try:
+        _, stylize = _engine()
+        styles = stylize.available_styles()
+    except Exception:
+        styles = {}
+    base, _, run = stem.rpartition("_")
+    name, suffix = (base, f" {run}") if base and run.isdigit() else (stem, "")
+    return (styles[name].label if name in styles else name.replace("_", " ").title()) + suffix
+
+
 def apply_caricature_texture(obj, texture_path: Path, label: str):
-    """Add "<label> Caricature" (the texture packed) as a new material slot of ``obj`` and assign it
-    to every face; the other slots (the photo material) stay. Returns the material."""
-    image = _load_image(texture_path, f"{label} Caricature")
-    mat = caricature_material(f"{label} Caricature", image)
+    """Add "<label> Caricature <Style>" (the texture packed; named after the style of its file)
+    as a new material slot of ``obj`` and assign it to every face; the other slots (the photo
+    material, earlier styles) stay. Returns the material."""
+    name = " ".join(x for x in (f"{label} Caricature", style_label(texture_path)) if x)
+    image = _load_image(texture_path, name)
+    mat = caricature_material(name, image)
     obj.data.materials.append(mat)
     index = len(obj.data.materials) - 1
     polys = obj.data.polygons
@@ -131,7 +149,7 @@ class CaricatureJob(BackgroundJob):
                                                      should_cancel=self.cancelled, **self.kwargs)
         if self.cancelled():
             raise caricature.CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
-        path = self.enrollment_dir / caricature.TEXTURE_FILE
+        path = caricature.style_texture_path(self.enrollment_dir, self.kwargs["style"])   # never an earlier file
         caricature._write_png_atomic(path, result.texture)
         return path, result
 

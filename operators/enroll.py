@@ -243,8 +243,10 @@ def build_head_object(enrollment, name: str, context=None, head=None):
             if image is not None:
                 bpy.data.images.remove(image)
         raise
-    caricature = Path(enrollment.path) / "caricature_texture.png"
-    if caricature.is_file():  # made earlier by the Style panel or the `texture` command
+    from ..magic_mirror_addon.texture.caricature import latest_texture
+
+    caricature = latest_texture(enrollment.path)
+    if caricature is not None:  # made earlier by the Style panel or the `texture` command (the newest)
         from .caricature_texture import apply_caricature_texture
 
         apply_caricature_texture(obj, caricature, label)

@@ -180,6 +180,17 @@ def test_bake_makes_the_caricature_from_a_tracked_clip(magic_mirror, installed_e
     # the caricature texture material, packed
     mat = car.active_material
     assert mat.name == "Ada Caricature" and mat.node_tree.nodes["Caricature"].image.packed_file is not None
+    # a scene that renders at once: the source head hidden (kept), a light and world of the add-on's
+    assert tracked.name in bpy.data.objects and tracked.hide_get() and tracked.hide_render
+    assert all(c.hide_render for c in tracked.children_recursive) and not car.hide_render and not car.hide_get()
+    lights = [o for o in bpy.context.scene.objects if o.get(bake.STAGE_TAG) == "light"]
+    assert len(lights) == 1 and lights[0].data.type == "AREA"
+    bpy.context.scene.frame_set(1)
+    centre = np.array(car.matrix_world.translation)
+    aim = np.array(lights[0].matrix_world.to_3x3() @ __import__("mathutils").Vector((0, 0, -1)))
+    to_face = centre - np.array(lights[0].matrix_world.translation)
+    assert 0.5 < np.linalg.norm(to_face) < 2.0 and aim @ to_face / np.linalg.norm(to_face) > 0.95   # aimed at the face
+    assert bpy.context.scene.world.name == bake.STAGE_WORLD
 
 
 def test_caricature_changes_where_the_expression_changed_and_nowhere_else(magic_mirror, installed_extension,

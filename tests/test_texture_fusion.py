@@ -200,3 +200,36 @@ def test_two_grid_poisson_matches_the_direct_solve(head):
     moved = np.abs(direct.texture.astype(float) - plain.texture.astype(float))[cov]
     assert moved.mean() > 2.0  # the correction is real
     assert d.mean() < 0.1 * moved.mean() and d.mean() < 0.5
+
+
+def test_one_sided_lit_views_mirror_within_1_5x_of_the_seen_half(head):
+    """A one-sided set (camera 35 and 55 degrees to the subject's left) under a light from that
+    side: the mirrored half of the face (fill label "mirror") matches the symmetric truth within
+    1.5x of the seen half's error (the Poisson integration carries the lighting across the
+    midline: no seam), and Enroll's warning names the side to add."""
+    from magic_mirror_addon.enroll.pipeline import one_side_warning
+    from magic_mirror_addon.texture.photo import surface_samples, uv_raster
+
+    s = 256
+    tex, r = symmetric_texture(head, s)
+    _, normals = surface_samples(uv_raster(head.uv, head.triangle_uv, s), head.vertices, head.triangles)
+    light = np.array([0.7, -0.6, 0.4])
+    light /= np.linalg.norm(light)
+    shade = np.ones(s * s, np.float32)
+    shade[r.texels] = 0.55 + 0.45 * np.clip(normals @ light, 0, 1)
+    lit = np.clip(tex * shade.reshape(s, s, 1), 0, 255).astype(np.uint8)
+    cams = cameras_for(head, [35, 55])
+    images = [render_view(head, head.vertices, lit, c) for c in cams]
+    proj = project_views(head.vertices, head.triangles, head.uv, head.triangle_uv, cams, s)
+    views = unwrap_views(proj, images, balance_exposure=False)
+    geo = TextureGeometry.from_head(head)
+    fused = fuse_views(views, view_directions(cams), geo)
+    face = face_texels(geo, s)
+    seen, mirrored = face & fused.seen, face & (fused.labels == len(cams))
+    assert mirrored.sum() > 0.2 * face.sum()
+    err = lambda m: np.linalg.norm(fused.texture.astype(float) - tex.astype(float), axis=2)[m].mean()
+    print(f"seen half {err(seen):.1f}, mirrored half {err(mirrored):.1f} (RGB error)")
+    assert err(mirrored) <= 1.5 * err(seen), (err(mirrored), err(seen))
+    msg = one_side_warning([35.0, 55.0])
+    assert msg and "left side" in msg and "subject's right" in msg
+    assert "right side" in one_side_warning([-40.0]) and one_side_warning([-30.0, 0.0, 30.0]) is None

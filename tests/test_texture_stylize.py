@@ -36,8 +36,15 @@ def test_builtin_styles_keep_the_geometry(photo, name):
 
 
 def test_style_parameters_and_errors(photo):
+    import cv2
+
     few = st.stylize(photo, "cartoon", levels=3, line_strength=0.0)
-    assert len(np.unique(few.reshape(-1, 3), axis=0)) <= 27
+    # lightness in 3 flat steps (chroma stays smooth: no posterized colour patches); edges antialiased
+    L = cv2.cvtColor(few, cv2.COLOR_RGB2LAB)[..., 0].astype(float)
+    centres = (np.arange(3) + 0.5) * 256 / 3
+    assert (np.abs(L[..., None] - centres).min(-1) < 10).mean() > 0.8
+    many = cv2.cvtColor(st.stylize(photo, "cartoon", levels=12, line_strength=0.0), cv2.COLOR_RGB2LAB)[..., 0]
+    assert (np.abs(many[..., None].astype(float) - centres).min(-1) < 10).mean() < 0.7
     with pytest.raises(st.StyleError, match="no parameter"):
         st.stylize(photo, "cartoon", brush=2)
     with pytest.raises(st.StyleError, match="unknown style"):
@@ -117,9 +124,15 @@ def test_texture_cli_fuses_the_enrollment(enrollment_dir, tmp_path):
     err = np.abs(tex.astype(float) - truth.astype(float))[face].mean()
     assert err < 20.0, err
     assert main(["texture", "--subject", str(enrollment_dir), "--style", "cartoon", "--size", "512"]) == 0
-    cartoon = cv2.imread(str(enrollment_dir / "caricature_texture.png"))
+    cartoon = cv2.imread(str(enrollment_dir / "caricature_cartoon.png"))
     assert cartoon.shape == (512, 512, 3)
     assert np.abs(cartoon.astype(float) - cv2.imread(str(out)).astype(float))[face].mean() > 5
+    # a second run of a style goes to a new file; the first stays as it was
+    first = (enrollment_dir / "caricature_cartoon.png").read_bytes()
+    assert main(["texture", "--subject", str(enrollment_dir), "--style", "cartoon", "--size", "512",
+                 "--param", "levels=3"]) == 0
+    assert (enrollment_dir / "caricature_cartoon.png").read_bytes() == first
+    assert (enrollment_dir / "caricature_cartoon_2.png").is_file()
 
 
 def test_texture_errors(enrollment_dir, tmp_path, capsys):
@@ -175,3 +188,69 @@ def test_a_style_looks_the_same_on_a_small_face_as_on_a_full_frame_one():
     outside = np.ones(canvas.shape[:2], bool)
     outside[192:320, 192:320] = False
     assert np.array_equal(framed[outside], canvas[outside])
+
+
+def _face_mask(img, lm):
+    import cv2
+
+    from magic_mirror_addon.head.landmark_groups import FACE_OVAL
+
+    m = np.zeros(img.shape[:2], np.uint8)
+    cv2.fillPoly(m, [np.rint(lm[list(FACE_OVAL)]).astype(np.int32)], 1)
+    return m > 0
+
+
+@pytest.mark.parametrize("size,face_fraction", [(768, 0.2), (1024, 0.6)])
+def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fraction):
+    """The astronaut with her face a fifth of the frame, and filling most of it: every style's
+    stylized view (the texture pipeline's head crop, stylize_head) has no more small isolated dark
+    flecks on the face than 1.0 per 10k face pixels and 1.5x the photo's own (the bench's speckle
+    count, on the view)."""
+    import cv2
+    from skimage import data
+
+    from magic_mirror_addon.texture.caricature import head_box, stylize_head
+    from magic_mirror_dev.bench.texture import speckles
+
+    src = data.astronaut()
+    lm0 = landmarker.detect(src, refine=True)[0].landmarks[:, :2]
+    width0 = float(np.ptp(lm0[:, 0]))
+    scale = face_fraction * size / width0
+    M = np.float32([[scale, 0, size / 2 - scale * lm0[:, 0].mean()], [0, scale, size / 2 - scale * lm0[:, 1].mean()]])
+    img = cv2.warpAffine(src, M, (size, size), flags=cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC,
+                         borderMode=cv2.BORDER_REFLECT)
+    lm = landmarker.detect(img, refine=True)[0].landmarks[:, :2]
+    face = _face_mask(img, lm)
+    box = head_box(lm, size, size)
+    base = speckles(img, face)
+    counts = {name: speckles(stylize_head(img, name, 1.0, box, lm), face) for name in st.available_styles()}
+    print({"photo view": round(base, 2), **{k: round(v, 2) for k, v in counts.items()}})
+    bad = {k: v for k, v in counts.items() if k != "photo" and v > min(1.0, 1.5 * max(base, 1e-9))}
+    assert not bad, (base, bad)
+
+
+def test_toon_is_flat_with_ink_along_the_features(enrollment_dir):
+    """The face-aware style: flat tones (few distinct lightness values on the skin) and ink lines on
+    the texture where the mesh's mouth, brows and lids are (dark there, not elsewhere)."""
+    import cv2
+
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.texture.caricature import build_caricature_texture
+    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+
+    head = load_head()
+    size = 512
+    toon = build_caricature_texture(enrollment_dir, "toon", 1.0, size=size, head=head).texture
+    plain = build_caricature_texture(enrollment_dir, "photo", 1.0, size=size, head=head).texture
+    tri_uv = head.triangle_uv[head.landmark_triangles]
+    uv = np.einsum("lk,lkc->lc", head.landmark_barycentrics, head.uv[tri_uv])
+    px = np.stack([uv[:, 0] * size - 0.5, (1 - uv[:, 1]) * size - 0.5], 1)
+    grey = lambda t: cv2.cvtColor(t, cv2.COLOR_RGB2GRAY).astype(float)
+    ink = np.zeros((size, size), np.uint8)
+    for ids in ((78, 82, 13, 312, 308), (70, 63, 105, 66, 107), (300, 293, 334, 296, 336)):
+        cv2.polylines(ink, [np.rint(px[list(ids)]).astype(np.int32)], False, 1, 1)
+    on = ink > 0
+    assert grey(toon)[on].mean() < 0.6 * grey(plain)[on].mean()          # ink on the features
+    face = face_texels(TextureGeometry.from_head(head), size)
+    away = face & (cv2.dilate(ink, np.ones((25, 25), np.uint8)) == 0)
+    assert np.percentile(grey(toon)[away], 5) > 0.5 * np.median(grey(plain)[away])   # no ink elsewhere

@@ -4,7 +4,7 @@ integration (fuse.py), what no view saw filled from the mirror side and the skin
     views/view_KK.png of the enrollment -> person masks (segment.py), eye masks
       -> per-view stylization (stylize.py: a built-in, learned or reference style, or the
          user's own stylized images) -> unwrapped into the UV atlas with the enrollment's cameras
-      -> fuse.fuse_views -> caricature_texture.png in the enrollment folder
+      -> fuse.fuse_views -> caricature_<style>.png in the enrollment folder (one file per run)
 """
 
 from __future__ import annotations
@@ -25,7 +25,25 @@ from . import stylize as st
 from .fuse import METHODS, FusedTexture, TextureGeometry, complete_texture, fuse_views, view_directions
 from .photo import erode_samples, project_views, unwrap_views
 
-TEXTURE_FILE = "caricature_texture.png"
+TEXTURE_FILE = "caricature_texture.png"  # the name older versions wrote (still read)
+TEXTURE_GLOB = "caricature_*.png"
+
+
+def style_texture_path(enrollment_dir, style: str) -> Path:
+    """Where a new texture of ``style`` goes: ``caricature_<style>.png`` in the enrollment folder,
+    or ``caricature_<style>_2.png``... when that exists: one file per style run, none overwritten."""
+    folder = Path(enrollment_dir)
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in style) or "style"
+    path, k = folder / f"caricature_{safe}.png", 2
+    while path.exists():
+        path, k = folder / f"caricature_{safe}_{k}.png", k + 1
+    return path
+
+
+def latest_texture(enrollment_dir) -> Path | None:
+    """The enrollment's newest caricature texture file (any style, or the older fixed name)."""
+    files = [p for p in Path(enrollment_dir).glob(TEXTURE_GLOB) if p.is_file() and not p.name.startswith(".")]
+    return max(files, key=lambda p: (p.stat().st_mtime_ns, p.name)) if files else None
 # Views are unwrapped and fused at most at this size, the result resized to the output size: the
 # face of a 1024-pixel photo spans ~350 pixels, ~500 texels of a 1024 texture already.
 SAMPLE_SIZE = 1024
@@ -339,8 +357,9 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
 def make_caricature_texture(enrollment_dir, style: str = "cartoon", strength: float = 1.0, reference=None,
                             images=None, size: int = 2048, *, output: Path | str | None = None, **kwargs) -> np.ndarray:
     """The caricature texture of an enrollment folder: (size, size, 3) RGB uint8, also written to
-    ``caricature_texture.png`` in the folder (or to ``output``), atomically."""
+    a new ``caricature_<style>.png`` in the folder (``style_texture_path``; or to ``output``),
+    atomically."""
     result = build_caricature_texture(enrollment_dir, style, strength, reference, images, size, **kwargs)
-    path = Path(output) if output is not None else Path(enrollment_dir) / TEXTURE_FILE
+    path = Path(output) if output is not None else style_texture_path(enrollment_dir, style)
     _write_png_atomic(path, result.texture)
     return result.texture

@@ -26,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="a parameter of the style (e.g. --param levels=6 for cartoon); repeatable")
     p.add_argument("-o", "--output", type=Path, default=None,
-                   help="output PNG (default: SUBJECT_DIR/caricature_texture.png)")
+                   help="output PNG (default: a new SUBJECT_DIR/caricature_<style>.png; earlier ones are kept)")
     p.set_defaults(func=run)
 
 
@@ -43,7 +43,7 @@ def _params(items: list[str]) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import MagicMirrorError
-    from .caricature import TEXTURE_FILE, build_caricature_texture, _write_png_atomic
+    from .caricature import build_caricature_texture, style_texture_path, _write_png_atomic
 
     style = args.style
     if args.reference is not None and style == "cartoon":
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         result = build_caricature_texture(args.subject, style, args.strength, args.reference, args.images, args.size,
                                           params=params, method=args.method,
                                           on_progress=lambda f, m: print(f"[{100 * f:3.0f}%] {m}", file=sys.stderr))
-        out = args.output or args.subject / TEXTURE_FILE
+        out = args.output or style_texture_path(args.subject, style)
         out.parent.mkdir(parents=True, exist_ok=True)
         _write_png_atomic(out, result.texture)
     except (MagicMirrorError, ValueError) as exc:

@@ -15,6 +15,8 @@ Seam score: the mean colour jump (RGB Euclidean distance, 0-255) between neighbo
 across label boundaries (4-neighbours with different labels, either view or fill) and across UV
 chart boundaries (texel pairs neighbouring on the surface), each method over its own boundaries.
 Coverage: the share of the face's texels some view sees (after the person masks).
+Speckles: small isolated dark blobs per 10k face texels (``speckles``) of every style's texture,
+beside the photo texture's (the floor).
 texture_seconds: make the texture of 5 views into 2048x2048, end to end (masks, stylize,
 projection, fusion), first call in the process (cold caches), and a second call (warm).
 ``--figure PATH`` also writes the docs picture (every style; ours beside best-view and single-view).
@@ -164,6 +166,14 @@ def run(args) -> list[Row]:
         face = face_texels(geo, SIZE)
         coverage = 100.0 * float((ours.fused.seen & face).sum()) / float(face.sum())
 
+        # speckles of every style beside the photo's, on the same fused 2048 texture pipeline
+        from magic_mirror_addon.texture.stylize import available_styles
+
+        speck = {}
+        for name in available_styles():
+            print(f"[bench texture] speckles: {name}", file=sys.stderr, flush=True)
+            speck[name] = speckles(build_caricature_texture(subject, name, 1.0, size=SIZE, head=head).texture, face)
+
         if args.figure is not None:
             _figure(args.figure, subject, head, results, score)
     finally:
@@ -177,6 +187,10 @@ def run(args) -> list[Row]:
         Row("seam_single_view_poisson", score["single_view_poisson"][0], "RGB", "frontal view, Poisson-integrated like ours"),
         Row("seam_ratio_ours_vs_best_view", so / sb if sb else None, "", "target <= 0.5"),
         Row("coverage_pct", coverage, "%", "face texels some view sees (5 views, person-masked)"),
+        *[Row(f"speckles_{name}", v, "per 10k face texels",
+              "floor: the photo texture" if name == "photo" else
+              f"target <= 1.0 and <= 1.5 x speckles_photo = {1.5 * speck['photo']:.2f}")
+          for name, v in speck.items()],
         Row("texture_seconds", cold, "s", f"target <= 10 (5 views -> {SIZE}^2, first call); {ours.timings}"),
         Row("texture_seconds_warm", warm, "s", "second call in the same process"),
     ]
