@@ -120,7 +120,7 @@ def watercolour(img: np.ndarray, flatness: float = 1.0, wash: float = 0.45, grai
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def despeckle(img: np.ndarray, max_area: float = 20.0, dark: float = 0.85) -> np.ndarray:
+def despeckle(img: np.ndarray, max_area: float = 40.0, dark: float = 0.85) -> np.ndarray:
     """Small isolated dark flecks removed (an area opening of the dark side): pixels darker than
     ``dark`` x their 7-pixel (at 512) median neighbourhood, in 8-connected blobs of at most
     ``max_area`` pixels at 512, replaced by that median. Ink lines and shadow regions are large
@@ -163,13 +163,14 @@ def _clean_labels(labels: np.ndarray, n: int, min_area: int, k: int) -> np.ndarr
     return lab
 
 
-def toon(img: np.ndarray, landmarks: np.ndarray | None = None, shadow: float = 0.3, highlight: float = 0.12,
+def toon(img: np.ndarray, landmarks: np.ndarray | None = None, shadow: float = 0.3, highlight: float = 0.0,
          flatness: float = 1.0) -> np.ndarray:
     """Face-aware flat tones (the ink lines are drawn on the fused texture from the mesh,
     caricature.feature_lines): the photo smoothed (bilateral, then mean shift), cut into regions
     from the 468 landmarks (skin: the face oval less brows, lips and eyes; lips; brows; the rest:
-    hair, ears, neck), each region three flat tones (shadow, base, highlight: its darkest
-    ``shadow`` and lightest ``highlight`` fractions of smoothed lightness, cleaned of blobs
+    hair, ears, neck), each region flat tones (shadow, base and, with ``highlight`` > 0, a
+    highlight: its darkest ``shadow`` and lightest ``highlight`` fractions of smoothed lightness; by
+    default two tones, since a photo's highlights read as pale blotches), cleaned of blobs
     smaller than ~1/400 of the face), each tone one colour (the region's median chroma; the rest
     keeps its smoothed chroma, since hair and clothes differ)."""
     from ..head import landmark_groups as lg
@@ -180,7 +181,7 @@ def toon(img: np.ndarray, landmarks: np.ndarray | None = None, shadow: float = 0
         f = cv2.bilateralFilter(f, d=_odd(7 * s), sigmaColor=30, sigmaSpace=7 * s)
     f = cv2.pyrMeanShiftFiltering(f, sp=max(2, int(round(6 * s))), sr=18 * flatness)
     lab = cv2.cvtColor(f, cv2.COLOR_RGB2LAB).astype(np.float32)
-    L = cv2.GaussianBlur(lab[..., 0], (0, 0), 2.0 * s)
+    L = cv2.GaussianBlur(lab[..., 0], (0, 0), 3.0 * s)
     h, w = img.shape[:2]
     regions = []
     if landmarks is not None:
@@ -208,7 +209,7 @@ def toon(img: np.ndarray, landmarks: np.ndarray | None = None, shadow: float = 0
         if mask.sum() < 16:
             continue
         Lm = L[mask]
-        lo, hi = np.quantile(Lm, [shadow, 1.0 - highlight])
+        lo, hi = np.quantile(Lm, [shadow, 1.0 - highlight]) if highlight > 0 else (np.quantile(Lm, shadow), np.inf)
         tones = np.where(L < lo, 0, np.where(L > hi, 2, 1))
         tones = _clean_labels(np.where(mask, tones, 1), 3, min_area, k)
         ab = np.median(lab[mask][:, 1:], 0) if flat else None
@@ -251,7 +252,7 @@ BUILTIN_STYLES: dict[str, Style] = {
               {"flatness": 1.0, "wash": 0.45, "grain": 0.5}),
         Style("toon", "Toon", "face-aware: flat tones for skin, hair and lips, ink lines along the eyes, brows, "
               "nose, lips and jaw (from the landmarks and the mesh)", toon,
-              {"shadow": 0.3, "highlight": 0.12, "flatness": 1.0}, face_aware=True),
+              {"shadow": 0.3, "highlight": 0.0, "flatness": 1.0}, face_aware=True),
         Style("photo", "Photo", "the photos themselves (no stylization)", photo, {}),
     )
 }
