@@ -74,8 +74,14 @@ def _file_format(scene, fmt: str) -> None:
 def _workbench(scene, size: int | None = None) -> None:
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.display.shading.light = "STUDIO"
-    scene.display.shading.color_type = "TEXTURE"
+    scene.display.shading.color_type = "TEXTURE"   # image textures, the eyeballs' iris included
     scene.display.shading.show_specular_highlight = False
+    # the studio light's shadows and cavity shading: the eyes sit in their sockets under the lids
+    # (without them the iris reads flat and pale against the skin)
+    scene.display.shading.show_shadows = True
+    scene.display.shadow_shift = 0.1
+    scene.display.shading.show_cavity = True
+    scene.display.shading.cavity_type = "BOTH"
     scene.render.film_transparent = False
     scene.view_settings.view_transform = "Standard"
     if size:

@@ -197,7 +197,7 @@ def mouth_bag(head: HeadModel, vertices: np.ndarray | None = None,
 # ------------------------------------------------------------------ the eyeball mesh and texture ----
 
 EYE_SEGMENTS, EYE_RINGS = 32, 24  # eyeball sphere: meridians, rings from the gaze pole to the back pole
-PUPIL_DEG, IRIS_DEG = 8.5, 29.0    # angular radii from the gaze axis (an iris ~12 mm wide on a 12 mm eyeball)
+PUPIL_DEG, IRIS_DEG = 11.0, 29.0   # angular radii from the gaze axis: a ~3 mm pupil, an iris ~12-14 mm wide
 SCLERA_RGB = (232, 226, 218)       # sRGB
 PUPIL_RGB = (8, 7, 7)
 
@@ -259,7 +259,7 @@ def eyeball_texture(iris_rgb, width: int = 512, height: int = 256, seed: int = 3
         fib += rng.uniform(0.5, 1.0) * np.sin(2 * np.pi * (f * u + rng.uniform()))
     fib = fib / np.abs(fib).max()
     r = np.clip((ang - PUPIL_DEG) / (IRIS_DEG - PUPIL_DEG), 0.0, 1.0)[:, None]   # 0 pupil edge .. 1 limbus
-    shade = (1.0 + 0.18 * (1 - _smoothstep(0.2, 0.45, r)) - 0.45 * _smoothstep(0.8, 1.0, r)
+    shade = (1.0 + 0.18 * (1 - _smoothstep(0.2, 0.45, r)) - 0.6 * _smoothstep(0.65, 1.0, r)
              + 0.16 * fib[None] * (0.4 + 0.6 * r))
     band = (ang > PUPIL_DEG) & (ang < IRIS_DEG)
     shade = shade / np.median(shade[band])   # the typical iris texel is the measured colour
