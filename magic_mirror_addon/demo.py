@@ -100,12 +100,17 @@ EYE_DARK_TARGET = 0.25
 OPEN_EYE = 0.18  # eye contour height / width: below it the eyes are (half) closed: a blink frame
 
 
-def preview_eye_darkness(preview_dir: Path, photo: Path | None = None, landmarker=None) -> dict:
+BLINK = 0.5  # frames whose scripted eyeBlink weight reaches this are blinks
+
+
+def preview_eye_darkness(preview_dir: Path, photo: Path | None = None, landmarker=None,
+                         blinking: np.ndarray | None = None) -> dict:
     """The eyes of the preview as a viewer sees them: the landmark detector run on each panel
     (input | head | caricature) of every ``preview_*.png``, and per face the share of eye-contour
     pixels darker than 0.55x the face's median (``enroll.eyes.eye_dark_share``). Per panel: the
     faces found, min / mean share over the open-eye frames (blinks left out: a closed lid is
-    skin), frames below the target; beside it the same figure on the enrollment ``photo``."""
+    skin; ``blinking`` (F,) bool marks the script's blinks, the detector's contour opening the
+    rest), frames below the target; beside it the same figure on the enrollment ``photo``."""
     import cv2
 
     from .enroll.eyes import eye_contour, eye_dark_share
@@ -115,7 +120,11 @@ def preview_eye_darkness(preview_dir: Path, photo: Path | None = None, landmarke
     shares: dict[str, list[float]] = {p: [] for p in PANELS}
     found = {p: 0 for p in PANELS}
     frames = sorted(Path(preview_dir).glob("preview_*.png"))
-    for path in frames:
+    skipped = 0
+    for i, path in enumerate(frames):
+        if blinking is not None and i < len(blinking) and blinking[i]:
+            skipped += 1
+            continue
         img = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
         w = img.shape[1] // len(PANELS)
         for k, name in enumerate(PANELS):
@@ -128,7 +137,7 @@ def preview_eye_darkness(preview_dir: Path, photo: Path | None = None, landmarke
             opening = min(np.ptp(eye_contour(lm, s)[:, 1]) / max(np.ptp(eye_contour(lm, s)[:, 0]), 1e-6) for s in (0, 1))
             if opening >= OPEN_EYE:
                 shares[name].append(eye_dark_share(panel, lm))
-    out = {"frames": len(frames), "target": EYE_DARK_TARGET}
+    out = {"frames": len(frames), "blink_frames_left_out": skipped, "target": EYE_DARK_TARGET}
     for name in PANELS:
         v = np.array([x for x in shares[name] if np.isfinite(x)])
         out[name] = {"faces": found[name], "open_eye_frames": int(len(v)),
@@ -178,7 +187,10 @@ def run(args: argparse.Namespace) -> int:
         from .track.take import save_take
         from .performance import write_mp4
 
-        truth = save_take(performance_take(enrollment, args.frames, FPS, SIZE), out / "performance_truth.npz")
+        script = performance_take(enrollment, args.frames, FPS, SIZE)
+        truth = save_take(script, out / "performance_truth.npz")
+        names = list(script.expression_names)
+        blinking = np.max([script.weights[:, names.index(n)] for n in ("eyeBlinkLeft", "eyeBlinkRight")], 0) >= BLINK
         footage = out / "footage"
         for old in footage.glob("frame_*.png"):
             old.unlink()
@@ -204,11 +216,11 @@ def run(args: argparse.Namespace) -> int:
         step("bake", t0, f"{made['caricature']!r}: {made.get('frames')} frames, rig alone vs exact "
                          f"{made.get('rig_vs_exact_mm', float('nan')):.2f} mm; preview {made.get('preview_mp4')}")
         t0 = time.perf_counter()
-        eyes = preview_eye_darkness(out / "preview", photo)
+        eyes = preview_eye_darkness(out / "preview", photo, blinking=blinking)
         step("eyes", t0, "eye-contour pixels darker than 0.55x the face median (target >= "
                          f"{EYE_DARK_TARGET}; the photo: {eyes.get('photo')}): " + ", ".join(
                              f"{p} min {eyes[p]['min']} mean {eyes[p]['mean']} ({eyes[p]['faces']} faces, "
-                             f"{eyes[p]['open_eye_frames']} open-eyed)" for p in PANELS))
+                             f"{eyes[p]['open_eye_frames']} open-eyed)" for p in PANELS) + f"; {eyes['blink_frames_left_out']} blink frames left out")
     except (MagicMirrorError, RuntimeError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -94,6 +94,33 @@ def test_iris_color_reads_the_iris_between_sclera_and_pupil(head):
     assert eyes.iris_color([img[:20, :20].copy()], (lm[None] * 0.01)) is None  # no eye large enough
 
 
+def test_eye_dark_share_sees_the_iris(head):
+    """The demo's eye figure: inside the eye contours, the share darker than 0.55x the face median:
+    high with a dark iris and pupil, 0 for a white eyeball (the old Workbench eyes)."""
+    import cv2
+
+    from magic_mirror_addon.head.landmark_groups import FACE_OVAL
+
+    cam = orbit_camera(0.0, 0.0, 0.35, head.landmarks()[[33, 263]].mean(0), 1400.0, 512, 384)
+    lm = _projected_landmarks(head, cam)
+
+    def face(iris):
+        img = np.full((384, 512, 3), 40, np.uint8)
+        cv2.fillPoly(img, [np.rint(lm[list(FACE_OVAL)]).astype(np.int32)], (200, 150, 130))
+        for side in range(2):
+            poly = eyes.eye_contour(lm, side)
+            cv2.fillPoly(img, [np.rint(poly).astype(np.int32)], (235, 235, 230))
+            if iris is not None:
+                c = poly.mean(0)
+                cv2.circle(img, tuple(int(x) for x in np.rint(c)), int(round(0.7 * np.ptp(poly[:, 1]))), iris, -1)
+        return img
+
+    assert eyes.eye_dark_share(face(None), lm) == 0.0
+    dark = eyes.eye_dark_share(face((60, 40, 30)), lm)
+    assert 0.25 < dark < 0.9, dark
+    assert eyes.eye_dark_share(face((150, 120, 100)), lm) < 0.05   # a light iris is not dark
+
+
 def test_view_masks_leave_masked_pixels_unseen(head):
     from magic_mirror_addon.texture.photo import bake_photo_texture
 
