@@ -47,7 +47,24 @@ def run_style_network(img: np.ndarray, path: Path | str) -> np.ndarray:
     out = np.clip(out * 255.0 + 0.5, 0, 255).astype(np.uint8)
     if out.shape[:2] != (h, w):
         out = cv2.resize(out, (w, h), interpolation=cv2.INTER_CUBIC)
-    return out
+    return keep_features(img, out)
+
+
+FEATURE_LIGHTNESS = 0.45  # share of the photo's (smoothed) lightness kept in a learned style
+
+
+def keep_features(photo: np.ndarray, styled: np.ndarray, share: float = FEATURE_LIGHTNESS) -> np.ndarray:
+    """The network's colours and strokes with part of the photo's lightness put back (Lab L,
+    after an edge-preserving smoothing): the painting networks turn the shading under the eyes and
+    beside the nose into dark streaks and lose the eyes and mouth at face scale; the photo's
+    lightness keeps the features where they are while the style keeps its palette."""
+    smooth = cv2.bilateralFilter(photo, d=9, sigmaColor=30, sigmaSpace=7)
+    a = cv2.cvtColor(styled, cv2.COLOR_RGB2LAB).astype(np.float32)
+    b = cv2.cvtColor(smooth, cv2.COLOR_RGB2LAB).astype(np.float32)
+    # the photo's lightness brought to the style's range, so a dark or pale style stays so
+    lb = (b[..., 0] - b[..., 0].mean()) / max(float(b[..., 0].std()), 1e-3) * float(a[..., 0].std()) + float(a[..., 0].mean())
+    a[..., 0] = (1 - share) * a[..., 0] + share * lb
+    return cv2.cvtColor(np.clip(a, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB)
 
 
 def learned_styles() -> dict:
