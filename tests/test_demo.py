@@ -26,8 +26,13 @@ def test_demo_runs_end_to_end(tmp_path):
     assert len(faces) == 1 and len(faces[0]["landmarks"]) == 468
     report = json.loads((out / "astronaut" / "report.json").read_text())
     assert report["views_used"] == 1
-    for step in ("landmarks", "enroll", "footage", "track", "texture", "bake"):
+    for step in ("landmarks", "enroll", "footage", "track", "texture", "bake", "eyes"):
         assert f"[demo] {step}:" in result.stdout, step
+    # the eyes of every preview face (the detector on each panel): iris and pupil show, as in a photo
+    eyes = json.loads((out / "report.json").read_text())["eye_dark_share"]
+    for panel in ("input", "head", "caricature"):
+        assert eyes[panel]["faces"] >= FRAMES - 1 - eyes["blink_frames_left_out"], (panel, eyes)
+        assert eyes[panel]["min"] >= 0.25, (panel, eyes)
     # the footage and the take tracked from it: every frame has the face
     assert len(list((out / "footage").glob("frame_*.png"))) == FRAMES
     take = np.load(out / "take.npz")

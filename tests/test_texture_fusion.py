@@ -206,8 +206,7 @@ def test_one_sided_lit_views_mirror_within_1_5x_of_the_seen_half(head):
     """A one-sided set (camera 35 and 55 degrees to the subject's left) under a light from that
     side: the mirrored half of the face (fill label "mirror") matches the symmetric truth within
     1.5x of the seen half's error (the Poisson integration carries the lighting across the
-    midline: no seam), and Enroll's warning names the side to add."""
-    from magic_mirror_addon.enroll.pipeline import one_side_warning
+    midline: no seam)."""
     from magic_mirror_addon.texture.photo import surface_samples, uv_raster
 
     s = 256
@@ -230,6 +229,3 @@ def test_one_sided_lit_views_mirror_within_1_5x_of_the_seen_half(head):
     err = lambda m: np.linalg.norm(fused.texture.astype(float) - tex.astype(float), axis=2)[m].mean()
     print(f"seen half {err(seen):.1f}, mirrored half {err(mirrored):.1f} (RGB error)")
     assert err(mirrored) <= 1.5 * err(seen), (err(mirrored), err(seen))
-    msg = one_side_warning([35.0, 55.0])
-    assert msg and "left side" in msg and "subject's right" in msg
-    assert "right side" in one_side_warning([-40.0]) and one_side_warning([-30.0, 0.0, 30.0]) is None

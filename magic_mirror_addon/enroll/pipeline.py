@@ -343,30 +343,6 @@ def _warn_narrow_views(run: _Run, cameras) -> None:
                                 "face is poorly determined; add views from about 30 degrees left and right")
 
 
-ONE_SIDE_DEG = 10.0  # every view turned at least this far to one side: the other side is only mirrored
-
-
-def one_side_warning(yaws) -> str | None:
-    """The warning for views that all show one side of the face (camera yaws in degrees,
-    ``fit.camera_yaw_pitch``: positive = the camera on the subject's left), naming the photo to add."""
-    yaws = [float(y) for y in yaws]
-    if not yaws or (min(yaws) < ONE_SIDE_DEG and max(yaws) > -ONE_SIDE_DEG):
-        return None
-    seen, other = ("left", "right") if min(yaws) >= ONE_SIDE_DEG else ("right", "left")
-    span = f"{min(yaws):+.0f} to {max(yaws):+.0f}" if len(yaws) > 1 else f"{yaws[0]:+.0f}"
-    return (f"every photo shows the subject's {seen} side (camera yaw {span} degrees): their {other} cheek, eye "
-            f"and ear are mirrored from the {seen} side; add a frontal photo and one from the subject's {other} "
-            f"(camera about 30 degrees to their {other})")
-
-
-def _warn_one_side(run: _Run, cameras) -> None:
-    from .fit import camera_yaw_pitch
-
-    msg = one_side_warning([camera_yaw_pitch(c)[0] for c in cameras])
-    if msg:
-        run.warnings.append(msg)
-
-
 def _blendshapes(run: _Run, head, neutral) -> np.ndarray:
     """Step 4: the 46 expressions moved onto the person's neutral by deformation transfer."""
     run.progress(0.65, "moving the 46 expressions onto the face")
@@ -475,7 +451,6 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids)
     nme = reprojection_nme(head, neutral, cameras, obs)
     _warn_narrow_views(run, cameras)
-    _warn_one_side(run, cameras)
     deltas = _blendshapes(run, head, neutral)
     photo, albedo, sh = _textures(run, head, neutral, cameras, obs, view_landmarks, texture_size, person_masks)
 
