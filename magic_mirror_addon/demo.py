@@ -77,7 +77,7 @@ def performance_take(enrollment_dir: Path, n_frames: int, fps: float, size: int)
 
 
 def _headless(args: list[str]) -> dict:
-    from .bake.cli import run_headless
+    from .headless import run_headless
 
     return run_headless(args)
 
@@ -85,10 +85,10 @@ def _headless(args: list[str]) -> dict:
 def _caricature_texture(enrollment: Path) -> str:
     """Make the enrollment's caricature texture if the texture stage is installed -> what happened."""
     try:
-        from .texture.caricature import make_caricature_texture
+        from .caricature_texture.pipeline import make_caricature_texture
     except ImportError:
         return "skipped (the caricature texture stage is not installed: the caricature uses the photo)"
-    from .texture.caricature import style_texture_path
+    from .caricature_texture.pipeline import style_texture_path
 
     path = style_texture_path(enrollment, STYLE)
     make_caricature_texture(enrollment, style=STYLE, size=1024, output=path)

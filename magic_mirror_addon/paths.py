@@ -29,6 +29,10 @@ MEDIAPIPE_MODELS = {
         "mediapipe/modules/face_landmark/face_landmark.tflite",
         "a2f063148e9ea5ac92e01c4734181a5e",
     ),
+    "iris_landmark.tflite": (  # eye contours and iris of the tracker (face/iris.py)
+        "mediapipe/modules/iris_landmark/iris_landmark.tflite",
+        "cd0a517bcf834005853eeb2254f95fa3",
+    ),
     "selfie_segmentation.tflite": (  # the person mask of the textures (texture/segment.py)
         "mediapipe/modules/selfie_segmentation/selfie_segmentation.tflite",
         "16db9d4b2d1b11a174af22cb5040817a",
@@ -36,6 +40,21 @@ MEDIAPIPE_MODELS = {
 }
 
 
+
+
+def read_arrays(path: Path | str, error: type, what: str, missing_fix: str, damaged_fix: str) -> dict:
+    """name -> array of a bundled .npz model file; ``error`` (a MagicMirrorError class) naming the
+    file and what to do when it is missing or cannot be read."""
+    import numpy as np
+
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{what} {path} is missing: {missing_fix}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as exc:  # zip / npy errors: say which file and what to do
+        raise error(f"{what} {path} cannot be read ({exc}): {damaged_fix}") from exc
 
 
 def md5_of(path: Path) -> str:

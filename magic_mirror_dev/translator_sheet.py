@@ -20,6 +20,8 @@ import numpy as np
 
 from magic_mirror_addon.head import load_head
 from magic_mirror_addon.mesh.geometry import vertex_normals
+from magic_mirror_addon.mesh.rig import evaluate_rig
+from magic_mirror_addon.paths import CACHE_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 STRENGTHS = (0.5, 1.0, 1.5)
@@ -69,7 +71,7 @@ def weights(head, mix: dict[str, float]) -> np.ndarray:
 
 def people(data: Path, n_synthetic: int = 3) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """(label, neutral, 46 deltas) of held-out synthetic identities and cached real enrollments."""
-    from magic_mirror_addon.translate.data import head_ops
+    from magic_mirror_dev.train.data import head_ops
     from magic_mirror_dev.bench.translate import CACHE, PEOPLE, _person_rig
 
     out = []
@@ -96,7 +98,7 @@ def sheet(data: Path, translator=None, size: int = 160) -> np.ndarray:
     label_w = 190
     for label, neutral, deltas in people(data):
         for ename, mix in EXPRESSIONS.items():
-            x = neutral + np.tensordot(weights(head, mix), deltas, 1)
+            x = evaluate_rig(neutral, deltas, weights(head, mix))
             shapes = [x] + [tr.translate(x, strength=s) for s in STRENGTHS]
             tiles = [np.concatenate([render(v, head.triangles, 0, size), render(v, head.triangles, 40, size)], 1)
                      for v in shapes]
@@ -114,7 +116,7 @@ def sheet(data: Path, translator=None, size: int = 160) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", type=Path, default=Path("/work/coord/translator_data"))
+    p.add_argument("--data", type=Path, default=CACHE_DIR / "translator_data")
     p.add_argument("--translator", type=Path, default=None)
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "translator_caricatures.png")
     a = p.parse_args(argv)

@@ -16,9 +16,9 @@ What the bake makes (every datablock tagged with ``obj["magic_mirror_bake_id"]``
 
 Re-baking the same head removes only what the earlier bake made (objects and datablocks with its
 tag that nothing else uses, its PC2 file) and builds the new one. Nothing else is changed.
-The engine part (the rig and the streamed corrective, no Blender data) runs in a worker thread in
-the UI (``BakeJob``; progress bar, Esc cancels and nothing is created) and in the calling thread
-headless (scripts, tests). ``bake_caricature()`` is the same as a plain function.
+The engine part (``bake.pipeline.bake_take``: the rig and the streamed corrective, no Blender data)
+runs in a worker thread in the UI (``BakeJob``; progress bar, Esc cancels and nothing is created)
+and in the calling thread headless (scripts, tests). ``bake_caricature()`` is the same as a plain function.
 """
 
 import time
@@ -31,9 +31,10 @@ from bpy.props import BoolProperty, FloatProperty, PointerProperty
 from bpy.types import Operator, Panel, PropertyGroup
 
 from . import animation
-from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
+from .common import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, load_image
 from .head_object import new_head_object
 from .jobs import BackgroundJob, ModalJobMixin
+from .panels import SidebarPanel
 
 BAKE_ID = "magic_mirror_bake_id"  # on every datablock a bake made
 BAKE_SOURCE = "magic_mirror_bake_source"  # on the caricature: the head object it was baked from
@@ -42,23 +43,15 @@ BAKE_STATS = "magic_mirror_rig_vs_exact_mm"  # on the caricature: mean distance 
 BAKE_TIMINGS = "magic_mirror_bake_timings"  # on the caricature: seconds of the engine part and the Blender part
 CORRECTIVE = "Magic Mirror Corrective"
 CARICATURE_TEXTURE = "caricature_texture.png"
-REGIONS = ("nose", "chin_jaw", "forehead", "ears", "eyes", "mouth")  # the translator's per-region strengths
 
 
-from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
+from ..magic_mirror_addon.errors import MagicMirrorError
+from ..magic_mirror_addon.translate.regions import REGIONS  # the translator's per-region strengths
 from ..magic_mirror_addon.translate.smoothing import SMOOTH_MU
 
 
 class BakeError(MagicMirrorError, RuntimeError):
     """The bake cannot run; the message says what to do."""
-
-
-def _engine():
-    from ..magic_mirror_addon import enroll, head
-    from ..magic_mirror_addon.bake import rig
-    from ..magic_mirror_addon.translate import load_translator
-
-    return enroll, head, rig, load_translator
 
 
 # ---- reading the tracked head ----------------------------------------------------------------
@@ -119,9 +112,10 @@ def sample_transform(obj, frames: np.ndarray) -> dict[str, np.ndarray]:
 # ---- the engine part -------------------------------------------------------------------------
 
 class BakeJob(BackgroundJob):
-    """The rig and the streamed corrective for one head's take (engine only, no Blender data).
+    """The rig and the streamed corrective for one head's take: the engine's
+    ``bake.pipeline.bake_take`` in a worker thread (no Blender data).
 
-    ``progress``/``message`` for the UI, ``result`` (rig, stats) or ``error`` when done;
+    ``progress``/``message`` for the UI, ``result`` (enrollment, rig, stats) or ``error`` when done;
     ``cancel()`` stops after the current chunk and removes the partial cache file."""
 
     thread_name = "magic-mirror-bake"
@@ -139,32 +133,16 @@ class BakeJob(BackgroundJob):
         self.seconds = 0.0
 
     def work(self):
-        t0 = time.perf_counter()
-        enroll, head_module, rig, load_translator = _engine()
-        self.message = "loading the translator"
-        e = enroll.load_enrollment(self.enrollment_dir)
-        translator = load_translator()
-        self.message = "translating the neutral and the 46 expressions"
-        caric = rig.make_rig(translator, e.neutral, e.expression_deltas, e.expression_names,
-                             self.strength, self.region_strengths)
-        self.progress = 0.05
-        total = max(len(self.weights), 1)
+        from ..magic_mirror_addon.bake.pipeline import BakeSettings, bake_take
 
-        def chunks():
-            for w in rig.weight_chunks(self.weights):
-                if self.cancelled():
-                    raise Cancelled("the bake was cancelled; nothing was changed")
-                yield w
+        def on_progress(fraction, message):
+            self.progress, self.message = fraction, message
 
-        def on_frame(done):
-            self.progress = 0.05 + 0.95 * done / total
-            self.message = f"translating frame {done}/{total}"
-
-        frames = rig.caricature_frames(translator, e.neutral, e.expression_deltas, chunks(), mu=self.mu,
-                                       strength=self.strength, region_strengths=self.region_strengths)
-        stats = rig.write_corrective(self.cache_path, caric, frames, self.first_frame, on_frame)
-        self.seconds = time.perf_counter() - t0
-        return e, caric, stats
+        settings = BakeSettings(self.strength, self.region_strengths, self.mu, self.cache_path, self.first_frame)
+        result = bake_take(self.enrollment_dir, self.weights, settings, on_progress=on_progress,
+                           should_cancel=self.cancelled)
+        self.seconds = result.timings["total_s"]
+        return result.enrollment, result.rig, result.stats
 
 
 # ---- the Blender part ------------------------------------------------------------------------
@@ -226,7 +204,7 @@ def _caricature_material(label: str, enrollment_dir: Path, head, bake_id: str):
     shown = [s.material for s in head.material_slots if is_caricature(s.material)]
     if shown:
         return shown[-1], None
-    from ..magic_mirror_addon.texture.caricature import latest_texture
+    from ..magic_mirror_addon.caricature_texture.pipeline import latest_texture
 
     path = latest_texture(enrollment_dir)
     if path is None:
@@ -237,7 +215,7 @@ def _caricature_material(label: str, enrollment_dir: Path, head, bake_id: str):
     from .caricature_texture import caricature_material, style_label
 
     name = " ".join(x for x in (f"{label} Caricature", style_label(path)) if x)
-    image = _tag(_load_image(path, name), bake_id)
+    image = _tag(load_image(path, name), bake_id)
     mat = _tag(caricature_material(name, image), bake_id)
     return mat, None
 
@@ -316,8 +294,9 @@ def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: s
 
 def prepare(head, strength: float = 1.0, region_strengths: dict | None = None, mu: float | None = None):
     """(job, frames, bake_id) for ``head``: the keyed weights read, the cache path chosen."""
-    _, head_module, _, _ = _engine()
-    names = list(head_module.load_head().expression_names)
+    from ..magic_mirror_addon.head import load_head
+
+    names = list(load_head().expression_names)
     first, last = keyed_frames(head)
     frames = np.arange(first, last + 1)
     weights = sample_weights(head, names, frames)
@@ -474,14 +453,9 @@ class MAGIC_MIRROR_OT_bake_caricature(ModalJobMixin, Operator):
 
     def _finish(self, context):
         job = self._job
-        if isinstance(job.error, Cancelled):
-            self.report({"WARNING"}, "Bake cancelled; nothing was changed")
-            return {"CANCELLED"}
-        if job.error is not None:
-            if not isinstance(job.error, (MagicMirrorError, OSError)):  # OSError: e.g. the disk is full
-                raise job.error
-            self.report({"ERROR"}, str(job.error))
-            return {"CANCELLED"}
+        failed = self._job_failed("Bake cancelled; nothing was changed", (OSError,))  # OSError: e.g. the disk is full
+        if failed:
+            return failed
         head = bpy.data.objects.get(self._head_name)
         if head is None:
             Path(job.result[2].path).unlink(missing_ok=True)
@@ -496,12 +470,8 @@ class MAGIC_MIRROR_OT_bake_caricature(ModalJobMixin, Operator):
         return {"FINISHED"}
 
 
-class MAGIC_MIRROR_PT_bake(Panel):
-    bl_idname = "MAGIC_MIRROR_PT_bake"
+class MAGIC_MIRROR_PT_bake(SidebarPanel, Panel):
     bl_label = "Bake Caricature"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Magic Mirror"
     bl_parent_id = "MAGIC_MIRROR_PT_workflow"
 
     def draw(self, context):

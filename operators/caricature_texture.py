@@ -1,6 +1,6 @@
 """``magic_mirror.caricature_texture`` and the sidebar's **Style** panel: re-style the enrolled
 head's views and fuse them into the caricature texture (engine:
-``magic_mirror_addon.texture.caricature``), without enrolling again.
+``magic_mirror_addon.caricature_texture``), without enrolling again.
 
 The result is the material "<Name> Caricature <Style>" on the head (the texture, written to a new
 ``caricature_<style>.png`` of the enrollment folder, packed into the .blend), added as a new
@@ -18,16 +18,16 @@ from bpy.props import EnumProperty, FloatProperty, PointerProperty, StringProper
 from bpy.types import Operator, Panel, PropertyGroup
 
 from ..magic_mirror_addon import media_types as media
-from .enroll import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, _load_image
+from .common import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, load_image, textured_material
 from .jobs import BackgroundJob, ModalJobMixin
-from .panels import CATEGORY
+from .panels import SidebarPanel
 
 STYLE_SETTINGS = "magic_mirror_style"
 IMAGE_EXTENSIONS = set(media.IMAGE_EXTENSIONS)
 
 
 def _engine():
-    from ..magic_mirror_addon.texture import caricature, stylize
+    from ..magic_mirror_addon.caricature_texture import pipeline as caricature, stylize
 
     return caricature, stylize
 
@@ -74,27 +74,8 @@ def own_images(folder: str) -> list[Path]:
 
 
 def caricature_material(name: str, image):
-    """A Principled material whose base colour is ``image`` through the "UVMap" UVs."""
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender 4.x; 5.0 materials always have a node tree
-        mat.use_nodes = True
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
-    if bsdf is None:
-        bsdf = nodes.new("ShaderNodeBsdfPrincipled")
-        out = next((n for n in nodes if n.type == "OUTPUT_MATERIAL"), None) or nodes.new("ShaderNodeOutputMaterial")
-        links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-    bsdf.inputs["Roughness"].default_value = 0.6
-    uv = nodes.new("ShaderNodeUVMap")
-    uv.uv_map = "UVMap"
-    uv.location = (-700, 300)
-    tex = nodes.new("ShaderNodeTexImage")
-    tex.name = tex.label = "Caricature"
-    tex.image = image
-    tex.location = (-450, 300)
-    links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-    return mat
+    """A Principled material whose base colour is ``image`` (node "Caricature") through the "UVMap" UVs."""
+    return textured_material(name, image, "Caricature", 0.6)
 
 
 def style_label(texture_path: Path) -> str:
@@ -117,7 +98,7 @@ def apply_caricature_texture(obj, texture_path: Path, label: str):
     as a new material slot of ``obj`` and assign it to every face; the other slots (the photo
     material, earlier styles) stay. Returns the material."""
     name = " ".join(x for x in (f"{label} Caricature", style_label(texture_path)) if x)
-    image = _load_image(texture_path, name)
+    image = load_image(texture_path, name)
     mat = caricature_material(name, image)
     obj.data.materials.append(mat)
     index = len(obj.data.materials) - 1
@@ -150,7 +131,7 @@ class CaricatureJob(BackgroundJob):
         if self.cancelled():
             raise caricature.CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
         path = caricature.style_texture_path(self.enrollment_dir, self.kwargs["style"])   # never an earlier file
-        caricature._write_png_atomic(path, result.texture)
+        caricature.write_png_atomic(path, result.texture)
         return path, result
 
 
@@ -199,17 +180,10 @@ class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
         return self.run_job(context, CaricatureJob(folder, **kwargs))
 
     def _finish(self, context):
-        from ..magic_mirror_addon.errors import Cancelled, MagicMirrorError
-
         job = self._job
-        if isinstance(job.error, Cancelled):
-            self.report({"WARNING"}, "Caricature texture cancelled; nothing changed")
-            return {"CANCELLED"}
-        if job.error is not None:
-            if not isinstance(job.error, (MagicMirrorError, ValueError, OSError)):
-                raise job.error
-            self.report({"ERROR"}, str(job.error))
-            return {"CANCELLED"}
+        failed = self._job_failed("Caricature texture cancelled; nothing changed", (ValueError, OSError))
+        if failed:
+            return failed
         obj = bpy.data.objects.get(self._object_name)
         if obj is None:
             self.report({"ERROR"}, f"{self._object_name} was removed while the texture was being made")
@@ -222,12 +196,8 @@ class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
         return {"FINISHED"}
 
 
-class MAGIC_MIRROR_PT_style(Panel):
-    bl_idname = "MAGIC_MIRROR_PT_style"
+class MAGIC_MIRROR_PT_style(SidebarPanel, Panel):
     bl_label = "Style"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = CATEGORY
     bl_order = 10  # below the workflow
 
     def draw(self, context):

@@ -1,5 +1,5 @@
-"""Per-view stylizers (texture/stylize.py), the person mask (texture/segment.py) and the
-caricature texture of a small real enrollment (texture/caricature.py, the `texture` CLI), on the
+"""Per-view stylizers (caricature_texture/stylize.py), the person mask (texture/segment.py) and the
+caricature texture of a small real enrollment (caricature_texture/pipeline.py, the `texture` CLI), on the
 scikit-image astronaut (public domain) and on small renders made with the engine's rasterizer."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from magic_mirror_addon.texture import stylize as st
+from magic_mirror_addon.caricature_texture import stylize as st
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +113,7 @@ def test_texture_cli_fuses_the_enrollment(enrollment_dir, tmp_path):
 
     from magic_mirror_addon.cli import main
     from magic_mirror_addon.head import load_head
-    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+    from magic_mirror_addon.texture.fill import TextureGeometry, face_texels
     from texture_helpers import symmetric_texture
 
     out = tmp_path / "photo.png"
@@ -166,8 +166,8 @@ def test_a_style_looks_the_same_on_a_small_face_as_on_a_full_frame_one():
     import cv2
     from skimage import data
 
-    from magic_mirror_addon.texture import stylize as st
-    from magic_mirror_addon.texture.caricature import stylize_head
+    from magic_mirror_addon.caricature_texture import stylize as st
+    from magic_mirror_addon.caricature_texture.pipeline import stylize_head
 
     face = data.astronaut()[20:276, 110:366]
     full = st.stylize(cv2.resize(face, (512, 512), interpolation=cv2.INTER_CUBIC), "cartoon", 1.0)
@@ -209,7 +209,7 @@ def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fr
     import cv2
     from skimage import data
 
-    from magic_mirror_addon.texture.caricature import head_box, stylize_head
+    from magic_mirror_addon.caricature_texture.pipeline import head_box, stylize_head
     from magic_mirror_dev.bench.texture import speckles
 
     src = data.astronaut()
@@ -237,8 +237,8 @@ def test_toon_is_flat_with_ink_along_the_features(enrollment_dir):
     import cv2
 
     from magic_mirror_addon.head import load_head
-    from magic_mirror_addon.texture.caricature import build_caricature_texture
-    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+    from magic_mirror_addon.caricature_texture.pipeline import build_caricature_texture
+    from magic_mirror_addon.texture.fill import TextureGeometry, face_texels
 
     head = load_head()
     size = 512

@@ -26,7 +26,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("run", type=Path)
     ap.add_argument("--npz", default="translator.npz")
-    ap.add_argument("--data", type=Path, default=Path("/work/coord/translator_data"))
+    ap.add_argument("--data", type=Path, default=ROOT / "models" / "cache" / "translator_data")
     ap.add_argument("--note", default="")
     ap.add_argument("--command", default="OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE "
                     "LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4 "
@@ -51,7 +51,7 @@ def main() -> int:
         "The VAE-CycleGAN of the paper's \"3D Style Translation\" (design: `docs/translator.md`), trained on this",
         "project's synthesized shapes on a 2-core CPU. Inference: `magic_mirror_addon/translate/network.py`",
         "(numpy; `load_translator()`). Plain arrays (npz, no pickle): the mesh hierarchy, the VAE_X encoder and",
-        "decoder, G and the VAE_Y decoder (`magic_mirror_addon/translate/export.py` lists the keys).",
+        "decoder, G and the VAE_Y decoder (`magic_mirror_dev/train/export.py` lists the keys).",
         "",
         f"- `translator.npz`: {len(data) / 1e6:.2f} MB, sha256 `{sha}`",
         f"- which model: {meta.get('note', '')}{' - ' + a.note if a.note else ''}",

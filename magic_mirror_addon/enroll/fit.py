@@ -42,10 +42,11 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..camera import Camera
+from ..camera import Camera, pixels, projection_jacobian
 from ..face.metrics import eye_corner_distance
 from ..head import landmark_groups
 from ..mesh.geometry import vertex_normals
+from ..mesh.rig import evaluate_rig
 from ..texture.color import srgb_to_linear
 from ..threads import bounded
 
@@ -141,19 +142,6 @@ def visible_vertices(vertices: np.ndarray, normals: np.ndarray, cam: Camera, *, 
     return vis, cos
 
 
-def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
-    """Similarity (s, R, t) minimising ||s R src + t - dst||^2 (Umeyama 1991)."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    a, b = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
-    D = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        D[2, 2] = -1
-    R = U @ D @ Vt
-    s = float(np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean()) if with_scale else 1.0
-    return s, R, mu_d - s * R @ mu_s
-
-
 def landmark_basis(head) -> tuple[np.ndarray, np.ndarray]:
     """Embedded landmarks of the mean head (468, 3) and their identity basis (K, 468, 3)."""
     tri = head.triangles[head.landmark_triangles]          # (468, 3) vertex ids
@@ -164,7 +152,7 @@ def landmark_basis(head) -> tuple[np.ndarray, np.ndarray]:
 
 
 def identity_shape(head, identity: np.ndarray) -> np.ndarray:
-    return (head.vertices.astype(np.float64) + np.tensordot(identity, head.identity_basis, axes=1)).astype(np.float32)
+    return evaluate_rig(head.vertices.astype(np.float64), head.identity_basis, identity).astype(np.float32)
 
 
 def focal_px(phi: float, obs: ViewObservation) -> float:
@@ -204,15 +192,9 @@ def _project_jac(P: np.ndarray, dP_dalpha: np.ndarray | None, rvec: np.ndarray, 
     log phi (M,2)."""
     R, dR = cv2.Rodrigues(rvec)
     Xc = P @ R.T + t
-    z = Xc[:, 2]
-    x, y = Xc[:, 0] / z, Xc[:, 1] / z
-    uv = np.stack([f * x + c[0], f * y + c[1]], 1)
-    # d uv / d Xc  (M, 2, 3)
-    A = np.zeros((len(P), 2, 3))
-    A[:, 0, 0] = f / z
-    A[:, 0, 2] = -f * x / z
-    A[:, 1, 1] = f / z
-    A[:, 1, 2] = -f * y / z
+    K = np.array([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]])
+    uv = pixels(Xc, K)
+    A = projection_jacobian(Xc, K)  # d uv / d Xc  (M, 2, 3)
     dXc_dr = np.stack([P @ dR[m].reshape(3, 3).T for m in range(3)], axis=2)   # (M, 3, 3)
     J_r = A @ dXc_dr
     J_t = A
@@ -292,7 +274,7 @@ class _Problem:
         a, poses, logphi = self.split(x)
         n_x = len(x)
         res, rows = [], []
-        lm_pts = self.lm_mean + np.tensordot(a, self.lm_basis, axes=1)
+        lm_pts = evaluate_rig(self.lm_mean, self.lm_basis, a)
         need_shape = any(p is not None for p in self.photo)
         verts = identity_shape(head, a).astype(np.float64) if need_shape else None
         for j, v in enumerate(self.views):
@@ -358,7 +340,7 @@ class _Problem:
 
 def _landmark_errors(prob: _Problem, x: np.ndarray) -> tuple[np.ndarray, list[Camera]]:
     a, poses, logphi = prob.split(x)
-    lm = prob.lm_mean + np.tensordot(a, prob.lm_basis, axes=1)
+    lm = evaluate_rig(prob.lm_mean, prob.lm_basis, a)
     errs, cams = [], []
     for j, v in enumerate(prob.views):
         cam = make_camera(poses[j, :3], poses[j, 3:], np.exp(logphi[v.focal_group]) * v.diagonal, v)
@@ -438,7 +420,7 @@ def fit_coarse(head, views: list[ViewObservation], *, photo_weight: float = 2.0,
         normals = vertex_normals(verts, head.triangles)
         lm_n = normals[lm_normals_tri].mean(1)
         lm_n /= np.linalg.norm(lm_n, axis=1, keepdims=True)
-        lm_pts = prob.lm_mean + np.tensordot(a, prob.lm_basis, axes=1)
+        lm_pts = evaluate_rig(prob.lm_mean, prob.lm_basis, a)
         for j, v in enumerate(views):
             # silhouette factor and Huber IRLS weight (k = 2 sigma)
             ray = cams[j].center[None] - lm_pts
@@ -530,3 +512,30 @@ def reprojection_nme(head, vertices: np.ndarray, cameras: list[Camera], views: l
         return head.landmarks_for_view(vertices, c.R, c.t) if view_correction else head.landmarks(vertices)
     return np.array([100.0 * np.linalg.norm(c.project(lm(c)) - v.landmarks, axis=1).mean() / v.scale
                      for c, v in zip(cameras, views)])
+
+
+def repose_to_landmarks(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
+                        iterations: int = 3) -> list[Camera]:
+    """Each camera's pose re-solved on the detected landmarks for a fixed shape (intrinsics kept):
+    cv2.solvePnP (iterative LM from the current pose) on the well-detected landmarks, the view
+    correction re-evaluated at each new pose. The refinement's bundle adjustment (eq:bundle) poses
+    the cameras on photo correspondences only; this puts the landmarks back on the detections."""
+    import cv2
+
+    w = base_landmark_weights(head)
+    sel = w >= 0.5 * w.max()
+    out = []
+    for cam, obs in zip(cameras, views):
+        R, t = np.asarray(cam.R, np.float64), np.asarray(cam.t, np.float64)
+        img = np.asarray(obs.landmarks, np.float64)[sel].reshape(-1, 1, 2)
+        for _ in range(iterations):
+            pts = head.landmarks_for_view(vertices, R, t).astype(np.float64)[sel].reshape(-1, 1, 3)
+            rvec = cv2.Rodrigues(R)[0]
+            ok, rvec, tvec = cv2.solvePnP(pts, img, np.asarray(cam.K, np.float64), None, rvec.copy(),
+                                          t.reshape(3, 1).copy(), useExtrinsicGuess=True,
+                                          flags=cv2.SOLVEPNP_ITERATIVE)
+            if not ok or not np.all(np.isfinite(tvec)):
+                break
+            R, t = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        out.append(Camera(np.asarray(cam.K).copy(), R, t, cam.width, cam.height))
+    return out

@@ -31,13 +31,13 @@ import numpy as np
 from ..camera import Camera
 from ..errors import EnrollmentCancelled, EnrollmentError
 from ..face.draw import write_png
-from ..face.metrics import eye_corner_distance
 from ..mesh.geometry import vertex_normals
 from ..texture.color import linear_to_srgb, srgb_to_linear
 from ..threads import bounded
-from .fit import ViewObservation, estimate_albedo_sh, fit_coarse, reprojection_nme
+from .fit import ViewObservation, camera_yaw_pitch, estimate_albedo_sh, fit_coarse, repose_to_landmarks, \
+    reprojection_nme
 from .report import REPORT_VERSION, Timer, summary, view_entry, write_report
-from .views import View, choose_video_views, load_photo_views, observations
+from .views import View, choose_video_views, load_photo_views, observations, view_masks
 
 # Different-person test: a view's landmarks under another view's identity (its pose refitted) are
 # this much worse (NME points) than under its own. Measured on renders: same person 0.4-1.0 (frontal
@@ -234,8 +234,11 @@ def _detect_views(run: _Run, photos: list[Path], video: Path | None, views: int,
         run.progress(0.12, f"choosing {views} views from {Path(video).name}")
         with run.timer.step("choose_views"):
             try:
+                notes: list[str] = []
                 vv = choose_video_views(Path(video), head, landmarker, views, should_cancel=run.should_cancel,
-                                        on_step=lambda i: run.progress(0.12 + 0.03 * min(i / 600, 1.0), f"video frame {i}"))
+                                        on_step=lambda i: run.progress(0.12 + 0.03 * min(i / 600, 1.0), f"video frame {i}"),
+                                        notes=notes)
+                run.warnings += notes
             except EnrollmentCancelled:
                 raise
             except Exception as e:  # MediaError and decoder failures
@@ -274,7 +277,13 @@ def _coarse_fit(run: _Run, head, all_views: list[View], photo_weight: float):
             id_info = identity_check(head, obs)
         for v, info in zip(used, id_info):
             v.extra.update({k: info[k] for k in ("identity_residual_percent",) if k in info})
-            if info.get("different_person"):
+            if info.get("different_person") and _same_video_track(v, used):
+                # frames followed through one video without a loss or cut are one person: a frame
+                # that fits the others poorly is kept, with a warning (motion blur, expression)
+                run.warnings.append(f"{v.source}: fits the other frames poorly (identity residual "
+                                    f"{info['identity_residual_percent']:.2f} NME points); kept, as the same "
+                                    "person was followed through the video")
+            elif info.get("different_person"):
                 # an expressive view of the same person can score high too, but a smiling stranger
                 # scores as high (measured: 1.9 vs 2.5 NME points): both are left out
                 expressive = any(w.startswith(("mouth open", "eyes (nearly) closed")) for w in v.warnings)
@@ -293,9 +302,31 @@ def _coarse_fit(run: _Run, head, all_views: list[View], photo_weight: float):
     return coarse, obs
 
 
-def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool):
+def _same_video_track(view, used) -> bool:
+    """Whether another used view is a frame of the same video, followed without a loss or cut."""
+    seg = view.extra.get("video_segment")
+    return seg is not None and any(u is not view and u.path == view.path and u.extra.get("video_segment") == seg
+                                   for u in used)
+
+
+# The refinement must never fit the landmarks worse than the coarse fit: per view and overall the
+# refined reprojection NME may exceed the coarse one by at most this factor, else the coarse fit is kept.
+REFINE_TOLERANCE = 1.02
+
+
+def refinement_accepted(coarse_nme: np.ndarray, refined_nme: np.ndarray,
+                        tolerance: float = REFINE_TOLERANCE) -> tuple[bool, list[int]]:
+    """(accepted, the views the refinement made worse than ``tolerance`` x their coarse NME)."""
+    coarse_nme, refined_nme = np.asarray(coarse_nme, float), np.asarray(refined_nme, float)
+    worse = [int(k) for k in np.flatnonzero(refined_nme > tolerance * coarse_nme)]
+    overall_worse = float(refined_nme.mean()) > tolerance * float(coarse_nme.mean())
+    return not worse and not overall_worse, worse
+
+
+def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, sources: list[str]):
     """Step 3: the multi-view refinement (eq:correspondence, eq:bundle, Laplacian deformation).
-    Returns (neutral, cameras, refinement stats or None)."""
+    A refinement that fits any view's landmarks worse than the coarse fit (REFINE_TOLERANCE) is
+    dropped for the coarse fit, with a warning. Returns (neutral, cameras, refinement stats or None)."""
     if len(obs) == 1:
         run.warnings.append("only one view: the depth of the face is guessed from the head model; "
                             "add photos from the side (about 30 degrees left and right) for a faithful shape")
@@ -309,8 +340,63 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool):
         if ref.stats.get("points", 0) == 0:
             run.warnings.append("the multi-view refinement found no reliable correspondences between the views "
                                 "(blurry, textureless or very different photos?): the shape is the coarse fit")
+        coarse_nme = reprojection_nme(head, coarse.vertices, coarse.cameras, obs)
+        if ref.stats.get("points", 0):
+            vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras,
+                                                                     ref.vertices, ref.cameras, obs, coarse_nme)
+        else:
+            vertices, cameras, scale = ref.vertices, ref.cameras, 1.0
+            refined_nme = reprojection_nme(head, vertices, cameras, obs)
     run.check()
-    return ref.vertices, ref.cameras, ref.stats
+    stats = dict(ref.stats, coarse_nme_percent=[round(float(x), 3) for x in coarse_nme],
+                 refined_nme_percent=[round(float(x), 3) for x in refined_nme], refinement_scale=round(scale, 2))
+    accepted, worse = refinement_accepted(coarse_nme, refined_nme)
+    stats["fallback"] = not accepted
+    if not accepted:
+        named = ", ".join(f"{sources[k]} ({refined_nme[k]:.2f} % against {coarse_nme[k]:.2f} %)" for k in worse) \
+            or f"overall ({refined_nme.mean():.2f} % against {coarse_nme.mean():.2f} %)"
+        run.warnings.append(f"the multi-view refinement fitted the landmarks worse than the coarse fit in {named}: "
+                            "the shape is the coarse fit (photos with very different lighting, focus or expression "
+                            "confuse the refinement)")
+        return coarse.vertices, coarse.cameras, stats
+    if scale < 1.0:
+        run.warnings.append(f"the multi-view refinement was applied at {100 * scale:.0f} %: in full it would have "
+                            "fitted some view's landmarks worse than the coarse fit")
+    return vertices, cameras, stats
+
+
+REFINE_SCALES = tuple(np.round(np.linspace(1.0, 0.1, 10), 2))
+
+
+def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, refined_vertices: np.ndarray,
+                     refined_cameras: list, obs: list[ViewObservation], coarse_nme: np.ndarray):
+    """The largest share beta of the refinement's shape change (coarse + beta (refined - coarse), beta
+    in REFINE_SCALES) whose landmark fit is within REFINE_TOLERANCE of the coarse fit in every view,
+    each view posed on the landmarks again (repose_to_landmarks, from eq:bundle's pose or the coarse
+    one, whichever fits better; the bundle's focal kept). Returns (vertices, cameras, NME per view,
+    beta); beta = 1 with the full refinement's figures when no share passes (the caller falls back)."""
+    first = None
+    for beta in REFINE_SCALES:
+        v = (coarse_vertices + beta * (refined_vertices - coarse_vertices)).astype(np.float32)
+        starts = [refined_cameras, [Camera(r.K, c.R, c.t, c.width, c.height)
+                                    for r, c in zip(refined_cameras, coarse_cameras)]]
+        if beta == 1.0:
+            starts.insert(0, None)   # eq:bundle's own cameras, unchanged
+        best_cams, best_nme = None, None
+        for start in starts:
+            cams = refined_cameras if start is None else repose_to_landmarks(head, v, start, obs)
+            nme = reprojection_nme(head, v, cams, obs)
+            if best_nme is None:
+                best_cams, best_nme = list(cams), nme
+            else:
+                better = nme < best_nme
+                best_cams = [c if b else o for c, o, b in zip(cams, best_cams, better)]
+                best_nme = np.where(better, nme, best_nme)
+        if first is None:
+            first = (v, best_cams, best_nme, float(beta))
+        if refinement_accepted(coarse_nme, best_nme)[0]:
+            return v, best_cams, best_nme, float(beta)
+    return first
 
 
 def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool):
@@ -334,13 +420,41 @@ def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lid
     return neutral, view_landmarks, eyeballs, eye_error, iris
 
 
-def _warn_narrow_views(run: _Run, cameras) -> None:
-    if len(cameras) >= 2:
-        from .fit import camera_yaw_pitch
-        yaws = [camera_yaw_pitch(c)[0] for c in cameras]
-        if max(yaws) - min(yaws) < 15.0:
-            run.warnings.append(f"the views cover only {max(yaws) - min(yaws):.0f} degrees of head turn: the depth of the "
-                                "face is poorly determined; add views from about 30 degrees left and right")
+NARROW_YAW_DEG = 20.0     # views spanning less head turn than this leave the depth poorly determined
+SIDE_YAW_DEG = 12.0       # a view turned more than this shows one side of the face
+POOR_FIT_NME = 3.0        # a view whose NME exceeds this and POOR_FIT_RATIO x the others' median ...
+POOR_FIT_RATIO = 2.0      # ... is suspected of a strong expression or an occlusion
+
+
+def view_coverage_warnings(yaws: list[float]) -> list[str]:
+    """Warnings on the head turn the views cover (yaw: orbit_camera's convention, positive = the
+    camera on the subject's left): every view on one side (and which to add), or too narrow a span."""
+    out = []
+    yaws = [float(y) for y in yaws]
+    if yaws and (all(y > SIDE_YAW_DEG for y in yaws) or all(y < -SIDE_YAW_DEG for y in yaws)):
+        side, other = ("left", "right") if yaws[0] > 0 else ("right", "left")
+        out.append(f"every photo shows the person's {side} side (yaw {min(yaws):+.0f} to {max(yaws):+.0f} degrees): "
+                   f"their {other} side is mirrored from it; add a photo from the front and one from their {other} "
+                   "side (about 30 degrees) for a faithful head and texture")
+    if len(yaws) >= 2 and max(yaws) - min(yaws) < NARROW_YAW_DEG:
+        out.append(f"the views cover only {max(yaws) - min(yaws):.0f} degrees of head turn: the depth of the face is "
+                   "poorly determined; add views from about 30 degrees left and right")
+    return out
+
+
+def poor_fit_warnings(nme: np.ndarray, sources: list[str]) -> list[str]:
+    """A view whose landmarks the fitted head explains much worse than the others'."""
+    nme = np.asarray(nme, float)
+    if len(nme) < 2:
+        return []
+    out = []
+    for k, x in enumerate(nme):
+        others = float(np.median(np.delete(nme, k)))
+        if x > POOR_FIT_NME and x > POOR_FIT_RATIO * others:
+            out.append(f"{sources[k]}: the head fits this view poorly (NME {x:.2f} % against {others:.2f} % for the "
+                       "others): a strong expression, or something in front of the face (hair, a hand, glasses)? "
+                       "Replace it with a neutral, unobstructed photo")
+    return out
 
 
 def _blendshapes(run: _Run, head, neutral) -> np.ndarray:
@@ -357,8 +471,6 @@ def _textures(run: _Run, head, neutral, cameras, obs: list[ViewObservation], vie
               person_masks: bool):
     """Step 5: SH lighting per view, the photo texture and the albedo (eq:rendering divided out).
     Returns (PhotoTexture, albedo RGB, sh (N,9,3))."""
-    from . import eyes as eyes_mod
-
     run.progress(0.8, "baking the photo texture")
     with run.timer.step("texture"):
         from ..texture.photo import bake_photo_texture
@@ -366,18 +478,14 @@ def _textures(run: _Run, head, neutral, cameras, obs: list[ViewObservation], vie
         normals = vertex_normals(neutral.astype(np.float64), head.triangles)
         _, sh = estimate_albedo_sh(neutral.astype(np.float64), normals, cameras, images, head)
         # the photos' eyes (iris, sclera) belong on the eyeballs: lid texels that land inside a
-        # detected eye contour are unseen there and filled from the skin around
-        masks = [~eyes_mod.eye_masks(lm, c.width, c.height, eyes_mod.EYE_MASK_GROW * eye_corner_distance(lm))
-                 for lm, c in zip(view_landmarks, cameras)]
-        if person_masks:  # only the person goes into the texture (not the wall behind an ear)
-            from ..texture.segment import person_mask
-            masks = [m & person_mask(img) for m, img in zip(masks, images)]
+        # detected eye contour are unseen there and filled from the skin around; only the person
+        # goes into the texture (not the wall behind an ear)
+        masks = view_masks(images, view_landmarks, person=person_masks)
         photo = bake_photo_texture(neutral, head.triangles, head.uv, head.triangle_uv,
                                    list(zip(images, cameras)), size=texture_size, view_masks=masks)
         # what no view saw: the mirror texel where that one was seen, else the skin tone, blended
         # in the gradient domain
-        from ..texture.caricature import fill_unseen
-        from ..texture.fuse import TextureGeometry
+        from ..texture.fill import TextureGeometry, fill_unseen
         photo.texture = fill_unseen(photo.texture, photo.coverage > 0, TextureGeometry.from_head(head, neutral))
         albedo = albedo_texture(photo, neutral, head.triangles, head.uv, head.triangle_uv, sh)
     run.check()
@@ -447,10 +555,16 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     all_views = _detect_views(run, photos, video, views, head, landmarker)
     coarse, obs = _coarse_fit(run, head, all_views, photo_weight)
     used = [v for v in all_views if v.used]
-    neutral, cameras, refine_stats = _refine(run, head, coarse, obs, refine)
+    neutral, cameras, refine_stats = _refine(run, head, coarse, obs, refine, [v.source for v in used])
     neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids)
     nme = reprojection_nme(head, neutral, cameras, obs)
-    _warn_narrow_views(run, cameras)
+    run.warnings += view_coverage_warnings([camera_yaw_pitch(c)[0] for c in cameras])
+    run.warnings += poor_fit_warnings(nme, [v.source for v in used])
+    if video is not None:
+        asked = sum(1 for v in used if v.path == Path(video))
+        if asked < views and not any("views asked for" in w for w in run.warnings):
+            run.warnings.append(f"{Path(video).name}: {asked} of the {views} views asked for were used "
+                                "(the others were left out: see the views' reasons)")
     deltas = _blendshapes(run, head, neutral)
     photo, albedo, sh = _textures(run, head, neutral, cameras, obs, view_landmarks, texture_size, person_masks)
 
@@ -481,7 +595,8 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
         "version": REPORT_VERSION,
         "views": entries,
         "views_used": len(used),
-        "refined": refine_stats is not None,
+        "refined": refine_stats is not None and not refine_stats.get("fallback", False),
+        "refinement_fallback": bool(refine_stats and refine_stats.get("fallback")),
         "refinement": refine_stats,
         "coarse_reprojection_nme_percent": round(float(np.mean(coarse.nme)), 3),
         "reprojection_nme_percent": round(float(np.mean(nme)), 3),

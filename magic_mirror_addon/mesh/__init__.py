@@ -1,6 +1,8 @@
-"""Sparse triangle-mesh helpers shared by the enrollment stages (refinement, blendshapes, texture).
+"""Triangle-mesh helpers shared by every stage (numpy + scipy.sparse).
 
 ``geometry``: normals, areas, edges, adjacency, connected components.
+``align``: similarity alignment of point sets (Umeyama).
+``rig``: a neutral plus weighted deltas (blendshapes, identity bases), the one rig kernel.
 ``laplacian``: cotangent Laplacian / gradient operator and Laplacian surface editing.
 """
 

@@ -119,7 +119,7 @@ def _enroll_subject(work: Path) -> Path:
 
 def _face_crop(img: np.ndarray, head) -> np.ndarray:
     """The face chart's bounding box of a texture (for the figure)."""
-    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+    from magic_mirror_addon.texture.fill import TextureGeometry, face_texels
 
     s = img.shape[0]
     face = face_texels(TextureGeometry.from_head(head), s)
@@ -138,8 +138,8 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
 def run(args) -> list[Row]:
     from magic_mirror_addon.head import load_head
     from magic_mirror_addon.texture.atlas import texel_graph
-    from magic_mirror_addon.texture.caricature import build_caricature_texture
-    from magic_mirror_addon.texture.fuse import TextureGeometry, face_texels
+    from magic_mirror_addon.caricature_texture.pipeline import build_caricature_texture
+    from magic_mirror_addon.texture.fill import TextureGeometry, face_texels
 
     head = load_head()
     work = Path(tempfile.mkdtemp(prefix="mm_bench_texture_"))
@@ -167,7 +167,7 @@ def run(args) -> list[Row]:
         coverage = 100.0 * float((ours.fused.seen & face).sum()) / float(face.sum())
 
         # speckles of every style beside the photo's, on the same fused 2048 texture pipeline
-        from magic_mirror_addon.texture.stylize import available_styles
+        from magic_mirror_addon.caricature_texture.stylize import available_styles
 
         speck = {}
         for name in available_styles():
@@ -199,7 +199,7 @@ def run(args) -> list[Row]:
 def _figure(path: Path, subject: Path, head, results, score) -> None:
     """Row 1: the frontal view in each style; row 2: the fused face texture of each style;
     row 3: ours / best view / single view (cartoon), label boundaries in cyan."""
-    from magic_mirror_addon.texture.caricature import build_caricature_texture
+    from magic_mirror_addon.caricature_texture.pipeline import build_caricature_texture
 
     ref = _reference_image()
     tiles_view, tiles_tex = [], []
@@ -250,7 +250,7 @@ def _reference_image() -> np.ndarray:
     (oil style, strong colours): the figure's reference style."""
     from skimage import data
 
-    from magic_mirror_addon.texture.stylize import oil
+    from magic_mirror_addon.caricature_texture.stylize import oil
 
     img = data.coffee()
     return oil(img, brush=1.5)

@@ -1,5 +1,5 @@
 """``texture --subject SUBJECT_DIR --style NAME [--strength S] [--reference IMG | --images IMG...] -o TEXTURE.png``:
-the caricature texture of an enrollment (texture/caricature.py)."""
+the caricature texture of an enrollment (caricature_texture/pipeline.py)."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def _params(items: list[str]) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import MagicMirrorError
-    from .caricature import build_caricature_texture, style_texture_path, _write_png_atomic
+    from .pipeline import build_caricature_texture, style_texture_path, write_png_atomic
 
     style = args.style
     if args.reference is not None and style == "cartoon":
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
                                           on_progress=lambda f, m: print(f"[{100 * f:3.0f}%] {m}", file=sys.stderr))
         out = args.output or style_texture_path(args.subject, style)
         out.parent.mkdir(parents=True, exist_ok=True)
-        _write_png_atomic(out, result.texture)
+        write_png_atomic(out, result.texture)
     except (MagicMirrorError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
