@@ -285,7 +285,7 @@ def lid_triangles(head: HeadModel, side: int, rings: int = LID_RINGS) -> np.ndar
     vertex 1 to ``rings`` edges from the eye hole (the hole's own loop curls back into the socket
     behind the eyeball and is left out)."""
     loops, _ = _loops(head)
-    d = _ring_distance(head, loops[side], rings)
+    d = ring_distance(head, loops[side], rings)
     tri = head.triangles
     dt = d[tri]
     return tri[(dt >= 1).all(1) & (dt <= rings).all(1)]
