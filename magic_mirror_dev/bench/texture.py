@@ -37,7 +37,7 @@ from . import Row
 
 SIZE = 2048
 STYLE = "cartoon"
-FIGURE_STYLES = ["photo", "cartoon", "oil", "pencil", "watercolour", "reference"]
+FIGURE_STYLES = ["photo", "toon", "cartoon", "oil", "pencil", "watercolour", "comic", "reference"]
 
 
 def add_arguments(parser) -> None:
