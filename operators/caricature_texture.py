@@ -11,6 +11,7 @@ timer-driven modal handler shows the progress; Esc cancels and nothing changes. 
 loop (scripts, tests) it runs in the calling thread. One run is one undo step.
 """
 
+import os
 from pathlib import Path
 
 import bpy
@@ -18,6 +19,8 @@ from bpy.props import EnumProperty, FloatProperty, PointerProperty, StringProper
 from bpy.types import Operator, Panel, PropertyGroup
 
 from ..magic_mirror_addon import media_types as media
+from ..magic_mirror_addon.atomic import temp_path
+from ..magic_mirror_addon.errors import MagicMirrorError
 from .common import ENROLLMENT_PROPERTY, SUBJECT_PROPERTY, load_image, textured_material
 from .jobs import BackgroundJob, ModalJobMixin
 from .panels import SidebarPanel
@@ -93,11 +96,11 @@ def style_label(texture_path: Path) -> str:
     return (styles[name].label if name in styles else name.replace("_", " ").title()) + suffix
 
 
-def apply_caricature_texture(obj, texture_path: Path, label: str):
+def apply_caricature_texture(obj, texture_path: Path, label: str, named_after: Path | None = None):
     """Add "<label> Caricature <Style>" (the texture packed; named after the style of its file)
     as a new material slot of ``obj`` and assign it to every face; the other slots (the photo
     material, earlier styles) stay. Returns the material."""
-    name = " ".join(x for x in (f"{label} Caricature", style_label(texture_path)) if x)
+    name = " ".join(x for x in (f"{label} Caricature", style_label(named_after or texture_path)) if x)
     image = load_image(texture_path, name)
     mat = caricature_material(name, image)
     obj.data.materials.append(mat)
@@ -115,7 +118,11 @@ def enrollment_of(obj) -> Path | None:
 
 
 class CaricatureJob(BackgroundJob):
-    """One caricature texture (engine only, no Blender data) that a modal operator polls."""
+    """One caricature texture (engine only, no Blender data) that a modal operator polls.
+
+    The PNG is written beside its final name (a new ``caricature_<style>.png``) under a temporary
+    name (``staged``); the operator renames it into place only once the material is made (texture +
+    material: all or nothing), and removes it otherwise."""
 
     thread_name = "magic-mirror-caricature"
 
@@ -131,8 +138,15 @@ class CaricatureJob(BackgroundJob):
         if self.cancelled():
             raise caricature.CaricatureTextureCancelled("caricature texture cancelled; nothing was written")
         path = caricature.style_texture_path(self.enrollment_dir, self.kwargs["style"])   # never an earlier file
-        caricature.write_png_atomic(path, result.texture)
+        self.staged = temp_path(path)
+        caricature.write_png_atomic(self.staged, result.texture)
         return path, result
+
+    staged: Path | None = None
+
+    def discard(self) -> None:
+        if self.staged is not None:
+            self.staged.unlink(missing_ok=True)
 
 
 class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
@@ -183,13 +197,28 @@ class MAGIC_MIRROR_OT_caricature_texture(ModalJobMixin, Operator):
         job = self._job
         failed = self._job_failed("Caricature texture cancelled; nothing changed", (ValueError, OSError))
         if failed:
+            job.discard()
             return failed
         obj = bpy.data.objects.get(self._object_name)
         if obj is None:
+            job.discard()
             self.report({"ERROR"}, f"{self._object_name} was removed while the texture was being made")
             return {"CANCELLED"}
         path, result = job.result
-        mat = apply_caricature_texture(obj, path, self._label)
+        try:
+            mat = apply_caricature_texture(obj, job.staged, self._label, named_after=path)
+        except MagicMirrorError as exc:
+            job.discard()
+            self.report({"ERROR"}, f"The caricature texture was not applied ({exc}); nothing changed")
+            return {"CANCELLED"}
+        image = mat.node_tree.nodes["Caricature"].image
+        try:
+            os.replace(job.staged, path)  # the material is made: now the texture file takes its (new) name
+            image.filepath_raw = str(path)  # packed; the name on disk is the final one
+        except OSError as exc:
+            job.discard()
+            self.report({"WARNING"}, f"The texture is applied (packed in the .blend) but {path} was not updated "
+                                     f"({exc.strerror or exc}): bake uses the file, make the texture again")
         chosen = f" (nearest built-in style: {result.style})" if job.kwargs["style"] == "reference" else ""
         self.report({"INFO"}, f'"{mat.name}" on {obj.name}: style {job.kwargs["style"]}{chosen}, '
                               f'{result.texture.shape[0]} px, {result.timings.get("total_s", 0):.1f} s; saved {path}')

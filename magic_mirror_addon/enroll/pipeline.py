@@ -69,6 +69,9 @@ class Enrollment:
 
 
 VIEWS_DIR = "views"
+# what every enrollment.npz holds (load_enrollment refuses a file without them)
+ENROLLMENT_KEYS = ("neutral", "expression_deltas", "expression_names", "identity", "camera_K", "camera_R", "camera_t",
+                   "image_sizes", "sh")
 
 
 def view_image_paths(path: Path, n_views: int) -> list[Path] | None:
@@ -83,19 +86,32 @@ def load_enrollment(path: Path | str) -> Enrollment:
     npz = path / "enrollment.npz"
     if not npz.is_file():
         raise EnrollmentError(f"{path} is not an enrollment folder (no enrollment.npz): run `enroll` first")
-    d = np.load(npz, allow_pickle=False)
+    from ..checks import ArgumentError, load_npz
+
+    try:
+        d = load_npz(npz, ENROLLMENT_KEYS, "an enrollment", "enroll the person again (`enroll PHOTO... -o FOLDER`)")
+    except ArgumentError as exc:
+        raise EnrollmentError(str(exc)) from exc
     sizes = d["image_sizes"]
+    n_v = len(d["neutral"])
+    if d["neutral"].ndim != 2 or d["expression_deltas"].shape[1:] != (n_v, 3) or not np.isfinite(d["neutral"]).all() \
+            or not np.isfinite(d["expression_deltas"]).all() or len(d["expression_names"]) != len(d["expression_deltas"]):
+        raise EnrollmentError(f"{npz} is damaged (neutral {d['neutral'].shape}, expressions "
+                              f"{d['expression_deltas'].shape}, or non-finite values): enroll the person again")
     cams = [Camera(d["camera_K"][i], d["camera_R"][i], d["camera_t"][i], int(sizes[i][0]), int(sizes[i][1]))
             for i in range(len(sizes))]
     report_path = path / "report.json"
-    report = json.loads(report_path.read_text()) if report_path.is_file() else {}
+    try:
+        report = json.loads(report_path.read_text()) if report_path.is_file() else {}
+    except (OSError, ValueError):  # the report is for reading only: a damaged one does not stop the work
+        report = {}
     return Enrollment(path=path, neutral=d["neutral"], expression_deltas=d["expression_deltas"],
                       expression_names=[str(n) for n in d["expression_names"]], identity=d["identity"],
                       cameras=cams, sh=d["sh"], photo_texture_path=path / "photo_texture.png",
                       albedo_texture_path=path / "albedo_texture.png", report=report,
-                      coarse_neutral=d["coarse_neutral"] if "coarse_neutral" in d.files else None,
+                      coarse_neutral=d.get("coarse_neutral"),
                       **{k: d[k] for k in ("view_landmarks", "eyeball_centers", "eyeball_radius", "iris_rgb")
-                         if k in d.files},
+                         if k in d},
                       view_paths=view_image_paths(path, len(cams)))
 
 
@@ -116,6 +132,13 @@ def _check_writable(out_dir: Path) -> None:
     if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
         raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({anc} is not a folder you can write to): "
                               "choose another output folder")
+    from ..checks import ArgumentError, writable_output
+
+    try:  # the permission bits do not tell everything (root, a read-only mount): a real probe
+        writable_output("-o", out_dir, folder=True)
+    except ArgumentError:
+        raise EnrollmentError(f"cannot write the enrollment into {out_dir} ({anc} refuses new files): "
+                              "choose another output folder") from None
 
 
 def _commit(tmp: Path, out_dir: Path, overwrite: bool) -> None:
@@ -378,24 +401,31 @@ def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, re
     first = None
     for beta in REFINE_SCALES:
         v = (coarse_vertices + beta * (refined_vertices - coarse_vertices)).astype(np.float32)
-        starts = [refined_cameras, [Camera(r.K, c.R, c.t, c.width, c.height)
-                                    for r, c in zip(refined_cameras, coarse_cameras)]]
-        if beta == 1.0:
-            starts.insert(0, None)   # eq:bundle's own cameras, unchanged
-        best_cams, best_nme = None, None
-        for start in starts:
-            cams = refined_cameras if start is None else repose_to_landmarks(head, v, start, obs)
-            nme = reprojection_nme(head, v, cams, obs)
-            if best_nme is None:
-                best_cams, best_nme = list(cams), nme
-            else:
-                better = nme < best_nme
-                best_cams = [c if b else o for c, o, b in zip(cams, best_cams, better)]
-                best_nme = np.where(better, nme, best_nme)
+        # two families of cameras, each with one focal for all views: eq:bundle's focal (its poses,
+        # or each view re-posed from its bundle or its coarse pose) and the coarse fit's (its poses
+        # or re-posed)
+        bundle = [refined_cameras] if beta == 1.0 else []
+        bundle += [repose_to_landmarks(head, v, refined_cameras, obs),
+                   repose_to_landmarks(head, v, [Camera(r.K, c.R, c.t, c.width, c.height)
+                                                 for r, c in zip(refined_cameras, coarse_cameras)], obs)]
+        families = [bundle, [coarse_cameras, repose_to_landmarks(head, v, coarse_cameras, obs)]]
+        picks = []
+        for family in families:
+            best_cams, best_nme = None, None
+            for cams in family:
+                nme = reprojection_nme(head, v, cams, obs)
+                if best_nme is None:
+                    best_cams, best_nme = list(cams), nme
+                else:
+                    better = nme < best_nme
+                    best_cams = [c if b else o for c, o, b in zip(cams, best_cams, better)]
+                    best_nme = np.where(better, nme, best_nme)
+            picks.append((best_cams, best_nme))
         if first is None:
-            first = (v, best_cams, best_nme, float(beta))
-        if refinement_accepted(coarse_nme, best_nme)[0]:
-            return v, best_cams, best_nme, float(beta)
+            first = (v, *picks[0], float(beta))
+        for cams, nme in picks:
+            if refinement_accepted(coarse_nme, nme)[0]:
+                return v, cams, nme, float(beta)
     return first
 
 
