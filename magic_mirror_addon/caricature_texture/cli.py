@@ -26,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="a parameter of the style (e.g. --param levels=6 for cartoon); repeatable")
     p.add_argument("-o", "--output", type=Path, default=None,
-                   help="output PNG (default: SUBJECT_DIR/caricature_texture.png)")
+                   help="output PNG (default: a new SUBJECT_DIR/caricature_<style>.png; earlier ones are kept)")
     p.set_defaults(func=run)
 
 
@@ -49,7 +49,7 @@ def _params(items: list[str]) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import MagicMirrorError
-    from .pipeline import TEXTURE_FILE, build_caricature_texture, write_png_atomic
+    from .pipeline import build_caricature_texture, style_texture_path, write_png_atomic
 
     from .. import checks
 
@@ -60,13 +60,13 @@ def run(args: argparse.Namespace) -> int:
     checks.existing_file("--reference", args.reference, "caricature or painting to take the look from (a picture)")
     for image in args.images or ():
         checks.existing_file("--images", image, "stylized view (a picture)")
-    out = args.output or args.subject / TEXTURE_FILE
-    checks.writable_output("-o", out, inputs=[args.reference, *(args.images or ())])
     style = args.style
     if args.reference is not None and style == "cartoon":
         style = "reference"
     if args.images and style == "cartoon":
         style = "images"
+    out = args.output or style_texture_path(args.subject, style)   # a new file per run: none overwritten
+    checks.writable_output("-o", out, inputs=[args.reference, *(args.images or ())])
     try:
         params = _params(args.param)
         for name, value in params.items():

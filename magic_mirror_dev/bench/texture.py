@@ -15,6 +15,8 @@ Seam score: the mean colour jump (RGB Euclidean distance, 0-255) between neighbo
 across label boundaries (4-neighbours with different labels, either view or fill) and across UV
 chart boundaries (texel pairs neighbouring on the surface), each method over its own boundaries.
 Coverage: the share of the face's texels some view sees (after the person masks).
+Speckles: small isolated dark blobs per 10k face texels (``speckles``) of every style's texture,
+beside the photo texture's (the floor).
 texture_seconds: make the texture of 5 views into 2048x2048, end to end (masks, stylize,
 projection, fusion), first call in the process (cold caches), and a second call (warm).
 ``--figure PATH`` also writes the docs picture (every style; ours beside best-view and single-view).
@@ -35,7 +37,7 @@ from . import Row
 
 SIZE = 2048
 STYLE = "cartoon"
-FIGURE_STYLES = ["photo", "cartoon", "oil", "pencil", "watercolour", "reference"]
+FIGURE_STYLES = ["photo", "toon", "cartoon", "oil", "pencil", "watercolour", "comic", "reference"]
 
 
 def add_arguments(parser) -> None:
@@ -56,6 +58,40 @@ def seam_score(texture: np.ndarray, labels: np.ndarray, seams: np.ndarray) -> tu
     jumps.append(np.linalg.norm(flat[seams[:, 0]] - flat[seams[:, 1]], axis=1))
     j = np.concatenate(jumps)
     return float(j.mean()) if j.size else 0.0, int(j.size)
+
+
+SPECKLE_SIZE = 1024        # speckles are counted on the texture resized to this
+SPECKLE_DARK = 0.75        # a texel is dark below this x the median of its neighbourhood
+SPECKLE_MAX_AREA = 40      # texels at SPECKLE_SIZE: a blob up to ~7 texels across (~1.5 mm of face)
+
+
+def speckles(texture: np.ndarray, face: np.ndarray) -> float:
+    """Small isolated dark blobs per 10k face texels: the texture's grey level at SPECKLE_SIZE,
+    texels darker than SPECKLE_DARK x the median of a 21-texel (~5 mm) neighbourhood, their
+    8-connected components of 2 to SPECKLE_MAX_AREA texels inside the face (its chart edge left
+    out by 3 texels) that are isolated (the 2-texel ring round them is light: its 20th percentile
+    at least 0.85x the neighbourhood median). An ink line or a shadow region is one large
+    component, a fragment along its edge is not isolated; a fleck of thresholded noise counts."""
+    t = cv2.resize(texture, (SPECKLE_SIZE, SPECKLE_SIZE), interpolation=cv2.INTER_AREA)
+    f = cv2.resize(face.astype(np.uint8), (SPECKLE_SIZE, SPECKLE_SIZE), interpolation=cv2.INTER_NEAREST)
+    f = cv2.erode(f, np.ones((7, 7), np.uint8)) > 0
+    grey = cv2.cvtColor(t, cv2.COLOR_RGB2GRAY)
+    ref = cv2.medianBlur(grey, 21).astype(np.float32)
+    dark = ((grey.astype(np.float32) < SPECKLE_DARK * ref) & f).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+    g = grey.astype(np.float32)
+    count = 0
+    for i in range(1, n):
+        if not 2 <= stats[i, cv2.CC_STAT_AREA] <= SPECKLE_MAX_AREA:
+            continue
+        x, y, w, h = stats[i, :4]
+        x0, y0 = max(x - 3, 0), max(y - 3, 0)
+        comp = (lab[y0:y + h + 3, x0:x + w + 3] == i).astype(np.uint8)
+        ring = (cv2.dilate(comp, np.ones((5, 5), np.uint8)) > 0) & (comp == 0)
+        # isolated: light all round (a fragment along the edge of an ink line or a shadow is not)
+        if np.percentile(g[y0:y + h + 3, x0:x + w + 3][ring], 20) >= 0.85 * float(ref[y + h // 2, x + w // 2]):
+            count += 1
+    return 1e4 * count / max(int(f.sum()), 1)
 
 
 def _boundaries(labels: np.ndarray) -> np.ndarray:
@@ -130,6 +166,14 @@ def run(args) -> list[Row]:
         face = face_texels(geo, SIZE)
         coverage = 100.0 * float((ours.fused.seen & face).sum()) / float(face.sum())
 
+        # speckles of every style beside the photo's, on the same fused 2048 texture pipeline
+        from magic_mirror_addon.caricature_texture.stylize import available_styles
+
+        speck = {}
+        for name in available_styles():
+            print(f"[bench texture] speckles: {name}", file=sys.stderr, flush=True)
+            speck[name] = speckles(build_caricature_texture(subject, name, 1.0, size=SIZE, head=head).texture, face)
+
         if args.figure is not None:
             _figure(args.figure, subject, head, results, score)
     finally:
@@ -143,6 +187,10 @@ def run(args) -> list[Row]:
         Row("seam_single_view_poisson", score["single_view_poisson"][0], "RGB", "frontal view, Poisson-integrated like ours"),
         Row("seam_ratio_ours_vs_best_view", so / sb if sb else None, "", "target <= 0.5"),
         Row("coverage_pct", coverage, "%", "face texels some view sees (5 views, person-masked)"),
+        *[Row(f"speckles_{name}", v, "per 10k face texels",
+              "floor: the photo texture" if name == "photo" else
+              f"target <= 1.0 and <= 1.5 x speckles_photo = {1.5 * speck['photo']:.2f}")
+          for name, v in speck.items()],
         Row("texture_seconds", cold, "s", f"target <= 10 (5 views -> {SIZE}^2, first call); {ours.timings}"),
         Row("texture_seconds_warm", warm, "s", "second call in the same process"),
     ]
