@@ -131,7 +131,8 @@ def _check_writable(out_dir: Path) -> None:
     try:
         writable_output("-o", out_dir, folder=True)
     except ArgumentError as exc:
-        raise EnrollmentError(f"cannot write the enrollment into {out_dir}: {exc}") from None
+        why = str(exc).split(": cannot write there ", 1)[-1].split(": choose another", 1)[0]
+        raise EnrollmentError(f"cannot write the enrollment into {out_dir} {why}: choose another output folder") from None
 
 
 def _commit(tmp: Path, out_dir: Path, overwrite: bool) -> None:
