@@ -24,14 +24,13 @@ import numpy as np
 from ..paths import MODELS_DIR, read_arrays
 from .errors import TranslatorError
 from .hierarchy import Hierarchy
-from .regions import strength_map
+from .regions import StrengthsMixin
 from .smoothing import SMOOTH_MU, LatentSmoother
 
 TRANSLATOR_DIR = MODELS_DIR / "translator"
 TRANSLATOR_FILE = TRANSLATOR_DIR / "translator.npz"
 # the VAE halves only the benchmark uses (not shipped: tools/build_extension.py skips models/bench_data)
 EXTRA_FILE = MODELS_DIR / "bench_data" / "translator_vae_extra.npz"
-MAX_STRENGTH = 2.0
 
 
 def elu(x: np.ndarray) -> np.ndarray:
@@ -57,7 +56,7 @@ class _Conv:
         return g @ self.wt + self.b
 
 
-class Translator:
+class Translator(StrengthsMixin):
     """The bundled VAE-CycleGAN: encode_regular, latent_to_caricature, decode_caricature, translate."""
 
     def __init__(self, arrays: dict[str, np.ndarray], source: str = "translator"):
@@ -181,19 +180,8 @@ class Translator:
         return self.decode_caricature(self.latent_to_caricature(z)) + self.detail(V, z)
 
     # ---- strength
-    @property
-    def head(self):
-        if self._head is None:
-            from ..head import load_head
-
-            self._head = load_head()
-        return self._head
-
     def strengths(self, strength: float = 1.0, region_strengths: dict[str, float] | None = None):
-        for s in [strength] + list((region_strengths or {}).values()):
-            if not 0.0 <= float(s) <= MAX_STRENGTH:
-                raise TranslatorError(f"strength {s} is outside [0, {MAX_STRENGTH}] (0: the input face, 1: the translator)")
-        s = strength_map(self.head, strength, region_strengths)
+        s = self.strength_field(strength, region_strengths)
         return s if np.isscalar(s) else s[None, :, None]
 
     def blend(self, V: np.ndarray, C: np.ndarray, s) -> np.ndarray:

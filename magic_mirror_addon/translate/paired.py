@@ -27,11 +27,10 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from .errors import TranslatorError
-from .regions import strength_map
+from .regions import StrengthsMixin
 from .smoothing import SMOOTH_MU, LatentSmoother
 
 KIND = "paired"
-MAX_STRENGTH = 2.0
 GAP_RADIUS_M = 0.012  # vertex pairs this close on the template head are watched for closing gaps
 GAP_KEEP = 0.5  # the caricature may close a watched pair's gap to this fraction of the input's, no more
 SEAM_M = 0.012  # pairs with both ends this close to the mouth or eye holes may close (lips and lids touch)
@@ -87,7 +86,7 @@ def limit_gaps(V: np.ndarray, D: np.ndarray, pairs: np.ndarray, keep: float = GA
     return out
 
 
-class PairedTranslator:
+class PairedTranslator(StrengthsMixin):
     """``translate(V, strength, region_strengths)``, ``translate_sequence``; codes via ``encode_regular``."""
 
     def __init__(self, arrays: dict[str, np.ndarray], source: str = "translator"):
@@ -175,20 +174,9 @@ class PairedTranslator:
         return V + self.displacement(self.encode_regular(V), 1.0)
 
     # ---- strength
-    @property
-    def head(self):
-        if self._head is None:
-            from ..head import load_head
-
-            self._head = load_head()
-        return self._head
-
     def strengths(self, strength: float = 1.0, region_strengths: dict[str, float] | None = None):
         """The scalar strength or, with region strengths, the per-vertex map (V,) (regions.py)."""
-        for s in [strength] + list((region_strengths or {}).values()):
-            if not 0.0 <= float(s) <= MAX_STRENGTH:
-                raise TranslatorError(f"strength {s} is outside [0, {MAX_STRENGTH}] (0: the input face, 1: the translator)")
-        return strength_map(self.head, strength, region_strengths)
+        return self.strength_field(strength, region_strengths)
 
     def translate(self, V: np.ndarray, strength: float = 1.0, region_strengths: dict[str, float] | None = None) -> np.ndarray:
         """(N, V, 3) or (V, 3) regular vertices -> the caricature of level ``strength`` (per region)."""
