@@ -24,7 +24,7 @@ import numpy as np
 from ..paths import MODELS_DIR, read_arrays
 from .errors import TranslatorError
 from .hierarchy import Hierarchy
-from .regions import StrengthsMixin
+from .base import TranslatorBase
 from .smoothing import SMOOTH_MU, LatentSmoother
 
 TRANSLATOR_DIR = MODELS_DIR / "translator"
@@ -56,7 +56,7 @@ class _Conv:
         return g @ self.wt + self.b
 
 
-class Translator(StrengthsMixin):
+class Translator(TranslatorBase):
     """The bundled VAE-CycleGAN: encode_regular, latent_to_caricature, decode_caricature, translate."""
 
     def __init__(self, arrays: dict[str, np.ndarray], source: str = "translator"):
@@ -131,14 +131,6 @@ class Translator(StrengthsMixin):
         return self._encode(self._vertices(V), self._encoder_y, self.y_mean)
 
     # ---- the three stages
-    def _vertices(self, V: np.ndarray) -> np.ndarray:
-        V = np.asarray(V, np.float32)
-        if V.ndim == 2:
-            V = V[None]
-        if V.ndim != 3 or V.shape[1:] != (self.n_vertices, 3):
-            raise TranslatorError(f"the translator takes head vertices (N, {self.n_vertices}, 3) in the head "
-                                  f"template's topology, got {V.shape}")
-        return V
 
     def _encode(self, V: np.ndarray, enc, mean: np.ndarray) -> np.ndarray:
         convs, mu_wt, mu_b, pca_t, pca_wt = enc

@@ -27,7 +27,7 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from .errors import TranslatorError
-from .regions import StrengthsMixin
+from .base import TranslatorBase
 from .smoothing import SMOOTH_MU, LatentSmoother
 
 KIND = "paired"
@@ -86,7 +86,7 @@ def limit_gaps(V: np.ndarray, D: np.ndarray, pairs: np.ndarray, keep: float = GA
     return out
 
 
-class PairedTranslator(StrengthsMixin):
+class PairedTranslator(TranslatorBase):
     """``translate(V, strength, region_strengths)``, ``translate_sequence``; codes via ``encode_regular``."""
 
     def __init__(self, arrays: dict[str, np.ndarray], source: str = "translator"):
@@ -117,14 +117,6 @@ class PairedTranslator(StrengthsMixin):
         return limit_gaps(V, D, pairs, smoother=smoother)
 
     # ---- the three stages
-    def _vertices(self, V: np.ndarray) -> np.ndarray:
-        V = np.asarray(V, np.float32)
-        if V.ndim == 2:
-            V = V[None]
-        if V.ndim != 3 or V.shape[1:] != (self.n_vertices, 3):
-            raise TranslatorError(f"the translator takes head vertices (N, {self.n_vertices}, 3) in the head "
-                                  f"template's topology, got {V.shape}")
-        return V
 
     def encode_regular(self, V: np.ndarray) -> np.ndarray:
         """(N, V, 3) regular vertices (metres) -> (N, K) identity codes E_X(x)."""

@@ -63,26 +63,3 @@ def strength_map(head, strength: float, region_strengths: dict[str, float] | Non
         s += w[n] * (float(v) - float(strength))
     return s
 
-
-MAX_STRENGTH = 2.0
-
-
-class StrengthsMixin:
-    """What every translator shares about strength: the head (loaded once, for the region masks) and
-    the checked strength, a scalar or the per-vertex map (V,) of the region strengths."""
-
-    _head = None
-
-    @property
-    def head(self):
-        if self._head is None:
-            from ..head import load_head
-
-            self._head = load_head()
-        return self._head
-
-    def strength_field(self, strength: float = 1.0, region_strengths: dict[str, float] | None = None):
-        for s in [strength] + list((region_strengths or {}).values()):
-            if not 0.0 <= float(s) <= MAX_STRENGTH:
-                raise TranslatorError(f"strength {s} is outside [0, {MAX_STRENGTH}] (0: the input face, 1: the translator)")
-        return strength_map(self.head, strength, region_strengths)
