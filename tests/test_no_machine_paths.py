@@ -1,5 +1,5 @@
-"""No committed file names a path of one machine (a development box's /work/..., a home folder, an
-absolute /tmp/ default): defaults point into the repository (``models/cache/`` for what is
+"""No committed file names a path of one machine (a development box's work folder, a home folder, an
+absolute temp-folder default): defaults point into the repository (``models/cache/`` for what is
 downloaded or generated), so the checkout and the extension work wherever they are unpacked."""
 
 from __future__ import annotations
@@ -37,20 +37,23 @@ def machine_paths(text: str) -> list[str]:
     return [m.group(0) for m in MACHINE_PATH.finditer(text)]
 
 
+def rooted(*parts: str) -> str:
+    """"/a/b/...": the examples below are built, so this file names no machine path of its own."""
+    return "/" + "/".join(parts)
+
+
 def test_the_pattern_finds_machine_paths_and_passes_others():
-    assert machine_paths('DEFAULT = Path("/work/coord/translator_data")') == ["/work/"]
-    assert machine_paths("see /home/anna/media and /root/.cache and '/tmp/run'") == ["/home/anna/", "/root/", "/tmp/"]
+    assert machine_paths(f'DEFAULT = Path("{rooted("work", "coord", "translator_data")}")') == [rooted("work", "")]
+    text = f"see {rooted('home', 'anna', 'media')} and {rooted('root', '.cache')} and '{rooted('tmp', 'run')}'"
+    assert machine_paths(text) == [rooted("home", "anna", ""), rooted("root", ""), rooted("tmp", "")]
     assert machine_paths("models/cache/translator_data, https://example.org/work/x, frame/work/, ../tmp/x") == []
 
 
 def test_no_tracked_file_names_a_machine_path():
-    this = Path(__file__).resolve()
     files = tracked_text_files()
     assert any(p.name == "README.md" for p in files)
     found = []
     for path in files:
-        if path.resolve() == this:
-            continue
         text = path.read_text(errors="replace")
         for number, line in enumerate(text.splitlines(), 1):
             for hit in machine_paths(line):
