@@ -110,9 +110,9 @@ class PairedTranslator(TranslatorBase):
     def _limit(self, V: np.ndarray, D: np.ndarray) -> np.ndarray:
         """The fold-aware limiter (``limit_gaps``) on the template's watched pairs, built once."""
         if self._limiter is None:
-            from .regions import _smoother
+            from .regions import neighbour_average
 
-            self._limiter = (gap_pairs(self.head), _smoother(self.head).astype(np.float32))
+            self._limiter = (gap_pairs(self.head), neighbour_average(self.head).astype(np.float32))
         pairs, smoother = self._limiter
         return limit_gaps(V, D, pairs, smoother=smoother)
 
@@ -131,24 +131,12 @@ class PairedTranslator(TranslatorBase):
         m = self.maps[level]
         return (z @ m[:-1] + m[-1]).reshape(len(z), -1, 3)
 
-    def _weights(self, s: float) -> list[tuple[int, float]]:
-        """(level index, weight) pairs of the piecewise-linear interpolation at strength s (level 0 = input)."""
-        grid = np.concatenate([[0.0], self.levels])
-        s = float(np.clip(s, 0.0, grid[-1]))
-        j = int(np.clip(np.searchsorted(grid, s, side="right") - 1, 0, len(grid) - 2))
-        t = (s - grid[j]) / (grid[j + 1] - grid[j])
-        out = [(j - 1, 1.0 - t), (j, t)]
-        return [(i, w) for i, w in out if i >= 0 and w > 0]
-
     def displacement(self, z: np.ndarray, s) -> np.ndarray:
-        """(N, V, 3) metres: G_s(z), the caricature displacement of level s (scalar or per vertex (V,))."""
+        """(N, V, 3) metres: G_s(z), the caricature displacement of level s (scalar or per vertex (V,)):
+        piecewise linear in s between the trained levels (level 0 = the input), the last level
+        held beyond it."""
         z = np.atleast_2d(np.asarray(z, np.float32))
-        if np.isscalar(s):
-            out = np.zeros((len(z), self.n_vertices, 3), np.float32)
-            for i, w in self._weights(float(s)):
-                out += w * self._level_displacement(z, i)
-            return out
-        s = np.asarray(s, np.float64).reshape(-1)
+        s = np.broadcast_to(np.asarray(s, np.float64).reshape(-1), (self.n_vertices,))
         grid = np.concatenate([[0.0], self.levels])
         out = np.zeros((len(z), self.n_vertices, 3), np.float32)
         for i in range(1, len(grid)):  # hat function of level i over the per-vertex strengths

@@ -29,7 +29,8 @@ def region_masks(head) -> dict[str, np.ndarray]:
     return out
 
 
-def _smoother(head) -> sp.csr_matrix:
+def neighbour_average(head) -> sp.csr_matrix:
+    """(V, V) row-stochastic: each vertex's mean over itself and its mesh neighbours."""
     from .hierarchy import mesh_adjacency
 
     a = mesh_adjacency(head.n_vertices, head.triangles) + sp.identity(head.n_vertices)
@@ -42,7 +43,7 @@ def region_weights(head, names) -> dict[str, np.ndarray]:
     unknown = [n for n in names if n not in masks]
     if unknown:
         raise TranslatorError(f"unknown region(s) {', '.join(unknown)}: use {', '.join(sorted(masks))}")
-    S = _smoother(head)
+    S = neighbour_average(head)
     w = {}
     for n in names:
         m = masks[n].astype(np.float64)
