@@ -36,6 +36,7 @@ EYE_CONTOUR_INDICES = (
 LIDS = 16  # the first 16 contour points are the eye's own outline (lower lid with the corners, upper lid)
 CORNERS = (0, 8)  # contour points that are the eye corners: kept from the mesh (its pose and scale anchors;
 # at 30 degrees of yaw the iris model puts them 2-6 px off the mesh's, which the embedding was fitted to)
+LID_POINTS = [k for k in range(LIDS) if k not in CORNERS]  # the contour points that replace the mesh's lids
 
 
 class IrisLandmarker:
@@ -73,7 +74,7 @@ class IrisLandmarker:
         irises = []
         for which in (0, 1):
             contour, iris = self.eye(rgb, landmarks, which)
-            keep = [k for k in range(LIDS if lids_only else len(EYE_CONTOUR_INDICES[which])) if k not in CORNERS]
+            keep = LID_POINTS if lids_only else [k for k in range(len(EYE_CONTOUR_INDICES[which])) if k not in CORNERS]
             idx = np.array([EYE_CONTOUR_INDICES[which][k] for k in keep])
             out[idx, :2] = contour[keep, :2]
             irises.append(iris)
@@ -97,7 +98,7 @@ def _eye_frame(landmarks: np.ndarray, which: int) -> tuple[complex, complex]:
 
 
 def _lid_index(which: int) -> np.ndarray:
-    return np.array([EYE_CONTOUR_INDICES[which][k] for k in range(LIDS) if k not in CORNERS])
+    return np.array([EYE_CONTOUR_INDICES[which][k] for k in LID_POINTS])
 
 
 class GatedIris:
@@ -130,8 +131,7 @@ class GatedIris:
             if (st is None or st[2] + 1 >= self.refresh or st[3] < self.open_share * self.open[which]
                     or np.max(np.abs(mesh - st[0])) > self.gate):
                 contour, _ = self.iris.eye(rgb, landmarks, which)
-                keep = [k for k in range(LIDS) if k not in CORNERS]
-                lids = (contour[keep, 0] + 1j * contour[keep, 1] - a) / d
+                lids = (contour[LID_POINTS, 0] + 1j * contour[LID_POINTS, 1] - a) / d
                 aperture = float(lids.imag.max() - lids.imag.min())
                 self.open[which] = max(self.open[which], aperture)
                 self.state[which] = (mesh, lids - mesh, 0, aperture)

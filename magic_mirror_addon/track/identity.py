@@ -40,11 +40,10 @@ class IdentityFit:
 
 def identity_landmark_basis(model: TrackModel) -> np.ndarray:
     """(468, 3, K) landmark motion per identity coefficient, shrunk as the model's landmarks."""
-    head = model.head
-    tri = head.triangles[head.landmark_triangles]
-    bary = head.landmark_barycentrics.astype(np.float64)
-    E = np.einsum("lk,nlkc->lcn", bary, head.identity_basis[:, tri].astype(np.float64))
-    s = head.landmark_shape_shrink
+    from ..enroll.fit import landmark_basis
+
+    E = np.moveaxis(landmark_basis(model.head)[1], 0, -1)
+    s = model.head.landmark_shape_shrink
     if s is not None:
         E = E * (1.0 - s.astype(np.float64))[:, :, None]
     return E
