@@ -341,9 +341,10 @@ def refinement_accepted(coarse_nme: np.ndarray, refined_nme: np.ndarray,
 
 
 def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, sources: list[str]):
-    """Step 3: the multi-view refinement (eq:correspondence, eq:bundle, Laplacian deformation).
-    A refinement that fits any view's landmarks worse than the coarse fit (REFINE_TOLERANCE) is
-    dropped for the coarse fit, with a warning. Returns (neutral, cameras, refinement stats or None)."""
+    """Step 3: the multi-view refinement (eq:correspondence, eq:bundle, Laplacian deformation),
+    applied at the largest share that fits no view's landmarks worse than the coarse fit
+    (limit_refinement, REFINE_TOLERANCE), else dropped for the coarse fit; either is said in a
+    warning. Returns (neutral, cameras, refinement stats or None)."""
     if len(obs) == 1:
         run.warnings.append("only one view: the depth of the face is guessed from the head model; "
                             "add photos from the side (about 30 degrees left and right) for a faithful shape")
@@ -388,16 +389,14 @@ REFINE_SCALES = tuple(np.round(np.linspace(1.0, 0.1, 10), 2))
 def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, refined_vertices: np.ndarray,
                      refined_cameras: list, obs: list[ViewObservation], coarse_nme: np.ndarray):
     """The largest share beta of the refinement's shape change (coarse + beta (refined - coarse), beta
-    in REFINE_SCALES) whose landmark fit is within REFINE_TOLERANCE of the coarse fit in every view,
-    each view posed on the landmarks again (repose_to_landmarks, from eq:bundle's pose or the coarse
-    one, whichever fits better; the bundle's focal kept). Returns (vertices, cameras, NME per view,
+    in REFINE_SCALES) whose landmark fit is within REFINE_TOLERANCE of the coarse fit in every view.
+    Each share is tried with two families of cameras, one focal each: eq:bundle's focal (its own
+    poses, or each view re-posed on the landmarks from its bundle or its coarse pose) and the coarse
+    fit's (its poses, or re-posed); within a family each view keeps the best-fitting pose. Returns (vertices, cameras, NME per view,
     beta); beta = 1 with the full refinement's figures when no share passes (the caller falls back)."""
     first = None
     for beta in REFINE_SCALES:
         v = (coarse_vertices + beta * (refined_vertices - coarse_vertices)).astype(np.float32)
-        # two families of cameras, each with one focal for all views: eq:bundle's focal (its poses,
-        # or each view re-posed from its bundle or its coarse pose) and the coarse fit's (its poses
-        # or re-posed)
         bundle = [refined_cameras] if beta == 1.0 else []
         bundle += [repose_to_landmarks(head, v, refined_cameras, obs),
                    repose_to_landmarks(head, v, [Camera(r.K, c.R, c.t, c.width, c.height)
@@ -584,11 +583,12 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     nme = reprojection_nme(head, neutral, cameras, obs)
     run.warnings += view_coverage_warnings([camera_yaw_pitch(c)[0] for c in cameras])
     run.warnings += poor_fit_warnings(nme, [v.source for v in used])
-    if video is not None:
-        asked = sum(1 for v in used if v.path == Path(video))
-        if asked < views and not any("views asked for" in w for w in run.warnings):
-            run.warnings.append(f"{Path(video).name}: {asked} of the {views} views asked for were used "
-                                "(the others were left out: see the views' reasons)")
+    if video is not None:  # frames picked from the video and left out later (fewer picked: choose_video_views says why)
+        picked = [v for v in all_views if v.path == Path(video) and v.frame is not None]
+        kept = sum(v.used for v in picked)
+        if kept < len(picked):
+            run.warnings.append(f"{Path(video).name}: {kept} of the {views} views asked for were used "
+                                f"({len(picked) - kept} picked frame(s) left out: see the views' reasons)")
     deltas = _blendshapes(run, head, neutral)
     photo, albedo, sh = _textures(run, head, neutral, cameras, obs, view_landmarks, texture_size, person_masks)
 
