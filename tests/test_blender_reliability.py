@@ -196,12 +196,12 @@ def test_the_package_renders_a_frame_from_its_new_place(blender, moved_package):
     assert frame.is_file() and moved.resolve() in frame.resolve().parents
 
 
-def test_rebake_in_a_saved_file_keeps_the_old_cache_until_saved(magic_mirror, installed_extension, world, tmp_path):
-    bpy = magic_mirror
-    track = importlib.import_module(f"{installed_extension}.operators.track")
-    bake = importlib.import_module(f"{installed_extension}.operators.bake")
+def _tracked_head(bpy, installed_extension, world, tmp_path: Path):
+    """A copy of the world's enrollment enrolled as "Ada Head", the world's take keyed on it from
+    frame 1 over the scene's range: (the copied enrollment folder, the head, the take)."""
     from magic_mirror_addon.track.take import load_take
 
+    track = importlib.import_module(f"{installed_extension}.operators.track")
     subject = tmp_path / "Ada"
     shutil.copytree(world.subject, subject)
     assert bpy.ops.magic_mirror.enroll(filepath=str(subject / "enrollment.npz"), subject_name="Ada") == {"FINISHED"}
@@ -209,6 +209,13 @@ def test_rebake_in_a_saved_file_keeps_the_old_cache_until_saved(magic_mirror, in
     take = load_take(world.take)
     bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, take.n_frames
     track.key_take(head, take, bpy.context, name="clip", frame_start=1)
+    return subject, head, take
+
+
+def test_rebake_in_a_saved_file_keeps_the_old_cache_until_saved(magic_mirror, installed_extension, world, tmp_path):
+    bpy = magic_mirror
+    bake = importlib.import_module(f"{installed_extension}.operators.bake")
+    _, head, _ = _tracked_head(bpy, installed_extension, world, tmp_path)
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "shot.blend"))
     assert bpy.ops.magic_mirror.bake_caricature() == {"FINISHED"}
     first = bpy.context.view_layer.objects.active
@@ -238,15 +245,7 @@ def test_bake_of_a_head_whose_enrollment_broke_reports_it(magic_mirror, installe
     """The enrollment file truncated after Enroll (a copy cut short): the Bake button reports what
     to do, as an ERROR without a traceback, and makes nothing."""
     bpy = magic_mirror
-    track = importlib.import_module(f"{installed_extension}.operators.track")
-    from magic_mirror_addon.track.take import load_take
-
-    subject = tmp_path / "Ada"
-    shutil.copytree(world.subject, subject)
-    assert bpy.ops.magic_mirror.enroll(filepath=str(subject / "enrollment.npz"), subject_name="Ada") == {"FINISHED"}
-    head = bpy.context.view_layer.objects.active
-    take = load_take(world.take)
-    track.key_take(head, take, bpy.context, name="clip", frame_start=1)
+    subject, _, _ = _tracked_head(bpy, installed_extension, world, tmp_path)
     (subject / "enrollment.npz").write_bytes((world.bad_subjects["truncated"] / "enrollment.npz").read_bytes())
     before = {k: len(getattr(bpy.data, k)) for k in ("objects", "meshes", "materials", "images", "actions")}
     with pytest.raises(RuntimeError, match="cannot be read as an enrollment .*enroll the person again") as info:
@@ -260,17 +259,9 @@ def test_a_bake_made_before_the_first_save_moves_with_the_file(magic_mirror, ins
     """Baked in an unsaved file (the cache goes to the enrollment folder), then saved, saved again
     elsewhere, moved, the enrollment deleted: the cache went with each save, by a relative path."""
     from magic_mirror_addon.bake.pc2 import read_pc2
-    from magic_mirror_addon.track.take import load_take
 
     bpy = magic_mirror
-    track = importlib.import_module(f"{installed_extension}.operators.track")
-    subject = tmp_path / "Ada"
-    shutil.copytree(world.subject, subject)
-    assert bpy.ops.magic_mirror.enroll(filepath=str(subject / "enrollment.npz"), subject_name="Ada") == {"FINISHED"}
-    head = bpy.context.view_layer.objects.active
-    take = load_take(world.take)
-    bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, take.n_frames
-    track.key_take(head, take, bpy.context, name="clip", frame_start=1)
+    subject, _, take = _tracked_head(bpy, installed_extension, world, tmp_path)
     assert bpy.ops.magic_mirror.bake_caricature() == {"FINISHED"}
     car = bpy.context.view_layer.objects.active
     mod = car.modifiers["Magic Mirror Corrective"]
