@@ -6,7 +6,8 @@ results; in the UI a timer steps it with a progress bar and Esc stops it (the fi
 are keyed as a shorter take); without an event loop (scripts, tests) it runs to the end at once.
 Each take gets a new Action named after the footage file (its name without the extension, whatever
 the source; older ones are kept, with a fake user), and a camera "<clip> Camera" with the footage's
-focal length and the clip as its background, so in the camera view the head sits on the face. The
+focal length zoomed to the head's crop of the footage (the head fills the frame) and the clip as its
+background, lined up, so in the camera view the head sits on the face. The
 scene's frame rate is set to the footage's, so that every keyed frame shows the video frame that was
 tracked (a Movie Clip's start frame and offset and a strip's start and trim are respected).
 Footage of someone other than the enrolled person is refused (nothing keyed) unless the Performer
@@ -27,6 +28,7 @@ from .common import ENROLLMENT_PROPERTY
 
 VIDEO_GLOB = "*.mp4;*.mov;*.avi;*.mkv;*.webm;*.m4v;*.mpg;*.mpeg;*.ogv"
 FRAMES_PER_TICK = 8
+CROP_PROPERTY = "magic_mirror_crop"  # (x0, y0, width, height) of the footage the take camera shows
 
 
 def _engine():
@@ -70,20 +72,26 @@ def key_take(head_obj, take, context=None, name: str = "Take", frame_start: floa
 
 
 def add_take_camera(take, context=None, name: str = "Take", clip=None, frame_start: float | None = None):
-    """A camera "<name> Camera" at the origin looking along +Y with the take's intrinsics, the clip
-    (a MovieClip or None) as its background; made the scene camera. Returns the camera object."""
+    """A camera "<name> Camera" at the origin looking along +Y with the take's intrinsics cropped to
+    the head (``track.head_crop``: a zoom about the crop, so the head fills the frame while every
+    point keeps its keyed place), the clip (a MovieClip or None) as its background, scaled and
+    moved so that it still lines up with the head; made the scene camera. The crop, in footage
+    pixels (x0, y0, width, height), is kept on the camera as ``magic_mirror_crop``. Returns the
+    camera object."""
     from mathutils import Matrix
 
     track = _engine()
     context = context or bpy.context
     scene = context.scene
     w, h = int(take.image_size[0]), int(take.image_size[1])
+    crop = track.head_crop(take)
     data = bpy.data.cameras.new(f"{name} Camera")
-    for attr, value in track.camera_lens(take.K, w, h).items():
+    for attr, value in track.camera_lens(track.crop_intrinsics(take.K, crop, w), w, h).items():
         setattr(data, attr, value)
     data.clip_start, data.clip_end = 0.01, 100.0
     cam = bpy.data.objects.new(f"{name} Camera", data)
     cam.matrix_world = Matrix(track.camera_world_matrix().tolist())
+    cam[CROP_PROPERTY] = [float(c) for c in crop]
     collection = getattr(context, "collection", None) or scene.collection
     collection.objects.link(cam)
     if clip is not None:
@@ -91,6 +99,9 @@ def add_take_camera(take, context=None, name: str = "Take", clip=None, frame_sta
         bg.source = "MOVIE_CLIP"
         bg.clip = clip
         bg.alpha = 1.0
+        bg.frame_method = "STRETCH"
+        if w and h:
+            bg.offset, bg.scale = track.background_fit(crop, w, h)
         data.show_background_images = True
     if w and h:
         scene.render.resolution_x, scene.render.resolution_y = w, h

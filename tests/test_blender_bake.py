@@ -193,6 +193,55 @@ def test_bake_makes_the_caricature_from_a_tracked_clip(magic_mirror, installed_e
     assert bpy.context.scene.world.name == bake.STAGE_WORLD
 
 
+def _camera_box(bpy, obj, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of ``obj``'s posed vertices seen through the scene camera (0-1 frame units; 1-99 %)."""
+    from bpy_extras.object_utils import world_to_camera_view
+
+    scene = bpy.context.scene
+    scene.frame_set(frame)
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    q = np.array([world_to_camera_view(scene, scene.camera, obj.matrix_world @ v.co)[:2] for v in ev.data.vertices])
+    return np.percentile(q, 1, axis=0), np.percentile(q, 99, axis=0)
+
+
+def test_the_take_camera_frames_the_head_in_wide_footage(magic_mirror, installed_extension, subject, takes, head):
+    """Footage where the face is a fifth of the frame (the tracked clip padded to 5x its size):
+    the take camera crops to the head, so the head and, after Bake, the caricature fill the frame,
+    while the head's landmarks, seen through it and mapped back through the crop, still fall on
+    the detected ones (the crop is a zoom: nothing moves in the world)."""
+    from dataclasses import replace
+
+    from mathutils import Vector
+
+    from bpy_extras.object_utils import world_to_camera_view
+    from magic_mirror_addon.face.metrics import nme
+    from magic_mirror_addon.track.take import load_take
+
+    bpy = magic_mirror
+    take = load_take(takes["tracked"])
+    pad = 2 * SIZE
+    K = take.K.copy()
+    K[:2, 2] += pad
+    wide = replace(take, K=K, image_size=np.array([5 * SIZE, 5 * SIZE]), landmarks=take.landmarks + pad)
+    tracked = _tracked_head(bpy, installed_extension, subject, wide)
+    scene, cam = bpy.context.scene, bpy.context.scene.camera
+    x0, y0, cw, ch = cam["magic_mirror_crop"]
+    assert cw < 0.5 * 5 * SIZE and (scene.render.resolution_x, scene.render.resolution_y) == (5 * SIZE, 5 * SIZE)
+    for f in (1, N_FRAMES):
+        lo, hi = _camera_box(bpy, tracked, f)
+        assert max(hi - lo) > 0.6 and (lo > -0.05).all() and (hi < 1.05).all(), (f, lo, hi)
+        ev = tracked.evaluated_get(bpy.context.evaluated_depsgraph_get())   # the posed person's mesh
+        co = np.array([v.co[:] for v in ev.data.vertices])
+        lm = np.einsum("lk,lkc->lc", head.landmark_barycentrics, co[head.triangles[head.landmark_triangles]])
+        q = [world_to_camera_view(scene, cam, tracked.matrix_world @ Vector(p.tolist())) for p in lm]
+        px = np.array([(x0 + v.x * cw - 0.5, y0 + (1.0 - v.y) * ch - 0.5) for v in q])
+        assert nme(px, wide.landmarks[f - 1]) < 0.08, f
+    assert bpy.ops.magic_mirror.bake_caricature() == {"FINISHED"}
+    car = bpy.context.view_layer.objects.active
+    lo, hi = _camera_box(bpy, car, N_FRAMES)
+    assert max(hi - lo) > 0.6 and (lo > -0.05).all() and (hi < 1.05).all(), (lo, hi)
+
+
 def test_caricature_changes_where_the_expression_changed_and_nowhere_else(magic_mirror, installed_extension,
                                                                            subject, takes, head):
     from magic_mirror_addon.bake import rig

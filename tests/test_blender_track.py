@@ -63,7 +63,7 @@ def _check_head_sits_on_the_face(bpy, head, rendered, frame_offset: int) -> None
     model = load_head()
     scene = bpy.context.scene
     cam = scene.camera
-    w, h = scene.render.resolution_x, scene.render.resolution_y
+    x0, y0, cw, ch = cam["magic_mirror_crop"]   # the camera shows this crop of the footage, zoomed
     lm = FaceLandmarker(threads=1)
     keys = head.data.shape_keys.key_blocks
     for i in (0, 7, 15):
@@ -74,9 +74,23 @@ def _check_head_sits_on_the_face(bpy, head, rendered, frame_offset: int) -> None
         px = []
         for p in points:
             q = world_to_camera_view(scene, cam, M @ Vector(p.tolist()))
-            px.append((q.x * w - 0.5, (1.0 - q.y) * h - 0.5))
+            px.append((x0 + q.x * cw - 0.5, y0 + (1.0 - q.y) * ch - 0.5))
         detected = lm.detect(read_image(rendered.frames[i]))[0].landmarks[:, :2]
         assert nme(np.array(px), detected) < 0.05, i
+
+
+def _check_head_fills_the_frame(bpy, head, frame: int) -> None:
+    """Through the take camera the head (every vertex, posed) fills the frame: its box spans most of
+    the frame's height or width, inside it."""
+    from bpy_extras.object_utils import world_to_camera_view
+
+    scene = bpy.context.scene
+    scene.frame_set(frame)
+    ev = head.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    q = np.array([world_to_camera_view(scene, scene.camera, head.matrix_world @ v.co)[:2] for v in ev.data.vertices])
+    lo, hi = np.percentile(q, 1, axis=0), np.percentile(q, 99, axis=0)
+    assert max(hi - lo) > 0.6, (lo, hi)
+    assert (lo > -0.05).all() and (hi < 1.05).all(), (lo, hi)
 
 
 def test_track_from_a_movie_clip_keys_shape_keys_and_transform(magic_mirror, performance):
@@ -93,6 +107,7 @@ def test_track_from_a_movie_clip_keys_shape_keys_and_transform(magic_mirror, per
     assert 0.5 * lens_truth < bpy.context.scene.camera.data.lens < 2.0 * lens_truth
     assert (bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y) == (192, 192)
     _check_head_sits_on_the_face(bpy, head, rendered, frame_offset=5)
+    _check_head_fills_the_frame(bpy, head, 5)
     first = head.animation_data.action
     # tracking again makes a new Action and keeps the first one
     assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name) == {"FINISHED"}

@@ -11,11 +11,11 @@ from .arkit_csv import read_arkit_csv, write_arkit_csv
 from .errors import TrackCancelled, TrackError
 from .model import TrackModel, make_model, subject_model, template_model
 from .pipeline import FrameResult, TrackInfo, resolve_frames, track_frames, track_video
-from .scene import camera_lens, camera_world_matrix, head_world, scene_frames
+from .scene import background_fit, camera_lens, camera_world_matrix, crop_intrinsics, head_crop, head_world, scene_frames
 from .solve import Params, Solver
 from .take import Take, load_take, save_take, take_from_frames
 
 __all__ = ["video_info", "read_arkit_csv", "write_arkit_csv", "TrackCancelled", "TrackError", "TrackModel",
            "make_model", "subject_model", "template_model", "FrameResult", "TrackInfo", "resolve_frames", "track_frames", "track_video",
-           "camera_lens", "camera_world_matrix", "head_world", "scene_frames", "Params", "Solver", "Take", "load_take",
+           "background_fit", "camera_lens", "camera_world_matrix", "crop_intrinsics", "head_crop", "head_world", "scene_frames", "Params", "Solver", "Take", "load_take",
            "save_take", "take_from_frames"]
