@@ -205,7 +205,10 @@ def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fr
     """The astronaut with her face a fifth of the frame, and filling most of it: every style's
     stylized view (the texture pipeline's head crop, stylize_head) has no more small isolated dark
     flecks on the face than 1.0 per 10k face pixels (the bench's speckle count, on the view; one
-    fleck is 0.27 on the small face). Measured: at most 0.82 (watercolour, small face), photo 0."""
+    fleck is 0.27 on the small face). Measured: at most 0.82 (watercolour, small face), photo 0.
+    Without the fleck clean-up (``clean=False``) every style but pencil and watercolour is clean by
+    construction (at most 0.82, oil on the small face); those two draw a stroke for the small
+    face's pores (6.55 and 1.36) and need it."""
     import cv2
     from skimage import data
 
@@ -224,11 +227,15 @@ def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fr
     box = head_box(lm, size, size)
     base = speckles(img, face)
     counts = {name: speckles(stylize_head(img, name, 1.0, box, lm), face) for name in st.available_styles()}
+    raw = {name: speckles(stylize_head(img, name, 1.0, box, lm, clean=False), face) for name in st.available_styles()}
     print({"photo view": round(base, 2), **{k: round(v, 2) for k, v in counts.items()}})
+    print("without the fleck clean-up", {k: round(v, 2) for k, v in raw.items()})
     # the photo's own view has ~0 flecks here, so 1.5x of it is no figure: the absolute 1.0 holds for
     # every style (the relative target is the bench's, on textures, where the photo has some)
     bad = {k: v for k, v in counts.items() if k != "photo" and v > (min(1.0, 1.5 * base) if base > 0.3 else 1.0)}
     assert not bad, (base, bad)
+    by_construction = {k: v for k, v in raw.items() if k not in ("pencil", "watercolour") and v > 1.0}
+    assert not by_construction, by_construction
 
 
 def test_toon_is_flat_with_ink_along_the_features(enrollment_dir):

@@ -103,13 +103,14 @@ def head_box(landmarks: np.ndarray, width: int, height: int, margin: float = 1.3
 
 
 def stylize_head(img: np.ndarray, style: str, strength: float, box: tuple[int, int, int, int] | None,
-                 landmarks: np.ndarray | None = None, **params) -> np.ndarray:
+                 landmarks: np.ndarray | None = None, clean: bool = True, **params) -> np.ndarray:
     """The view with its head stylized at STYLE_FACE_SIZE: a style's strokes and lines then have
     the same size relative to the face whatever the photo's resolution and framing (a face a fifth
     of the frame wide otherwise gets ink blots as wide as its eyes). Pixels outside ``box`` never
-    reach a head texel and keep the photo."""
+    reach a head texel and keep the photo. ``clean``: the fleck clean-up (``_clean``) after the style."""
+    tidy = (lambda x: _clean(x, style)) if clean else (lambda x: x)
     if box is None:
-        return _clean(st.stylize(img, style, strength, landmarks=landmarks, **params), style)
+        return tidy(st.stylize(img, style, strength, landmarks=landmarks, **params))
     x0, y0, x1, y1 = box
     crop = img[y0:y1, x0:x1]
     h, w = crop.shape[:2]
@@ -117,21 +118,24 @@ def stylize_head(img: np.ndarray, style: str, strength: float, box: tuple[int, i
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
     up = cv2.resize(crop, size, interpolation=cv2.INTER_CUBIC if scale > 1 else cv2.INTER_AREA)
     lm = None if landmarks is None else (np.asarray(landmarks, np.float64)[:, :2] - (x0, y0)) * (size[0] / w, size[1] / h)
-    styled = _clean(st.stylize(up, style, strength, landmarks=lm, **params), style)
+    styled = tidy(st.stylize(up, style, strength, landmarks=lm, **params))
     out = img.copy()
     out[y0:y1, x0:x1] = cv2.resize(styled, (w, h), interpolation=cv2.INTER_AREA if scale > 1 else cv2.INTER_LINEAR)
     return out
 
 
 def _clean(styled: np.ndarray, style: str) -> np.ndarray:
-    """Every style but the photo loses its small dark flecks (``stylize.despeckle``): thresholded
-    pores and noise read as dirt on a face, not as drawing."""
+    """Every style but the photo loses its small dark flecks (``stylize.despeckle``): a drawn or
+    painted face has no dots a few pixels wide (an illustrator leaves out pores, stubble and
+    sensor noise: the flat-shading step of toon and comic art), and a filter's response to them
+    reads as dirt on the skin, not as drawing. The ink lines, the eyes and shadow shapes are far
+    larger and stay. ``bench texture`` counts speckles with and without this step."""
     return styled if style == "photo" else st.despeckle(styled)
 
 
 def stylize_views(images: Sequence[np.ndarray], style: str, strength: float = 1.0, *, reference=None,
                   own_images=None, params: dict | None = None, masks=None, landmarks=None,
-                  should_cancel: Callable[[], bool] | None = None) -> tuple[list[np.ndarray], str, dict]:
+                  should_cancel: Callable[[], bool] | None = None, clean: bool = True) -> tuple[list[np.ndarray], str, dict]:
     """(stylized views, style applied, info). ``style``: a name of ``stylize.style_names()``;
     "reference" needs ``reference`` (path or RGB array), "images" needs ``own_images`` (paths or
     arrays, one per view). ``landmarks`` (one (468, 2) array per view, or None) frame each view's
@@ -158,7 +162,7 @@ def stylize_views(images: Sequence[np.ndarray], style: str, strength: float = 1.
         if landmarks is not None and k < len(landmarks) and landmarks[k] is not None:
             lm = np.asarray(landmarks[k])
             box = head_box(lm, img.shape[1], img.shape[0])
-        out.append(stylize_head(img, style, strength, box, lm, **params))
+        out.append(stylize_head(img, style, strength, box, lm, clean=clean, **params))
     return out, style, {}
 
 
@@ -251,8 +255,10 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
                              images=None, size: int = 2048, *, params: dict | None = None, method: str = "graphcut",
                              poisson: bool = True, person_masks: bool = True, head=None, enrollment=None,
                              on_progress: Callable[[float, str], None] | None = None,
-                             should_cancel: Callable[[], bool] | None = None) -> CaricatureTexture:
-    """Stylize the enrollment's views and fuse them into one (size, size) texture (nothing written)."""
+                             should_cancel: Callable[[], bool] | None = None, clean: bool = True) -> CaricatureTexture:
+    """Stylize the enrollment's views and fuse them into one (size, size) texture (nothing written).
+    ``clean`` False leaves out the fleck clean-up (``_clean`` on the views, ``stylize.despeckle`` on
+    the fused texture): ``bench texture`` measures the styles both ways."""
     from ..enroll import load_enrollment
     from ..enroll.views import view_masks
     from ..head import load_head
@@ -291,7 +297,7 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
     progress(0.15, f"stylizing {len(views)} views ({style})")
     stylized, applied, info = stylize_views(views, style, strength, reference=reference, own_images=images,
                                             params=params, masks=masks, should_cancel=should_cancel,
-                                            landmarks=getattr(enrollment, "view_landmarks", None))
+                                            landmarks=getattr(enrollment, "view_landmarks", None), clean=clean)
     timings["stylize_s"] = round(time.perf_counter() - t, 3)
     check()
     t = time.perf_counter()
@@ -315,7 +321,7 @@ def build_caricature_texture(enrollment_dir, style: str = "cartoon", strength: f
                              cv2.resize(fused.labels, (size, size), interpolation=cv2.INTER_NEAREST),
                              cv2.resize(fused.seen.astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST) > 0,
                              fused.timings)
-    if applied != "photo":   # the flecks the fusion's resampling makes of a style's fine strokes go too
+    if clean and applied != "photo":   # the flecks the fusion's resampling makes of a style's fine strokes go too
         fused = FusedTexture(st.despeckle(fused.texture), fused.labels, fused.seen, fused.timings)
     style_def = st.available_styles().get(applied)
     if style_def is not None and style_def.face_aware:   # lines at the output size: crisp at any size

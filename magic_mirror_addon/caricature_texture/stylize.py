@@ -58,11 +58,14 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
         f = cv2.resize(f, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_LINEAR)
     lab = cv2.cvtColor(f, cv2.COLOR_RGB2LAB).astype(np.float32)
     levels = int(np.clip(levels, 2, 64))
-    step = 256.0 / levels
-    L = cv2.GaussianBlur(lab[..., 0], (0, 0), 1.5 * s)
-    q = np.clip(np.floor(L / step), 0, levels - 1).astype(np.uint8)
-    q = cv2.medianBlur(q, _odd(5 * s))
-    lab[..., 0] = q.astype(np.float32) * step + step / 2
+    L = cv2.GaussianBlur(lab[..., 0], (0, 0), 3.0 * s)
+    # the steps span the picture's own range with its brightest tenth capped: a specular highlight
+    # is not a tone of its own (it made pale blotches on the cheeks and forehead)
+    lo, hi = (float(v) for v in np.percentile(L, [2, 90]))
+    step = max(hi - lo, 1.0) / levels
+    q = np.clip(np.floor((L - lo) / step), 0, levels - 1).astype(np.uint8)
+    q = _merge_small_tones(cv2.medianBlur(q, _odd(5 * s)), levels, int(400 * s * s))
+    lab[..., 0] = lo + q.astype(np.float32) * step + step / 2
     for c in (1, 2):
         lab[..., c] = cv2.GaussianBlur(lab[..., c], (0, 0), 3 * s)
     out = cv2.cvtColor(np.clip(lab, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB).astype(np.float32)
@@ -79,6 +82,24 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
         ink = np.clip(ink * 1.6, 0, 1) * float(np.clip(line_strength, 0, 1))
         out = out * (1.0 - 0.85 * ink[..., None])
     return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def _merge_small_tones(q: np.ndarray, levels: int, min_area: int) -> np.ndarray:
+    """A step map without islands: every 8-connected region of one step smaller than
+    ``min_area`` pixels takes the step most of its 1-pixel ring has (a flat-colour drawing has no
+    dots of tone; they were the specks and blotches of the thresholded lightness)."""
+    q = q.copy()
+    for _ in range(2):
+        for t in range(levels):
+            n, lab, stats, _ = cv2.connectedComponentsWithStats((q == t).astype(np.uint8), connectivity=8)
+            for i in np.nonzero(stats[1:, cv2.CC_STAT_AREA] < min_area)[0] + 1:
+                x, y, w, h = stats[i, :4]
+                x0, y0, x1, y1 = max(x - 1, 0), max(y - 1, 0), min(x + w + 1, q.shape[1]), min(y + h + 1, q.shape[0])
+                comp = (lab[y0:y1, x0:x1] == i).astype(np.uint8)
+                ring = (cv2.dilate(comp, np.ones((3, 3), np.uint8)) > 0) & (comp == 0)
+                if ring.any():
+                    q[y0:y1, x0:x1][comp > 0] = np.bincount(q[y0:y1, x0:x1][ring], minlength=levels).argmax()
+    return q
 
 
 def oil(img: np.ndarray, brush: float = 1.0, dynamics: int = 1) -> np.ndarray:

@@ -16,7 +16,9 @@ across label boundaries (4-neighbours with different labels, either view or fill
 chart boundaries (texel pairs neighbouring on the surface), each method over its own boundaries.
 Coverage: the share of the face's texels some view sees (after the person masks).
 Speckles: small isolated dark blobs per 10k face texels (``speckles``) of every style's texture,
-beside the photo texture's (the floor).
+beside the photo texture's (the floor); each style twice: as made (``speckles_<style>``) and with
+the fleck clean-up left out (``speckles_raw_<style>``: the style's own strokes before the
+area opening that removes what the count counts).
 texture_seconds: make the texture of 5 views into 2048x2048, end to end (masks, stylize,
 projection, fusion), first call in the process (cold caches), and a second call (warm).
 ``--figure PATH`` also writes the docs picture (every style; ours beside best-view and single-view).
@@ -169,10 +171,13 @@ def run(args) -> list[Row]:
         # speckles of every style beside the photo's, on the same fused 2048 texture pipeline
         from magic_mirror_addon.caricature_texture.stylize import available_styles
 
-        speck = {}
+        speck, raw = {}, {}
         for name in available_styles():
             print(f"[bench texture] speckles: {name}", file=sys.stderr, flush=True)
             speck[name] = speckles(build_caricature_texture(subject, name, 1.0, size=SIZE, head=head).texture, face)
+            if name != "photo":
+                raw[name] = speckles(build_caricature_texture(subject, name, 1.0, size=SIZE, head=head,
+                                                              clean=False).texture, face)
 
         if args.figure is not None:
             _figure(args.figure, subject, head, results, score)
@@ -191,6 +196,9 @@ def run(args) -> list[Row]:
               "floor: the photo texture" if name == "photo" else
               f"target <= 1.0 and <= 1.5 x speckles_photo = {1.5 * speck['photo']:.2f}")
           for name, v in speck.items()],
+        *[Row(f"speckles_raw_{name}", v, "per 10k face texels",
+              f"without the fleck clean-up; same target (<= {min(1.0, 1.5 * speck['photo']):.2f})")
+          for name, v in raw.items()],
         Row("texture_seconds", cold, "s", f"target <= 10 (5 views -> {SIZE}^2, first call); {ours.timings}"),
         Row("texture_seconds_warm", warm, "s", "second call in the same process"),
     ]
