@@ -429,7 +429,8 @@ def stage(context, caricature) -> None:
     light = next((o for o in scene.objects if o.get(STAGE_TAG) == "light"), None)
     if light is None:
         data = bpy.data.lights.new(STAGE_LIGHT, "AREA")
-        data.energy, data.size = 60.0, 0.6
+        # ~3 W/m^2 on the face at 1 m (P / pi for an area light): skin about mid-grey; 60 W burnt it white
+        data.energy, data.size = 10.0, 0.6
         light = bpy.data.objects.new(STAGE_LIGHT, data)
         light[STAGE_TAG] = "light"
         scene.collection.objects.link(light)

@@ -60,8 +60,9 @@ def load_extension():
     return bpy, importlib.import_module(MODULE)
 
 
-def build_tracked_head(bpy, addon, subject: Path, take_path: Path, name: str):
-    """The enrolled head from ``subject`` with the take keyed on it (the Track operator's keying)."""
+def build_tracked_head(bpy, addon, subject: Path, take_path: Path, name: str, frame_head: bool = True):
+    """The enrolled head from ``subject`` with the take keyed on it (the Track operator's keying);
+    ``frame_head`` False: its camera shows the take's whole frame (footage made from the take)."""
     result = bpy.ops.magic_mirror.enroll(filepath=str(subject / "enrollment.npz"), subject_name=name)
     if result != {"FINISHED"}:
         raise RuntimeError(f"the Enroll operator returned {result}")
@@ -74,7 +75,7 @@ def build_tracked_head(bpy, addon, subject: Path, take_path: Path, name: str):
     scene.render.fps, scene.render.fps_base = max(1, round(take.fps)), max(1, round(take.fps)) / take.fps
     scene.frame_start, scene.frame_end = 1, len(take.weights)
     track.key_take(head, take, bpy.context, name=take_path.stem, frame_start=1)
-    track.add_take_camera(take, bpy.context, name=take_path.stem, frame_start=1)
+    track.add_take_camera(take, bpy.context, name=take_path.stem, frame_start=1, frame_head=frame_head)
     scene.frame_start, scene.frame_end = 1, len(take.weights)  # one scene frame per take frame
     return head
 
@@ -351,7 +352,7 @@ def cmd_render_take(args) -> dict:
     bpy, addon = load_extension()
     t0 = time.perf_counter()
     head = build_tracked_head(bpy, addon, Path(args.subject).resolve(), Path(args.take).resolve(),
-                              args.name or "Performer")
+                              args.name or "Performer", frame_head=False)
     scene = bpy.context.scene
     _workbench(scene, None)
     frames = render_frames(bpy, Path(args.output).resolve(), [head] + list(head.children_recursive))

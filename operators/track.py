@@ -71,20 +71,21 @@ def key_take(head_obj, take, context=None, name: str = "Take", frame_start: floa
     return action
 
 
-def add_take_camera(take, context=None, name: str = "Take", clip=None, frame_start: float | None = None):
+def add_take_camera(take, context=None, name: str = "Take", clip=None, frame_start: float | None = None,
+                    frame_head: bool = True):
     """A camera "<name> Camera" at the origin looking along +Y with the take's intrinsics cropped to
     the head (``track.head_crop``: a zoom about the crop, so the head fills the frame while every
     point keeps its keyed place), the clip (a MovieClip or None) as its background, scaled and
     moved so that it still lines up with the head; made the scene camera. The crop, in footage
-    pixels (x0, y0, width, height), is kept on the camera as ``magic_mirror_crop``. Returns the
-    camera object."""
+    pixels (x0, y0, width, height), is kept on the camera as ``magic_mirror_crop``; ``frame_head``
+    False keeps the whole footage (rendering footage from a take). Returns the camera object."""
     from mathutils import Matrix
 
     track = _engine()
     context = context or bpy.context
     scene = context.scene
     w, h = int(take.image_size[0]), int(take.image_size[1])
-    crop = track.head_crop(take)
+    crop = track.head_crop(take) if frame_head else (0.0, 0.0, float(w), float(h))
     data = bpy.data.cameras.new(f"{name} Camera")
     for attr, value in track.camera_lens(track.crop_intrinsics(take.K, crop, w), w, h).items():
         setattr(data, attr, value)

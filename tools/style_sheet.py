@@ -1,4 +1,4 @@
-"""docs/styles.jpg and docs/eyes_closeup.png: every caricature style on two enrolled people, and
+"""docs/styles.jpg and docs/eyes_closeup.jpg: every caricature style on two enrolled people, and
 their eyes up close, as the add-on shows them in Blender (issue 18's README pictures).
 
 People, from photos that may be redistributed: scikit-image's public-domain astronaut (Eileen
@@ -96,7 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--styles", default="")
     ap.add_argument("--reuse", action="store_true", help="take the folders' existing caricature_<style>.png")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "styles.jpg")
-    ap.add_argument("--eyes-out", type=Path, default=ROOT / "docs" / "eyes_closeup.png")
+    ap.add_argument("--eyes-out", type=Path, default=ROOT / "docs" / "eyes_closeup.jpg")
+    ap.add_argument("--speckles-out", type=Path, default=None,
+                    help="also the first person's face textures with and without the fleck clean-up, speckles circled")
     args = ap.parse_args(argv)
     people = [(Path(args.people[i]), args.people[i + 1]) for i in range(0, len(args.people), 2)]
 
@@ -104,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
 
     styles = args.styles.split(",") if args.styles else [s for s in available_styles() if s != "photo"]
     textures = {name: _textures(folder, styles, args.reuse) for folder, name in people}
+    if args.speckles_out is not None:
+        _speckle_figure(people[0][0], args.speckles_out)
 
     import headless
 
@@ -122,7 +126,6 @@ def main(argv: list[str] | None = None) -> int:
                                                   __import__("mathutils").Vector()) / 8.0)
         _camera(bpy, centre + (0.0, -0.36, 0.01), 50.0)
         bake.stage(bpy.context, head)
-        eyes = [c for c in head.children if c.name.endswith("Eye R")]
         tiles, eye_tiles = [], []
         photo = cv2.cvtColor(cv2.imread(str(sorted((folder / "views").glob("view_*.png"))[0])), cv2.COLOR_BGR2RGB)
         tiles.append(_label(cv2.resize(_face_crop(photo, folder), (args.size, args.size), interpolation=cv2.INTER_AREA),
@@ -131,9 +134,10 @@ def main(argv: list[str] | None = None) -> int:
         head.data.polygons.foreach_set("material_index", np.full(len(head.data.polygons), photo_slot, np.int32))
         head.data.update()
         tiles.append(_label(_render(bpy, work / "photo.png", "BLENDER_WORKBENCH", args.size), "photo texture"))
+        eyes = [c for c in head.children if "Eye" in c.name]
         if eyes:
-            c = np.array(eyes[0].matrix_world.translation)
-            _camera(bpy, c + (0.012, -0.16, 0.004), 50.0)
+            c = np.mean([np.array(e.matrix_world.translation) for e in eyes], axis=0)
+            _camera(bpy, c + (0.0, -0.16, 0.004), 50.0)
             for engine, text in (("BLENDER_WORKBENCH", "Workbench"), ("BLENDER_EEVEE", "EEVEE"), ("CYCLES", "Cycles")):
                 eye_tiles.append(_label(_render(bpy, work / f"eye_{engine}.png", engine, 3 * args.size // 2),
                                         f"{name}, photo: {text}"))
@@ -142,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             cari.apply_caricature_texture(head, textures[name][style], name)
             tiles.append(_label(_render(bpy, work / f"{style}.png", "BLENDER_WORKBENCH", args.size), labels.get(style, style)))
             if eyes and style in ("toon", "cartoon"):
-                _camera(bpy, np.array(eyes[0].matrix_world.translation) + (0.012, -0.16, 0.004), 50.0)
+                _camera(bpy, c + (0.0, -0.16, 0.004), 50.0)
                 eye_tiles.append(_label(_render(bpy, work / f"eye_{style}.png", "BLENDER_WORKBENCH", 3 * args.size // 2),
                                         f"{name}, {labels.get(style, style)}: Workbench"))
                 _camera(bpy, centre + (0.0, -0.36, 0.01), 50.0)
@@ -155,9 +159,43 @@ def main(argv: list[str] | None = None) -> int:
     cv2.imwrite(str(args.out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 88])
     width = max(r.shape[1] for r in eye_rows)
     eye_rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0)), constant_values=255) for r in eye_rows]
-    cv2.imwrite(str(args.eyes_out), cv2.cvtColor(np.concatenate(eye_rows, 0), cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(args.eyes_out), cv2.cvtColor(np.concatenate(eye_rows, 0), cv2.COLOR_RGB2BGR),
+                [cv2.IMWRITE_JPEG_QUALITY, 88])
     print(f"[style sheet] {args.out}, {args.eyes_out}", file=sys.stderr)
     return 0
+
+
+SPECKLE_STYLES = ("cartoon", "watercolour", "comic")
+
+
+def _speckle_figure(folder: Path, out: Path) -> None:
+    """The face of each SPECKLE_STYLES texture (1024) without and with the fleck clean-up, every
+    speckle the bench counts circled in green, the count per 10k face texels in the label."""
+    from magic_mirror_addon.caricature_texture.pipeline import build_caricature_texture
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.texture.fill import TextureGeometry, face_texels
+    from magic_mirror_dev.bench.texture import SPECKLE_SIZE, speckle_blobs
+
+    head = load_head()
+    face = face_texels(TextureGeometry.from_head(head), 1024)
+    rows, cols = np.nonzero(cv2.resize(face.astype(np.uint8), (SPECKLE_SIZE, SPECKLE_SIZE), interpolation=cv2.INTER_NEAREST))
+    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    tiles = []
+    for style in SPECKLE_STYLES:
+        for clean in (False, True):
+            tex = build_caricature_texture(folder, style, 1.0, size=1024, head=head, clean=clean).texture
+            found, n_face = speckle_blobs(tex, face)
+            img = cv2.resize(tex, (SPECKLE_SIZE, SPECKLE_SIZE), interpolation=cv2.INTER_AREA)
+            for x, y in found:
+                cv2.circle(img, (x, y), 9, (0, 255, 0), 1, cv2.LINE_AA)
+            img = img[r0:r1, c0:c1]   # the face chart's box, then its face
+            h, w = img.shape[:2]
+            img = np.ascontiguousarray(img[int(0.02 * h):int(0.8 * h), int(0.36 * w):int(0.8 * w)])
+            text = f"{style}{'' if clean else ', no clean-up'}: {1e4 * len(found) / max(n_face, 1):.2f}"
+            tiles.append(_label(cv2.resize(img, (img.shape[1] * 3 // 4, img.shape[0] * 3 // 4),
+                                           interpolation=cv2.INTER_AREA), text))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), cv2.cvtColor(np.concatenate(tiles, 1), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
 
 
 def _face_crop(img: np.ndarray, folder: Path) -> np.ndarray:

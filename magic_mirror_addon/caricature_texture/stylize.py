@@ -86,20 +86,22 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
 
 def _merge_small_tones(q: np.ndarray, levels: int, min_area: int) -> np.ndarray:
     """A step map without islands: every 8-connected region of one step smaller than
-    ``min_area`` pixels takes the step most of its 1-pixel ring has (a flat-colour drawing has no
-    dots of tone; they were the specks and blotches of the thresholded lightness)."""
-    q = q.copy()
-    for _ in range(2):
-        for t in range(levels):
-            n, lab, stats, _ = cv2.connectedComponentsWithStats((q == t).astype(np.uint8), connectivity=8)
-            for i in np.nonzero(stats[1:, cv2.CC_STAT_AREA] < min_area)[0] + 1:
-                x, y, w, h = stats[i, :4]
-                x0, y0, x1, y1 = max(x - 1, 0), max(y - 1, 0), min(x + w + 1, q.shape[1]), min(y + h + 1, q.shape[0])
-                comp = (lab[y0:y1, x0:x1] == i).astype(np.uint8)
-                ring = (cv2.dilate(comp, np.ones((3, 3), np.uint8)) > 0) & (comp == 0)
-                if ring.any():
-                    q[y0:y1, x0:x1][comp > 0] = np.bincount(q[y0:y1, x0:x1][ring], minlength=levels).argmax()
-    return q
+    ``min_area`` pixels takes the step of the nearest pixel outside all such islands (a
+    flat-colour drawing has no dots of tone; they were the specks and blotches of the
+    thresholded lightness)."""
+    small = np.zeros(q.shape, bool)
+    for t in range(levels):
+        n, lab, stats, _ = cv2.connectedComponentsWithStats((q == t).astype(np.uint8), connectivity=8)
+        tiny = np.zeros(n, bool)
+        tiny[1:] = stats[1:, cv2.CC_STAT_AREA] < min_area
+        small |= tiny[lab]
+    if not small.any() or small.all():
+        return q
+    # labels: the nearest kept pixel of each pixel (numbered in raster order from 1)
+    _, near = cv2.distanceTransformWithLabels(small.astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
+    out = q.copy()
+    out[small] = q[~small][near[small] - 1]
+    return out
 
 
 def oil(img: np.ndarray, brush: float = 1.0, dynamics: int = 1) -> np.ndarray:

@@ -67,13 +67,8 @@ SPECKLE_DARK = 0.75        # a texel is dark below this x the median of its neig
 SPECKLE_MAX_AREA = 40      # texels at SPECKLE_SIZE: a blob up to ~7 texels across (~1.5 mm of face)
 
 
-def speckles(texture: np.ndarray, face: np.ndarray) -> float:
-    """Small isolated dark blobs per 10k face texels: the texture's grey level at SPECKLE_SIZE,
-    texels darker than SPECKLE_DARK x the median of a 21-texel (~5 mm) neighbourhood, their
-    8-connected components of 2 to SPECKLE_MAX_AREA texels inside the face (its chart edge left
-    out by 3 texels) that are isolated (the 2-texel ring round them is light: its 20th percentile
-    at least 0.85x the neighbourhood median). An ink line or a shadow region is one large
-    component, a fragment along its edge is not isolated; a fleck of thresholded noise counts."""
+def speckle_blobs(texture: np.ndarray, face: np.ndarray) -> tuple[list[tuple[int, int]], int]:
+    """(centres at SPECKLE_SIZE of the speckles ``speckles`` counts, face texels counted)."""
     t = cv2.resize(texture, (SPECKLE_SIZE, SPECKLE_SIZE), interpolation=cv2.INTER_AREA)
     f = cv2.resize(face.astype(np.uint8), (SPECKLE_SIZE, SPECKLE_SIZE), interpolation=cv2.INTER_NEAREST)
     f = cv2.erode(f, np.ones((7, 7), np.uint8)) > 0
@@ -82,7 +77,7 @@ def speckles(texture: np.ndarray, face: np.ndarray) -> float:
     dark = ((grey.astype(np.float32) < SPECKLE_DARK * ref) & f).astype(np.uint8)
     n, lab, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
     g = grey.astype(np.float32)
-    count = 0
+    found = []
     for i in range(1, n):
         if not 2 <= stats[i, cv2.CC_STAT_AREA] <= SPECKLE_MAX_AREA:
             continue
@@ -92,8 +87,19 @@ def speckles(texture: np.ndarray, face: np.ndarray) -> float:
         ring = (cv2.dilate(comp, np.ones((5, 5), np.uint8)) > 0) & (comp == 0)
         # isolated: light all round (a fragment along the edge of an ink line or a shadow is not)
         if np.percentile(g[y0:y + h + 3, x0:x + w + 3][ring], 20) >= 0.85 * float(ref[y + h // 2, x + w // 2]):
-            count += 1
-    return 1e4 * count / max(int(f.sum()), 1)
+            found.append((int(x + w // 2), int(y + h // 2)))
+    return found, int(f.sum())
+
+
+def speckles(texture: np.ndarray, face: np.ndarray) -> float:
+    """Small isolated dark blobs per 10k face texels: the texture's grey level at SPECKLE_SIZE,
+    texels darker than SPECKLE_DARK x the median of a 21-texel (~5 mm) neighbourhood, their
+    8-connected components of 2 to SPECKLE_MAX_AREA texels inside the face (its chart edge left
+    out by 3 texels) that are isolated (the 2-texel ring round them is light: its 20th percentile
+    at least 0.85x the neighbourhood median). An ink line or a shadow region is one large
+    component, a fragment along its edge is not isolated; a fleck of thresholded noise counts."""
+    found, n_face = speckle_blobs(texture, face)
+    return 1e4 * len(found) / max(n_face, 1)
 
 
 def _boundaries(labels: np.ndarray) -> np.ndarray:
