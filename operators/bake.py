@@ -406,9 +406,39 @@ def hide_source(head) -> None:
         o.hide_render = True
 
 
+STAGE_CAMERA = "Magic Mirror Camera"
+STAGE_LENS_MM = 50.0
+
+
+def frame_camera(context, caricature):
+    """A camera "Magic Mirror Camera" for a scene that has none (a take keyed from a CSV, or Track
+    without its camera): in front of the caricature's face (its -Y) at the distance where a 50 mm
+    lens shows its bounding box at ~85 % of the frame's height, made the scene camera. Returns it."""
+    from mathutils import Vector
+
+    scene = context.scene
+    context.view_layer.update()
+    corners = [caricature.matrix_world @ Vector(c) for c in caricature.bound_box]
+    centre = sum(corners, Vector()) / 8.0
+    size = max(max(c[i] for c in corners) - min(c[i] for c in corners) for i in (0, 2))
+    front = (caricature.matrix_world.to_3x3() @ Vector((0.0, -1.0, 0.0))).normalized()
+    data = bpy.data.cameras.new(STAGE_CAMERA)
+    data.lens, data.sensor_width, data.sensor_fit = STAGE_LENS_MM, 36.0, "AUTO"
+    data.clip_start, data.clip_end = 0.01, 100.0
+    cam = bpy.data.objects.new(STAGE_CAMERA, data)
+    cam[STAGE_TAG] = "camera"
+    scene.collection.objects.link(cam)
+    fit = min(1.0, scene.render.resolution_y / max(scene.render.resolution_x, 1))   # the frame's height over the sensor's
+    cam.location = centre + front * (size / 0.85) * STAGE_LENS_MM / (36.0 * fit)
+    cam.rotation_euler = (-front).to_track_quat("-Z", "Y").to_euler()
+    scene.camera = cam
+    return cam
+
+
 def stage(context, caricature) -> None:
     """A light and world of the add-on's own, so the caricature renders lit whatever the scene
-    held: an area key light 1 m from the face toward the scene camera (or the face's front),
+    held: an area key light 1 m from the face toward the scene camera (``frame_camera`` adds one
+    framing the face where the scene has none),
     30 degrees up and to the side, aimed at the caricature; a neutral grey world. Made once per
     scene and reused by later bakes; the scene's earlier world is kept (fake user)."""
     from mathutils import Vector
@@ -416,7 +446,7 @@ def stage(context, caricature) -> None:
     scene = context.scene
     context.view_layer.update()
     centre = caricature.matrix_world @ (sum((Vector(c) for c in caricature.bound_box), Vector()) / 8.0)
-    cam = scene.camera
+    cam = scene.camera if scene.camera is not None else frame_camera(context, caricature)
     towards = (cam.matrix_world.translation - centre) if cam is not None else Vector((0.0, -1.0, 0.0))
     if towards.length < 1e-6:
         towards = Vector((0.0, -1.0, 0.0))

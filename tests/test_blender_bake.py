@@ -242,6 +242,28 @@ def test_the_take_camera_frames_the_head_in_wide_footage(magic_mirror, installed
     assert max(hi - lo) > 0.6 and (lo > -0.05).all() and (hi < 1.05).all(), (lo, hi)
 
 
+def test_bake_in_a_scene_without_camera_adds_one_that_frames_the_caricature(magic_mirror, installed_extension,
+                                                                              subject, takes):
+    """A take keyed without its camera (as from a Live Link CSV): Bake adds "Magic Mirror Camera",
+    in front of the caricature, which it fills, and aims its key light from there."""
+    from magic_mirror_addon.track.take import load_take
+
+    bpy = magic_mirror
+    track, bake, _ = _ops(installed_extension)
+    assert bpy.ops.magic_mirror.enroll(filepath=str(subject / "enrollment.npz"), subject_name="Ada") == {"FINISHED"}
+    head_obj = bpy.context.view_layer.objects.active
+    take = load_take(takes["tracked"])
+    bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, take.n_frames
+    track.key_take(head_obj, take, bpy.context, name="csv", frame_start=1)
+    assert bpy.context.scene.camera is None
+    assert bpy.ops.magic_mirror.bake_caricature() == {"FINISHED"}
+    car = bpy.context.view_layer.objects.active
+    cam = bpy.context.scene.camera
+    assert cam is not None and cam.name == bake.STAGE_CAMERA
+    lo, hi = _camera_box(bpy, car, 1)
+    assert 0.6 < max(hi - lo) and (lo > -0.05).all() and (hi < 1.05).all(), (lo, hi)
+
+
 def test_caricature_changes_where_the_expression_changed_and_nowhere_else(magic_mirror, installed_extension,
                                                                            subject, takes, head):
     from magic_mirror_addon.bake import rig

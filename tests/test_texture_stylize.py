@@ -38,13 +38,22 @@ def test_builtin_styles_keep_the_geometry(photo, name):
 def test_style_parameters_and_errors(photo):
     import cv2
 
-    few = st.stylize(photo, "cartoon", levels=3, line_strength=0.0)
-    # lightness in 3 flat steps (chroma stays smooth: no posterized colour patches); edges antialiased
-    L = cv2.cvtColor(few, cv2.COLOR_RGB2LAB)[..., 0].astype(float)
-    centres = (np.arange(3) + 0.5) * 256 / 3
-    assert (np.abs(L[..., None] - centres).min(-1) < 10).mean() > 0.8
-    many = cv2.cvtColor(st.stylize(photo, "cartoon", levels=12, line_strength=0.0), cv2.COLOR_RGB2LAB)[..., 0]
-    assert (np.abs(many[..., None].astype(float) - centres).min(-1) < 10).mean() < 0.7
+    def near_three_tones(img):
+        """Share of pixels within 10 of the picture's 3 commonest lightness values (15 apart)."""
+        L = cv2.cvtColor(img, cv2.COLOR_RGB2LAB)[..., 0].astype(float)
+        counts = np.bincount(L.astype(int).ravel(), minlength=256)
+        peaks = []
+        for v in np.argsort(counts)[::-1]:
+            if all(abs(v - p) >= 15 for p in peaks):
+                peaks.append(v)
+            if len(peaks) == 3:
+                break
+        return (np.abs(L[..., None] - np.array(peaks, float)).min(-1) < 10).mean()
+
+    # lightness in 3 flat steps over the picture's own range (chroma stays smooth: no posterized
+    # colour patches); edges antialiased
+    assert near_three_tones(st.stylize(photo, "cartoon", levels=3, line_strength=0.0)) > 0.8
+    assert near_three_tones(st.stylize(photo, "cartoon", levels=12, line_strength=0.0)) < 0.7
     with pytest.raises(st.StyleError, match="no parameter"):
         st.stylize(photo, "cartoon", brush=2)
     with pytest.raises(st.StyleError, match="unknown style"):
