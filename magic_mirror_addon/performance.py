@@ -42,6 +42,8 @@ class Performance:
     shift: np.ndarray  # (F, 3) metres, head translation in head (Blender) axes
     fps: float
     names: list[str]
+    gaze: np.ndarray | None = None  # (F, 2, 2) degrees: per eye (subject's right, left) yaw (+: toward the
+    # subject's left, +X) and pitch (+: up) of the eyeball in head axes; None: both look straight ahead
 
 
 def _bump(u: np.ndarray, centre: float, half: float) -> np.ndarray:
@@ -128,6 +130,50 @@ def strong_performance(n_frames: int = 120, fps: float = 30.0, names: list[str] 
     shift = np.zeros((n_frames, 3))
     shift[:, 0] = 0.01 * np.sin(2 * np.pi * 0.5 * u)
     return Performance(np.clip(w, 0, 1).astype(np.float32), ypr, shift, float(fps), list(names))
+
+
+def gaze_performance(n_frames: int = 60, fps: float = 30.0, names: list[str] | None = None) -> Performance:
+    """Gaze truth (bench track's ``gaze`` section): the eyes look around (yaw up to +-25, pitch +9 to
+    -11 degrees, both eyes together, a little convergence) while the head turns (yaw +-20, pitch +-8);
+    the lids follow the pitch as the head's eyesLookUp / eyesLookDown keys (at 1: the head's own look
+    angles, ``head.complete``), no other expression."""
+    from .head import load_head
+    from .head.complete import place_eyeballs
+
+    names = _names(names)
+    u = np.linspace(0.0, 1.0, n_frames)
+    yaw = GAZE_YAW * np.sin(2 * np.pi * 2.0 * u)
+    pitch = GAZE_PITCH * np.sin(2 * np.pi * 1.3 * u + 1.0) - 1.0
+    look = place_eyeballs(load_head())
+    w = np.zeros((n_frames, len(names)), np.float32)
+    if "eyesLookUp" in names and "eyesLookDown" in names:
+        w[:, names.index("eyesLookUp")] = np.clip(np.radians(pitch) / look.look_up_rad, 0, 1)
+        w[:, names.index("eyesLookDown")] = np.clip(-np.radians(pitch) / look.look_down_rad, 0, 1)
+    gaze = np.zeros((n_frames, 2, 2))
+    gaze[:, :, 0] = yaw[:, None] + np.array([2.0, -2.0])  # converging: the right eye a little left, the left right
+    gaze[:, :, 1] = pitch[:, None]
+    ypr = np.zeros((n_frames, 3))
+    ypr[:, 0] = 20.0 * np.sin(2 * np.pi * 0.7 * u + 0.3)
+    ypr[:, 1] = 8.0 * np.sin(2 * np.pi * 0.9 * u + 2.0)
+    return Performance(w, ypr, np.zeros((n_frames, 3)), float(fps), list(names), gaze)
+
+
+GAZE_YAW, GAZE_PITCH = 25.0, 10.0
+
+
+def gaze_rotation(yaw_deg: float, pitch_deg: float) -> np.ndarray:
+    """(3, 3) eyeball rotation in head axes that turns its rest gaze (-Y) to yaw (+: toward +X) and
+    pitch (+: up): Rz(yaw) Rx(-pitch), Blender's XYZ Euler (-pitch, 0, yaw)."""
+    y, p = np.radians([yaw_deg, pitch_deg])
+    Rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    Rx = np.array([[1, 0, 0], [0, np.cos(p), np.sin(p)], [0, -np.sin(p), np.cos(p)]])
+    return Rz @ Rx
+
+
+def gaze_direction(yaw_deg, pitch_deg) -> np.ndarray:
+    """(..., 3) unit gaze vectors in head axes (the rest gaze is -Y)."""
+    y, p = np.radians(yaw_deg), np.radians(pitch_deg)
+    return np.stack([np.sin(y) * np.cos(p), -np.cos(y) * np.cos(p), np.sin(p)], -1)
 
 
 def head_rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:

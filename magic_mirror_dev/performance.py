@@ -55,7 +55,8 @@ def _subject(subject, head):
     return e.neutral, e.expression_deltas, read_image(e.photo_texture_path)
 
 
-def _eyeballs(head, shapes: np.ndarray, neutral: np.ndarray) -> dict:
+def _eyeballs(head, shapes: np.ndarray, neutral: np.ndarray, gaze: np.ndarray | None = None,
+              deltas: dict | None = None) -> dict:
     """The mouth cavity per frame and the eyeballs as the product places them on the neutral
     (head/complete.py: fixed in the skull, so the lids close over them; they do not follow the lid
     rim, which moves with a blink)."""
@@ -66,7 +67,15 @@ def _eyeballs(head, shapes: np.ndarray, neutral: np.ndarray) -> dict:
         out = {"cavity_centers": cav}
         if "eyeball_centers" in head.extras:
             eyes = place_eyeballs(head, neutral)
+            if gaze is not None:  # turning eyeballs: behind the lids as the product's (operators/eyes.py)
+                from magic_mirror_addon.head.complete import eyeballs_behind_lids
+
+                eyes = eyeballs_behind_lids(head, np.asarray(neutral, np.float64), eyes, deltas)
             out.update(eyeball_centers=np.repeat(eyes.centers[None], len(shapes), 0), eyeball_radius=eyes.radius)
+            if gaze is not None:  # (F, 2, 2) yaw, pitch degrees: the eyeballs turn about their centres
+                from magic_mirror_addon.performance import gaze_rotation
+
+                out["eyeball_rotation"] = np.array([[gaze_rotation(*g) for g in f] for f in gaze])
         return out
     except (ImportError, ValueError, KeyError):
         return {}
@@ -106,6 +115,8 @@ def performance_dir(perf: Performance, subject: Path | str | None = None, size: 
     h = hashlib.sha1()
     for a in (perf.weights, perf.yaw_pitch_roll, perf.shift):
         h.update(np.ascontiguousarray(a, np.float64).round(6).tobytes())
+    if perf.gaze is not None:
+        h.update(b"gaze" + np.ascontiguousarray(perf.gaze, np.float64).round(6).tobytes())
     h.update(f"{perf.fps} {size} {samples} {LENS_MM} {_look_version()} {TRUTH_VERSION}".encode())
     if subject is not None:
         h.update((Path(subject) / "enrollment.npz").read_bytes())
@@ -148,7 +159,8 @@ def render_performance(perf: Performance, out_dir: Path | str, subject: Path | s
     names = [f"frame_{i:06d}.png" for i in range(len(cams))]
     paths = render_views(shapes, head.triangles, cams, out_dir, uv=head.uv, triangle_uv=head.triangle_uv,
                          texture=texture, samples=samples, threads=threads, names=names, read=False,
-                         **_eyeballs(head, shapes, neutral))
+                         **_eyeballs(head, shapes, neutral, perf.gaze,
+                                     dict(zip(perf.names, deltas))))
     movie = None
     if video:
         movie = write_mp4(out_dir / "performance.mp4", paths, perf.fps)
@@ -156,7 +168,8 @@ def render_performance(perf: Performance, out_dir: Path | str, subject: Path | s
     np.savez_compressed(truth, weights=perf.weights, rotation=R.astype(np.float32), translation=t.astype(np.float32),
                         K=K, image_size=np.array([size, size]), fps=np.float64(perf.fps), vertices=shapes,
                         yaw_pitch_roll=perf.yaw_pitch_roll, expression_names=np.array(perf.names),
-                        subject=np.array(str(subject) if subject else "template"))
+                        subject=np.array(str(subject) if subject else "template"),
+                        gaze=np.zeros((len(R), 2, 2)) if perf.gaze is None else np.asarray(perf.gaze, np.float64))
     return RenderedPerformance(out_dir, paths, movie, truth)
 
 

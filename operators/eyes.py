@@ -6,7 +6,9 @@
   eyeball centres, moved back behind the lids where needed (``head.complete.eyeballs_behind_lids``),
   with the material "<head> Eyes": the engine's eyeball image (sclera, iris with the colour from the
   photos, pupil) packed into the .blend, so every renderer shows the iris; and a driver on each eyeball's X rotation from the head's ``eyesLookUp`` / ``eyesLookDown`` shape keys
-  (simple expressions: they run without Python auto-execution);
+  and on its Z rotation from the head object's ``GAZE_YAW`` property of that eye (radians, keyed
+  by Track from the iris: the eyeballs follow the tracked gaze; simple expressions: they run
+  without Python auto-execution);
 - "<head> Mouth Interior": a dark pouch behind the lips, parented to the head, with one shape key
   per head key driven by the head key's value, so it opens with jawOpen and follows every key.
 
@@ -23,6 +25,9 @@ from ..magic_mirror_addon.head.complete import (SCLERA_RGB, eyeball_mesh, eyebal
 DEFAULT_IRIS_RGB = (84, 56, 38)
 MOUTH = (0.03, 0.008, 0.008)
 EYE_IMAGE_NODE = "Eye Texture"
+# the head object's custom properties with each eyeball's tracked yaw (radians, +: toward the
+# subject's left), keyed by Track (operators/track.py: key_take) from the take's gaze
+GAZE_YAW = ("mm_gaze_yaw_R", "mm_gaze_yaw_L")
 
 
 def _node_material(name: str):
@@ -173,6 +178,16 @@ def _build(head_obj, context, label, key, key_names, eyes, centers, radius, iris
             _key_var(drv, "down", key, "eyesLookDown")
             # +X rotation turns the -Y gaze downward
             drv.expression = f"{eyes.look_down_rad:.5f} * down - {eyes.look_up_rad:.5f} * up"
+        if GAZE_YAW[side] not in head_obj:
+            head_obj[GAZE_YAW[side]] = 0.0
+        drv = eye.driver_add("rotation_euler", 2).driver
+        drv.type = "SCRIPTED"
+        var = drv.variables.new()
+        var.name, var.type = "yaw", "SINGLE_PROP"
+        var.targets[0].id_type = "OBJECT"
+        var.targets[0].id = head_obj
+        var.targets[0].data_path = f'["{GAZE_YAW[side]}"]'
+        drv.expression = "yaw"  # XYZ Euler: Rz(yaw) Rx(-pitch), the gaze's turn (performance.gaze_rotation)
         out["eye_right" if side == 0 else "eye_left"] = eye
 
     mesh = bpy.data.meshes.new(f"{label} Mouth Interior")

@@ -109,3 +109,91 @@ def test_the_detector_gain_file_says_the_detector_under_responds():
     names = list(head.expression_names)
     assert g.shape == (46,) and np.all((g >= 0.1) & (g <= 1.5))
     assert g[names.index("jawOpen")] < 0.9 and g[names.index("browInnerUpLeft")] < 0.6
+
+
+def test_gaze_angles_invert_a_known_eyeball_turn():
+    """A gaze projected through a pose and camera (the iris centre IRIS_DEPTH x r in front of the
+    eyeball centre) comes back from its pixel (track/eyes.py: gaze_angles)."""
+    from magic_mirror_addon.camera import intrinsics, pixels
+    from magic_mirror_addon.performance import gaze_direction, head_rotation
+    from magic_mirror_addon.track.eyes import IRIS_DEPTH, EyeGeometry, gaze_angles, gaze_error_deg
+
+    K = intrinsics(600.0, 480, 480)
+    eyes = EyeGeometry(np.array([[-0.031, -0.08, 0.02], [0.031, -0.08, 0.02]]), np.array([0.012, 0.012]), 0.17, 0.22)
+    flip = np.diag([1.0, -1.0, -1.0]) @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # head (Blender) -> camera
+    lm = np.zeros((468, 2))
+    for yaw_head, truth in ((0.0, (20.0, -8.0)), (25.0, (-15.0, 10.0)), (-30.0, (5.0, 0.0))):
+        R = flip @ head_rotation(yaw_head, 5.0, 0.0)
+        t = np.array([0.0, 0.0, 0.6]) - R @ eyes.centers.mean(0)
+        d = gaze_direction(np.array([truth[0], truth[0] - 3]), np.array([truth[1], truth[1]]))
+        iris = pixels((eyes.centers + IRIS_DEPTH * eyes.radius[:, None] * d) @ R.T + t, K)
+        got = gaze_angles(iris, lm, lm, R, t, K, eyes)
+        want = np.radians([[truth[0], truth[1]], [truth[0] - 3, truth[1]]])
+        assert gaze_error_deg(got[None], want[None]).max() < 0.01, (got, want)
+
+
+def test_arkit_gaze_units_follow_the_eyes():
+    """Looking to the subject's left: the left eye looks out, the right eye in; up and down for both."""
+    from magic_mirror_addon.track.eyes import arkit_gaze
+
+    g = np.radians([[[15.0, 9.0], [15.0, 9.0]], [[-30.0, -6.0], [-30.0, -6.0]]])
+    a = arkit_gaze(g, full_deg=30.0)
+    assert a["eyeLookOutLeft"][0] == pytest.approx(0.5) and a["eyeLookInRight"][0] == pytest.approx(0.5)
+    assert a["eyeLookInLeft"][0] == 0 and a["eyeLookOutRight"][0] == 0
+    assert a["eyeLookUpLeft"][0] == pytest.approx(0.3) and a["eyeLookDownRight"][0] == 0
+    assert a["eyeLookInLeft"][1] == pytest.approx(1.0) and a["eyeLookOutRight"][1] == pytest.approx(1.0)
+    assert a["eyeLookDownLeft"][1] == pytest.approx(0.2)
+
+
+def test_a_take_keeps_its_gaze(tmp_path):
+    from magic_mirror_addon.track.take import Take, fill_invalid, load_take, save_take
+
+    n = 4
+    gaze = np.radians(np.array([[[10, 2], [8, 2]], [[0, 0], [0, 0]], [[-20, -4], [-22, -4]], [[5, 1], [5, 1]]],
+                               np.float32))
+    valid = np.array([True, False, True, True])
+    take = Take(fps=30.0, time=np.arange(n) / 30.0, rotation=np.tile(np.eye(3), (n, 1, 1)),
+                translation=np.zeros((n, 3)), weights=np.zeros((n, 46), np.float32), valid=valid,
+                flagged=~valid, residual=np.zeros(n), landmarks=np.zeros((n, 468, 2), np.float32), K=np.eye(3),
+                image_size=np.array([64, 64]), gaze=gaze.copy())
+    fill_invalid(take)  # the frame without a face: between its neighbours
+    assert take.gaze[1] == pytest.approx((gaze[0] + gaze[2]) / 2, abs=1e-6)
+    back = load_take(save_take(take, tmp_path / "t.npz"))
+    assert back.gaze == pytest.approx(take.gaze)
+    old = Take(fps=30.0, time=np.arange(n) / 30.0, rotation=take.rotation, translation=take.translation,
+               weights=take.weights, valid=valid, flagged=~valid, residual=take.residual, landmarks=take.landmarks,
+               K=np.eye(3), image_size=take.image_size)
+    assert old.gaze.shape == (n, 2, 2) and not old.gaze.any()  # a take without a gaze looks ahead
+
+
+GAZE_N = 6
+
+
+@pytest.fixture(scope="module")
+def gaze_clip():
+    """The template head looking ahead, far to its left, far to its right and down (head still)."""
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.performance import Performance
+    from magic_mirror_dev.performance import cached_performance, load_truth
+
+    names = list(load_head().expression_names)
+    gaze = np.zeros((GAZE_N, 2, 2))
+    gaze[:, :, 0] = np.array([0.0, 0.0, 25.0, 25.0, -25.0, -25.0])[:, None]
+    ypr = np.zeros((GAZE_N, 3))
+    ypr[:, 0] = np.linspace(-10.0, 10.0, GAZE_N)
+    perf = Performance(np.zeros((GAZE_N, len(names)), np.float32), ypr, np.zeros((GAZE_N, 3)), FPS, names, gaze)
+    rendered = cached_performance(perf, size=SIZE, samples=SAMPLES)
+    return rendered, load_truth(rendered.truth)
+
+
+def test_the_tracked_gaze_follows_the_rendered_eyeballs(gaze_clip):
+    """Blender's eyeballs turned by 25 degrees to either side, read back through the real landmark and
+    iris models: the tracked yaw has the right side and most of the size; looking ahead stays near 0."""
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.track import template_model, track_video
+
+    rendered, truth = gaze_clip
+    res = list(track_video(rendered.video, template_model(), K=truth["K"], landmarker=FaceLandmarker(threads=1)))
+    yaw = np.degrees(np.stack([r.gaze for r in res])[:, :, 0])  # (F, 2)
+    assert np.abs(yaw[:2]).max() < 8.0, yaw
+    assert yaw[2:4].mean() > 12.0 and yaw[4:6].mean() < -12.0, yaw

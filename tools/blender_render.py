@@ -15,6 +15,8 @@ Job (npz) keys:
   cavity_centers (N, 3) optional: a dark sphere (the mouth cavity) per view; cavity_radius float
   eyeball_centers (N, 2, 3) + eyeball_radius (2,) optional: eyeballs (white, brown iris, black pupil,
     looking toward -Y) behind the eye holes, so the detector sees eyes rather than two dark holes
+  eyeball_rotation (N, 2, 3, 3) optional: each eyeball's rotation about its centre per view (a gaze;
+    absent: both look straight ahead, -Y)
   base_color (3,) optional linear RGB of the untextured skin
 The look (skin colour, three area lights, grey world, eyeballs, a dark mouth cavity) is one the
 landmark detector finds a face in on every view and expression of the fit set (540 of 540 renders).
@@ -52,7 +54,7 @@ def render_views(vertices: np.ndarray, triangles: np.ndarray, cameras: list, out
                  texture: np.ndarray | None = None, samples: int = 16, threads: int = 2, seed: int = 0,
                  cavity_centers: np.ndarray | None = None, cavity_radius: float = CAVITY_RADIUS,
                  eyeball_centers: np.ndarray | None = None, eyeball_radius: np.ndarray | None = None,
-                 nice: int = 10, names: list[str] | None = None, read: bool = True,
+                 eyeball_rotation: np.ndarray | None = None, nice: int = 10, names: list[str] | None = None, read: bool = True,
                  timeout: float | None = None) -> list[np.ndarray] | list[Path]:
     """Render one image per camera (``magic_mirror_addon.camera.Camera``); returns RGB uint8 arrays
     (or the PNG paths with ``read=False``). ``vertices`` may be (N, V, 3): one shape per view."""
@@ -81,6 +83,8 @@ def render_views(vertices: np.ndarray, triangles: np.ndarray, cameras: list, out
     if eyeball_centers is not None:
         job["eyeball_centers"] = np.asarray(eyeball_centers, np.float32).reshape(len(cameras), 2, 3)
         job["eyeball_radius"] = np.asarray(eyeball_radius, np.float32).reshape(2)
+        if eyeball_rotation is not None:
+            job["eyeball_rotation"] = np.asarray(eyeball_rotation, np.float64).reshape(len(cameras), 2, 3, 3)
     if texture is not None:
         if uv is None or triangle_uv is None:
             raise ValueError("a texture needs uv and triangle_uv")
@@ -324,6 +328,11 @@ def run_job(job_path: str) -> None:
             cavity.location = tuple(float(x) for x in job["cavity_centers"][i])
         for k, eo in enumerate(eyeballs):
             eo.location = tuple(float(x) for x in job["eyeball_centers"][i, k])
+            if "eyeball_rotation" in job:
+                from mathutils import Matrix
+
+                eo.rotation_mode = "QUATERNION"
+                eo.rotation_quaternion = Matrix(job["eyeball_rotation"][i, k].tolist()).to_quaternion()
         w, h = int(job["width"][i]), int(job["height"][i])
         scene.render.resolution_x, scene.render.resolution_y = w, h
         _set_intrinsics(cam_data, job["K"][i], w, h)

@@ -113,12 +113,21 @@ class GatedIris:
         self.iris = iris or IrisLandmarker()
         self.gate, self.open_share, self.refresh = gate, open_share, refresh
         self.runs = 0  # eyes the model ran on
+        # (2, 2) px: each eye's iris centre on the last frame (from its last run, carried in the eye's
+        # corner frame like the lids); nan before the first run
+        self.iris_centers = np.full((2, 2), np.nan)
+        self.fresh = [False, False]  # whether the model ran on each eye on the last frame
         self.reset()
 
     def reset(self) -> None:
         # per eye: (mesh lids at the last run, iris - mesh lids, frames since, iris aperture), eye frame
         self.state: list[tuple | None] = [None, None]
         self.open = [0.0, 0.0]  # the largest iris aperture seen per eye
+        self.iris_frame: list[complex | None] = [None, None]  # iris centre in the eye's corner frame
+
+    def openness(self) -> np.ndarray:
+        """(2,) each eye's last iris-model lid aperture over the largest seen (1: open, ~0.3: shut)."""
+        return np.array([st[3] / max(o, 1e-9) if st is not None else 0.0 for st, o in zip(self.state, self.open)])
 
     def refine(self, rgb: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
         """(468, 3) landmarks with the lids from the iris model (run or carried), as ``refine(lids_only=True)``."""
@@ -130,7 +139,9 @@ class GatedIris:
             st = self.state[which]
             if (st is None or st[2] + 1 >= self.refresh or st[3] < self.open_share * self.open[which]
                     or np.max(np.abs(mesh - st[0])) > self.gate):
-                contour, _ = self.iris.eye(rgb, landmarks, which)
+                contour, iris = self.iris.eye(rgb, landmarks, which)
+                self.iris_frame[which] = (complex(iris[0, 0], iris[0, 1]) - a) / d
+                self.fresh[which] = True
                 lids = (contour[LID_POINTS, 0] + 1j * contour[LID_POINTS, 1] - a) / d
                 aperture = float(lids.imag.max() - lids.imag.min())
                 self.open[which] = max(self.open[which], aperture)
@@ -138,6 +149,9 @@ class GatedIris:
                 self.runs += 1
             else:
                 self.state[which] = (st[0], st[1], st[2] + 1, st[3])
+                self.fresh[which] = False
+            c = a + d * self.iris_frame[which]
+            self.iris_centers[which] = c.real, c.imag
             p = a + d * (mesh + self.state[which][1])
             out[idx, 0], out[idx, 1] = p.real, p.imag
         return out

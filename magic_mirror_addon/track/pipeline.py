@@ -49,6 +49,7 @@ class FrameResult:
     landmarks: np.ndarray  # (468, 2) detected px, nan when no face
     event: str = ""  # "no face", "cut", "other person", "occluded", "residual"
     solve_ms: float = 0.0
+    gaze: np.ndarray = field(default_factory=lambda: np.zeros((2, 2), np.float32))  # (2, 2) rad, track/eyes.py
 
 
 @dataclass
@@ -111,7 +112,9 @@ def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
     R = last.rotation if last is not None else np.eye(3)
     tr = last.translation if last is not None else np.zeros(3)
     w = last.weights if last is not None else np.zeros(n)
-    return FrameResult(index, t, False, True, R, tr, w, float("nan"), np.full((468, 2), np.nan, np.float32), event)
+    g = last.gaze if last is not None else np.zeros((2, 2), np.float32)
+    return FrameResult(index, t, False, True, R, tr, w, float("nan"), np.full((468, 2), np.nan, np.float32), event,
+                       gaze=g)
 
 
 FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
@@ -141,7 +144,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
     """Track RGB frames in order (a causal stream: each result depends on past frames only, except
     that when K must be estimated the first FOCAL_FRAMES frames are held back until it is).
     ``eyes``: the lids from the iris model (face/iris.py; the mesh model barely closes them), run
-    when the mesh's lids move (GatedIris)."""
+    when the mesh's lids move (GatedIris), and the gaze from its iris centres (track/eyes.py; the
+    iris model then runs on every eye crop, for the iris)."""
     info = info if info is not None else TrackInfo()
     info.fps = fps
     lm = landmarker or FaceLandmarker(threads=1)
@@ -159,11 +163,12 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         return min(faces, key=identity_residual)
 
     tracker = FaceTracker(lm, choose=choose)
-    iris = None
+    iris = gaze = None
     if eyes:
         from ..face.iris import GatedIris
+        from .eyes import GAZE_REFRESH, GazeTracker
 
-        iris = GatedIris()
+        iris, gaze = GatedIris(refresh=GAZE_REFRESH), GazeTracker(model)
     appearance = None
     if model.texture is not None and occlusion_check:
         from .occlusion import AppearanceCheck
@@ -219,12 +224,17 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 event = "occluded " + "+".join(hidden)
             else:
                 event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
-        res = FrameResult(index, t, valid, flagged, sol.R, sol.t, sol.w.astype(np.float32), sol.residual,
-                          face_lm.astype(np.float32), event, ms)
+        w, g = sol.w, np.zeros((2, 2))
+        if gaze is not None:
+            g = gaze(iris.iris_centers, face_lm, sol, info.K, iris.openness())
+            w = gaze.apply(w, g)
+        res = FrameResult(index, t, valid, flagged, sol.R, sol.t, w.astype(np.float32), sol.residual,
+                          face_lm.astype(np.float32), event, ms, g.astype(np.float32))
         if not valid:
             res = FrameResult(index, t, False, True, last.rotation if last else sol.R,
                               last.translation if last else sol.t, last.weights if last else np.zeros(n, np.float32),
-                              sol.residual, face_lm.astype(np.float32), event, ms)
+                              sol.residual, face_lm.astype(np.float32), event, ms,
+                              last.gaze if last else np.zeros((2, 2), np.float32))
         else:
             last = res
         return res

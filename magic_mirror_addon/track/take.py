@@ -4,7 +4,9 @@ Head pose in the camera: ``x_cam = R x_head + t`` (OpenCV camera: x right, y dow
 coordinates in metres, Blender axes). ``weights`` are the 46 expression weights in head-model
 order, in [0, 1]. ``valid`` is False where no face of the person was seen (pose and weights then
 hold the interpolation between the neighbouring valid frames, or the last valid values at the
-ends); ``flagged`` marks frames to check (occlusion, a large residual, no face).
+ends); ``flagged`` marks frames to check (occlusion, a large residual, no face). ``gaze`` (F, 2, 2)
+radians: each eyeball's yaw (+: toward the subject's left) and pitch (+: up) in head axes, the
+subject's right eye first (track/eyes.py; zeros in takes without it).
 """
 
 from __future__ import annotations
@@ -35,10 +37,13 @@ class Take:
     source: str = ""
     frame_index: np.ndarray = field(default=None)  # (F,) int: frame number in the source video
     expression_names: list[str] = field(default_factory=list)
+    gaze: np.ndarray = field(default=None)  # (F, 2, 2) radians per eye (yaw, pitch); zeros when not tracked
 
     def __post_init__(self):
         if self.frame_index is None:
             self.frame_index = np.arange(len(self.time))
+        if self.gaze is None:
+            self.gaze = np.zeros((len(self.time), 2, 2), np.float32)
 
     @property
     def n_frames(self) -> int:
@@ -57,7 +62,8 @@ def save_take(take: Take, path: Path | str) -> Path:
         flagged=np.asarray(take.flagged, bool), residual=np.asarray(take.residual, np.float64),
         landmarks=np.asarray(take.landmarks, np.float32), K=np.asarray(take.K, np.float64),
         image_size=np.asarray(take.image_size, np.int32), source=np.array(str(take.source)),
-        frame_index=np.asarray(take.frame_index, np.int64), expression_names=np.array(list(take.expression_names)))
+        frame_index=np.asarray(take.frame_index, np.int64), expression_names=np.array(list(take.expression_names)),
+        gaze=np.asarray(take.gaze, np.float32))
     tmp.replace(path)
     return path
 
@@ -87,7 +93,14 @@ def load_take(path: Path | str) -> Take:
         flagged=d.get("flagged", np.zeros(n, bool)).astype(bool), residual=d.get("residual", np.full(n, np.nan)),
         landmarks=d.get("landmarks", np.full((n, 468, 2), np.nan, np.float32)), K=d["K"],
         image_size=d["image_size"], source=str(d.get("source", "")), frame_index=d.get("frame_index", np.arange(n)),
-        expression_names=[str(x) for x in d.get("expression_names", [])])
+        expression_names=[str(x) for x in d.get("expression_names", [])], gaze=_gaze(d.get("gaze"), n))
+
+
+def _gaze(g, n: int) -> np.ndarray:
+    """A stored gaze (F, 2, 2), or zeros for a take written without one (or a damaged one)."""
+    if g is None or np.shape(g) != (n, 2, 2) or not np.isfinite(g).all():
+        return np.zeros((n, 2, 2), np.float32)
+    return np.asarray(g, np.float32)
 
 
 def take_from_frames(frames: list, fps: float, K: np.ndarray, image_size, source: str = "",
@@ -107,7 +120,8 @@ def take_from_frames(frames: list, fps: float, K: np.ndarray, image_size, source
                 landmarks=np.stack([f.landmarks for f in frames]).astype(np.float32), K=np.asarray(K, np.float64),
                 image_size=np.asarray(image_size, np.int32), source=str(source),
                 frame_index=np.array([f.index for f in frames], np.int64),
-                expression_names=list(expression_names or []))
+                expression_names=list(expression_names or []),
+                gaze=np.stack([getattr(f, "gaze", np.zeros((2, 2))) for f in frames]).astype(np.float32))
     fill_invalid(take)
     return take
 
@@ -127,6 +141,10 @@ def fill_invalid(take: Take) -> None:
         take.weights[bad, k] = np.interp(xq, x[good], take.weights[good, k])
     for k in range(3):
         take.translation[bad, k] = np.interp(xq, x[good], take.translation[good, k])
+    g = take.gaze.reshape(len(x), -1)
+    for k in range(g.shape[1]):
+        g[bad, k] = np.interp(xq, x[good], g[good, k])
+    take.gaze = g.reshape(-1, 2, 2)
     if len(good) == 1:
         take.rotation[bad] = take.rotation[good[0]]
     else:

@@ -12,6 +12,7 @@ Sections (``--only a,b``; default all):
 ``real``       lp_*.mp4 with the template head: reprojection_nme_pct_median, jitter.
 ``hamilton``   the Hamilton clip (cuts, several faces): lost and other-person frames.
 ``speed``      end_to_end_fps (decode -> keyed weights) at 480x480, 1 and 2 threads, decode + landmarks beside.
+``gaze``       the gaze from the iris on synthetic truth with turning eyeballs (track_gaze.py).
 """
 
 from __future__ import annotations
@@ -420,8 +421,14 @@ def section_speed(args, log) -> list[Row]:
 
 SYNTH_FRAMES = 120
 REAL_FRAMES = 120
+def section_gaze(args, log) -> list[Row]:
+    from .track_gaze import section_gaze as gaze
+
+    return gaze(args, log)
+
+
 SECTIONS = {"parity": section_parity, "synthetic": section_synthetic, "real": section_real,
-            "hamilton": section_hamilton, "speed": section_speed}
+            "hamilton": section_hamilton, "speed": section_speed, "gaze": section_gaze}
 
 
 def run(args) -> list[Row]:
