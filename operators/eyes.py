@@ -6,9 +6,9 @@
   eyeball centres, moved back behind the lids where needed (``head.complete.eyeballs_behind_lids``),
   with the material "<head> Eyes": the engine's eyeball image (sclera, iris with the colour from the
   photos, pupil) packed into the .blend, so every renderer shows the iris; and a driver on each eyeball's X rotation from the head's ``eyesLookUp`` / ``eyesLookDown`` shape keys
-  and on its Z rotation from the head object's ``GAZE_YAW`` property of that eye (radians, keyed
-  by Track from the iris: the eyeballs follow the tracked gaze; simple expressions: they run
-  without Python auto-execution);
+  plus the head object's ``GAZE_PITCH`` property of that eye, and on its Z rotation from its
+  ``GAZE_YAW`` property (radians, keyed by Track from the iris: the eyeballs follow the tracked
+  gaze; simple expressions: they run without Python auto-execution);
 - "<head> Mouth Interior": a dark pouch behind the lips, parented to the head, with one shape key
   per head key driven by the head key's value, so it opens with jawOpen and follows every key.
 
@@ -25,9 +25,10 @@ from ..magic_mirror_addon.head.complete import (SCLERA_RGB, eyeball_mesh, eyebal
 DEFAULT_IRIS_RGB = (84, 56, 38)
 MOUTH = (0.03, 0.008, 0.008)
 EYE_IMAGE_NODE = "Eye Texture"
-# the head object's custom properties with each eyeball's tracked yaw (radians, +: toward the
-# subject's left), keyed by Track (operators/track.py: key_take) from the take's gaze
+# the head object's custom properties with each eyeball's tracked yaw (+: toward the subject's left)
+# and pitch (+: up), radians, keyed by Track (operators/track.py: key_take) from the take's gaze
 GAZE_YAW = ("mm_gaze_yaw_R", "mm_gaze_yaw_L")
+GAZE_PITCH = ("mm_gaze_pitch_R", "mm_gaze_pitch_L")
 
 
 def _node_material(name: str):
@@ -95,6 +96,17 @@ def _key_var(driver, name: str, key, key_name: str) -> None:
     var.targets[0].id_type = "KEY"
     var.targets[0].id = key
     var.targets[0].data_path = f'key_blocks["{key_name}"].value'
+
+
+def _object_var(driver, name: str, obj, prop: str) -> None:
+    """A driver variable reading the custom property ``prop`` of ``obj`` (made, at 0, if missing)."""
+    if prop not in obj:
+        obj[prop] = 0.0
+    var = driver.variables.new()
+    var.name, var.type = name, "SINGLE_PROP"
+    var.targets[0].id_type = "OBJECT"
+    var.targets[0].id = obj
+    var.targets[0].data_path = f'["{prop}"]'
 
 
 def _head_shape(head_obj, n_vertices: int):
@@ -176,17 +188,12 @@ def _build(head_obj, context, label, key, key_names, eyes, centers, radius, iris
             drv.type = "SCRIPTED"
             _key_var(drv, "up", key, "eyesLookUp")
             _key_var(drv, "down", key, "eyesLookDown")
-            # +X rotation turns the -Y gaze downward
-            drv.expression = f"{eyes.look_down_rad:.5f} * down - {eyes.look_up_rad:.5f} * up"
-        if GAZE_YAW[side] not in head_obj:
-            head_obj[GAZE_YAW[side]] = 0.0
+            _object_var(drv, "pitch", head_obj, GAZE_PITCH[side])
+            # +X rotation turns the -Y gaze downward; the tracked pitch on top of the keys' turn
+            drv.expression = f"{eyes.look_down_rad:.5f} * down - {eyes.look_up_rad:.5f} * up - pitch"
         drv = eye.driver_add("rotation_euler", 2).driver
         drv.type = "SCRIPTED"
-        var = drv.variables.new()
-        var.name, var.type = "yaw", "SINGLE_PROP"
-        var.targets[0].id_type = "OBJECT"
-        var.targets[0].id = head_obj
-        var.targets[0].data_path = f'["{GAZE_YAW[side]}"]'
+        _object_var(drv, "yaw", head_obj, GAZE_YAW[side])
         drv.expression = "yaw"  # XYZ Euler: Rz(yaw) Rx(-pitch), the gaze's turn (performance.gaze_rotation)
         out["eye_right" if side == 0 else "eye_left"] = eye
 

@@ -40,7 +40,7 @@ def key_take(head_obj, take, context=None, name: str = "Take", frame_start: floa
     video frame mapped to the scene's frame rate (``frame_start``: the scene frame of the video's
     frame 0, default the current frame), in new Actions ("<name>" on the object, and
     "<name> Expressions" on its shape keys: Blender keys those on their own datablock), and each
-    eyeball's gaze yaw on the object's GAZE_YAW properties (the eyeballs' drivers). Returns
+    eyeball's gaze on the object's GAZE_YAW / GAZE_PITCH properties (the eyeballs' drivers). Returns
     the object's Action. Earlier Actions are kept (fake user); nothing is replaced."""
     import numpy as np
 
@@ -65,12 +65,13 @@ def key_take(head_obj, take, context=None, name: str = "Take", frame_start: floa
     key_action = animation.new_action(keys, f"{name} Expressions")
     key_action.use_fake_user = True
     animation.key_shape_keys(keys, frames, np.asarray(take.weights, np.float32), names)
-    from .eyes import GAZE_YAW
+    from .eyes import GAZE_PITCH, GAZE_YAW
 
-    for side, prop in enumerate(GAZE_YAW):  # the eyeballs' yaw drivers read these (operators/eyes.py)
-        head_obj[prop] = float(take.gaze[0, side, 0])
-        animation.key_values(head_obj, f'["{prop}"]', frames, np.asarray(take.gaze[:, side, 0], np.float32),
-                             group="Gaze")
+    for side in (0, 1):  # the eyeballs' drivers read these (operators/eyes.py)
+        for axis, prop in ((0, GAZE_YAW[side]), (1, GAZE_PITCH[side])):
+            head_obj[prop] = float(take.gaze[0, side, axis])
+            animation.key_values(head_obj, f'["{prop}"]', frames, np.asarray(take.gaze[:, side, axis], np.float32),
+                                 group="Gaze")
     scene.frame_start = min(scene.frame_start, int(np.floor(frames[0])))
     scene.frame_end = max(scene.frame_end, int(np.ceil(frames[-1])))
     return action

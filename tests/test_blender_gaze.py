@@ -1,7 +1,7 @@
 """The eyeballs follow the tracked gaze in Blender (real headless bpy, the installed extension): a
 take whose gaze turns is keyed onto the template head (operators/track.py: key_take); at each keyed
-frame each eyeball's pupil points where the take says (yaw from the head's gaze properties, pitch
-through eyesLookUp / eyesLookDown), and the turned eyeball stays behind the lids."""
+frame each eyeball's pupil points where the take says (the head's gaze properties drive the
+eyeballs), and the turned eyeball stays behind the lids."""
 
 from __future__ import annotations
 
@@ -45,9 +45,8 @@ def _head_co(bpy, obj) -> np.ndarray:
 
 def test_the_eyeballs_follow_a_keyed_gaze_and_stay_behind_the_lids(magic_mirror, installed_extension):
     from magic_mirror_addon.head import load_head
-    from magic_mirror_addon.head.complete import eyeball_in_front_of_lids, lid_triangles, place_eyeballs
+    from magic_mirror_addon.head.complete import eyeball_in_front_of_lids, lid_triangles
     from magic_mirror_addon.performance import gaze_direction
-    from magic_mirror_addon.track.eyes import look_weights
     from magic_mirror_addon.track.take import Take
 
     bpy = magic_mirror
@@ -59,11 +58,8 @@ def test_the_eyeballs_follow_a_keyed_gaze_and_stay_behind_the_lids(magic_mirror,
     gaze_deg = np.array([[0, 0], [-20, 8], [22, -10], [-30, 0], [0, 0]], np.float64)
     n = len(gaze_deg)
     gaze = np.radians(np.repeat(gaze_deg[:, None, :], 2, 1))
-    geo = place_eyeballs(head)
     names = list(head.expression_names)
     w = np.zeros((n, len(names)), np.float32)
-    for i in range(n):  # as the tracker sets them (track/eyes.py: GazeTracker.apply)
-        w[i, names.index("eyesLookUp")], w[i, names.index("eyesLookDown")] = look_weights(gaze[i], geo)
     take = Take(fps=24.0, time=np.arange(n) / 24.0, rotation=np.tile(np.eye(3), (n, 1, 1)),
                 translation=np.tile([0.0, 0.0, 0.6], (n, 1)), weights=w, valid=np.ones(n, bool),
                 flagged=np.zeros(n, bool), residual=np.zeros(n), landmarks=np.zeros((n, 468, 2), np.float32),
@@ -78,9 +74,8 @@ def test_the_eyeballs_follow_a_keyed_gaze_and_stay_behind_the_lids(magic_mirror,
         for side, tag in ((0, "Eye R"), (1, "Eye L")):
             got = _pupil_in_head(bpy, eyes[tag], obj)
             yaw = np.degrees(np.arctan2(got[0], -got[1]))
-            # yaw as keyed; pitch through the eyesLookUp / eyesLookDown keys (their angles: 10.0 up, 12.7 down)
             assert yaw == pytest.approx(gaze_deg[i, 0], abs=0.5), (i, tag, got)
-            want = gaze_direction(gaze_deg[i, 0], float(np.clip(gaze_deg[i, 1], -12.7, 10.0)))
+            want = gaze_direction(gaze_deg[i, 0], gaze_deg[i, 1])
             assert np.degrees(np.arccos(np.clip(got @ want, -1, 1))) < 1.0, (i, tag, got, want)
             # the turned eyeball stays behind the (keyed) lids
             pts = _eyeball_in_head(bpy, eyes[tag], obj)
@@ -91,3 +86,6 @@ def test_the_eyeballs_follow_a_keyed_gaze_and_stay_behind_the_lids(magic_mirror,
     assert _pupil_in_head(bpy, eyes["Eye R"], obj)[0] < -0.3  # the subject's right: -X
     scene.frame_set(3)
     assert _pupil_in_head(bpy, eyes["Eye L"], obj)[0] > 0.3
+    # the eyesLookUp / eyesLookDown keys still turn the eyeballs on top of the tracked gaze
+    obj.data.shape_keys.key_blocks["eyesLookDown"].value = 1.0
+    assert _pupil_in_head(bpy, eyes["Eye L"], obj)[2] < np.sin(np.radians(-10.0 - 8.0))

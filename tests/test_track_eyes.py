@@ -121,13 +121,12 @@ def test_gaze_angles_invert_a_known_eyeball_turn():
     K = intrinsics(600.0, 480, 480)
     eyes = EyeGeometry(np.array([[-0.031, -0.08, 0.02], [0.031, -0.08, 0.02]]), np.array([0.012, 0.012]), 0.17, 0.22)
     flip = np.diag([1.0, -1.0, -1.0]) @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # head (Blender) -> camera
-    lm = np.zeros((468, 2))
     for yaw_head, truth in ((0.0, (20.0, -8.0)), (25.0, (-15.0, 10.0)), (-30.0, (5.0, 0.0))):
         R = flip @ head_rotation(yaw_head, 5.0, 0.0)
         t = np.array([0.0, 0.0, 0.6]) - R @ eyes.centers.mean(0)
         d = gaze_direction(np.array([truth[0], truth[0] - 3]), np.array([truth[1], truth[1]]))
         iris = pixels((eyes.centers + IRIS_DEPTH * eyes.radius[:, None] * d) @ R.T + t, K)
-        got = gaze_angles(iris, lm, lm, R, t, K, eyes)
+        got = gaze_angles(iris, R, t, K, eyes)
         want = np.radians([[truth[0], truth[1]], [truth[0] - 3, truth[1]]])
         assert gaze_error_deg(got[None], want[None]).max() < 0.01, (got, want)
 

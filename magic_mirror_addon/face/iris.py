@@ -109,9 +109,13 @@ class GatedIris:
     ``reset`` at a cut or a loss."""
 
     def __init__(self, iris: IrisLandmarker | None = None, gate: float = IRIS_GATE, open_share: float = IRIS_OPEN,
-                 refresh: int = IRIS_REFRESH):
+                 refresh: int = IRIS_REFRESH, gaze_every: int = 0):
         self.iris = iris or IrisLandmarker()
         self.gate, self.open_share, self.refresh = gate, open_share, refresh
+        # > 0: each eye also runs every ``gaze_every`` frames, the eyes taking turns (the iris moves
+        # with the gaze while the lids stay still: track/eyes.py reads the iris centres)
+        self.gaze_every = gaze_every
+        self.frame = 0
         self.runs = 0  # eyes the model ran on
         # (2, 2) px: each eye's iris centre on the last frame (from its last run, carried in the eye's
         # corner frame like the lids); nan before the first run
@@ -132,12 +136,14 @@ class GatedIris:
     def refine(self, rgb: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
         """(468, 3) landmarks with the lids from the iris model (run or carried), as ``refine(lids_only=True)``."""
         out = np.array(landmarks, np.float32, copy=True)
+        self.frame += 1
         for which in (0, 1):
+            due = self.gaze_every > 0 and (self.frame + which) % self.gaze_every == 0
             idx = _lid_index(which)
             a, d = _eye_frame(landmarks, which)
             mesh = (landmarks[idx, 0] + 1j * landmarks[idx, 1] - a) / d
             st = self.state[which]
-            if (st is None or st[2] + 1 >= self.refresh or st[3] < self.open_share * self.open[which]
+            if (st is None or due or st[2] + 1 >= self.refresh or st[3] < self.open_share * self.open[which]
                     or np.max(np.abs(mesh - st[0])) > self.gate):
                 contour, iris = self.iris.eye(rgb, landmarks, which)
                 self.iris_frame[which] = (complex(iris[0, 0], iris[0, 1]) - a) / d

@@ -8,12 +8,12 @@ centre meets that sphere about R c + t; the unit vector from the centre to the m
 gaze, turned back into head axes by R^T (yaw about +Z, +: toward the subject's left, +X; pitch +:
 up; the rest gaze is -Y, as ``performance.gaze_direction``).
 
-The pose's own error at the eyes is mostly a shift: the ray is taken through the detected iris
-centre moved by the eye's corner misfit (detected corners minus the model's projected corners), so
-that a head placed a pixel off does not read as a gaze of several degrees.
+Measured on bench track's gaze render (``--only gaze``): taking the ray through the iris centre moved
+by the eye's corner misfit (detected minus projected corners) was worse (12.5 vs 11.2 degrees), so
+the ray goes through the detected centre; the two eyes' gazes are averaged (the eyes turn together).
 
-ARKit's eight eyeLook units are the gaze angles over GAZE_FULL_DEG (``arkit_gaze``); eyesLookUp /
-eyesLookDown of the head model are the pitch over the head's own look angles (``look_weights``).
+ARKit's eight eyeLook units are the gaze angles over GAZE_FULL_DEG (``arkit_gaze``); the head
+model's eyesLookUp / eyesLookDown for a pitch are the pitch over its own look angles (``look_weights``).
 """
 
 from __future__ import annotations
@@ -22,14 +22,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..face.iris import EYE_CORNERS
-
 # where the iris model's iris centre sits, as a share of the eyeball radius in front of its centre:
 # the rim of an iris cap of angular radius ~24 degrees (the bench's eyeballs; a human iris is about
 # 11.7 mm across on a 12 mm eyeball, asin(5.85 / 12) = 29 degrees: 0.87)
 IRIS_DEPTH = 0.915
-GAZE_REFRESH = 1  # the iris model on every eye crop, every frame (GatedIris's refresh): gaze moves without the lids
+# the iris model on each eye every GAZE_EVERY frames, the eyes taking turns (GatedIris's gaze_every: the
+# gaze moves while the lids stay still); in between an eye's iris centre rides on its corners
+GAZE_EVERY = 2
 GAZE_OPEN = 0.6  # an eye whose lid aperture is under this share of its widest keeps its last gaze (iris hidden)
+# (yaw, pitch): the share of the eyeball's turn the tracked gaze shows, measured on the template head's
+# gaze render (bench track --only gaze, tracked with itself): yaw slope 0.77-0.89 (0.85 used: mean error
+# 8.6 -> 8.3 degrees there, 11.2 -> 10.6 on the held-out synthetic subject); the pitch's slope is 0.12
+# (the head pose absorbs the lids' motion when they follow the gaze): dividing by it amplified noise
+GAZE_GAIN = (0.85, 1.0)
 GAZE_FULL_DEG = 30.0  # an eyeLook unit at 1 (ARKit does not publish it; rigs use 25-45 degrees)
 ARKIT_GAZE = ("eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft",
               "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight", "eyeLookUpRight")
@@ -68,17 +73,14 @@ def ray_sphere(ray: np.ndarray, center: np.ndarray, radius: float) -> np.ndarray
     return center + radius * d / max(np.linalg.norm(d), 1e-12)
 
 
-def gaze_angles(iris_px: np.ndarray, landmarks: np.ndarray, projected: np.ndarray, R: np.ndarray, t: np.ndarray,
-                K: np.ndarray, eyes: EyeGeometry, iris_depth: float = IRIS_DEPTH) -> np.ndarray:
+def gaze_angles(iris_px: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray, eyes: EyeGeometry,
+                iris_depth: float = IRIS_DEPTH) -> np.ndarray:
     """(2, 2) radians (yaw, pitch) per eye (subject's right, left) in head axes, from the detected
-    iris centres ``iris_px`` (2, 2) px, the detected and the model's projected landmarks (468, 2) px
-    and the pose (x_cam = R x_head + t)."""
+    iris centres ``iris_px`` (2, 2) px and the pose (x_cam = R x_head + t)."""
     Kinv = np.linalg.inv(K)
     out = np.zeros((2, 2))
     for k in (0, 1):
-        corners = list(EYE_CORNERS[k])
-        shift = (landmarks[corners] - projected[corners]).mean(0)  # the pose's misfit at this eye
-        u = np.asarray(iris_px[k], np.float64) - shift
+        u = np.asarray(iris_px[k], np.float64)
         C = R @ eyes.centers[k] + t
         X = ray_sphere(Kinv @ np.array([u[0], u[1], 1.0]), C, iris_depth * float(eyes.radius[k]))
         g = R.T @ (X - C)
@@ -121,38 +123,24 @@ def gaze_error_deg(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 
 class GazeTracker:
-    """Per frame: the gaze (2, 2) radians from GatedIris's iris centres and the frame's solution; the
-    head model's eyesLookUp / eyesLookDown set from it (the whole-face solve cannot see the iris)."""
+    """Per frame: the gaze (2, 2) radians from GatedIris's iris centres and the frame's solution. The
+    weights are left as solved: eyesLookUp / eyesLookDown from the gaze's pitch gave a still clip
+    (bench track's strong performance, eyeballs fixed) false look weights of up to 0.4 (its pitch
+    reads 5 degrees off); the gaze drives the Blender eyeballs directly (operators/eyes.py)."""
 
     def __init__(self, model):
         self.eyes = eye_geometry(model)
-        names = list(model.expression_names)
-        self.up = names.index("eyesLookUp") if "eyesLookUp" in names else None
-        self.down = names.index("eyesLookDown") if "eyesLookDown" in names else None
         self.last = np.zeros((2, 2))
 
-    def __call__(self, iris_centers: np.ndarray, landmarks: np.ndarray, sol, K: np.ndarray,
-                 openness: np.ndarray | None = None) -> np.ndarray:
-        """(2, 2) radians; an eye that is not open (``openness`` < GAZE_OPEN) keeps its last gaze, and
-        one that is shut while the other is open takes the other's (the eyes turn together)."""
+    def __call__(self, iris_centers: np.ndarray, sol, K: np.ndarray, openness: np.ndarray | None = None) -> np.ndarray:
+        """(2, 2) radians, the same for both eyes: the mean of the open eyes' (``openness`` >= GAZE_OPEN;
+        the eyes turn together, and on bench track's gaze render the mean of the two was 1.2 degrees
+        closer to the truth than each eye's own); with both eyes shut, the last gaze."""
         if not np.isfinite(iris_centers).all():
             return self.last.copy()
-        g = gaze_angles(iris_centers, landmarks, sol.projected, sol.R, sol.t, K, self.eyes)
-        if openness is not None:
-            seen = np.asarray(openness) >= GAZE_OPEN
-            if seen.sum() == 1:
-                g[~seen] = g[seen]
-            elif not seen.any():
-                g = self.last.copy()
-        self.last = g
-        return g
-
-    def apply(self, weights: np.ndarray, gaze: np.ndarray) -> np.ndarray:
-        """``weights`` with eyesLookUp / eyesLookDown from the gaze's pitch (a copy)."""
-        w = np.array(weights, copy=True)
-        up, down = look_weights(gaze, self.eyes)
-        if self.up is not None:
-            w[self.up] = up
-        if self.down is not None:
-            w[self.down] = down
-        return w
+        g = gaze_angles(iris_centers, sol.R, sol.t, K, self.eyes) / np.asarray(GAZE_GAIN)
+        seen = np.ones(2, bool) if openness is None else np.asarray(openness) >= GAZE_OPEN
+        if not seen.any():
+            return self.last.copy()
+        self.last = np.repeat(g[seen].mean(0)[None], 2, 0)
+        return self.last.copy()

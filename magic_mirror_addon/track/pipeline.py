@@ -145,7 +145,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
     that when K must be estimated the first FOCAL_FRAMES frames are held back until it is).
     ``eyes``: the lids from the iris model (face/iris.py; the mesh model barely closes them), run
     when the mesh's lids move (GatedIris), and the gaze from its iris centres (track/eyes.py; the
-    iris model then runs on every eye crop, for the iris)."""
+    iris model then also runs on each eye every other frame, the eyes taking turns)."""
     info = info if info is not None else TrackInfo()
     info.fps = fps
     lm = landmarker or FaceLandmarker(threads=1)
@@ -166,9 +166,9 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
     iris = gaze = None
     if eyes:
         from ..face.iris import GatedIris
-        from .eyes import GAZE_REFRESH, GazeTracker
+        from .eyes import GAZE_EVERY, GazeTracker
 
-        iris, gaze = GatedIris(refresh=GAZE_REFRESH), GazeTracker(model)
+        iris, gaze = GatedIris(gaze_every=GAZE_EVERY), GazeTracker(model)
     appearance = None
     if model.texture is not None and occlusion_check:
         from .occlusion import AppearanceCheck
@@ -224,11 +224,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 event = "occluded " + "+".join(hidden)
             else:
                 event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
-        w, g = sol.w, np.zeros((2, 2))
-        if gaze is not None:
-            g = gaze(iris.iris_centers, face_lm, sol, info.K, iris.openness())
-            w = gaze.apply(w, g)
-        res = FrameResult(index, t, valid, flagged, sol.R, sol.t, w.astype(np.float32), sol.residual,
+        g = gaze(iris.iris_centers, sol, info.K, iris.openness()) if gaze is not None else np.zeros((2, 2))
+        res = FrameResult(index, t, valid, flagged, sol.R, sol.t, sol.w.astype(np.float32), sol.residual,
                           face_lm.astype(np.float32), event, ms, g.astype(np.float32))
         if not valid:
             res = FrameResult(index, t, False, True, last.rotation if last else sol.R,
