@@ -196,3 +196,29 @@ def test_the_tracked_gaze_follows_the_rendered_eyeballs(gaze_clip):
     yaw = np.degrees(np.stack([r.gaze for r in res])[:, :, 0])  # (F, 2)
     assert np.abs(yaw[:2]).max() < 8.0, yaw
     assert yaw[2:4].mean() > 12.0 and yaw[4:6].mean() < -12.0, yaw
+
+
+def test_the_arkit_csv_carries_the_gaze(tmp_path):
+    """Written: the eye angles and the eyeLook units from the take's gaze; read back: the same gaze."""
+    import csv
+
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track.arkit_csv import read_arkit_csv, write_arkit_csv
+    from magic_mirror_addon.track.take import Take
+
+    head = load_head()
+    n = 3
+    gaze = np.radians(np.array([[[0, 0], [0, 0]], [[15, 6], [15, 6]], [[-24, -3], [-20, -3]]], np.float32))
+    take = Take(fps=30.0, time=np.arange(n) / 30.0, rotation=np.tile(np.diag([1.0, 0, 0]) + np.array(
+        [[0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]), (n, 1, 1)), translation=np.tile([0, 0, 0.6], (n, 1)),
+        weights=np.zeros((n, 46), np.float32), valid=np.ones(n, bool), flagged=np.zeros(n, bool),
+        residual=np.zeros(n), landmarks=np.zeros((n, 468, 2), np.float32), K=np.eye(3),
+        image_size=np.array([64, 64]), gaze=gaze)
+    path = write_arkit_csv(take, tmp_path / "g.csv", head.expression_to_arkit, head.arkit_names)
+    rows = list(csv.DictReader(open(path)))
+    assert float(rows[1]["EyeLookOutLeft"]) == pytest.approx(0.5, abs=1e-4)  # 15 of 30 degrees
+    assert float(rows[1]["EyeLookInRight"]) == pytest.approx(0.5, abs=1e-4)
+    assert float(rows[2]["EyeLookOutRight"]) == pytest.approx(0.8, abs=1e-4)
+    assert float(rows[1]["LeftEyeYaw"]) == pytest.approx(np.radians(15), abs=1e-5)
+    back = read_arkit_csv(path, head.expression_to_arkit, head.arkit_names, fps=30.0)
+    assert back.gaze == pytest.approx(gaze, abs=1e-5)

@@ -1,8 +1,10 @@
 """ARKit CSV in the Live Link Face layout, written from a take and read back into one.
 
 Columns: ``Timecode, BlendShapeCount``, the 52 ARKit blendshapes in Live Link Face's order
-(capitalised names), then ``HeadYaw, HeadPitch, HeadRoll`` and the six eye angles (radians). The
-46 expression weights become the 52 ARKit values through the head model's ``expression_to_arkit``;
+(capitalised names), then ``HeadYaw, HeadPitch, HeadRoll`` and the six eye angles (radians: the
+take's gaze, yaw +: toward the subject's left, pitch +: up; roll 0). The 46 expression weights
+become the 52 ARKit values through the head model's ``expression_to_arkit``, the eyeLook units
+from the gaze where the take has one;
 reading goes back with the bounded least-squares inverse of that matrix (weights in [0, 1]). A
 Live Link Face recording from an iPhone can so be applied to an enrolled head without any video.
 Timecode is ``HH:MM:SS:FF.mmm`` (frame number within the second, then the sub-frame fraction).
@@ -84,6 +86,14 @@ def write_arkit_csv(take: Take, path: Path | str, expression_to_arkit: np.ndarra
     """The take as a Live Link Face CSV (weights via ``expression_to_arkit`` (46, 52))."""
     path = Path(path)
     a52 = np.clip(np.asarray(take.weights, np.float64) @ expression_to_arkit, 0.0, 1.0)
+    gaze = np.asarray(take.gaze, np.float64)
+    if gaze.any():  # a tracked gaze: the eight eyeLook units from it (track/eyes.py: arkit_gaze)
+        from .eyes import arkit_gaze
+
+        lower = [n.lower() for n in arkit_names]
+        for name, v in arkit_gaze(gaze).items():
+            if name.lower() in lower:
+                a52[:, lower.index(name.lower())] = v
     cols = _llf_index(arkit_names)
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as fh:
@@ -94,7 +104,8 @@ def write_arkit_csv(take: Take, path: Path | str, expression_to_arkit: np.ndarra
             row[cols] = a52[f]
             angles = head_angles(take.rotation[f])
             out.writerow([timecode(float(take.time[f]), take.fps), len(LLF_BLENDSHAPES) + 9]
-                         + [f"{x:.6f}" for x in row] + [f"{x:.6f}" for x in angles] + ["0.000000"] * 6)
+                         + [f"{x:.6f}" for x in row] + [f"{x:.6f}" for x in angles]
+                         + [f"{x:.6f}" for x in (gaze[f, 1, 0], gaze[f, 1, 1], 0.0, gaze[f, 0, 0], gaze[f, 0, 1], 0.0)])
     return path
 
 
@@ -147,8 +158,23 @@ def read_arkit_csv(path: Path | str, expression_to_arkit: np.ndarray, arkit_name
     hcols = [lower.index(h.lower()) if h.lower() in lower else None for h in HEAD_COLUMNS]
     R = np.stack([rotation_from_angles(*[float(r[c]) if c is not None else 0.0 for c in hcols]) for r in data])
     n = len(data)
+    gaze = np.zeros((n, 2, 2))
+    for eye, side in ((1, "Left"), (0, "Right")):  # the eye angles (radians; yaw +: toward the subject's left)
+        for axis, what in ((0, "Yaw"), (1, "Pitch")):
+            name = f"{side}Eye{what}".lower()
+            if name in lower:
+                gaze[:, eye, axis] = [_number(r, lower.index(name)) for r in data]
     return Take(fps=float(fps), time=times, rotation=R, translation=np.tile([0.0, 0.0, distance], (n, 1)),
                 weights=weights, valid=np.ones(n, bool), flagged=np.zeros(n, bool), residual=np.full(n, np.nan),
                 landmarks=np.full((n, 468, 2), np.nan, np.float32), K=np.eye(3), image_size=np.array([0, 0]),
                 source=str(path), frame_index=np.round(times * fps).astype(np.int64),
-                expression_names=list(expression_names or []))
+                expression_names=list(expression_names or []), gaze=gaze.astype(np.float32))
+
+
+def _number(row: list[str], col: int) -> float:
+    """A CSV cell as a finite float (0 when missing or unreadable)."""
+    try:
+        x = float(row[col])
+    except (IndexError, ValueError):
+        return 0.0
+    return x if math.isfinite(x) else 0.0

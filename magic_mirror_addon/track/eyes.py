@@ -49,13 +49,13 @@ class EyeGeometry:
 
 
 def eye_geometry(model) -> EyeGeometry:
-    """The subject's eyeballs as Blender's (operators/eyes.py): placed on its neutral, moved back
-    behind the lids of the neutral and the eye keys."""
+    """The subject's eyeballs as Blender's (operators/eyes.py) place them: on its neutral, moved back
+    behind the neutral's lids (Blender also checks the eye keys' lids: 8 s against 0.8 s, for at most
+    0.5 mm more on bench track's synthetic subjects and none on the template head)."""
     from ..head.complete import eyeballs_behind_lids, place_eyeballs
 
     neutral = np.asarray(model.neutral, np.float64)
-    keys = dict(zip(model.expression_names, np.asarray(model.deltas)))
-    e = eyeballs_behind_lids(model.head, neutral, place_eyeballs(model.head, neutral), keys)
+    e = eyeballs_behind_lids(model.head, neutral, place_eyeballs(model.head, neutral))
     return EyeGeometry(np.asarray(e.centers, np.float64), np.asarray(e.radius, np.float64), float(e.look_up_rad),
                        float(e.look_down_rad))
 

@@ -54,14 +54,11 @@ def section_gaze(args, log) -> list[Row]:
     shape, enrolled = _synthetic_subject(head, log)
     tpl_model = template_model(texture=subjects.astronaut_texture(head, 1024))
     rows = []
-    names = list(head.expression_names)
     for label, model, kw in (("subject", enrolled, {"shape": shape}), ("template", tpl_model, {})):
         rendered = cached_performance(perf, size=256, samples=4, **kw)
         truth = load_truth(rendered.truth)
-        G, W = _track(model, rendered, truth)
+        G, _ = _track(model, rendered, truth)
         s = _stats(G, np.radians(truth["gaze"]))
-        look = [names.index("eyesLookUp"), names.index("eyesLookDown")]
-        lcorr = [float(np.corrcoef(W[:, k], truth["weights"][:, k])[0, 1]) if W[:, k].std() > 1e-9 else 0.0 for k in look]
         log(f"gaze {label}: {s}")
         ok = "met" if s["err"] <= TARGET_GAZE_DEG else "NOT met"
         rows.append(Row(f"gaze_error_deg_{label}", s["err"], "deg",
@@ -69,7 +66,7 @@ def section_gaze(args, log) -> list[Row]:
                         f"{s['err_eye'][0]:.2f} / {s['err_eye'][1]:.2f}, 90th percentile {s['p90']:.2f}; yaw / pitch corr "
                         f"R {s['corr'][0]:.2f} / {s['corr'][1]:.2f}, L {s['corr'][2]:.2f} / {s['corr'][3]:.2f}, slope R "
                         f"{s['slope'][0]:.2f} / {s['slope'][1]:.2f}, L {s['slope'][2]:.2f} / {s['slope'][3]:.2f}; "
-                        f"eyesLookUp / Down corr {lcorr[0]:.2f} / {lcorr[1]:.2f}; target <= {TARGET_GAZE_DEG} ({ok}); "
+                        f"target <= {TARGET_GAZE_DEG} ({ok}); "
                         f"{GAZE_FRAMES} frames 256x256, gaze yaw +-25, pitch +9..-11, head yaw +-20"))
     # the strong performance: eyeballs fixed straight ahead, so any gaze is an error (blinks, squints, turns)
     strong = strong_performance(SYNTH_FRAMES, 30.0)
