@@ -182,8 +182,12 @@ def test_track_cli_writes_take_report_and_csv_and_reads_the_csv_back(tmp_path, p
     back = tmp_path / "back.npz"
     assert main(["track", "--csv", str(csv_path), "--fps", "24", "-o", str(back)]) == 0
     again = load_take(back)
-    M = load_head().expression_to_arkit
-    assert again.n_frames == 12 and np.abs(again.weights @ M - np.clip(take.weights @ M, 0, 1)).max() < 1e-4
+    head = load_head()
+    M = head.expression_to_arkit
+    face = [k for k, n in enumerate(head.arkit_names) if not n.lower().startswith("eyelook")]  # those: the gaze's
+    assert again.n_frames == 12
+    assert np.abs(again.weights @ M - np.clip(take.weights @ M, 0, 1))[:, face].max() < 1e-4
+    assert np.abs(again.gaze - take.gaze).max() < 1e-5 and np.abs(take.gaze).max() > 0
 
 
 def test_a_hidden_mouth_is_flagged(frames, performance, landmarker):
