@@ -222,3 +222,23 @@ def test_the_arkit_csv_carries_the_gaze(tmp_path):
     assert float(rows[1]["LeftEyeYaw"]) == pytest.approx(np.radians(15), abs=1e-5)
     back = read_arkit_csv(path, head.expression_to_arkit, head.arkit_names, fps=30.0)
     assert back.gaze == pytest.approx(gaze, abs=1e-5)
+
+
+def test_the_gated_iris_model_reads_each_iris_every_other_frame_for_the_gaze(blink_clip):
+    """With gaze_every=2 each eye's iris model also runs every other frame (the eyes taking turns),
+    and the iris centres it gives lie inside each eye (between its corners)."""
+    from magic_mirror_addon.face import FaceLandmarker, FaceTracker, read_image
+    from magic_mirror_addon.face.iris import EYE_CORNERS, GatedIris
+
+    rendered, _ = blink_clip
+    gated, tracker = GatedIris(gaze_every=2), FaceTracker(FaceLandmarker(threads=1))
+    ran = np.zeros((N, 2), bool)
+    for i in range(N):
+        mesh = tracker.update(read_image(rendered.frames[i])).landmarks
+        gated.refine(read_image(rendered.frames[i]), mesh)
+        ran[i] = gated.fresh
+        for k in (0, 1):
+            a, b = (mesh[j, :2] for j in EYE_CORNERS[k])
+            s = np.dot(gated.iris_centers[k] - a, b - a) / np.dot(b - a, b - a)
+            assert 0.1 < s < 0.9, (i, k, s)
+    assert (ran[:-1] | ran[1:]).all()  # no eye goes two frames without a run

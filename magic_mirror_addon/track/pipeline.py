@@ -350,7 +350,8 @@ def resolve_frames(results: list[FrameResult], model: TrackModel, K: np.ndarray,
                 solver.reset()
             sol = solver.solve(r.landmarks.astype(np.float64))
             res = FrameResult(r.index, r.time, True, sol.residual > FLAG_NME or sol.occluded > OCCLUDED_FRACTION,
-                              sol.R, sol.t, sol.w.astype(np.float32), sol.residual, r.landmarks, r.event, r.solve_ms)
+                              sol.R, sol.t, sol.w.astype(np.float32), sol.residual, r.landmarks, r.event, r.solve_ms,
+                              r.gaze)  # the gaze as first read (head axes: the performer's eyes turn S's)
             out.append(res)
             last = res
     return out
