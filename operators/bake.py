@@ -112,6 +112,19 @@ def sample_transform(obj, frames: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
+def sample_gaze(obj, frames: np.ndarray) -> dict[str, np.ndarray]:
+    """data path -> (F,) values of the object's keyed gaze properties (operators/eyes.py: GAZE_YAW,
+    GAZE_PITCH, which its eyeballs' drivers read) at the frames; {} where none is keyed."""
+    from .eyes import GAZE_PITCH, GAZE_YAW
+
+    out = {}
+    for prop in GAZE_YAW + GAZE_PITCH:
+        fc = animation.find_fcurve(obj, f'["{prop}"]')
+        if fc is not None:
+            out[f'["{prop}"]'] = np.array([fc.evaluate(float(f)) for f in frames], np.float32)
+    return out
+
+
 # ---- the engine part -------------------------------------------------------------------------
 
 class BakeJob(BackgroundJob):
@@ -352,8 +365,11 @@ def build_caricature(context, head, job: BakeJob, frames: np.ndarray, bake_id: s
     transform = sample_transform(head, frames)
     for path, values in transform.items():
         setattr(obj, path, values[0].tolist())
+    gaze = sample_gaze(head, frames)  # the caricature's eyeballs follow the head's tracked gaze
+    for path, values in gaze.items():
+        obj[path[2:-2]] = float(values[0])
     if any(fc for fc in animation.fcurves(head)):
-        _key_series(obj, transform, frames, f"{label} Caricature Motion", bake_id)
+        _key_series(obj, {**transform, **gaze}, frames, f"{label} Caricature Motion", bake_id)
 
     # the corrective: rig + factor * (exact - rig)
     mod = obj.modifiers.new(CORRECTIVE, "MESH_CACHE")

@@ -159,6 +159,10 @@ def test_bake_makes_the_caricature_from_a_tracked_clip(magic_mirror, installed_e
     np.testing.assert_allclose(values, head_values, atol=1e-6)
     assert values[-1] > values[0] + 0.2  # the tracker saw the jaw open
     assert {fc.data_path for fc in animation.fcurves(car)} >= {"location", "rotation_euler"}
+    # the tracked gaze: keyed on the caricature as on the head, so its eyeballs turn as the head's
+    _, head_yaw = animation.read_keys(tracked, '["mm_gaze_yaw_L"]')
+    _, car_yaw = animation.read_keys(car, '["mm_gaze_yaw_L"]')
+    assert len(car_yaw) == N_FRAMES and np.abs(car_yaw - head_yaw).max() < 1e-6
     for f in (1, N_FRAMES):
         bpy.context.scene.frame_set(f)
         np.testing.assert_allclose(np.array(car.matrix_world), np.array(tracked.matrix_world), atol=1e-5)
