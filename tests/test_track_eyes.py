@@ -242,3 +242,15 @@ def test_the_gated_iris_model_reads_each_iris_every_other_frame_for_the_gaze(bli
             s = np.dot(gated.iris_centers[k] - a, b - a) / np.dot(b - a, b - a)
             assert 0.1 < s < 0.9, (i, k, s)
     assert (ran[:-1] | ran[1:]).all()  # no eye goes two frames without a run
+
+
+def test_frames_held_back_for_the_focal_length_keep_their_own_gaze(gaze_clip):
+    """Without K the first frames wait for the focal length estimate: each still gets the gaze of its
+    own iris centres (the clip's first two frames look ahead, the next two far to the subject's left)."""
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.track import template_model, track_video
+
+    rendered, _ = gaze_clip
+    res = list(track_video(rendered.video, template_model(), landmarker=FaceLandmarker(threads=1)))
+    yaw = np.degrees(np.stack([r.gaze for r in res])[:, 0, 0])
+    assert np.abs(yaw[:2]).max() < 10.0 and yaw[2:4].min() > 8.0, yaw

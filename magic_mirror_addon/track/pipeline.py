@@ -187,14 +187,14 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
 
     segment: list[float] = []  # residuals of the current track (one face since a cut, loss or switch)
 
-    def solve(index, t, rgb, face_lm, cut, new_track=False) -> FrameResult:
+    def solve(index, t, rgb, face_lm, cut, new_track=False, irises=None) -> FrameResult:
         # the small solves: BLAS on one thread whatever MM_THREADS says (46 x 46 and 936 x 46 products
         # lose from a second thread: measured 2.8 vs 16 frames/s with 2 BLAS threads on busy cores);
         # the landmark model keeps its own OpenCV threads
         with bounded_blas(1):
-            return _solve(index, t, rgb, face_lm, cut, new_track)
+            return _solve(index, t, rgb, face_lm, cut, new_track, irises)
 
-    def _solve(index, t, rgb, face_lm, cut, new_track=False) -> FrameResult:
+    def _solve(index, t, rgb, face_lm, cut, new_track=False, irises=None) -> FrameResult:
         nonlocal last
         solver = state["solver"]
         if face_lm is None:
@@ -224,7 +224,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 event = "occluded " + "+".join(hidden)
             else:
                 event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
-        g = gaze(iris.iris_centers, sol, info.K, iris.openness()) if gaze is not None else np.zeros((2, 2))
+        g = gaze(irises[0], sol, info.K, irises[1]) if gaze is not None and irises is not None else np.zeros((2, 2))
         res = FrameResult(index, t, valid, flagged, sol.R, sol.t, sol.w.astype(np.float32), sol.residual,
                           face_lm.astype(np.float32), event, ms, g.astype(np.float32))
         if not valid:
@@ -264,7 +264,9 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             face_lm = (iris.refine(rgb, face.landmarks) if iris is not None else face.landmarks)[:, :2].astype(np.float64)
             info.iris_runs = iris.runs if iris is not None else 0
         keep = flow_term is not None or appearance is not None
-        pending.append((index, t, rgb if keep else None, face_lm, cut, switched))
+        # this frame's iris centres and lid openness (GatedIris moves on while frames wait for K)
+        irises = (iris.iris_centers.copy(), iris.openness()) if iris is not None and face is not None else None
+        pending.append((index, t, rgb if keep else None, face_lm, cut, switched, irises))
         if info.K is None:
             seen = [p[3] for p in pending if p[3] is not None]
             if len(seen) < FOCAL_FRAMES:
