@@ -135,7 +135,8 @@ def test_load_npz_names_every_way_a_file_is_broken(world):
 
 @pytest.fixture(scope="module")
 def long_video(tmp_path_factory) -> Path:
-    """A real face (the astronaut) held for 400 frames: long enough to be interrupted mid-run."""
+    """A real face (the astronaut) held for 1200 frames: long enough to be interrupted mid-run even
+    when the test's own process is scheduled late on a busy machine (400 frames could finish first)."""
     import cv2
 
     from magic_mirror_addon.face import samples
@@ -143,7 +144,7 @@ def long_video(tmp_path_factory) -> Path:
     from media_helpers import write_video
 
     rgb = cv2.resize(samples.astronaut(), (256, 256))
-    return write_video(tmp_path_factory.mktemp("video") / "astronaut.mp4", [rgb] * 400)
+    return write_video(tmp_path_factory.mktemp("video") / "astronaut.mp4", [rgb] * 1200)
 
 
 def test_ctrl_c_in_track_exits_130_and_keeps_the_old_take(tmp_path, long_video):
