@@ -69,6 +69,7 @@ EYE_FUSE = 0.2
 # at 0.6, mouthClose 0.072 -> 0.040, weight MAE 1.29 -> 1.23 x all-zero; at 1 the smiles' slopes
 # fell back to 0.42-0.52
 GAIN_FLOOR = 0.6
+UNIT_TAU: dict[str, float] = {"mouthSmileLeft": 0.1, "mouthSmileRight": 0.1}
 
 
 @dataclass
@@ -83,6 +84,7 @@ class Params:
     eye_tau: float = EYE_TAU  # > 0: the blinks refitted on the lids (_eye_refit), L1 threshold in weight units
     gain_floor: float = GAIN_FLOOR  # E_spa's per-unit scale is max(detector gain, this)
     eye_fuse: float = EYE_FUSE  # the refit's L1 threshold on eyeBlinkLeft - eyeBlinkRight, weight units
+    unit_tau: dict | None = None  # {unit: L1 threshold in weight units} overriding mu_spa for those units (None: UNIT_TAU)
 
 
 @dataclass
@@ -155,6 +157,9 @@ class Solver:
         # 0.49, but false mouthFrown / mouthClose of 0.1-0.14 on still frames)
         gain = model.unit_gain if model.unit_gain is not None else np.ones(self.n)
         self.mu_spa = self.params.mu_spa * np.maximum(np.asarray(gain, np.float64), self.params.gain_floor)
+        taus = UNIT_TAU if self.params.unit_tau is None else self.params.unit_tau
+        self.tau = np.array([taus.get(n, 0.0) for n in names], np.float64)
+        self.tau_units = self.tau > 0
         self.reset()
 
     def reset(self) -> None:
@@ -242,7 +247,11 @@ class Solver:
         Jw = J * sw[:, None]
         H = 2.0 * (Jw.T @ J).astype(np.float64)
         c = (r0 - J @ w0).astype(np.float32)
-        g = 2.0 * (Jw.T @ c).astype(np.float64) + self.mu_spa
+        mu = self.mu_spa
+        if self.tau_units.any():  # these units' L1 weight set so that their threshold is tau weight units
+            mu = mu.copy()
+            mu[self.tau_units] = self.tau[self.tau_units] * np.diag(H)[self.tau_units]
+        g = 2.0 * (Jw.T @ c).astype(np.float64) + mu
         if len(self.history) == 2 and p.mu_sm > 0:  # E_sm: w(k) near 2 w(k-1) - w(k-2)
             pred = 2.0 * self.history[-1] - self.history[-2]
             H[np.diag_indices(self.n)] += 2.0 * p.mu_sm

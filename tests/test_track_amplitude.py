@@ -1,0 +1,71 @@
+"""The per-unit L1 threshold (solve.UNIT_TAU): units whose landmark signal lies under mu_spa's
+threshold get an L1 weight set per frame so that their threshold is tau weight units. On the
+template's own landmarks (the tracking model projected from a view between the enrollment's),
+a smile comes back at its weight less tau, more than under mu_spa alone, and a still face stays
+still."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from magic_mirror_addon.camera import orbit_camera, pixels
+from magic_mirror_addon.head import load_head
+from magic_mirror_addon.performance import DISTANCE, LENS_MM, SENSOR_MM, face_pivot
+from magic_mirror_addon.track import Solver, template_model
+from magic_mirror_addon.track.solve import UNIT_TAU, Params
+
+
+def _frames(model, weights, yaws, size=256):
+    """(K, landmarks per frame) of the model's own landmarks for ``weights`` at each head yaw."""
+    head = model.head
+    f = LENS_MM / SENSOR_MM * size
+    out = []
+    for yaw in yaws:
+        cam = orbit_camera(yaw, 0.0, DISTANCE, face_pivot(head.vertices, head), f, size, size)
+        R, t = np.asarray(cam.R, np.float64), np.asarray(cam.t, np.float64)
+        out.append(pixels(model.landmarks(weights, R, t) @ R.T + t, cam.K))
+    return np.asarray(cam.K, np.float64), out
+
+
+def _solve(model, K, frames, params=None):
+    solver = Solver(model, K, params)
+    return [solver.solve(u).w for u in frames]
+
+
+def test_a_smile_crosses_its_threshold_and_a_still_face_stays_still():
+    head = load_head()
+    model = template_model(head)
+    names = list(model.expression_names)
+    assert {"mouthSmileLeft", "mouthSmileRight"} <= set(UNIT_TAU)
+    smile = names.index("mouthSmileLeft")
+    w = np.zeros(len(names))
+    w[smile] = 0.6
+    K, frames = _frames(model, w, list(np.linspace(-20.0, 20.0, 5)) + list(np.linspace(20.0, -20.0, 5)))
+    tau = UNIT_TAU["mouthSmileLeft"]
+    with_tau = np.array(_solve(model, K, frames))
+    without = np.array(_solve(model, K, frames, Params(unit_tau={})))
+    got = with_tau[-5:, smile]  # after the temporal term has settled
+    assert np.all(got > 0.6 - tau - 0.08) and np.all(got < 0.6 + 0.05), got
+    # under mu_spa alone the same smile came back at 0.15-0.22
+    assert got.mean() > without[-5:, smile].mean() + 0.15, (got, without[-5:, smile])
+    others = [k for k in range(len(names)) if k != smile]  # no other unit takes the smile
+    rest = with_tau[-5:, others]
+    assert rest.max() < 0.1 and rest.mean() < 0.005, names[others[int(np.argmax(rest.max(0)))]]
+
+    K, still = _frames(model, np.zeros(len(names)), np.linspace(-25.0, 25.0, 11))  # a head turn
+    assert np.array(_solve(model, K, still)).max() < 0.02
+
+
+def test_unit_tau_sets_how_much_evidence_a_unit_needs():
+    """A unit alone on the landmarks: with a small tau it comes back nearly whole, and the larger its
+    tau the less of it comes back (the pose takes part of a shrunk unit, so not exactly w - tau)."""
+    head = load_head()
+    model = template_model(head)
+    names = list(model.expression_names)
+    jaw = names.index("jawOpen")
+    w = np.zeros(len(names))
+    w[jaw] = 0.5
+    K, frames = _frames(model, w, [0.0] * 6)
+    got = [np.array(_solve(model, K, frames, Params(unit_tau={"jawOpen": tau}, mu_sm=0.0)))[-1, jaw]
+           for tau in (0.02, 0.1, 0.25)]
+    assert abs(got[0] - 0.5) < 0.05 and got[0] > got[1] > got[2] > 0.0, got
