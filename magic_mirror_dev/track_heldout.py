@@ -94,8 +94,34 @@ def heldout_clip(seed: int, log=print, neutral: bool = False) -> dict:
     return {"truth": truth, "landmarks": lms, "subject": out, "folder": rendered.folder}
 
 
+def heldout_template_clip(seed: int) -> dict:
+    """The template head (the astronaut's face) performing held-out performance ``seed``: the tracker's
+    constants without identity or enrollment error, on a clip that is not the bench's."""
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import TrackInfo, template_model, track_video
+
+    from .performance import cached_performance, load_truth
+
+    head = load_head()
+    rendered = cached_performance(heldout_performance(seed), size=256, samples=4)
+    truth = load_truth(rendered.truth)
+    lm_file = rendered.folder / "tracked_landmarks.npz"
+    if not lm_file.is_file():
+        res = list(track_video(rendered.video, template_model(head), K=truth["K"], landmarker=FaceLandmarker(threads=1),
+                               info=TrackInfo()))
+        np.savez(lm_file, landmarks=np.stack([r.landmarks for r in res]), events=np.array([r.event for r in res]))
+    with np.load(lm_file) as z:
+        lms = z["landmarks"]
+    return {"truth": truth, "landmarks": lms, "subject": "", "folder": rendered.folder}
+
+
 if __name__ == "__main__":
     for s in sys.argv[1:]:
+        if s.startswith("t"):  # t2: the template performing held-out performance 2
+            c = heldout_template_clip(int(s[1:]))
+            print(f"held-out template {s}: {c['folder']} {c['landmarks'].shape}", flush=True)
+            continue
         neutral = s.endswith("n")
         seed = int(s.rstrip("n"))
         c = heldout_clip(seed, neutral=neutral)

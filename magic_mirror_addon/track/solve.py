@@ -22,8 +22,8 @@ squared pixels over 68 landmarks; ours is in squared eye-corner distances over 4
 factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. MU_SPA and
 MU_SM below were chosen on the synthetic performances and real footage; the measurements, and
 what was tried and not used, are in docs/tracking_history.md. The L1 threshold of a unit,
-mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (about 1 for the blinks, 10-20 for
-the brows at MU_SPA 8e-2) at 0 in this solve; the blinks are then refitted on the lid points alone (``_eye_refit``,
+mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (about 2 for the blinks, 30-600 for
+the brows at MU_SPA 8e-2) at 0 in this solve (the smiles' is set in weight units instead, UNIT_TAU); the blinks are then refitted on the lid points alone (``_eye_refit``,
 docs/method.md section 5 says why and what else was measured).
 """
 
@@ -69,6 +69,15 @@ EYE_FUSE = 0.2
 # at 0.6, mouthClose 0.072 -> 0.040, weight MAE 1.29 -> 1.23 x all-zero; at 1 the smiles' slopes
 # fell back to 0.42-0.52
 GAIN_FLOOR = 0.6
+# Units whose L1 weight is set per frame to tau x their curvature in E_fea, so that their threshold is
+# tau weight units whatever the pose (under mu_spa x gain it was 0.14-0.21 for the smiles: a smile
+# of 0.6 on the template's own exact landmarks came back at 0.15-0.22). On bench track's strong
+# performance, smiles corr / slope 0.77 / 0.61 and 0.92 / 1.04 -> 0.87 / 0.80 and 0.91 / 1.10
+# (tau 0.05: 0.88 / 0.88, 0.85 / 1.12, weight MAE 1.02x all-zero; 0.1: 0.98x); the template's clip
+# 0.72 / 0.52 -> 0.78 / 0.68. Not for the others: jawOpen's threshold is 0.03 already (tau 0.3 gave it
+# slope 0.01); funnel at 0.1 reached corr 0.75-0.78 at slope 0.22-0.35 (read as pucker + jawOpen);
+# pucker at 0.08-0.2 corr 0.21-0.29; the brows and squints carry no landmark signal to let through
+# (docs/method.md section 5)
 UNIT_TAU: dict[str, float] = {"mouthSmileLeft": 0.1, "mouthSmileRight": 0.1}
 
 
