@@ -70,15 +70,17 @@ EYE_FUSE = 0.2
 # fell back to 0.42-0.52
 GAIN_FLOOR = 0.6
 # Units whose L1 weight is set per frame to tau x their curvature in E_fea, so that their threshold is
-# tau weight units whatever the pose (under mu_spa x gain it was 0.14-0.21 for the smiles: a smile
-# of 0.6 on the template's own exact landmarks came back at 0.15-0.22). On bench track's strong
-# performance, smiles corr / slope 0.77 / 0.61 and 0.92 / 1.04 -> 0.87 / 0.80 and 0.91 / 1.10
-# (tau 0.05: 0.88 / 0.88, 0.85 / 1.12, weight MAE 1.02x all-zero; 0.1: 0.98x); the template's clip
-# 0.72 / 0.52 -> 0.78 / 0.68. Not for the others: jawOpen's threshold is 0.03 already (tau 0.3 gave it
-# slope 0.01); funnel at 0.1 reached corr 0.75-0.78 at slope 0.22-0.35 (read as pucker + jawOpen);
-# pucker at 0.08-0.2 corr 0.21-0.29; the brows and squints carry no landmark signal to let through
-# (docs/method.md section 5)
-UNIT_TAU: dict[str, float] = {"mouthSmileLeft": 0.1, "mouthSmileRight": 0.1}
+# tau weight units whatever the pose (under mu_spa x gain the smiles' was 0.14-0.21, varying with the
+# view). tau chosen on a held-out still face (magic_mirror_dev/track_heldout.py, subject 1, 60
+# neutral frames, yaw +-30): smiles' mean / max weight 0.020 / 0.23 under mu_spa, 0.074 / 0.35 at
+# tau 0.1, 0.037 / 0.26 at 0.15, 0.013 / 0.16 at 0.2, 0 at 0.3. On bench track's strong performance
+# (smileLeft, smileRight corr / slope; weight MAE x all-zero): mu_spa 0.77 / 0.61, 0.92 / 1.04, 0.986;
+# tau 0.1 0.87 / 0.80, 0.91 / 1.10, 0.984; 0.15 0.82 / 0.72, 0.94 / 1.04, 0.972; 0.2 0.77 / 0.61,
+# 0.95 / 0.91, 0.975; 0.3 slopes 0.33 / 0.34. Not for the other units: jawOpen's threshold is 0.03
+# already (tau 0.3 gave it slope 0.01); funnel at 0.1 reached corr 0.75-0.78 at slope 0.22-0.35 (read
+# as pucker + jawOpen); pucker at 0.08-0.2 corr 0.21-0.29; the brows and squints carry no landmark
+# signal to let through (docs/method.md section 5)
+UNIT_TAU: dict[str, float] = {"mouthSmileLeft": 0.2, "mouthSmileRight": 0.2}
 
 
 @dataclass
