@@ -8,7 +8,8 @@ Sections (``--only a,b``; default all):
 ``synthetic``  a synthetic subject far from the template and the template head, rendered by Blender
                performing the strong performance (every unit up to 1, yaw +-30; weights, pose, vertices
                known): per performed unit corr and slope, weight_mae beside the all-zero floor and the
-               template tracked with itself, vertex_error_mm, pose_error_deg, solve_ms.
+               template tracked with itself, vertex_error_mm, pose_error_deg, solve_ms; a held-out subject's
+               still face (still_face_weight_mean: track_heldout.py, rendered once and cached).
 ``real``       lp_*.mp4 with the template head: reprojection_nme_pct_median, jitter.
 ``hamilton``   the Hamilton clip (cuts, several faces): lost and other-person frames.
 ``speed``      end_to_end_fps (decode -> keyed weights) at 480x480, 1 and 2 threads, decode + landmarks beside.
@@ -237,6 +238,7 @@ def section_synthetic(args, log) -> list[Row]:
         best.append(float(np.median(ms)))
         best_cpu.append(float(np.median(cpu)))
     met = sum(c >= TARGET_CORR and TARGET_SLOPE[0] <= s <= TARGET_SLOPE[1] for c, s, _, _ in sub["units"].values())
+    still = _still_face(log)
     src = (f"strong performance, {SYNTH_FRAMES} frames 256x256 rendered by Blender, subject (sigma "
            f"{SUBJECT_SIGMA:.2f} x identity sigma) enrolled from its own 5 views")
     return [
@@ -257,6 +259,7 @@ def section_synthetic(args, log) -> list[Row]:
             f"{gaps[('template', 'template')]:.3f}); someone else: subject clip on the template "
             f"{gaps[('subject', 'template')]:.3f}, template clip on the subject {gaps[('template', 'subject')]:.3f}; "
             f"refused above OTHER_PERSON_GAP"),
+        *still,
         Row("vertex_error_mm", sub["vertex"], "mm", f"face region, one similarity for the take; template "
             f"{tpl['vertex']:.3f}"),
         Row("vertex_error_mm_per_frame", sub["shape"], "mm", f"one similarity per frame (pose error removed); "
@@ -265,6 +268,30 @@ def section_synthetic(args, log) -> list[Row]:
         Row("solve_ms", min(best_cpu), "ms", f"target <= 3 ms per frame; the process's CPU time, 1 thread, median, "
             f"best of 3 (wall {min(best):.2f} ms on the shared cores)"),
     ]
+
+
+def _still_face(log) -> list[Row]:
+    """A still face must stay still: held-out subject 1 (not the bench's subject; its 5-view
+    enrollment) holding a neutral face through 60 frames of yaw +-30 (magic_mirror_dev/track_heldout.py,
+    rendered and detected once, cached); its true weights are all 0, so the weight MAE is the mean
+    tracked weight."""
+    from magic_mirror_addon.threads import bounded_blas
+    from magic_mirror_addon.track import Solver, subject_model
+
+    from ..track_heldout import heldout_clip
+
+    clip = heldout_clip(1, log, neutral=True)
+    model = subject_model(clip["subject"])
+    names = list(model.expression_names)
+    solver = Solver(model, clip["truth"]["K"])
+    with bounded_blas(1):
+        W = np.stack([solver.solve(u).w for u in clip["landmarks"] if np.isfinite(u).all()])
+    eye = np.array([n.startswith("eye") for n in names])
+    top = int(np.argmax(W[:, ~eye].max(0)))
+    worst = names[int(np.flatnonzero(~eye)[top])]
+    return [Row("still_face_weight_mean", float(W.mean()), "", f"held-out still face, {len(W)} frames (truth: all 0, "
+                f"so this is its weight MAE); without the eye units {W[:, ~eye].mean():.4f}, their largest "
+                f"{W[:, ~eye].max():.2f} ({worst}); eye units' mean {W[:, eye].mean():.3f}")]
 
 
 def _jitter_mm(model, results) -> float:
