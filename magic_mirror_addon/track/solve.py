@@ -73,7 +73,10 @@ GAIN_FLOOR = 0.6
 # tau weight units whatever the pose (under mu_spa x gain the smiles' was 0.14-0.21, varying with the
 # view). tau chosen on a held-out still face (magic_mirror_dev/track_heldout.py, subject 1, 60
 # neutral frames, yaw +-30): smiles' mean / max weight 0.020 / 0.23 under mu_spa, 0.074 / 0.35 at
-# tau 0.1, 0.037 / 0.26 at 0.15, 0.013 / 0.16 at 0.2, 0 at 0.3. On bench track's strong performance
+# tau 0.1, 0.037 / 0.26 at 0.15, 0.013 / 0.16 at 0.2, 0 at 0.3; and on the template performing a
+# held-out strong performance (track_heldout.heldout_template_clip(2); smileLeft, smileRight corr /
+# slope, weight MAE x all-zero): mu_spa 0.77 / 0.70, 0.57 / 0.19, 0.948; tau 0.1 0.81 / 1.21,
+# 0.61 / 0.42, 0.981; 0.15 0.81 / 1.06, 0.61 / 0.30, 0.943; 0.2 0.82 / 0.83, 0.64 / 0.22, 0.931. On bench track's strong performance
 # (smileLeft, smileRight corr / slope; weight MAE x all-zero): mu_spa 0.77 / 0.61, 0.92 / 1.04, 0.986;
 # tau 0.1 0.87 / 0.80, 0.91 / 1.10, 0.984; 0.15 0.82 / 0.72, 0.94 / 1.04, 0.972; 0.2 0.77 / 0.61,
 # 0.95 / 0.91, 0.975; 0.3 slopes 0.33 / 0.34. Not for the other units: jawOpen's threshold is 0.03
