@@ -22,8 +22,8 @@ squared pixels over 68 landmarks; ours is in squared eye-corner distances over 4
 factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e-3. MU_SPA and
 MU_SM below were chosen on the synthetic performances and real footage; the measurements, and
 what was tried and not used, are in docs/tracking_history.md. The L1 threshold of a unit,
-mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (about 1 for the blinks, 10-20 for
-the brows at MU_SPA 8e-2) at 0 in this solve; the blinks are then refitted on the lid points alone (``_eye_refit``,
+mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (about 2 for the blinks, 30-600 for
+the brows at MU_SPA 8e-2) at 0 in this solve (the smiles' is set in weight units instead, UNIT_TAU); the blinks are then refitted on the lid points alone (``_eye_refit``,
 docs/method.md section 5 says why and what else was measured).
 """
 
@@ -69,6 +69,21 @@ EYE_FUSE = 0.2
 # at 0.6, mouthClose 0.072 -> 0.040, weight MAE 1.29 -> 1.23 x all-zero; at 1 the smiles' slopes
 # fell back to 0.42-0.52
 GAIN_FLOOR = 0.6
+# Units whose L1 weight is set per frame to tau x their curvature in E_fea, so that their threshold is
+# tau weight units whatever the pose (under mu_spa x gain the smiles' was 0.14-0.21, varying with the
+# view). tau chosen on a held-out still face (magic_mirror_dev/track_heldout.py, subject 1, 60
+# neutral frames, yaw +-30): smiles' mean / max weight 0.020 / 0.23 under mu_spa, 0.074 / 0.35 at
+# tau 0.1, 0.037 / 0.26 at 0.15, 0.013 / 0.16 at 0.2, 0 at 0.3; and on the template performing a
+# held-out strong performance (track_heldout.heldout_template_clip(2); smileLeft, smileRight corr /
+# slope, weight MAE x all-zero): mu_spa 0.77 / 0.70, 0.57 / 0.19, 0.948; tau 0.1 0.81 / 1.21,
+# 0.61 / 0.42, 0.981; 0.15 0.81 / 1.06, 0.61 / 0.30, 0.943; 0.2 0.82 / 0.83, 0.64 / 0.22, 0.931. On bench track's strong performance
+# (smileLeft, smileRight corr / slope; weight MAE x all-zero): mu_spa 0.77 / 0.61, 0.92 / 1.04, 0.986;
+# tau 0.1 0.87 / 0.80, 0.91 / 1.10, 0.984; 0.15 0.82 / 0.72, 0.94 / 1.04, 0.972; 0.2 0.77 / 0.61,
+# 0.95 / 0.91, 0.975; 0.3 slopes 0.33 / 0.34. Not for the other units: jawOpen's threshold is 0.03
+# already (tau 0.3 gave it slope 0.01); funnel at 0.1 reached corr 0.75-0.78 at slope 0.22-0.35 (read
+# as pucker + jawOpen); pucker at 0.08-0.2 corr 0.21-0.29; the brows and squints carry no landmark
+# signal to let through (docs/method.md section 5)
+UNIT_TAU: dict[str, float] = {"mouthSmileLeft": 0.2, "mouthSmileRight": 0.2}
 
 
 @dataclass
@@ -83,6 +98,7 @@ class Params:
     eye_tau: float = EYE_TAU  # > 0: the blinks refitted on the lids (_eye_refit), L1 threshold in weight units
     gain_floor: float = GAIN_FLOOR  # E_spa's per-unit scale is max(detector gain, this)
     eye_fuse: float = EYE_FUSE  # the refit's L1 threshold on eyeBlinkLeft - eyeBlinkRight, weight units
+    unit_tau: dict | None = None  # {unit: L1 threshold in weight units} overriding mu_spa for those units (None: UNIT_TAU)
 
 
 @dataclass
@@ -155,6 +171,9 @@ class Solver:
         # 0.49, but false mouthFrown / mouthClose of 0.1-0.14 on still frames)
         gain = model.unit_gain if model.unit_gain is not None else np.ones(self.n)
         self.mu_spa = self.params.mu_spa * np.maximum(np.asarray(gain, np.float64), self.params.gain_floor)
+        taus = UNIT_TAU if self.params.unit_tau is None else self.params.unit_tau
+        self.tau = np.array([taus.get(n, 0.0) for n in names], np.float64)
+        self.tau_units = self.tau > 0
         self.reset()
 
     def reset(self) -> None:
@@ -242,7 +261,11 @@ class Solver:
         Jw = J * sw[:, None]
         H = 2.0 * (Jw.T @ J).astype(np.float64)
         c = (r0 - J @ w0).astype(np.float32)
-        g = 2.0 * (Jw.T @ c).astype(np.float64) + self.mu_spa
+        mu = self.mu_spa
+        if self.tau_units.any():  # these units' L1 weight set so that their threshold is tau weight units
+            mu = mu.copy()
+            mu[self.tau_units] = self.tau[self.tau_units] * np.diag(H)[self.tau_units]
+        g = 2.0 * (Jw.T @ c).astype(np.float64) + mu
         if len(self.history) == 2 and p.mu_sm > 0:  # E_sm: w(k) near 2 w(k-1) - w(k-2)
             pred = 2.0 * self.history[-1] - self.history[-2]
             H[np.diag_indices(self.n)] += 2.0 * p.mu_sm
