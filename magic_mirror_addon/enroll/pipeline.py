@@ -422,9 +422,16 @@ def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, re
     return first
 
 
-def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool):
+LID_SHARES = (1.0, 0.75, 0.5, 0.25)
+
+
+def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool,
+          coarse_nme: np.ndarray | None = None):
     """Step 3b: the lid contours onto the detected eye contours, eyeballs behind them, the iris
-    colour. Returns (neutral, view landmarks (N,468,2), Eyeballs, eye-opening error, iris RGB)."""
+    colour. With ``coarse_nme`` the lid fit is held to the refinement guard too (it moves the
+    embedded eye landmarks): applied at the largest share in LID_SHARES whose landmark fit is within
+    REFINE_TOLERANCE of the coarse fit in every view, else left out; either is said in a warning.
+    Returns (neutral, view landmarks (N,468,2), Eyeballs, eye-opening error, iris RGB)."""
     from ..head.complete import place_eyeballs
     from . import eyes as eyes_mod
 
@@ -433,7 +440,23 @@ def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lid
     eye_error = {"before": eyes_mod.eye_opening_error_px(head, neutral, cameras, view_landmarks)["mean"]}
     if fit_lids:
         with run.timer.step("lid_fit"):
-            neutral = eyes_mod.fit_lids(head, neutral, cameras, view_landmarks, eyeballs.centers)
+            lids = eyes_mod.fit_lids(head, neutral, cameras, view_landmarks, eyeballs.centers)
+            share = 1.0
+            if coarse_nme is not None:
+                share = 0.0
+                for beta in LID_SHARES:
+                    v = (neutral + beta * (lids - neutral)).astype(np.float32)
+                    if refinement_accepted(coarse_nme, reprojection_nme(head, v, cameras, obs))[0]:
+                        share = beta
+                        break
+                if share < 1.0:
+                    run.warnings.append(
+                        f"the eyelid fit was applied at {100 * share:.0f} %: in full it would have fitted some "
+                        "view's landmarks worse than the coarse fit" if share > 0 else
+                        "the eyelid fit was left out: it would have fitted some view's landmarks worse than the "
+                        "coarse fit")
+            neutral = (neutral + share * (lids - neutral)).astype(np.float32)
+            eye_error["lid_fit_share"] = share
         eye_error["after"] = eyes_mod.eye_opening_error_px(head, neutral, cameras, view_landmarks)["mean"]
     iris = eyes_mod.iris_color([o.image for o in obs], view_landmarks)
     if iris is None:
@@ -579,7 +602,9 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     coarse, obs = _coarse_fit(run, head, all_views, photo_weight)
     used = [v for v in all_views if v.used]
     neutral, cameras, refine_stats = _refine(run, head, coarse, obs, refine, [v.source for v in used])
-    neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids)
+    guard = refine_stats.get("coarse_nme_percent") if refine_stats else None
+    neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids,
+                                                               None if guard is None else np.asarray(guard))
     nme = reprojection_nme(head, neutral, cameras, obs)
     run.warnings += view_coverage_warnings([camera_yaw_pitch(c)[0] for c in cameras])
     run.warnings += poor_fit_warnings(nme, [v.source for v in used])

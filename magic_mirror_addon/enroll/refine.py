@@ -41,7 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
-from ..camera import Camera
+from ..camera import Camera, projection_jacobian
 from ..mesh.geometry import vertex_normals
 from .fit import ViewObservation, make_camera, visible_vertices
 from ..threads import bounded
@@ -57,7 +57,16 @@ SIGMA_POINT = 0.02                  # m, point prior in eq:bundle (gauge + grazi
 SIGMA_OBS = 0.004                   # of the eye-corner distance, observation noise in eq:bundle
 HANDLE_WEIGHT = 10.0                # Laplacian deformation: handle rows vs the (dimensionless) Laplacian rows
 OFFSET_SMOOTH_ITERS = 1
-REFINE_EXCLUDE = ("eyes",)          # head groups left to the coarse fit
+REFINE_EXCLUDE = ()                 # head groups left to the coarse fit
+SHAPE_FROM_SWEEP = True             # the shape from normal_sweep (eq:bundle then only calibrates the cameras)
+SWEEP_RANGES = (((-0.006, 0.006, 25), (-0.001, 0.001, 11)),   # round 1: +-6 mm coarse, +-1 mm fine (m, samples)
+                ((-0.0015, 0.0015, 13), (-0.0005, 0.0005, 6)))  # later rounds
+SWEEP_ROUNDS = 2
+SWEEP_MIN_SCORE = 0.8               # mean NCC a swept offset needs to become a handle
+SWEEP_MIN_COS = 0.3                 # views seeing the vertex more obliquely do not vote
+LANDMARK_WEIGHT = 1.5               # landmark_deform: w_l against the handles' w_h = HANDLE_WEIGHT (10): (0.7 / 1.8 mm)^2 x 10, the points' vs the landmarks' noise
+LANDMARK_DEFORM = True
+REFINE_EYE_RINGS = 2                # face vertices this many edges or fewer from an eye hole are left to the lid fit
 REFINE_ITERATIONS = 1               # bench (2 subjects, mm after 1/2/3 rounds): 1.145/1.149/1.143, 0.689/0.687/0.727
 SIGMA_LOGF_BA = 0.1                 # focal prior around the coarse fit (bench: the landmark fit underestimates f by ~15 %, eq:bundle recovers most of it)
 
@@ -384,6 +393,176 @@ def offset_inliers(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
     return ok
 
 
+def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray, cameras: list[Camera],
+                 images: list[np.ndarray], ids: np.ndarray, offsets: np.ndarray, blur: float, step_px: float,
+                 greys: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Multi-view photo consistency along the normals (a plane sweep, Collins 1996, per vertex):
+    for each vertex the offset h in ``offsets`` (m) along its normal whose tangent-plane patch
+    (PATCH x PATCH, ``step_px`` px apart in the reference view at 1024 px) has the highest
+    cos-weighted mean NCC between the reference view (the one facing it most) and every other
+    view that sees it; sub-step by a parabola through the best three.
+    E_photo(h_i) = - sum_j c_ij NCC(I_j(P_j(X_i(h) + patch)), I_ref(P_ref(X_i(h) + patch))).
+    Unlike eq:correspondence + triangulation, the unknown is the one number the Laplacian
+    deformation uses (the offset along the normal) and every view votes on it at once.
+    Returns (h (M,), best score (M,), ok (M,): seen by >= 2 views, textured, peak inside the range)."""
+    P = vertices[ids].astype(np.float64)
+    n = normals[ids].astype(np.float64)
+    N, M, S, Q = len(cameras), len(ids), len(offsets), PATCH * PATCH
+    vis = np.zeros((N, M), bool)
+    cos = np.zeros((N, M))
+    for j, cam in enumerate(cameras):
+        v, c = visible_vertices(vertices, normals, cam, triangles=triangles)
+        vis[j], cos[j] = v[ids] & (c[ids] > SWEEP_MIN_COS), c[ids]
+    ref = np.argmax(np.where(vis, cos, -np.inf), 0)
+    t1, t2 = _tangent_frame(n)
+    g = np.arange(PATCH) - (PATCH - 1) / 2.0
+    ga, gb = [a.ravel() for a in np.meshgrid(g, g)]
+    res = np.array([max(c.width, c.height) / 1024.0 for c in cameras])
+    greys = greys if greys is not None else [_grey(im) for im in images]
+    ims = [cv2.GaussianBlur(gr, (0, 0), blur * res[j]) for j, gr in enumerate(greys)]
+    z_ref = np.stack([c.to_camera(P)[:, 2] for c in cameras])[ref, np.arange(M)]
+    f_ref = np.array([c.K[0, 0] for c in cameras])[ref]
+    hstep = step_px * res[ref] * z_ref / f_ref
+    X = (P[:, None, None] + offsets[None, :, None, None] * n[:, None, None]
+         + hstep[:, None, None, None] * (ga[None, None, :, None] * t1[:, None, None] + gb[None, None, :, None] * t2[:, None, None]))
+
+    def patches(j: int, sel: np.ndarray):
+        uv = cameras[j].project(X[sel].reshape(-1, 3)).reshape(len(sel), S, Q, 2)
+        smp = _remap(ims[j], uv)
+        zn, _, sd = _normalise(smp)
+        return zn, sd[..., 0]
+
+    ref_z = np.zeros((M, S, Q), np.float32)
+    ref_sd = np.zeros((M, S), np.float32)
+    for r in range(N):
+        sel = np.flatnonzero(ref == r)
+        if len(sel):
+            ref_z[sel], ref_sd[sel] = patches(r, sel)
+    score = np.zeros((M, S))
+    wsum = np.zeros(M)
+    for j in range(N):
+        sel = np.flatnonzero(vis[j] & (ref != j))
+        if len(sel):
+            zj, _ = patches(j, sel)
+            score[sel] += cos[j, sel, None] * (zj * ref_z[sel]).mean(-1)
+            wsum[sel] += cos[j, sel]
+    score /= np.maximum(wsum, 1e-9)[:, None]
+    k = np.argmax(score, 1)
+    kk = np.clip(k, 1, S - 2)
+    r_ = np.arange(M)
+    a, b, c = score[r_, kk - 1], score[r_, kk], score[r_, kk + 1]
+    den = a - 2 * b + c
+    frac = np.where(den < -1e-9, 0.5 * (a - c) / np.where(den < -1e-9, den, -1.0), 0.0)
+    h = offsets[kk] + np.clip(frac, -1.0, 1.0) * (offsets[1] - offsets[0])
+    ok = (wsum > 0) & (k > 0) & (k < S - 1) & (ref_sd.min(1) > 0.004)
+    return h, score[r_, k], ok
+
+
+def sweep_refine(vertices: np.ndarray, triangles: np.ndarray, cameras: list[Camera], images: list[np.ndarray],
+                 ids: np.ndarray, A: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The shape from :func:`normal_sweep`: a wide coarse sweep (blurred), a narrow fine one around
+    its result, the confident offsets (NCC > SWEEP_MIN_SCORE) as handles of the Laplacian
+    deformation; SWEEP_ROUNDS rounds, each from the previous mesh. Returns (vertices, handle ids, stats)."""
+    v = np.asarray(vertices, np.float64)
+    greys = [_grey(im) for im in images]
+    handles = np.zeros(0, int)
+    stats = {}
+    for rnd in range(SWEEP_ROUNDS):
+        nrm = vertex_normals(v, triangles)
+        h = np.zeros(len(ids))
+        ok = np.ones(len(ids), bool)
+        for (lo, hi, count), (blur, step) in zip(SWEEP_RANGES[min(rnd, 1)], LEVELS):
+            vv = v.copy()
+            vv[ids] += h[:, None] * nrm[ids]
+            dh, score, good = normal_sweep(vv, nrm, triangles, cameras, images, ids, np.linspace(lo, hi, count),
+                                           blur, step, greys)
+            h += dh
+            ok &= good
+        ok &= score > SWEEP_MIN_SCORE
+        handles = ids[ok]
+        stats[f"sweep_points_round{rnd + 1}"] = int(ok.sum())
+        if ok.sum() < 20:
+            break
+        v = deform_to_points(v, triangles, handles, v[handles] + h[ok, None] * nrm[handles], A).astype(np.float64)
+    return v.astype(np.float32), handles, stats
+
+
+def landmark_deform(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
+                    handle_ids: np.ndarray, points: np.ndarray, *, landmark_weight: float | None = None,
+                    handle_weight: float | None = None, iterations: int = 2) -> np.ndarray:
+    """Laplacian deformation of ``vertices`` to the refined points (point-to-plane handles) that
+    also keeps the embedded landmarks on their detections in every view (Botsch & Sorkine 2008
+    with the coarse fit's landmark term added, linearised, relinearised ``iterations`` times)::
+
+        E(d) = sum_c ||L d_c||^2 + w_h sum_i (n_i . (x_i + d_i - p_i))^2
+             + w_l sum_j sum_l omega_l || (z_jl / f_j) (u_jl + A_jl R_j S_l sum_k b_lk d_lk - x_jl) ||^2
+
+    d the (V, 3) displacement, L the cotangent Laplacian of ``vertices``, S_l = diag(1 - shrink_l)
+    the head's landmark shrink (head.landmarks_for_view), A_jl the projection Jacobian, residuals
+    turned into metres at the landmark's depth (z / f). Why: the detector's landmarks are the
+    evidence the coarse fit matched; a photo-consistent shape that moves the embedded landmarks
+    off them is refused by the refinement guard (REFINE_TOLERANCE), so the shape change the points
+    ask for is solved together with the landmarks instead of scaled down afterwards."""
+    from scipy.sparse.linalg import splu
+
+    from ..mesh.laplacian import cotangent_laplacian
+    from .fit import base_landmark_weights
+
+    w_h = HANDLE_WEIGHT if handle_weight is None else handle_weight
+    w_l = LANDMARK_WEIGHT if landmark_weight is None else landmark_weight
+    x0 = np.asarray(vertices, np.float64)
+    V = len(x0)
+    L = cotangent_laplacian(x0, head.triangles)
+    ltl = sp.kron((L.T @ L).tocsr(), sp.identity(3), format="csr")
+    n = vertex_normals(x0, head.triangles)[handle_ids]
+    # point-to-plane handles: w_h (n . d_i - h_i)^2
+    rows = (3 * handle_ids[:, None] + np.arange(3)[None]).ravel()
+    Hh = sp.coo_matrix((np.sqrt(w_h) * n.ravel(), (np.repeat(np.arange(len(handle_ids)), 3), rows)),
+                       shape=(len(handle_ids), 3 * V)).tocsr()
+    h = np.einsum("ij,ij->i", np.asarray(points, np.float64) - x0[handle_ids], n) * np.sqrt(w_h)
+    tri = head.triangles[head.landmark_triangles]                       # (468, 3)
+    bc = head.landmark_barycentrics.astype(np.float64)
+    shrink = head.landmark_shape_shrink.astype(np.float64) if head.landmark_shape_shrink is not None \
+        else np.zeros((len(tri), 3))
+    omega = base_landmark_weights(head)
+    omega = omega / omega.max()
+    d = np.zeros(V * 3)
+    for _ in range(iterations):
+        x = x0 + d.reshape(V, 3)
+        G_rows, r_all = [], []
+        for cam, obs in zip(cameras, views):
+            lm = head.landmarks_for_view(x.astype(np.float32), cam.R, cam.t).astype(np.float64)
+            Xc = cam.to_camera(lm)
+            A = projection_jacobian(Xc, cam.K) @ cam.R                  # (468, 2, 3) d u / d landmark
+            A = A * (1.0 - shrink)[:, None, :]                          # the shrink toward the mean face
+            m_per_px = Xc[:, 2] / cam.K[0, 0]
+            sw = np.sqrt(w_l * omega) * m_per_px                        # (468,)
+            r = (obs.landmarks - cam.project(lm)) * sw[:, None]         # (468, 2) metres
+            # row (l, a) touches vertices tri[l, k] coordinate c with A[l, a, c] * bc[l, k]
+            li, ai, ki, ci = np.meshgrid(np.arange(len(tri)), np.arange(2), np.arange(3), np.arange(3), indexing="ij")
+            vals = (A[li, ai, ci] * bc[li, ki] * sw[li]).ravel()
+            G_rows.append(sp.coo_matrix((vals, ((2 * li + ai).ravel(), (3 * tri[li, ki] + ci).ravel())),
+                                        shape=(2 * len(tri), 3 * V)).tocsr())
+            r_all.append(r.ravel())
+        G = sp.vstack(G_rows).tocsr()
+        r = np.concatenate(r_all)
+        # normal equations in the total displacement: the landmark rows are linear about the current d
+        M = ltl + Hh.T @ Hh + G.T @ G
+        eps = 1e-9 * float(M.diagonal().mean())
+        rhs = Hh.T @ h + G.T @ (r + G @ d)
+        d = splu((M + eps * sp.identity(3 * V)).tocsc()).solve(rhs)
+    return (x0 + d.reshape(V, 3)).astype(np.float32)
+
+
+def eye_band(head, rings: int) -> np.ndarray:
+    """(V,) bool: the vertices ``rings`` or fewer edges from an eye hole (none for ``rings`` < 0)."""
+    if rings < 0:
+        return np.zeros(head.n_vertices, bool)
+    from ..head.complete import eye_loops, ring_distance
+
+    return ring_distance(head, np.concatenate(eye_loops(head)), rings) <= rings
+
+
 @bounded
 def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
            images: list[np.ndarray], phi: np.ndarray, iterations: int = REFINE_ITERATIONS) -> Refinement:
@@ -411,6 +590,7 @@ def refine_once(head, vertices: np.ndarray, cameras: list[Camera], views: list[V
     for g in REFINE_EXCLUDE:
         if g in head.groups:
             region &= ~head.groups[g]
+    region &= ~eye_band(head, REFINE_EYE_RINGS)
     ids = np.flatnonzero(region)
     corr = dense_correspondences(vertices.astype(np.float64), normals, head.triangles, cameras, images, ids, A)
     obs = corr["obs"]
@@ -434,5 +614,13 @@ def refine_once(head, vertices: np.ndarray, cameras: list[Camera], views: list[V
     keep &= offset_inliers(vertices, head.triangles, ids_p, X, keep, A)
     stats.update(points=int(keep.sum()), ba_rms_px=float(np.sqrt(np.nanmean(err ** 2))),
                  mean_offset_mm=float(1000 * np.linalg.norm(X[keep] - prior[keep], axis=1).mean()) if keep.any() else 0.0)
+    if SHAPE_FROM_SWEEP:
+        refined, handles, sweep_stats = sweep_refine(vertices, head.triangles, cams, images, ids, A)
+        stats.update(sweep_stats)
+        if len(handles) >= 20:
+            pts = refined[handles].astype(np.float64)
+            if LANDMARK_DEFORM:
+                refined = landmark_deform(head, vertices, cams, views, handles, pts)
+            return Refinement(refined, cams, phi_new, handles, pts, stats)
     refined = deform_to_points(vertices, head.triangles, ids_p[keep], X[keep], A)
     return Refinement(refined, cams, phi_new, ids_p[keep], X[keep], stats)
