@@ -88,6 +88,9 @@ def test_end_to_end_three_views_with_bad_inputs(tmp_path, head, landmarker, rend
     for p in renders["a"]:
         v = _entry(rep, p.name)
         assert v["status"] == "used" and 0 < v["reprojection_nme_percent"] < 5
+        # the guard holds for the final shape, the lid fit included: never 2 % worse than the coarse fit
+        assert v["reprojection_nme_percent"] <= 1.02 * v["coarse_reprojection_nme_percent"] + 0.002, v
+    assert 0.0 <= rep["eye_opening_error_px"]["lid_fit_share"] <= 1.0
     assert _entry(rep, "no_face.png")["status"] == "rejected" and "no face" in _entry(rep, "no_face.png")["reason"]
     assert _entry(rep, "corrupt.jpg")["status"] == "rejected" and "unreadable" in _entry(rep, "corrupt.jpg")["reason"]
     d_entry = _entry(rep, "copy_of_front.png")

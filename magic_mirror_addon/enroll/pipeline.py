@@ -360,8 +360,19 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, s
                                 "(blurry, textureless or very different photos?): the shape is the coarse fit")
         coarse_nme = reprojection_nme(head, coarse.vertices, coarse.cameras, obs)
         if ref.stats.get("points", 0):
-            vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras,
-                                                                     ref.vertices, ref.cameras, obs, coarse_nme)
+            from .refine import LANDMARK_WEIGHTS, landmark_deform
+            # the least landmark weight (refine.landmark_deform) whose shape passes the guard in full,
+            # else the largest share of the last one's that does
+            for k, w in enumerate(LANDMARK_WEIGHTS):
+                last = k == len(LANDMARK_WEIGHTS) - 1
+                cand = ref.vertices if w == 0 else landmark_deform(head, coarse.vertices, ref.cameras, obs,
+                                                                    ref.point_ids, ref.points, landmark_weight=w)
+                vertices, cameras, refined_nme, scale = limit_refinement(
+                    head, coarse.vertices, coarse.cameras, cand, ref.cameras, obs, coarse_nme,
+                    REFINE_SCALES if last else (1.0,))
+                if last or refinement_accepted(coarse_nme, refined_nme)[0]:
+                    ref.stats["landmark_weight"] = float(w)
+                    break
         else:
             vertices, cameras, scale = ref.vertices, ref.cameras, 1.0
             refined_nme = reprojection_nme(head, vertices, cameras, obs)
@@ -387,7 +398,8 @@ REFINE_SCALES = tuple(np.round(np.linspace(1.0, 0.1, 10), 2))
 
 
 def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, refined_vertices: np.ndarray,
-                     refined_cameras: list, obs: list[ViewObservation], coarse_nme: np.ndarray):
+                     refined_cameras: list, obs: list[ViewObservation], coarse_nme: np.ndarray,
+                     scales: tuple = REFINE_SCALES):
     """The largest share beta of the refinement's shape change (coarse + beta (refined - coarse), beta
     in REFINE_SCALES) whose landmark fit is within REFINE_TOLERANCE of the coarse fit in every view.
     Each share is tried with two families of cameras, one focal each: eq:bundle's focal (its own
@@ -395,7 +407,7 @@ def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, re
     fit's (its poses, or re-posed); within a family each view keeps the best-fitting pose. Returns (vertices, cameras, NME per view,
     beta); beta = 1 with the full refinement's figures when no share passes (the caller falls back)."""
     first = None
-    for beta in REFINE_SCALES:
+    for beta in scales:
         v = (coarse_vertices + beta * (refined_vertices - coarse_vertices)).astype(np.float32)
         bundle = [refined_cameras] if beta == 1.0 else []
         bundle += [repose_to_landmarks(head, v, refined_cameras, obs),
@@ -422,7 +434,7 @@ def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, re
     return first
 
 
-LID_SHARES = (1.0, 0.75, 0.5, 0.25)
+LID_SHARES = tuple(np.round(np.linspace(1.0, 0.1, 10), 2))
 
 
 def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool,

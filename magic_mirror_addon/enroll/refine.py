@@ -65,7 +65,10 @@ SWEEP_ROUNDS = 2
 SWEEP_MIN_SCORE = 0.8               # mean NCC a swept offset needs to become a handle
 SWEEP_MIN_COS = 0.3                 # views seeing the vertex more obliquely do not vote
 LANDMARK_WEIGHT = 1.5               # landmark_deform: w_l against the handles' w_h = HANDLE_WEIGHT (10): (0.7 / 1.8 mm)^2 x 10, the points' vs the landmarks' noise
-LANDMARK_DEFORM = True
+# the enrollment takes the first of these landmark weights whose refined shape passes the refinement
+# guard in full (0: the points alone); the detector's landmarks are biased toward an average face,
+# so the least weight the guard allows keeps most of what the photos show
+LANDMARK_WEIGHTS = (0.0, 0.5, 1.5, 4.5)
 REFINE_EYE_RINGS = 2                # face vertices this many edges or fewer from an eye hole are left to the lid fit
 REFINE_ITERATIONS = 1               # bench (2 subjects, mm after 1/2/3 rounds): 1.145/1.149/1.143, 0.689/0.687/0.727
 SIGMA_LOGF_BA = 0.1                 # focal prior around the coarse fit (bench: the landmark fit underestimates f by ~15 %, eq:bundle recovers most of it)
@@ -618,9 +621,6 @@ def refine_once(head, vertices: np.ndarray, cameras: list[Camera], views: list[V
         refined, handles, sweep_stats = sweep_refine(vertices, head.triangles, cams, images, ids, A)
         stats.update(sweep_stats)
         if len(handles) >= 20:
-            pts = refined[handles].astype(np.float64)
-            if LANDMARK_DEFORM:
-                refined = landmark_deform(head, vertices, cams, views, handles, pts)
-            return Refinement(refined, cams, phi_new, handles, pts, stats)
+            return Refinement(refined, cams, phi_new, handles, refined[handles].astype(np.float64), stats)
     refined = deform_to_points(vertices, head.triangles, ids_p[keep], X[keep], A)
     return Refinement(refined, cams, phi_new, ids_p[keep], X[keep], stats)
