@@ -340,6 +340,29 @@ def refinement_accepted(coarse_nme: np.ndarray, refined_nme: np.ndarray,
     return not worse and not overall_worse, worse
 
 
+def guarded_refinement(head, coarse, ref, obs: list[ViewObservation], coarse_nme: np.ndarray):
+    """The refined shape the guard allows: the points alone (ref.vertices), then with a landmark
+    weight (refine.landmark_deform) for the views the guard refuses, LANDMARK_WEIGHT_START doubled
+    each round, LANDMARK_ROUNDS solves at most; the last one at the largest share that passes
+    (limit_refinement). Returns (vertices, cameras, NME per view, share, landmark weight per view)."""
+    from .refine import LANDMARK_ROUNDS, LANDMARK_WEIGHT_START, landmark_deform
+
+    w = np.zeros(len(obs))
+    for k in range(LANDMARK_ROUNDS):
+        last = k == LANDMARK_ROUNDS - 1
+        cand = ref.vertices if not w.any() else landmark_deform(head, coarse.vertices, ref.cameras, obs,
+                                                                 ref.point_ids, ref.points, landmark_weight=w)
+        vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras, cand,
+                                                                 ref.cameras, obs, coarse_nme,
+                                                                 REFINE_SCALES if last else (1.0,))
+        ok, worse = refinement_accepted(coarse_nme, refined_nme)
+        if ok or last:
+            break
+        for j in (worse or range(len(obs))):
+            w[j] = LANDMARK_WEIGHT_START if w[j] == 0 else 2.0 * w[j]
+    return vertices, cameras, refined_nme, scale, w
+
+
 def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, sources: list[str]):
     """Step 3: the multi-view refinement (eq:correspondence, eq:bundle, Laplacian deformation),
     applied at the largest share that fits no view's landmarks worse than the coarse fit
@@ -360,19 +383,8 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, s
                                 "(blurry, textureless or very different photos?): the shape is the coarse fit")
         coarse_nme = reprojection_nme(head, coarse.vertices, coarse.cameras, obs)
         if ref.stats.get("points", 0):
-            from .refine import LANDMARK_WEIGHTS, landmark_deform
-            # the least landmark weight (refine.landmark_deform) whose shape passes the guard in full,
-            # else the largest share of the last one's that does
-            for k, w in enumerate(LANDMARK_WEIGHTS):
-                last = k == len(LANDMARK_WEIGHTS) - 1
-                cand = ref.vertices if w == 0 else landmark_deform(head, coarse.vertices, ref.cameras, obs,
-                                                                    ref.point_ids, ref.points, landmark_weight=w)
-                vertices, cameras, refined_nme, scale = limit_refinement(
-                    head, coarse.vertices, coarse.cameras, cand, ref.cameras, obs, coarse_nme,
-                    REFINE_SCALES if last else (1.0,))
-                if last or refinement_accepted(coarse_nme, refined_nme)[0]:
-                    ref.stats["landmark_weight"] = float(w)
-                    break
+            vertices, cameras, refined_nme, scale, w = guarded_refinement(head, coarse, ref, obs, coarse_nme)
+            ref.stats["landmark_weight"] = [round(float(x), 3) for x in w]
         else:
             vertices, cameras, scale = ref.vertices, ref.cameras, 1.0
             refined_nme = reprojection_nme(head, vertices, cameras, obs)
@@ -614,9 +626,10 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     coarse, obs = _coarse_fit(run, head, all_views, photo_weight)
     used = [v for v in all_views if v.used]
     neutral, cameras, refine_stats = _refine(run, head, coarse, obs, refine, [v.source for v in used])
-    guard = refine_stats.get("coarse_nme_percent") if refine_stats else None
+    # the lid fit is held to the refinement guard (coarse fit + 2 %) with or without a refinement
     neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids,
-                                                               None if guard is None else np.asarray(guard))
+                                                               reprojection_nme(head, coarse.vertices,
+                                                                                coarse.cameras, obs))
     nme = reprojection_nme(head, neutral, cameras, obs)
     run.warnings += view_coverage_warnings([camera_yaw_pitch(c)[0] for c in cameras])
     run.warnings += poor_fit_warnings(nme, [v.source for v in used])

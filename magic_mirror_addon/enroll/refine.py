@@ -65,10 +65,12 @@ SWEEP_ROUNDS = 2
 SWEEP_MIN_SCORE = 0.8               # mean NCC a swept offset needs to become a handle
 SWEEP_MIN_COS = 0.3                 # views seeing the vertex more obliquely do not vote
 LANDMARK_WEIGHT = 1.5               # landmark_deform: w_l against the handles' w_h = HANDLE_WEIGHT (10): (0.7 / 1.8 mm)^2 x 10, the points' vs the landmarks' noise
-# the enrollment takes the first of these landmark weights whose refined shape passes the refinement
-# guard in full (0: the points alone); the detector's landmarks are biased toward an average face,
-# so the least weight the guard allows keeps most of what the photos show
-LANDMARK_WEIGHTS = (0.0, 0.5, 1.5, 4.5)
+# the enrollment starts from the points alone (w_l = 0) and gives the views the refinement guard
+# refuses a landmark weight, LANDMARK_WEIGHT_START then doubled, for at most LANDMARK_ROUNDS
+# solves: the detector's landmarks are biased toward an average face, so the least weight the
+# guard allows keeps most of what the photos show
+LANDMARK_WEIGHT_START = 0.25
+LANDMARK_ROUNDS = 6
 REFINE_EYE_RINGS = 2                # face vertices this many edges or fewer from an eye hole are left to the lid fit
 REFINE_ITERATIONS = 1               # bench (2 subjects, mm after 1/2/3 rounds): 1.145/1.149/1.143, 0.689/0.687/0.727
 SIGMA_LOGF_BA = 0.1                 # focal prior around the coarse fit (bench: the landmark fit underestimates f by ~15 %, eq:bundle recovers most of it)
@@ -491,7 +493,7 @@ def sweep_refine(vertices: np.ndarray, triangles: np.ndarray, cameras: list[Came
 
 
 def landmark_deform(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
-                    handle_ids: np.ndarray, points: np.ndarray, *, landmark_weight: float | None = None,
+                    handle_ids: np.ndarray, points: np.ndarray, *, landmark_weight=None,
                     handle_weight: float | None = None, iterations: int = 2) -> np.ndarray:
     """Laplacian deformation of ``vertices`` to the refined points (point-to-plane handles) that
     also keeps the embedded landmarks on their detections in every view (Botsch & Sorkine 2008
@@ -500,6 +502,7 @@ def landmark_deform(head, vertices: np.ndarray, cameras: list[Camera], views: li
         E(d) = sum_c ||L d_c||^2 + w_h sum_i (n_i . (x_i + d_i - p_i))^2
              + w_l sum_j sum_l omega_l || (z_jl / f_j) (u_jl + A_jl R_j S_l sum_k b_lk d_lk - x_jl) ||^2
 
+    ``landmark_weight``: w_l, one for all views or one per view (N,).
     d the (V, 3) displacement, L the cotangent Laplacian of ``vertices``, S_l = diag(1 - shrink_l)
     the head's landmark shrink (head.landmarks_for_view), A_jl the projection Jacobian, residuals
     turned into metres at the landmark's depth (z / f). Why: the detector's landmarks are the
@@ -512,7 +515,8 @@ def landmark_deform(head, vertices: np.ndarray, cameras: list[Camera], views: li
     from .fit import base_landmark_weights
 
     w_h = HANDLE_WEIGHT if handle_weight is None else handle_weight
-    w_l = LANDMARK_WEIGHT if landmark_weight is None else landmark_weight
+    w_l = np.broadcast_to(np.asarray(LANDMARK_WEIGHT if landmark_weight is None else landmark_weight, np.float64),
+                          (len(cameras),))
     x0 = np.asarray(vertices, np.float64)
     V = len(x0)
     L = cotangent_laplacian(x0, head.triangles)
@@ -533,13 +537,13 @@ def landmark_deform(head, vertices: np.ndarray, cameras: list[Camera], views: li
     for _ in range(iterations):
         x = x0 + d.reshape(V, 3)
         G_rows, r_all = [], []
-        for cam, obs in zip(cameras, views):
+        for cam, obs, wj in zip(cameras, views, w_l):
             lm = head.landmarks_for_view(x.astype(np.float32), cam.R, cam.t).astype(np.float64)
             Xc = cam.to_camera(lm)
             A = projection_jacobian(Xc, cam.K) @ cam.R                  # (468, 2, 3) d u / d landmark
             A = A * (1.0 - shrink)[:, None, :]                          # the shrink toward the mean face
             m_per_px = Xc[:, 2] / cam.K[0, 0]
-            sw = np.sqrt(w_l * omega) * m_per_px                        # (468,)
+            sw = np.sqrt(wj * omega) * m_per_px                        # (468,)
             r = (obs.landmarks - cam.project(lm)) * sw[:, None]         # (468, 2) metres
             # row (l, a) touches vertices tri[l, k] coordinate c with A[l, a, c] * bc[l, k]
             li, ai, ki, ci = np.meshgrid(np.arange(len(tri)), np.arange(2), np.arange(3), np.arange(3), indexing="ij")
