@@ -400,7 +400,8 @@ def offset_inliers(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
 
 def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray, cameras: list[Camera],
                  images: list[np.ndarray], ids: np.ndarray, offsets: np.ndarray, blur: float, step_px: float,
-                 greys: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 greys: list[np.ndarray] | None = None, visibility: tuple | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Multi-view photo consistency along the normals (a plane sweep, Collins 1996, per vertex):
     for each vertex the offset h in ``offsets`` (m) along its normal whose tangent-plane patch
     (PATCH x PATCH, ``step_px`` px apart in the reference view at 1024 px) has the highest
@@ -409,15 +410,12 @@ def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarra
     E_photo(h_i) = - sum_j c_ij NCC(I_j(P_j(X_i(h) + patch)), I_ref(P_ref(X_i(h) + patch))).
     Unlike eq:correspondence + triangulation, the unknown is the one number the Laplacian
     deformation uses (the offset along the normal) and every view votes on it at once.
+    ``visibility``: (vis (N, M), cos (N, M)) from :func:`sweep_visibility`, else computed here.
     Returns (h (M,), best score (M,), ok (M,): seen by >= 2 views, textured, peak inside the range)."""
     P = vertices[ids].astype(np.float64)
     n = normals[ids].astype(np.float64)
     N, M, S, Q = len(cameras), len(ids), len(offsets), PATCH * PATCH
-    vis = np.zeros((N, M), bool)
-    cos = np.zeros((N, M))
-    for j, cam in enumerate(cameras):
-        v, c = visible_vertices(vertices, normals, cam, triangles=triangles)
-        vis[j], cos[j] = v[ids] & (c[ids] > SWEEP_MIN_COS), c[ids]
+    vis, cos = visibility if visibility is not None else sweep_visibility(vertices, normals, triangles, cameras, ids)
     ref = np.argmax(np.where(vis, cos, -np.inf), 0)
     t1, t2 = _tangent_frame(n)
     g = np.arange(PATCH) - (PATCH - 1) / 2.0
@@ -463,6 +461,17 @@ def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarra
     return h, score[r_, k], ok
 
 
+def sweep_visibility(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray, cameras: list[Camera],
+                     ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(vis (N, M), cos (N, M)): which views see the vertices ``ids`` well enough to vote in the sweep."""
+    vis = np.zeros((len(cameras), len(ids)), bool)
+    cos = np.zeros((len(cameras), len(ids)))
+    for j, cam in enumerate(cameras):
+        v, c = visible_vertices(vertices, normals, cam, triangles=triangles)
+        vis[j], cos[j] = v[ids] & (c[ids] > SWEEP_MIN_COS), c[ids]
+    return vis, cos
+
+
 def sweep_refine(vertices: np.ndarray, triangles: np.ndarray, cameras: list[Camera], images: list[np.ndarray],
                  ids: np.ndarray, A: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, dict]:
     """The shape from :func:`normal_sweep`: a wide coarse sweep (blurred), a narrow fine one around
@@ -474,13 +483,14 @@ def sweep_refine(vertices: np.ndarray, triangles: np.ndarray, cameras: list[Came
     stats = {}
     for rnd in range(SWEEP_ROUNDS):
         nrm = vertex_normals(v, triangles)
+        visibility = sweep_visibility(v, nrm, triangles, cameras, ids)
         h = np.zeros(len(ids))
         ok = np.ones(len(ids), bool)
         for (lo, hi, count), (blur, step) in zip(SWEEP_RANGES[min(rnd, 1)], LEVELS):
             vv = v.copy()
             vv[ids] += h[:, None] * nrm[ids]
             dh, score, good = normal_sweep(vv, nrm, triangles, cameras, images, ids, np.linspace(lo, hi, count),
-                                           blur, step, greys)
+                                           blur, step, greys, visibility)
             h += dh
             ok &= good
         ok &= score > SWEEP_MIN_SCORE
@@ -509,9 +519,7 @@ def landmark_deform(head, vertices: np.ndarray, cameras: list[Camera], views: li
     evidence the coarse fit matched; a photo-consistent shape that moves the embedded landmarks
     off them is refused by the refinement guard (REFINE_TOLERANCE), so the shape change the points
     ask for is solved together with the landmarks instead of scaled down afterwards."""
-    from scipy.sparse.linalg import splu
-
-    from ..mesh.laplacian import cotangent_laplacian
+    from ..mesh.laplacian import cotangent_laplacian, factorize_spd
     from .fit import base_landmark_weights
 
     w_h = HANDLE_WEIGHT if handle_weight is None else handle_weight
@@ -557,7 +565,7 @@ def landmark_deform(head, vertices: np.ndarray, cameras: list[Camera], views: li
         M = ltl + Hh.T @ Hh + G.T @ G
         eps = 1e-9 * float(M.diagonal().mean())
         rhs = Hh.T @ h + G.T @ (r + G @ d)
-        d = splu((M + eps * sp.identity(3 * V)).tocsc()).solve(rhs)
+        d = factorize_spd(M + eps * sp.identity(3 * V)).solve(rhs)
     return (x0 + d.reshape(V, 3)).astype(np.float32)
 
 
