@@ -30,6 +30,19 @@
    The paper moves "each vertex close to its nearest point"; our points are per vertex, so each
    handle vertex moves by its point's offset along the normal (point-to-plane: the tangential part
    of a point's offset is sliding along the surface, which would only distort the UVs).
+4. :func:`sweep_refine` (SHAPE_FROM_SWEEP) -- with the cameras eq:bundle calibrated, the shape
+   comes from a multi-view photo-consistency sweep along each vertex's normal
+   (:func:`normal_sweep`: every view that sees the vertex votes on its one offset at once), coarse
+   to fine, two rounds, the confident offsets as point-to-plane handles of step 3's deformation.
+   Measured on the tuning subject 3 of `bench enroll` (sigma 0.5, 2 mm detail, 5 views; the README
+   has the table): the triangulated points gave 2.26 mm, the sweep 1.97.
+5. :func:`landmark_deform` -- the same deformation with the coarse fit's landmark term added, so
+   that the refined shape keeps the detected landmarks (the refinement guard in pipeline.py
+   refuses a shape that fits them worse than the coarse fit); the pipeline gives the landmarks a
+   weight only in the views the guard refuses (pipeline.guarded_refinement).
+The face region refined is the head's ``face`` group less the REFINE_EYE_RINGS rings around the eye
+holes (left to the lid fit, enroll/eyes.py); the eye region's 700 dense vertices were left to the
+coarse fit before (true offsets on every face vertex but those: 1.09 mm; with them 0.69).
 """
 
 from __future__ import annotations
