@@ -85,7 +85,7 @@ LANDMARK_WEIGHT = 1.5               # landmark_deform: w_l against the handles' 
 LANDMARK_WEIGHT_START = 0.25
 LANDMARK_ROUNDS = 6
 REFINE_EYE_RINGS = 2                # face vertices this many edges or fewer from an eye hole are left to the lid fit
-REFINE_ITERATIONS = 1               # bench (2 subjects, mm after 1/2/3 rounds): 1.145/1.149/1.143, 0.689/0.687/0.727
+REFINE_ITERATIONS = 2               # with the sweep (tuning subject 3): 1.97 mm after 1 round, 1.78 after 2 (eq:bundle recalibrates the cameras on the better mesh); with triangulated points 1 round was as good as 2-3
 SIGMA_LOGF_BA = 0.1                 # focal prior around the coarse fit (bench: the landmark fit underestimates f by ~15 %, eq:bundle recovers most of it)
 
 
