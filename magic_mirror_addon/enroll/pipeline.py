@@ -340,6 +340,29 @@ def refinement_accepted(coarse_nme: np.ndarray, refined_nme: np.ndarray,
     return not worse and not overall_worse, worse
 
 
+def guarded_refinement(head, coarse, ref, obs: list[ViewObservation], coarse_nme: np.ndarray):
+    """The refined shape the guard allows: the points alone (ref.vertices), then with a landmark
+    weight (refine.landmark_deform) for the views the guard refuses, LANDMARK_WEIGHT_START doubled
+    each round, LANDMARK_ROUNDS solves at most; the last one at the largest share that passes
+    (limit_refinement). Returns (vertices, cameras, NME per view, share, landmark weight per view)."""
+    from .refine import LANDMARK_ROUNDS, LANDMARK_WEIGHT_START, landmark_deform
+
+    w = np.zeros(len(obs))
+    for k in range(LANDMARK_ROUNDS):
+        last = k == LANDMARK_ROUNDS - 1
+        cand = ref.vertices if not w.any() else landmark_deform(head, coarse.vertices, ref.cameras, obs,
+                                                                 ref.point_ids, ref.points, landmark_weight=w)
+        vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras, cand,
+                                                                 ref.cameras, obs, coarse_nme,
+                                                                 REFINE_SCALES if last else (1.0,))
+        ok, worse = refinement_accepted(coarse_nme, refined_nme)
+        if ok or last:
+            break
+        for j in (worse or range(len(obs))):
+            w[j] = LANDMARK_WEIGHT_START if w[j] == 0 else 2.0 * w[j]
+    return vertices, cameras, refined_nme, scale, w
+
+
 def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, sources: list[str]):
     """Step 3: the multi-view refinement (eq:correspondence, eq:bundle, Laplacian deformation),
     applied at the largest share that fits no view's landmarks worse than the coarse fit
@@ -360,8 +383,8 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, s
                                 "(blurry, textureless or very different photos?): the shape is the coarse fit")
         coarse_nme = reprojection_nme(head, coarse.vertices, coarse.cameras, obs)
         if ref.stats.get("points", 0):
-            vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras,
-                                                                     ref.vertices, ref.cameras, obs, coarse_nme)
+            vertices, cameras, refined_nme, scale, w = guarded_refinement(head, coarse, ref, obs, coarse_nme)
+            ref.stats["landmark_weight"] = [round(float(x), 3) for x in w]
         else:
             vertices, cameras, scale = ref.vertices, ref.cameras, 1.0
             refined_nme = reprojection_nme(head, vertices, cameras, obs)
@@ -387,7 +410,8 @@ REFINE_SCALES = tuple(np.round(np.linspace(1.0, 0.1, 10), 2))
 
 
 def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, refined_vertices: np.ndarray,
-                     refined_cameras: list, obs: list[ViewObservation], coarse_nme: np.ndarray):
+                     refined_cameras: list, obs: list[ViewObservation], coarse_nme: np.ndarray,
+                     scales: tuple = REFINE_SCALES):
     """The largest share beta of the refinement's shape change (coarse + beta (refined - coarse), beta
     in REFINE_SCALES) whose landmark fit is within REFINE_TOLERANCE of the coarse fit in every view.
     Each share is tried with two families of cameras, one focal each: eq:bundle's focal (its own
@@ -395,7 +419,7 @@ def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, re
     fit's (its poses, or re-posed); within a family each view keeps the best-fitting pose. Returns (vertices, cameras, NME per view,
     beta); beta = 1 with the full refinement's figures when no share passes (the caller falls back)."""
     first = None
-    for beta in REFINE_SCALES:
+    for beta in scales:
         v = (coarse_vertices + beta * (refined_vertices - coarse_vertices)).astype(np.float32)
         bundle = [refined_cameras] if beta == 1.0 else []
         bundle += [repose_to_landmarks(head, v, refined_cameras, obs),
@@ -422,9 +446,16 @@ def limit_refinement(head, coarse_vertices: np.ndarray, coarse_cameras: list, re
     return first
 
 
-def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool):
+LID_SHARES = tuple(np.round(np.linspace(1.0, 0.1, 10), 2))
+
+
+def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool,
+          coarse_nme: np.ndarray | None = None):
     """Step 3b: the lid contours onto the detected eye contours, eyeballs behind them, the iris
-    colour. Returns (neutral, view landmarks (N,468,2), Eyeballs, eye-opening error, iris RGB)."""
+    colour. With ``coarse_nme`` the lid fit is held to the refinement guard too (it moves the
+    embedded eye landmarks): applied at the largest share in LID_SHARES whose landmark fit is within
+    REFINE_TOLERANCE of the coarse fit in every view, else left out; either is said in a warning.
+    Returns (neutral, view landmarks (N,468,2), Eyeballs, eye-opening error, iris RGB)."""
     from ..head.complete import place_eyeballs
     from . import eyes as eyes_mod
 
@@ -433,7 +464,23 @@ def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lid
     eye_error = {"before": eyes_mod.eye_opening_error_px(head, neutral, cameras, view_landmarks)["mean"]}
     if fit_lids:
         with run.timer.step("lid_fit"):
-            neutral = eyes_mod.fit_lids(head, neutral, cameras, view_landmarks, eyeballs.centers)
+            lids = eyes_mod.fit_lids(head, neutral, cameras, view_landmarks, eyeballs.centers)
+            share = 1.0
+            if coarse_nme is not None:
+                share = 0.0
+                for beta in LID_SHARES:
+                    v = (neutral + beta * (lids - neutral)).astype(np.float32)
+                    if refinement_accepted(coarse_nme, reprojection_nme(head, v, cameras, obs))[0]:
+                        share = beta
+                        break
+                if share < 1.0:
+                    run.warnings.append(
+                        f"the eyelid fit was applied at {100 * share:.0f} %: in full it would have fitted some "
+                        "view's landmarks worse than the coarse fit" if share > 0 else
+                        "the eyelid fit was left out: it would have fitted some view's landmarks worse than the "
+                        "coarse fit")
+            neutral = (neutral + share * (lids - neutral)).astype(np.float32)
+            eye_error["lid_fit_share"] = share
         eye_error["after"] = eyes_mod.eye_opening_error_px(head, neutral, cameras, view_landmarks)["mean"]
     iris = eyes_mod.iris_color([o.image for o in obs], view_landmarks)
     if iris is None:
@@ -579,7 +626,10 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     coarse, obs = _coarse_fit(run, head, all_views, photo_weight)
     used = [v for v in all_views if v.used]
     neutral, cameras, refine_stats = _refine(run, head, coarse, obs, refine, [v.source for v in used])
-    neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids)
+    # the lid fit is held to the refinement guard (coarse fit + 2 %) with or without a refinement
+    neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids,
+                                                               reprojection_nme(head, coarse.vertices,
+                                                                                coarse.cameras, obs))
     nme = reprojection_nme(head, neutral, cameras, obs)
     run.warnings += view_coverage_warnings([camera_yaw_pitch(c)[0] for c in cameras])
     run.warnings += poor_fit_warnings(nme, [v.source for v in used])
