@@ -1,16 +1,16 @@
-"""docs/caricature_likeness.jpg: six enrolled people, each as input | strength 1 | strength 2, textured
+"""docs/caricature_likeness.jpg: six real people, each as input | strength 1 | strength 2, textured
 with their own photo texture, from the front and from 40 degrees (issue 16's README picture).
 
-People, all from media the project may redistribute (its own Blender renders and scikit-image's
-public-domain astronaut): the astronaut enrolled from her one photo (as ``./mm demo`` does), the
-default enrollment-bench subject 0 (5 views), the three hard subjects of ``bench enroll`` (slider
-sigma 0.5, 2 mm of free-form detail; 5 views) and the enrollment tests' subject 7 (3 views at 384
-px). Renders come from the caches of those benches and tests (made when absent, which takes a few
-CPU minutes each); the enrollments are cached in models/cache/bench_translate/, where ``bench
-translate`` finds them and adds them to its enrolled people. The heads are rendered by
-headless Blender (tools/blender_render.py, Cycles on the CPU) with their photo texture.
+People, all enrolled from development media whose sources allow redistribution (the README of the
+media folder lists them; the media themselves are never committed): the astronaut (scikit-image's
+public-domain photo), the official portrait of Barack Obama (public domain, one photo), the mvfnet
+man (MIT, three views) and three people of LivePortrait's driving videos (MIT; views picked from the
+video by the enroll step). The media are read from ``--media`` (default ../shared/media beside the
+checkout); the enrollments are cached in models/cache/bench_translate/<name>/, where ``bench
+translate`` finds them for its real-people likeness rows. The heads are rendered by headless
+Blender (tools/blender_render.py, Cycles on the CPU) with their photo texture.
 
-    .venv/bin/python -m magic_mirror_dev.likeness_sheet [--out docs/caricature_likeness.jpg] [--size 256]
+    .venv/bin/python -m magic_mirror_dev.likeness_sheet [--media DIR] [--out docs/caricature_likeness.jpg]
 """
 
 from __future__ import annotations
@@ -29,38 +29,27 @@ STRENGTHS = (0.0, 1.0, 2.0)
 YAWS = (0.0, 40.0)
 DISTANCE = 0.40  # m from the orbit pivot: the head fills the frame at the subjects' 50 mm lens
 WORK = CACHE_DIR / "bench_translate"  # where bench translate finds enrolled people (its likeness rows)
+# (label, bench translate's name for the person): MIT or public-domain sources only
+SHEET = (("astronaut (1 photo, public domain)", "astronaut"), ("Obama (1 photo, public domain)", "obama"),
+         ("mvfnet (3 photos, MIT)", "mvfnet"), ("LivePortrait d3 (video, MIT)", "lp_d3"),
+         ("LivePortrait d6 (video, MIT)", "lp_d6"), ("LivePortrait d19 (video, MIT)", "lp_d19"))
 
 
-def _people(head, landmarker) -> list[tuple[str, list[Path]]]:
-    from magic_mirror_dev.bench.enroll import HARD_PERTURB_RMS, HARD_SIGMA
-    from magic_mirror_dev.subjects import render_subject
-
-    out = []
-    astronaut = WORK / "astronaut.png"
-    if not astronaut.is_file():
-        from skimage import data
-
-        from magic_mirror_addon.face.draw import write_png
-        WORK.mkdir(parents=True, exist_ok=True)
-        write_png(astronaut, data.astronaut())
-    out.append(("astronaut (1 photo)", [astronaut]))
-    out.append(("subject 0 (5 views)", render_subject(head, 0, landmarker=landmarker)[1]))
-    for seed in (0, 1, 2):
-        _, paths, _ = render_subject(head, seed, landmarker=landmarker, sigma=HARD_SIGMA, perturb_rms=HARD_PERTURB_RMS)
-        out.append((f"hard subject {seed} (5 views)", paths))
-    _, paths, _ = render_subject(head, 7, size=384, samples=8, views=[(0.0, 0.0), (-30.0, 0.0), (30.0, 0.0)],
-                                 cache_dir=CACHE_DIR / "enroll_tests", texture_size=512, landmarker=landmarker)
-    out.append(("subject 7 (3 views)", paths))
-    return out
-
-
-def _enroll(head, landmarker, name: str, photos: list[Path]):
+def _enroll(head, landmarker, name: str, media: Path):
+    """The cached enrollment of bench translate's person ``name``, made from the media when absent."""
     from magic_mirror_addon.enroll import load_enrollment, run_enrollment
+    from magic_mirror_dev.bench.translate import PEOPLE, VIDEO_SUFFIXES
 
-    folder = WORK / name.split(" (")[0].replace(" ", "_")
+    folder = WORK / name
     if (folder / "enrollment.npz").is_file():
         return load_enrollment(folder)
-    return run_enrollment(photos, folder, head=head, landmarker=landmarker, texture_size=1024, overwrite=True)
+    files = [media / f for f in PEOPLE[name]]
+    missing = [str(f) for f in files if not f.is_file()]
+    if missing:
+        raise SystemExit(f"error: {', '.join(missing)} not found: pass --media, the folder of the development media")
+    video = files[0] if files[0].suffix.lower() in VIDEO_SUFFIXES else None
+    return run_enrollment([] if video else files, folder, video=video, head=head, landmarker=landmarker,
+                          texture_size=1024, overwrite=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,12 +57,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT_DIR / "docs" / "caricature_likeness.jpg"))
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--samples", type=int, default=12)
+    ap.add_argument("--media", type=Path, default=None, help="folder of the development media (read only)")
     args = ap.parse_args(argv)
 
     from magic_mirror_addon.face import FaceLandmarker, read_image
     from magic_mirror_addon.head import load_head
     from magic_mirror_addon.translate import load_translator
     from magic_mirror_addon.head.complete import place_eyeballs
+    from magic_mirror_dev.bench.translate import DEFAULT_MEDIA
     from magic_mirror_dev.head_build import renders as head_renders
     from magic_mirror_dev.subjects import LENS_MM, SENSOR_MM, face_pivot
 
@@ -85,8 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     f = LENS_MM / SENSOR_MM * args.size
     pivot = face_pivot(head)
     rows = []
-    for name, photos in _people(head, lm):
-        e = _enroll(head, lm, name, photos)
+    media = args.media or DEFAULT_MEDIA
+    for name, key in SHEET:
+        e = _enroll(head, lm, key, media)
         print(f"[likeness sheet] {name}: enrolled", file=sys.stderr, flush=True)
         shapes = [e.neutral if s == 0 else translator.translate(e.neutral[None], s)[0] for s in STRENGTHS]
         texture = read_image(e.photo_texture_path)

@@ -105,6 +105,93 @@ def test_limiter_cleans_the_worst_bench_faces(head, ops):
         assert clean(ops, v, tr.translate(v, s))
 
 
+def test_crossing_guard_cleans_a_thin_nostril(head, ops):
+    """Held-out identity 118 of the bench set: its nostril wing lies within a millimetre of its own inner
+    side, and the level maps slide it through at every strength although no watched vertex pair's gap
+    closes (``limit_gaps`` leaves it). The crossing guard finds the crossing and halves the displacement
+    around it until it is gone: clean, with the rest of the head as it was."""
+    from magic_mirror_addon.translate.paired import limit_gaps
+    from magic_mirror_dev.bench._likeness import clean
+
+    tr = load_translator()
+    v = make_x_identity(0, "X_heldout", 118, 1)["vertices"][0][None].astype(np.float32)
+    tr.translate(v, 1.0)  # builds the watched pairs
+    pairs, smoother, _ = tr._limiter
+    nose_far = np.asarray(head.groups["ears"], bool) | np.asarray(head.groups["scalp"], bool)
+    for s in (0.5, 1.0, 2.0):
+        gaps = v + limit_gaps(v, tr.displacement(tr.encode_regular(v), s), pairs, smoother=smoother)
+        assert not clean(ops, v[0], gaps[0])
+        C = tr.translate(v, s)
+        assert clean(ops, v[0], C[0])
+        moved = np.linalg.norm(C[0] - gaps[0], axis=1)
+        assert 1e-4 < moved.max() < 0.006 and moved[nose_far].max() < 1e-6
+
+
+def test_crossing_guard_leaves_typical_faces_alone(head, ops, neutrals):
+    """On faces whose nose does not cross, the guard changes nothing (the same output as the gap limiter)."""
+    from magic_mirror_addon.translate.paired import limit_gaps
+
+    tr = load_translator()
+    tr.translate(neutrals[:1], 1.0)
+    pairs, smoother, _ = tr._limiter
+    V = neutrals.astype(np.float32)
+    gaps = V + limit_gaps(V, tr.displacement(tr.encode_regular(V), 1.0), pairs, smoother=smoother)
+    assert np.array_equal(tr.translate(V, 1.0), gaps.astype(np.float32))
+
+
+def test_likeness_rows_for_real_people(head, monkeypatch, tmp_path):
+    """``bench translate`` reports the likeness of enrolled real people on their own (``*_real``), beside
+    the floors. Tests never read the development media: two synthetic subjects stand in for them here."""
+    from magic_mirror_dev.bench import _likeness
+    from magic_mirror_dev.subjects import subject_shape
+
+    monkeypatch.setattr(_likeness, "CACHE", tmp_path)  # no cached enrollments; held-out neutrals made here
+    monkeypatch.setattr(_likeness, "SUBJECT_SEEDS", (1, 2))
+    monkeypatch.setattr(_likeness, "STRENGTHS", (1.0,))
+    tr = load_translator()
+    ops = head_ops()
+    fns = {"": lambda V, s: tr.translate(V, s), "_identity": lambda V, s: V.copy(),
+           "_edfm": lambda V, s: V + s * ops.face_w[None, :, None] * (V - ops.mean[None])}
+    real = {f"r{k}": subject_shape(head, k)[1].astype(np.float32) for k in (3, 4)}
+    rows, info = _likeness.run_likeness(head, fns, 4, 4, log=lambda *a: None, real=real)
+    got = {r.key: r for r in rows}
+    assert info["real"] == ["r3", "r4"] and info["people"] == ["subject1", "subject2"]
+    assert got["exaggeration_gain_real_identity_s1"].value == 1.0 and got["clean_pct_real_identity_s1"].value == 100
+    assert got["exaggeration_gain_real_s1"].value > 1.2 and got["likeness_top1_real_s1"].value == 1.0
+    assert got["clean_pct_real_s1"].value == 100 and "2 real people" in got["clean_pct_real_s1"].reference
+    assert "edfm" in got["exaggeration_gain_real_s1"].reference
+
+
+def test_region_strengths_work_as_the_strength_does(head, ops, neutrals):
+    """The Bake panel's region sliders: the nose (or the chin and jaw) at 0.5 -> 2 with the rest at 1.
+    Inside the region the head is the caricature of that level, as the global strength makes it (the
+    same trained levels, not an extrapolation), so the nose's exaggeration of the person (its gain
+    <C - M, V - M> / |V - M|^2) grows with its slider; the forehead stays at level 1; every head is clean."""
+    from magic_mirror_addon.translate.regions import region_masks, strength_map
+    from magic_mirror_dev.bench._likeness import clean
+
+    tr = load_translator()
+    V = neutrals[:4].astype(np.float64)
+    masks = region_masks(head)
+    at1 = tr.translate(V, 1.0)
+    for region in ("nose", "chin_jaw"):
+        m = masks[region]
+        dv = (V - ops.mean)[:, m].reshape(len(V), -1)
+        gains = []
+        for s in (0.5, 1.0, 1.5, 2.0):
+            C = tr.translate(V, 1.0, {region: s}).astype(np.float64)
+            field = strength_map(head, 1.0, {region: s})
+            core = np.abs(field - s) < 1e-6
+            assert core[m].all()  # every vertex of the region gets its slider's strength
+            assert np.abs(C - tr.translate(V, s))[:, core].mean() < 5e-5, (region, s)  # metres
+            assert np.abs(C - at1)[:, masks["forehead"] & (np.abs(field - 1) < 1e-2)].max() < 1e-3
+            dc = (C - ops.mean)[:, m].reshape(len(V), -1)
+            gains.append(float(((dc * dv).sum(1) / (dv * dv).sum(1)).mean()))
+            assert all(clean(ops, v, c) for v, c in zip(V, C)), (region, s)
+        if region == "nose":
+            assert np.all(np.diff(gains) > 0.05) and gains[0] > 1.0, gains
+
+
 def test_clean_check_catches_a_fold(head, ops, neutrals):
     from magic_mirror_dev.bench._likeness import clean
 

@@ -22,6 +22,7 @@ not an extrapolation of strength 1. Region strengths do the same per vertex.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -36,6 +37,13 @@ GAP_KEEP = 0.5  # the caricature may close a watched pair's gap to this fraction
 SEAM_M = 0.012  # pairs with both ends this close to the mouth or eye holes may close (lips and lids touch)
 LIMIT_ITERS = 6
 LIMIT_SPREAD = 6  # rings over which an attenuation fades out
+GUARD_GROUPS = ("nose", "mouth")  # the crossing guard watches these groups (nostrils, sill, lips, chin crease)
+GUARD_REGION_M = 0.006  # and this much around them
+GUARD_RADIUS_M = 0.003  # an edge and a triangle this close on the template (centres) are a watched pair,
+GUARD_REACH = 1.0  # or closer than this many times the sum of their sizes (half the edge, the triangle's radius)
+GUARD_STRETCH = 1.0  # the prefilter bound over the template's (half edge + triangle radius)
+GUARD_OWN_M = 0.01  # pairs this close to a crossing the input already has are not guarded
+GUARD_ITERS = 10  # halvings of the displacement around a crossing at most (1/1024: the input's own shape)
 
 
 def gap_pairs(head, radius: float = GAP_RADIUS_M, seam: float = SEAM_M) -> np.ndarray:
@@ -86,6 +94,116 @@ def limit_gaps(V: np.ndarray, D: np.ndarray, pairs: np.ndarray, keep: float = GA
     return out
 
 
+@dataclass(frozen=True)
+class WatchedPairs:
+    """The crossing guard's (edge, triangle) pairs: unique edges (E, 2) and triangles (T, 3), each pair's
+    indices into them (P,), and the squared distance (P,) between the edge's midpoint and the triangle's
+    centroid below which the pair can cross (m^2)."""
+    edges: np.ndarray
+    triangles: np.ndarray
+    edge_of: np.ndarray
+    triangle_of: np.ndarray
+    bound2: np.ndarray
+
+
+def crossing_candidates(head, region: float = GUARD_REGION_M, radius: float = GUARD_RADIUS_M,
+                        seam: float = SEAM_M, groups: tuple[str, ...] = GUARD_GROUPS) -> "WatchedPairs":
+    """The edges and triangles of the nose and mouth areas that lie within ``radius`` of each other
+    on the template (or within ``GUARD_REACH`` times their sizes, where the mesh is coarser) and share no vertex: the pairs that can cut through each other where the nostril wing is thin
+    (wing into its own inner side, into the sill or the upper lip). Pairs all within ``seam`` of the mouth
+    or eye holes are left out, as in ``gap_pairs``."""
+    from scipy.spatial import cKDTree
+
+    from ..mesh.geometry import edges as mesh_edges
+
+    v, tri = np.asarray(head.vertices, np.float64), np.asarray(head.triangles, np.int64)
+    watched = np.logical_or.reduce([np.asarray(head.groups[g], bool) for g in groups])
+    near = cKDTree(v[watched]).query(v)[0] < region
+    e = mesh_edges(tri).astype(np.int64)
+    e, t = e[near[e].all(1)], tri[near[tri].all(1)]
+    mid, centre = v[e].mean(1), v[t].mean(1)
+    reach = 0.5 * np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)  # half the edge, the triangle's radius
+    rt = np.linalg.norm(v[t] - centre[:, None], axis=2).max(1)
+    lists = cKDTree(centre).query_ball_point(mid, np.maximum(radius, GUARD_REACH * (reach + rt.max())))
+    ei = np.repeat(np.arange(len(e)), [len(x) for x in lists])
+    ti = np.concatenate([np.asarray(x, np.int64) for x in lists])
+    close = np.linalg.norm(mid[ei] - centre[ti], axis=1) < np.maximum(radius, GUARD_REACH * (reach[ei] + rt[ti]))
+    ei, ti = ei[close], ti[close]
+    te = t[ti]
+    adjacent = (te == e[ei, 0:1]).any(1) | (te == e[ei, 1:2]).any(1)
+    ei, ti = ei[~adjacent], ti[~adjacent]
+    ed = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), 1)  # hole rims, as gap_pairs
+    uniq, count = np.unique(ed, axis=0, return_counts=True)
+    rim = np.unique(uniq[count == 1])
+    rim = rim[(np.asarray(head.groups["mouth"], bool) | np.asarray(head.groups["eyes"], bool))[rim]]
+    if len(rim):
+        near_hole = cKDTree(v[rim]).query(v)[0] < seam
+        seam_pair = near_hole[e[ei]].all(1) & near_hole[t[ti]].all(1)
+        ei, ti = ei[~seam_pair], ti[~seam_pair]
+    # a segment that crosses a triangle has its midpoint within (half edge + triangle radius) of the centroid
+    bound = GUARD_STRETCH * (reach[ei] + rt[ti])
+    used_e, ei = np.unique(ei, return_inverse=True)
+    used_t, ti = np.unique(ti, return_inverse=True)
+    return WatchedPairs(e[used_e].astype(np.int32), t[used_t].astype(np.int32), ei.ravel().astype(np.int32),
+                        ti.ravel().astype(np.int32), (bound.astype(np.float64) ** 2))
+
+
+def _near_own_crossings(x: np.ndarray, edges: np.ndarray, triangles: np.ndarray, own: float) -> np.ndarray:
+    """(P,) bool: the watched pairs with a vertex within ``own`` of a crossing the input ``x`` itself has."""
+    from scipy.spatial import cKDTree
+
+    from ..mesh.intersect import segment_hits_triangle
+
+    hit = segment_hits_triangle(x[edges[:, 0]], x[edges[:, 1]], x[triangles[:, 0]], x[triangles[:, 1]], x[triangles[:, 2]])
+    if not hit.any():
+        return np.zeros(len(edges), bool)
+    at = np.unique(np.concatenate([edges[hit].ravel(), triangles[hit].ravel()]))
+    near = cKDTree(x[at]).query(x, distance_upper_bound=own)[0] < own
+    return near[edges].any(1) | near[triangles].any(1)
+
+
+def guard_crossings(V: np.ndarray, D: np.ndarray, watched: "WatchedPairs", smoother=None,
+                    spread: int = LIMIT_SPREAD, iters: int = GUARD_ITERS, own: float = GUARD_OWN_M) -> np.ndarray:
+    """Crossing guard: (N, V, 3) inputs and displacements -> displacements under which no watched edge
+    (``crossing_candidates``) passes through its triangle unless it already does in the input. Where one
+    would, the displacement of the pair's five vertices is halved (the attenuation faded over ``spread``
+    rings, as in ``limit_gaps``) and the output tested again: at the limit the area is the input's own
+    shape, which does not cross there. It catches the slides ``limit_gaps`` cannot see: a nostril wing
+    lying within a millimetre of its own inner side, where no vertex pair's gap closes but a
+    sub-millimetre tangential slide of the wing cuts through. Where the input already cuts through itself
+    (an enrolled nostril), the pairs within ``own`` of its crossings are left alone: a crossing there is the
+    input's own, moved, and halving around it would only crease the mesh."""
+    from ..mesh.intersect import segment_hits_triangle
+
+    w = watched
+    edges, triangles = w.edges[w.edge_of], w.triangles[w.triangle_of]  # (P, 2), (P, 3)
+    a0, a1 = edges[:, 0], edges[:, 1]
+    p0, p1, p2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    out = D.copy()
+    for n in range(len(V)):
+        x = V[n].astype(np.float64)
+        d = out[n]
+        skip = None  # the pairs near the input's own crossings, found when first needed
+        for _ in range(iters):
+            c = x + d
+            gap = c[w.edges].mean(1)[w.edge_of] - c[w.triangles].mean(1)[w.triangle_of]
+            hit = np.flatnonzero((gap * gap).sum(1) < w.bound2)  # only pairs this close can cross
+            hit = hit[segment_hits_triangle(c[a0[hit]], c[a1[hit]], c[p0[hit]], c[p1[hit]], c[p2[hit]])]
+            if len(hit) and skip is None:
+                skip = _near_own_crossings(x, edges, triangles, own)
+            hit = hit[~skip[hit]] if len(hit) else hit
+            if not len(hit):
+                break
+            a = np.zeros(len(d), np.float32)
+            a[np.concatenate([edges[hit].ravel(), triangles[hit].ravel()])] = 0.5
+            if smoother is not None and spread:
+                for _ in range(spread):
+                    a = np.maximum(a, smoother @ a)
+            d = d * (1.0 - a)[:, None]
+        out[n] = d
+    return out
+
+
 class PairedTranslator(TranslatorBase):
     """``translate(V, strength, region_strengths)``, ``translate_sequence``; codes via ``encode_regular``."""
 
@@ -112,9 +230,11 @@ class PairedTranslator(TranslatorBase):
         if self._limiter is None:
             from .regions import neighbour_average
 
-            self._limiter = (gap_pairs(self.head), neighbour_average(self.head).astype(np.float32))
-        pairs, smoother = self._limiter
-        return limit_gaps(V, D, pairs, smoother=smoother)
+            self._limiter = (gap_pairs(self.head), neighbour_average(self.head).astype(np.float32),
+                             crossing_candidates(self.head))
+        pairs, smoother, watched = self._limiter
+        D = limit_gaps(V, D, pairs, smoother=smoother)
+        return guard_crossings(V, D, watched, smoother=smoother)
 
     # ---- the three stages
 

@@ -2,8 +2,11 @@
 
 Regions: the head groups (face, eyes, mouth, nose, ears, scalp, neck) and two made from them,
 ``forehead`` (face above the eyes) and ``chin_jaw`` (face below the mouth's centre line, outside mouth
-and nose). Each region's mask is diffused a few steps over the mesh so strengths blend without seams;
-per vertex, s_v = s + sum_r w_r(v) (s_r - s) with the weights normalised to sum to at most 1.
+and nose). Each region's mask is diffused a few steps over the mesh so strengths blend without seams,
+and kept at 1 on the region itself (``max(mask, diffused)``), so that every vertex of a region gets its
+slider's strength (a small region such as the chin would otherwise never reach it: diffused, its
+weight peaked at 0.64); per vertex, s_v = s + sum_r w_r(v) (s_r - s) with the weights normalised to
+sum to at most 1.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ def region_weights(head, names) -> dict[str, np.ndarray]:
         m = masks[n].astype(np.float64)
         for _ in range(SMOOTH_STEPS):
             m = S @ m
-        w[n] = m
+        w[n] = np.maximum(m, masks[n])
     total = np.maximum(1.0, sum(w.values())) if w else 1.0
     return {n: (v / total).astype(np.float32) for n, v in w.items()}
 

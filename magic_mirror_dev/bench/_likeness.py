@@ -55,8 +55,9 @@ def heldout_neutrals(n: int, seed: int = SEED, log=print) -> np.ndarray:
     return have[:n]
 
 
-def people(head, log=print) -> dict[str, np.ndarray]:
-    """name -> neutral (V, 3): the synthetic enrollment subjects and the enrollments in the cache."""
+def people(head, log=print, exclude: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """name -> neutral (V, 3): the synthetic enrollment subjects and the enrollments in the cache
+    (less the folders named in ``exclude``: the real people, reported on their own)."""
     from magic_mirror_dev.subjects import subject_shape
 
     out = {f"subject{s}": subject_shape(head, s)[1].astype(np.float32) for s in SUBJECT_SEEDS}
@@ -65,6 +66,8 @@ def people(head, log=print) -> dict[str, np.ndarray]:
         from magic_mirror_addon.enroll.pipeline import load_enrollment
 
         for p in found:
+            if p.parent.name in exclude:
+                continue
             try:
                 out[p.parent.name] = np.asarray(load_enrollment(p.parent).neutral, np.float32)
             except Exception as exc:  # noqa: BLE001 - a stale cache entry is skipped, and said
@@ -132,14 +135,20 @@ def methods(ours, baseline=None, vertex_cyclegan=None, log=print) -> dict[str, c
     return out
 
 
-def run_likeness(head, fns: dict, n: int, clean_n: int, log=print) -> tuple[list[Row], dict]:
-    """Rows of every figure per method and strength, and {(suffix, s): figures} for the summary table."""
+def run_likeness(head, fns: dict, n: int, clean_n: int, log=print, real: dict[str, np.ndarray] | None = None,
+                 exclude: tuple[str, ...] = ()) -> tuple[list[Row], dict]:
+    """Rows of every figure per method and strength, and {(suffix, s): figures} for the summary table.
+    ``real``: name -> neutral of people enrolled from real photos or footage, reported as ``*_real``
+    (retrieved among everyone, as the other people are)."""
     ops = head_ops()
     X = heldout_neutrals(n, log=log)
-    ppl = people(head, log)
+    ppl = people(head, log, exclude)
     names = list(ppl)
-    V = np.concatenate([X, np.stack([ppl[k] for k in names])]) if names else X
-    is_p = np.arange(len(X), len(V))
+    real = dict(real or {})
+    rnames = list(real)
+    V = np.concatenate([X] + [np.stack([d[k] for k in ks]) for d, ks in ((ppl, names), (real, rnames)) if ks])
+    is_p = np.arange(len(X), len(X) + len(names))
+    is_r = np.arange(len(X) + len(names), len(V))
     face, skull = head.groups["face"], head.groups["scalp"]
     masks = {k: v for k, v in region_masks(head).items() if k in REGIONS}
     table: dict = {}
@@ -155,6 +164,10 @@ def run_likeness(head, fns: dict, n: int, clean_n: int, log=print) -> tuple[list
             if len(is_p):
                 f["clean_pct_people"] = 100.0 * np.mean([clean(ops, V[i], C[i]) for i in is_p])
             f.update({f"{k2}_people": v for k2, v in fp.items()})
+            if len(is_r):
+                fr = metrics.likeness(V, C, ops.mean, face, skull, subset=is_r)
+                f.update({f"{k2}_real": v for k2, v in fr.items()})
+                f["clean_pct_real"] = 100.0 * np.mean([clean(ops, V[i], C[i]) for i in is_r])
             f["region_mm"] = metrics.region_displacement_mm(V[: len(X)], C[: len(X)], masks)
             table[(key, s)] = f
         log(f"likeness{key or ' (ours)'}: {time.time() - t0:.0f} s")
@@ -163,20 +176,22 @@ def run_likeness(head, fns: dict, n: int, clean_n: int, log=print) -> tuple[list
         for s in STRENGTHS:
             f = table[(key, s)]
             for name in ("likeness_top1", "exaggeration_gain", "specific_cos", "clean_pct", "likeness_top1_people",
-                         "exaggeration_gain_people", "specific_cos_people", "clean_pct_people"):
+                         "exaggeration_gain_people", "specific_cos_people", "clean_pct_people", "likeness_top1_real",
+                         "exaggeration_gain_real", "specific_cos_real", "clean_pct_real"):
                 if name not in f:
                     continue
                 ref = ""
                 if key == "":
                     ref = ", ".join(f"{fl[1:]} {table[(fl, s)][name]:.3f}" for fl in floors if name in table[(fl, s)])
-                    ref += f" ({len(X)} held-out identities" + (f", {len(is_p)} people" if "people" in name else "") + ")"
+                    ref += f" ({len(X)} held-out identities" + (f", {len(is_p)} people" if "people" in name else "") + (
+                        f", {len(is_r)} real people of the development media" if "real" in name else "") + ")"
                 rows.append(Row(f"{name}{key}_s{s:g}", round(float(f[name]), 3), "%" if "pct" in name else "", ref))
             for r, v in f["region_mm"].items():
                 ref = ""
                 if key == "":
                     ref = ", ".join(f"{fl[1:]} {table[(fl, s)]['region_mm'][r]:.2f}" for fl in floors)
                 rows.append(Row(f"region_mm_{r}{key}_s{s:g}", round(v, 2), "mm", ref))
-    return rows, {"table": table, "n": len(X), "people": names, "clean_n": min(clean_n, len(X))}
+    return rows, {"table": table, "n": len(X), "people": names, "real": rnames, "clean_n": min(clean_n, len(X))}
 
 
 def print_summary(info: dict) -> None:
@@ -184,13 +199,16 @@ def print_summary(info: dict) -> None:
     t = info["table"]
     keys = sorted({k for k, _ in t}, key=lambda k: (k != "", k))
     print(f"\nlikeness ({info['n']} held-out identities, clean on {info['clean_n']}; people: "
-          f"{', '.join(info['people']) or 'none'})")
+          f"{', '.join(info['people']) or 'none'}; real people (_r, enrolled from the development media, "
+          f"../shared/media): {', '.join(info.get('real', [])) or 'none'})")
     print(f"  {'method':<18}{'s':>4}{'top1':>7}{'gain':>7}{'cos':>7}{'clean%':>8}{'top1_p':>8}{'gain_p':>8}"
-          f"{'clean_p':>8}  " + " ".join(f"{r[:8]:>8}" for r in REGIONS))
+          f"{'clean_p':>8}{'top1_r':>8}{'gain_r':>8}{'cos_r':>8}{'clean_r':>8}  " + " ".join(f"{r[:8]:>8}" for r in REGIONS))
     for k in keys:
         for s in STRENGTHS:
             f = t[(k, s)]
             print(f"  {(k[1:] or 'ours'):<18}{s:>4g}{f['likeness_top1']:>7.2f}{f['exaggeration_gain']:>7.2f}"
                   f"{f['specific_cos']:>7.2f}{f['clean_pct']:>8.1f}{f.get('likeness_top1_people', float('nan')):>8.2f}"
-                  f"{f.get('exaggeration_gain_people', float('nan')):>8.2f}{f.get('clean_pct_people', float('nan')):>8.1f}  "
+                  f"{f.get('exaggeration_gain_people', float('nan')):>8.2f}{f.get('clean_pct_people', float('nan')):>8.1f}"
+                  f"{f.get('likeness_top1_real', float('nan')):>8.2f}{f.get('exaggeration_gain_real', float('nan')):>8.2f}"
+                  f"{f.get('specific_cos_real', float('nan')):>8.2f}{f.get('clean_pct_real', float('nan')):>8.1f}  "
                   + " ".join(f"{f['region_mm'][r]:>8.2f}" for r in REGIONS))

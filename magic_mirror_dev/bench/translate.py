@@ -54,9 +54,13 @@ _ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_MEDIA = next((p for p in (_ROOT.parent / "shared" / "media", _ROOT.parent.parent / "shared" / "media")
                       if p.is_dir()), _ROOT.parent / "shared" / "media")
 CACHE = MODELS_DIR / "cache" / "bench_translate"
-PEOPLE = {"mvfnet": ("mvfnet_left.jpg", "mvfnet_front.jpg", "mvfnet_right.jpg"),
-          "obama": ("fr_obama.jpg",), "obama2": ("fr_obama2.jpg",)}
+# real people of the development media: photos, or one video (views picked from it by the enroll step)
+PEOPLE = {"astronaut": ("skimage_astronaut.png",),
+          "mvfnet": ("mvfnet_left.jpg", "mvfnet_front.jpg", "mvfnet_right.jpg"),
+          "obama": ("fr_obama.jpg",), "obama2": ("fr_obama2.jpg",),
+          **{f"lp_{d}": (f"lp_{d}.mp4",) for d in ("d0", "d3", "d6", "d18", "d19")}}
 SAME_PERSON = {"obama2": "obama"}
+VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv")
 N_EXPR_REAL = 50
 JITTER_FRAMES = 60
 JITTER_NOISE = 0.03  # std of the per-frame weight noise (tracking-like)
@@ -176,8 +180,9 @@ def enrolled_people(media: Path, log=print) -> dict[str, tuple[np.ndarray, np.nd
             continue
         folder = CACHE / name
         if not (folder / "enrollment.npz").is_file():
-            log(f"enrolling {name} ({len(photos)} photo(s)) into {folder}")
-            run_enrollment(photos, folder, overwrite=True, texture_size=256)
+            video = photos[0] if photos[0].suffix.lower() in VIDEO_SUFFIXES else None
+            log(f"enrolling {name} ({'a video' if video else f'{len(photos)} photo(s)'}) into {folder}")
+            run_enrollment([] if video else photos, folder, video=video, overwrite=True, texture_size=256)
         e = load_enrollment(folder)
         out[name] = (np.asarray(e.neutral, np.float32), np.asarray(e.expression_deltas, np.float32))
     return out
@@ -290,13 +295,18 @@ def run(args: argparse.Namespace) -> list[Row]:
     except Exception as exc:  # noqa: BLE001 - the comparison is optional; say why it is missing
         log(f"vertex-space CycleGAN not available: {exc}")
     sections = set(args.only.split(",")) if args.only else {"likeness", "domain"}
+    people = {} if args.no_real else enrolled_people(args.media, log)
+    if people:
+        log(f"real people: {len(people)} enrollments of the development media in {args.media} (read only; "
+            f"cached in {CACHE.relative_to(_ROOT)}): {', '.join(people)}")
     if "likeness" in sections:
         from . import _likeness
 
         n_like = args.likeness_identities or (30 if args.quick else 120)
+        real = {k: v[0] for k, v in people.items() if k not in SAME_PERSON}  # one neutral per person
         like_rows, info = _likeness.run_likeness(
             head, _likeness.methods(tr, base.translate, methods.get("_vertex_cyclegan"), log), n_like,
-            args.clean_identities or n_like, log)
+            args.clean_identities or n_like, log, real=real, exclude=tuple(PEOPLE))
         _likeness.print_summary(info)
         if "domain" not in sections:
             return like_rows
@@ -402,8 +412,7 @@ def run(args: argparse.Namespace) -> list[Row]:
             rows.append(Row(k, tr.meta[k], "mm", "from the training report (model card)"))
 
     # real people
-    if not args.no_real:
-        people = enrolled_people(args.media, log)
+    if people:
         if len({SAME_PERSON.get(n, n) for n in people}) >= 2:
             frames, pid = [], []
             names = sorted({SAME_PERSON.get(n, n) for n in people})
