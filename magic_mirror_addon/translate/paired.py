@@ -148,6 +148,10 @@ def crossing_candidates(head, region: float = GUARD_REGION_M, radius: float = GU
                         ti.ravel().astype(np.int32), (bound.astype(np.float64) ** 2))
 
 
+def _normals(v: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    return np.cross(v[triangles[:, 1]] - v[triangles[:, 0]], v[triangles[:, 2]] - v[triangles[:, 0]])
+
+
 def _near_own_crossings(x: np.ndarray, edges: np.ndarray, triangles: np.ndarray, own: float) -> np.ndarray:
     """(P,) bool: the watched pairs with a vertex within ``own`` of a crossing the input ``x`` itself has."""
     from scipy.spatial import cKDTree
@@ -172,7 +176,9 @@ def guard_crossings(V: np.ndarray, D: np.ndarray, watched: "WatchedPairs", smoot
     lying within a millimetre of its own inner side, where no vertex pair's gap closes but a
     sub-millimetre tangential slide of the wing cuts through. Where the input already cuts through itself
     (an enrolled nostril), the pairs within ``own`` of its crossings are left alone: a crossing there is the
-    input's own, moved, and halving around it would only crease the mesh."""
+    input's own, moved, and halving around it would only crease the mesh. Once the guard has acted, a
+    watched triangle flipped against the input's counts as a crossing too (the halving itself must not
+    fold the fine triangles of the nostril)."""
     from ..mesh.intersect import segment_hits_triangle
 
     w = watched
@@ -184,6 +190,7 @@ def guard_crossings(V: np.ndarray, D: np.ndarray, watched: "WatchedPairs", smoot
         x = V[n].astype(np.float64)
         d = out[n]
         skip = None  # the pairs near the input's own crossings, found when first needed
+        normals = None  # the input's watched triangle normals, once the guard has acted
         for _ in range(iters):
             c = x + d
             gap = c[w.edges].mean(1)[w.edge_of] - c[w.triangles].mean(1)[w.triangle_of]
@@ -192,10 +199,17 @@ def guard_crossings(V: np.ndarray, D: np.ndarray, watched: "WatchedPairs", smoot
             if len(hit) and skip is None:
                 skip = _near_own_crossings(x, edges, triangles, own)
             hit = hit[~skip[hit]] if len(hit) else hit
-            if not len(hit):
+            at = [edges[hit].ravel(), triangles[hit].ravel()]
+            if normals is not None:  # what the halving moved must not flip: a flipped triangle counts too
+                flipped = (normals * _normals(c, w.triangles)).sum(1) < 0
+                at.append(w.triangles[flipped].ravel())
+            at = np.concatenate(at)
+            if not len(at):
                 break
+            if normals is None:
+                normals = _normals(x, w.triangles)
             a = np.zeros(len(d), np.float32)
-            a[np.concatenate([edges[hit].ravel(), triangles[hit].ravel()])] = 0.5
+            a[at] = 0.5
             if smoother is not None and spread:
                 for _ in range(spread):
                     a = np.maximum(a, smoother @ a)

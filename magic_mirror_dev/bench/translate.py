@@ -423,7 +423,7 @@ def run(args: argparse.Namespace) -> list[Row]:
             for key, fn in methods.items():
                 out = np.concatenate([fn(R[i:i + 100]) for i in range(0, len(R), 100)])
                 rows.append(Row(f"theta_error_real{key}", round(metrics.theta_error(R, out, head), 3), "deg",
-                                f"{len(people)} enrollments of real photos x {N_EXPR_REAL} expressions"))
+                                f"{len(people)} enrollments of the development media (photos, videos) x {N_EXPR_REAL} expressions"))
                 rows.append(Row(f"identity_ratio_real{key}", round(metrics.identity_ratio(
                     metrics.identity_code(out, head), pid), 4), "", f"{len(names)} people"))
             rows.append(Row("identity_ratio_real_input", round(metrics.identity_ratio(metrics.identity_code(R, head), pid), 4),

@@ -298,5 +298,7 @@ Derived from the CC0 head model only; licence CC0 like it.
 
 The error is mostly the style the translator cannot know: each pair's style is drawn at random,
 and the translator gives the domain's caricature of that person averaged over the styles.
+At inference `paired.py` adds two steps that hold no weights: the fold-aware limiter (`limit_gaps`)
+and the crossing guard (`guard_crossings`); `docs/translator.md` says what each does.
 Figures on held-out people: `./mm bench translate` (README).
 """
