@@ -32,7 +32,8 @@ WORK = CACHE_DIR / "bench_translate"  # where bench translate finds enrolled peo
 # (label, bench translate's name for the person): MIT or public-domain sources only
 SHEET = (("astronaut (1 photo, public domain)", "astronaut"), ("Obama (1 photo, public domain)", "obama"),
          ("mvfnet (3 photos, MIT)", "mvfnet"), ("LivePortrait d3 (video, MIT)", "lp_d3"),
-         ("LivePortrait d6 (video, MIT)", "lp_d6"), ("LivePortrait d19 (video, MIT)", "lp_d19"))
+         ("LivePortrait d0 (video, MIT)", "lp_d0"), ("LivePortrait d19 (video, MIT)", "lp_d19"))
+# not lp_d6: its video is all grimaces, so the enrolled neutral keeps an open mouth (the mouth cavity shows)
 
 
 def _enroll(head, landmarker, name: str, media: Path):
