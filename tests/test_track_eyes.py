@@ -109,3 +109,148 @@ def test_the_detector_gain_file_says_the_detector_under_responds():
     names = list(head.expression_names)
     assert g.shape == (46,) and np.all((g >= 0.1) & (g <= 1.5))
     assert g[names.index("jawOpen")] < 0.9 and g[names.index("browInnerUpLeft")] < 0.6
+
+
+def test_gaze_angles_invert_a_known_eyeball_turn():
+    """A gaze projected through a pose and camera (the iris centre IRIS_DEPTH x r in front of the
+    eyeball centre) comes back from its pixel (track/eyes.py: gaze_angles)."""
+    from magic_mirror_addon.camera import intrinsics, pixels
+    from magic_mirror_addon.performance import gaze_direction, head_rotation
+    from magic_mirror_addon.track.eyes import IRIS_DEPTH, EyeGeometry, gaze_angles, gaze_error_deg
+
+    K = intrinsics(600.0, 480, 480)
+    eyes = EyeGeometry(np.array([[-0.031, -0.08, 0.02], [0.031, -0.08, 0.02]]), np.array([0.012, 0.012]), 0.17, 0.22)
+    flip = np.diag([1.0, -1.0, -1.0]) @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # head (Blender) -> camera
+    for yaw_head, truth in ((0.0, (20.0, -8.0)), (25.0, (-15.0, 10.0)), (-30.0, (5.0, 0.0))):
+        R = flip @ head_rotation(yaw_head, 5.0, 0.0)
+        t = np.array([0.0, 0.0, 0.6]) - R @ eyes.centers.mean(0)
+        d = gaze_direction(np.array([truth[0], truth[0] - 3]), np.array([truth[1], truth[1]]))
+        iris = pixels((eyes.centers + IRIS_DEPTH * eyes.radius[:, None] * d) @ R.T + t, K)
+        got = gaze_angles(iris, R, t, K, eyes)
+        want = np.radians([[truth[0], truth[1]], [truth[0] - 3, truth[1]]])
+        assert gaze_error_deg(got[None], want[None]).max() < 0.01, (got, want)
+
+
+def test_arkit_gaze_units_follow_the_eyes():
+    """Looking to the subject's left: the left eye looks out, the right eye in; up and down for both."""
+    from magic_mirror_addon.track.eyes import arkit_gaze
+
+    g = np.radians([[[15.0, 9.0], [15.0, 9.0]], [[-30.0, -6.0], [-30.0, -6.0]]])
+    a = arkit_gaze(g, full_deg=30.0)
+    assert a["eyeLookOutLeft"][0] == pytest.approx(0.5) and a["eyeLookInRight"][0] == pytest.approx(0.5)
+    assert a["eyeLookInLeft"][0] == 0 and a["eyeLookOutRight"][0] == 0
+    assert a["eyeLookUpLeft"][0] == pytest.approx(0.3) and a["eyeLookDownRight"][0] == 0
+    assert a["eyeLookInLeft"][1] == pytest.approx(1.0) and a["eyeLookOutRight"][1] == pytest.approx(1.0)
+    assert a["eyeLookDownLeft"][1] == pytest.approx(0.2)
+
+
+def test_a_take_keeps_its_gaze(tmp_path):
+    from magic_mirror_addon.track.take import Take, fill_invalid, load_take, save_take
+
+    n = 4
+    gaze = np.radians(np.array([[[10, 2], [8, 2]], [[0, 0], [0, 0]], [[-20, -4], [-22, -4]], [[5, 1], [5, 1]]],
+                               np.float32))
+    valid = np.array([True, False, True, True])
+    take = Take(fps=30.0, time=np.arange(n) / 30.0, rotation=np.tile(np.eye(3), (n, 1, 1)),
+                translation=np.zeros((n, 3)), weights=np.zeros((n, 46), np.float32), valid=valid,
+                flagged=~valid, residual=np.zeros(n), landmarks=np.zeros((n, 468, 2), np.float32), K=np.eye(3),
+                image_size=np.array([64, 64]), gaze=gaze.copy())
+    fill_invalid(take)  # the frame without a face: between its neighbours
+    assert take.gaze[1] == pytest.approx((gaze[0] + gaze[2]) / 2, abs=1e-6)
+    back = load_take(save_take(take, tmp_path / "t.npz"))
+    assert back.gaze == pytest.approx(take.gaze)
+    old = Take(fps=30.0, time=np.arange(n) / 30.0, rotation=take.rotation, translation=take.translation,
+               weights=take.weights, valid=valid, flagged=~valid, residual=take.residual, landmarks=take.landmarks,
+               K=np.eye(3), image_size=take.image_size)
+    assert old.gaze.shape == (n, 2, 2) and not old.gaze.any()  # a take without a gaze looks ahead
+
+
+GAZE_N = 6
+
+
+@pytest.fixture(scope="module")
+def gaze_clip():
+    """The template head looking ahead, far to its left, far to its right and down (head still)."""
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.performance import Performance
+    from magic_mirror_dev.performance import cached_performance, load_truth
+
+    names = list(load_head().expression_names)
+    gaze = np.zeros((GAZE_N, 2, 2))
+    gaze[:, :, 0] = np.array([0.0, 0.0, 25.0, 25.0, -25.0, -25.0])[:, None]
+    ypr = np.zeros((GAZE_N, 3))
+    ypr[:, 0] = np.linspace(-10.0, 10.0, GAZE_N)
+    perf = Performance(np.zeros((GAZE_N, len(names)), np.float32), ypr, np.zeros((GAZE_N, 3)), FPS, names, gaze)
+    rendered = cached_performance(perf, size=SIZE, samples=SAMPLES)
+    return rendered, load_truth(rendered.truth)
+
+
+def test_the_tracked_gaze_follows_the_rendered_eyeballs(gaze_clip):
+    """Blender's eyeballs turned by 25 degrees to either side, read back through the real landmark and
+    iris models: the tracked yaw has the right side and most of the size; looking ahead stays near 0."""
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.track import template_model, track_video
+
+    rendered, truth = gaze_clip
+    res = list(track_video(rendered.video, template_model(), K=truth["K"], landmarker=FaceLandmarker(threads=1)))
+    yaw = np.degrees(np.stack([r.gaze for r in res])[:, :, 0])  # (F, 2)
+    assert np.abs(yaw[:2]).max() < 8.0, yaw
+    assert yaw[2:4].mean() > 12.0 and yaw[4:6].mean() < -12.0, yaw
+
+
+def test_the_arkit_csv_carries_the_gaze(tmp_path):
+    """Written: the eye angles and the eyeLook units from the take's gaze; read back: the same gaze."""
+    import csv
+
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track.arkit_csv import read_arkit_csv, write_arkit_csv
+    from magic_mirror_addon.track.take import Take
+
+    head = load_head()
+    n = 3
+    gaze = np.radians(np.array([[[0, 0], [0, 0]], [[15, 6], [15, 6]], [[-24, -3], [-20, -3]]], np.float32))
+    take = Take(fps=30.0, time=np.arange(n) / 30.0, rotation=np.tile(np.diag([1.0, 0, 0]) + np.array(
+        [[0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]), (n, 1, 1)), translation=np.tile([0, 0, 0.6], (n, 1)),
+        weights=np.zeros((n, 46), np.float32), valid=np.ones(n, bool), flagged=np.zeros(n, bool),
+        residual=np.zeros(n), landmarks=np.zeros((n, 468, 2), np.float32), K=np.eye(3),
+        image_size=np.array([64, 64]), gaze=gaze)
+    path = write_arkit_csv(take, tmp_path / "g.csv", head.expression_to_arkit, head.arkit_names)
+    rows = list(csv.DictReader(open(path)))
+    assert float(rows[1]["EyeLookOutLeft"]) == pytest.approx(0.5, abs=1e-4)  # 15 of 30 degrees
+    assert float(rows[1]["EyeLookInRight"]) == pytest.approx(0.5, abs=1e-4)
+    assert float(rows[2]["EyeLookOutRight"]) == pytest.approx(0.8, abs=1e-4)
+    assert float(rows[1]["LeftEyeYaw"]) == pytest.approx(np.radians(15), abs=1e-5)
+    back = read_arkit_csv(path, head.expression_to_arkit, head.arkit_names, fps=30.0)
+    assert back.gaze == pytest.approx(gaze, abs=1e-5)
+
+
+def test_the_gated_iris_model_reads_each_iris_every_other_frame_for_the_gaze(blink_clip):
+    """With gaze_every=2 each eye's iris model also runs every other frame (the eyes taking turns),
+    and the iris centres it gives lie inside each eye (between its corners)."""
+    from magic_mirror_addon.face import FaceLandmarker, FaceTracker, read_image
+    from magic_mirror_addon.face.iris import EYE_CORNERS, GatedIris
+
+    rendered, _ = blink_clip
+    gated, tracker = GatedIris(gaze_every=2), FaceTracker(FaceLandmarker(threads=1))
+    ran = np.zeros((N, 2), bool)
+    for i in range(N):
+        mesh = tracker.update(read_image(rendered.frames[i])).landmarks
+        gated.refine(read_image(rendered.frames[i]), mesh)
+        ran[i] = gated.fresh
+        for k in (0, 1):
+            a, b = (mesh[j, :2] for j in EYE_CORNERS[k])
+            s = np.dot(gated.iris_centers[k] - a, b - a) / np.dot(b - a, b - a)
+            assert 0.1 < s < 0.9, (i, k, s)
+    assert (ran[:-1] | ran[1:]).all()  # no eye goes two frames without a run
+
+
+def test_frames_held_back_for_the_focal_length_keep_their_own_gaze(gaze_clip):
+    """Without K the first frames wait for the focal length estimate: each still gets the gaze of its
+    own iris centres (the clip's first two frames look ahead, the next two far to the subject's left)."""
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.track import template_model, track_video
+
+    rendered, _ = gaze_clip
+    res = list(track_video(rendered.video, template_model(), landmarker=FaceLandmarker(threads=1)))
+    yaw = np.degrees(np.stack([r.gaze for r in res])[:, 0, 0])
+    assert np.abs(yaw[:2]).max() < 10.0 and yaw[2:4].min() > 8.0, yaw

@@ -49,6 +49,7 @@ class FrameResult:
     landmarks: np.ndarray  # (468, 2) detected px, nan when no face
     event: str = ""  # "no face", "cut", "other person", "occluded", "residual"
     solve_ms: float = 0.0
+    gaze: np.ndarray = field(default_factory=lambda: np.zeros((2, 2), np.float32))  # (2, 2) rad, track/eyes.py
 
 
 @dataclass
@@ -111,7 +112,9 @@ def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
     R = last.rotation if last is not None else np.eye(3)
     tr = last.translation if last is not None else np.zeros(3)
     w = last.weights if last is not None else np.zeros(n)
-    return FrameResult(index, t, False, True, R, tr, w, float("nan"), np.full((468, 2), np.nan, np.float32), event)
+    g = last.gaze if last is not None else np.zeros((2, 2), np.float32)
+    return FrameResult(index, t, False, True, R, tr, w, float("nan"), np.full((468, 2), np.nan, np.float32), event,
+                       gaze=g)
 
 
 FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
@@ -141,7 +144,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
     """Track RGB frames in order (a causal stream: each result depends on past frames only, except
     that when K must be estimated the first FOCAL_FRAMES frames are held back until it is).
     ``eyes``: the lids from the iris model (face/iris.py; the mesh model barely closes them), run
-    when the mesh's lids move (GatedIris)."""
+    when the mesh's lids move (GatedIris), and the gaze from its iris centres (track/eyes.py; the
+    iris model then also runs on each eye every other frame, the eyes taking turns)."""
     info = info if info is not None else TrackInfo()
     info.fps = fps
     lm = landmarker or FaceLandmarker(threads=1)
@@ -159,11 +163,12 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         return min(faces, key=identity_residual)
 
     tracker = FaceTracker(lm, choose=choose)
-    iris = None
+    iris = gaze = None
     if eyes:
         from ..face.iris import GatedIris
+        from .eyes import GAZE_EVERY, GazeTracker
 
-        iris = GatedIris()
+        iris, gaze = GatedIris(gaze_every=GAZE_EVERY), GazeTracker(model)
     appearance = None
     if model.texture is not None and occlusion_check:
         from .occlusion import AppearanceCheck
@@ -182,14 +187,14 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
 
     segment: list[float] = []  # residuals of the current track (one face since a cut, loss or switch)
 
-    def solve(index, t, rgb, face_lm, cut, new_track=False) -> FrameResult:
+    def solve(index, t, rgb, face_lm, cut, new_track=False, irises=None) -> FrameResult:
         # the small solves: BLAS on one thread whatever MM_THREADS says (46 x 46 and 936 x 46 products
         # lose from a second thread: measured 2.8 vs 16 frames/s with 2 BLAS threads on busy cores);
         # the landmark model keeps its own OpenCV threads
         with bounded_blas(1):
-            return _solve(index, t, rgb, face_lm, cut, new_track)
+            return _solve(index, t, rgb, face_lm, cut, new_track, irises)
 
-    def _solve(index, t, rgb, face_lm, cut, new_track=False) -> FrameResult:
+    def _solve(index, t, rgb, face_lm, cut, new_track=False, irises=None) -> FrameResult:
         nonlocal last
         solver = state["solver"]
         if face_lm is None:
@@ -219,12 +224,14 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 event = "occluded " + "+".join(hidden)
             else:
                 event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
+        g = gaze(irises[0], sol, info.K, irises[1]) if gaze is not None and irises is not None else np.zeros((2, 2))
         res = FrameResult(index, t, valid, flagged, sol.R, sol.t, sol.w.astype(np.float32), sol.residual,
-                          face_lm.astype(np.float32), event, ms)
+                          face_lm.astype(np.float32), event, ms, g.astype(np.float32))
         if not valid:
             res = FrameResult(index, t, False, True, last.rotation if last else sol.R,
                               last.translation if last else sol.t, last.weights if last else np.zeros(n, np.float32),
-                              sol.residual, face_lm.astype(np.float32), event, ms)
+                              sol.residual, face_lm.astype(np.float32), event, ms,
+                              last.gaze if last else np.zeros((2, 2), np.float32))
         else:
             last = res
         return res
@@ -257,7 +264,9 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             face_lm = (iris.refine(rgb, face.landmarks) if iris is not None else face.landmarks)[:, :2].astype(np.float64)
             info.iris_runs = iris.runs if iris is not None else 0
         keep = flow_term is not None or appearance is not None
-        pending.append((index, t, rgb if keep else None, face_lm, cut, switched))
+        # this frame's iris centres and lid openness (GatedIris moves on while frames wait for K)
+        irises = (iris.iris_centers.copy(), iris.openness()) if iris is not None and face is not None else None
+        pending.append((index, t, rgb if keep else None, face_lm, cut, switched, irises))
         if info.K is None:
             seen = [p[3] for p in pending if p[3] is not None]
             if len(seen) < FOCAL_FRAMES:
@@ -343,7 +352,8 @@ def resolve_frames(results: list[FrameResult], model: TrackModel, K: np.ndarray,
                 solver.reset()
             sol = solver.solve(r.landmarks.astype(np.float64))
             res = FrameResult(r.index, r.time, True, sol.residual > FLAG_NME or sol.occluded > OCCLUDED_FRACTION,
-                              sol.R, sol.t, sol.w.astype(np.float32), sol.residual, r.landmarks, r.event, r.solve_ms)
+                              sol.R, sol.t, sol.w.astype(np.float32), sol.residual, r.landmarks, r.event, r.solve_ms,
+                              r.gaze)  # the gaze as first read (head axes: the performer's eyes turn S's)
             out.append(res)
             last = res
     return out

@@ -1,0 +1,146 @@
+"""Gaze from the iris: each eyeball's rotation in head axes from the iris model's iris centre.
+
+The eyeball is a sphere fixed in the skull (centre c, radius r: ``head.complete.place_eyeballs`` on
+the subject's neutral, as the enrollment and the Blender eyeballs place it). The iris centre the
+iris model finds is the centre of the iris disc, which sits IRIS_DEPTH x r in front of the eyeball
+centre along the gaze. With the head pose (R, t) of the frame, the ray through the detected iris
+centre meets that sphere about R c + t; the unit vector from the centre to the meeting point is the
+gaze, turned back into head axes by R^T (yaw about +Z, +: toward the subject's left, +X; pitch +:
+up; the rest gaze is -Y, as ``performance.gaze_direction``).
+
+Measured on bench track's gaze render (``--only gaze``): taking the ray through the iris centre moved
+by the eye's corner misfit (detected minus projected corners) was worse (12.5 vs 11.2 degrees), so
+the ray goes through the detected centre; the two eyes' gazes are averaged (the eyes turn together).
+
+ARKit's eight eyeLook units are the gaze angles over GAZE_FULL_DEG (``arkit_gaze``); the head
+model's eyesLookUp / eyesLookDown for a pitch are the pitch over its own look angles (``look_weights``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# where the iris model's iris centre sits, as a share of the eyeball radius in front of its centre:
+# the rim of an iris cap of angular radius ~24 degrees (the bench's eyeballs; a human iris is about
+# 11.7 mm across on a 12 mm eyeball, asin(5.85 / 12) = 29 degrees: 0.87)
+IRIS_DEPTH = 0.915
+# the iris model on each eye every GAZE_EVERY frames, the eyes taking turns (GatedIris's gaze_every: the
+# gaze moves while the lids stay still); in between an eye's iris centre rides on its corners
+GAZE_EVERY = 2
+GAZE_OPEN = 0.6  # an eye whose lid aperture is under this share of its widest keeps its last gaze (iris hidden)
+# (yaw, pitch): the share of the eyeball's turn the tracked gaze shows, measured on the template head's
+# gaze render (bench track --only gaze, tracked with itself): yaw slope 0.77-0.89 (0.85 used: mean error
+# 8.6 -> 8.3 degrees there, 11.2 -> 10.6 on the held-out synthetic subject); the pitch's slope is 0.12
+# (the head pose absorbs the lids' motion when they follow the gaze): dividing by it amplified noise
+GAZE_GAIN = (0.85, 1.0)
+GAZE_FULL_DEG = 30.0  # an eyeLook unit at 1 (ARKit does not publish it; rigs use 25-45 degrees)
+ARKIT_GAZE = ("eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft",
+              "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight", "eyeLookUpRight")
+
+
+@dataclass
+class EyeGeometry:
+    centers: np.ndarray  # (2, 3) head axes: subject's right eye (MediaPipe's eye 0, mesh 33/133), left
+    radius: np.ndarray  # (2,)
+    look_up_rad: float  # the head's eyesLookUp / eyesLookDown angles at weight 1
+    look_down_rad: float
+
+
+def eye_geometry(model) -> EyeGeometry:
+    """The subject's eyeballs as Blender's (operators/eyes.py) place them: on its neutral, moved back
+    behind the neutral's lids (Blender also checks the eye keys' lids: 8 s against 0.8 s, for at most
+    0.5 mm more on bench track's synthetic subjects and none on the template head)."""
+    from ..head.complete import eyeballs_behind_lids, place_eyeballs
+
+    neutral = np.asarray(model.neutral, np.float64)
+    e = eyeballs_behind_lids(model.head, neutral, place_eyeballs(model.head, neutral))
+    return EyeGeometry(np.asarray(e.centers, np.float64), np.asarray(e.radius, np.float64), float(e.look_up_rad),
+                       float(e.look_down_rad))
+
+
+def ray_sphere(ray: np.ndarray, center: np.ndarray, radius: float) -> np.ndarray:
+    """The nearer point where the ray from the camera centre along ``ray`` meets the sphere; where it
+    misses, the sphere's point nearest the ray (the iris at the silhouette)."""
+    v = ray / np.linalg.norm(ray)
+    b = float(v @ center)
+    disc = b * b - (float(center @ center) - radius * radius)
+    if disc >= 0.0:
+        return (b - np.sqrt(disc)) * v
+    closest = b * v
+    d = closest - center
+    return center + radius * d / max(np.linalg.norm(d), 1e-12)
+
+
+def gaze_angles(iris_px: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray, eyes: EyeGeometry,
+                iris_depth: float = IRIS_DEPTH) -> np.ndarray:
+    """(2, 2) radians (yaw, pitch) per eye (subject's right, left) in head axes, from the detected
+    iris centres ``iris_px`` (2, 2) px and the pose (x_cam = R x_head + t)."""
+    Kinv = np.linalg.inv(K)
+    out = np.zeros((2, 2))
+    for k in (0, 1):
+        u = np.asarray(iris_px[k], np.float64)
+        C = R @ eyes.centers[k] + t
+        X = ray_sphere(Kinv @ np.array([u[0], u[1], 1.0]), C, iris_depth * float(eyes.radius[k]))
+        g = R.T @ (X - C)
+        g /= max(np.linalg.norm(g), 1e-12)
+        out[k] = np.arctan2(g[0], -g[1]), np.arcsin(np.clip(g[2], -1.0, 1.0))
+    return out
+
+
+def look_weights(gaze: np.ndarray, eyes: EyeGeometry) -> tuple[float, float]:
+    """(eyesLookUp, eyesLookDown) of the head model for a (2, 2) gaze: the mean pitch over the head's
+    own look angles, in [0, 1]."""
+    pitch = float(np.mean(gaze[:, 1]))
+    up = np.clip(pitch / max(eyes.look_up_rad, 1e-6), 0.0, 1.0) if pitch > 0 else 0.0
+    down = np.clip(-pitch / max(eyes.look_down_rad, 1e-6), 0.0, 1.0) if pitch < 0 else 0.0
+    return float(up), float(down)
+
+
+def arkit_gaze(gaze: np.ndarray, full_deg: float = GAZE_FULL_DEG) -> dict[str, np.ndarray]:
+    """ARKit's eyeLook{Down,In,Out,Up}{Left,Right} in [0, 1] from gaze (F, 2, 2) radians (eye 0 the
+    subject's right, 1 the left; yaw +: toward the subject's left). The left eye looks out toward
+    +X, the right eye toward -X; both look in toward the nose."""
+    g = np.degrees(np.asarray(gaze, np.float64)) / full_deg
+    yaw_r, pitch_r, yaw_l, pitch_l = g[:, 0, 0], g[:, 0, 1], g[:, 1, 0], g[:, 1, 1]
+
+    def pos(x):
+        return np.clip(x, 0.0, 1.0).astype(np.float32)
+
+    return {"eyeLookDownLeft": pos(-pitch_l), "eyeLookInLeft": pos(-yaw_l), "eyeLookOutLeft": pos(yaw_l),
+            "eyeLookUpLeft": pos(pitch_l), "eyeLookDownRight": pos(-pitch_r), "eyeLookInRight": pos(yaw_r),
+            "eyeLookOutRight": pos(-yaw_r), "eyeLookUpRight": pos(pitch_r)}
+
+
+def gaze_error_deg(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(F, 2) angle in degrees between estimated and true gaze directions (both (F, 2, 2) radians)."""
+    from ..performance import gaze_direction
+
+    a = gaze_direction(np.degrees(est[..., 0]), np.degrees(est[..., 1]))
+    b = gaze_direction(np.degrees(truth[..., 0]), np.degrees(truth[..., 1]))
+    return np.degrees(np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0)))
+
+
+class GazeTracker:
+    """Per frame: the gaze (2, 2) radians from GatedIris's iris centres and the frame's solution. The
+    weights are left as solved: eyesLookUp / eyesLookDown from the gaze's pitch gave a still clip
+    (bench track's strong performance, eyeballs fixed) false look weights of up to 0.4 (its pitch
+    reads 5 degrees off); the gaze drives the Blender eyeballs directly (operators/eyes.py)."""
+
+    def __init__(self, model):
+        self.eyes = eye_geometry(model)
+        self.last = np.zeros((2, 2))
+
+    def __call__(self, iris_centers: np.ndarray, sol, K: np.ndarray, openness: np.ndarray | None = None) -> np.ndarray:
+        """(2, 2) radians, the same for both eyes: the mean of the open eyes' (``openness`` >= GAZE_OPEN;
+        the eyes turn together, and on bench track's gaze render the mean of the two was 1.2 degrees
+        closer to the truth than each eye's own); with both eyes shut, the last gaze."""
+        if not np.isfinite(iris_centers).all():
+            return self.last.copy()
+        g = gaze_angles(iris_centers, sol.R, sol.t, K, self.eyes) / np.asarray(GAZE_GAIN)
+        seen = np.ones(2, bool) if openness is None else np.asarray(openness) >= GAZE_OPEN
+        if not seen.any():
+            return self.last.copy()
+        self.last = np.repeat(g[seen].mean(0)[None], 2, 0)
+        return self.last.copy()
