@@ -36,8 +36,7 @@ class Camera:
 
 def project(points: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """(N, 3) world points -> (N, 2) pixels through the camera (K, R, t)."""
-    pc = points @ R.T + t
-    uv = pc @ K.T
+    uv = points @ (K @ R).T + K @ t  # K (R X + t), one product over the points
     return uv[:, :2] / uv[:, 2:3]
 
 

@@ -64,7 +64,24 @@ def connected_components(triangles: np.ndarray, n_vertices: int) -> tuple[int, n
 
 
 def boundary_loops(polygons: np.ndarray) -> list[np.ndarray]:
-    """Vertex index loops of the open boundaries (eye holes, mouth hole, neck), each in order."""
+    """Vertex index loops of the open boundaries (eye holes, mouth hole, neck), each in order.
+    Cached by the polygons' contents: enrollment asks for the same head's holes a few dozen times
+    (about 45 ms each); callers get their own copies."""
+    polygons = np.ascontiguousarray(polygons)
+    key = (polygons.shape, polygons.dtype.str, polygons.tobytes())
+    loops = _BOUNDARY_LOOPS.get(key)
+    if loops is None:
+        loops = _boundary_loops(polygons)
+        if len(_BOUNDARY_LOOPS) > 8:
+            _BOUNDARY_LOOPS.clear()
+        _BOUNDARY_LOOPS[key] = loops
+    return [lp.copy() for lp in loops]
+
+
+_BOUNDARY_LOOPS: dict[tuple, list[np.ndarray]] = {}
+
+
+def _boundary_loops(polygons: np.ndarray) -> list[np.ndarray]:
     edges = []
     for q in polygons:
         q = q[q >= 0]

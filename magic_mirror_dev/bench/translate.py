@@ -20,7 +20,7 @@ Figures (``_3d_baseline`` / ``_vertex_cyclegan``: the same for the comparisons):
 * jitter_unsmoothed / jitter_smoothed: mean second difference of the caricature vertices (mm /
   frame^2) over sequences whose expression weights carry tracking-like noise, without and with the
   latent smoothing; ``jitter_input`` for the input;
-* translate_ms: one frame through translate() (numpy), median;
+* translate_ms: one frame through translate() (numpy), median (``--only speed``: this alone);
 * vae_x_rec_mm / vae_y_rec_mm beside pca_x_rec_mm / pca_y_rec_mm: mean per-vertex reconstruction
   error on held-out shapes of each VAE and of a PCA with the same latent size.
 
@@ -258,6 +258,21 @@ def _rec_mm(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(a, np.float64) - np.asarray(b, np.float64), axis=2).mean() * 1000)
 
 
+def speed_rows(tr, X: np.ndarray, frames: int | None) -> list[Row]:
+    """translate_ms: one frame at a time through translate(), the median wall clock and CPU time."""
+    tr.translate(X[:1])
+    times, cpu = [], []
+    for i in range(frames or 50):
+        t0, c0 = time.perf_counter(), time.process_time()
+        tr.translate(X[i % len(X)][None])
+        times.append((time.perf_counter() - t0) * 1000)
+        cpu.append((time.process_time() - c0) * 1000)
+    load = os.getloadavg()[0]
+    return [Row("translate_ms", round(float(np.median(times)), 3), "ms",
+                f"target <= 10 ms; paper ~40 ms (GTX 1070); wall clock at load {load:.1f} on {os.cpu_count()} cores"),
+            Row("translate_cpu_ms", round(float(np.median(cpu)), 3), "ms", "CPU time of the same frames")]
+
+
 def run(args: argparse.Namespace) -> list[Row]:
     from magic_mirror_addon.translate import load_translator
 
@@ -295,6 +310,8 @@ def run(args: argparse.Namespace) -> list[Row]:
     except Exception as exc:  # noqa: BLE001 - the comparison is optional; say why it is missing
         log(f"vertex-space CycleGAN not available: {exc}")
     sections = set(args.only.split(",")) if args.only else {"likeness", "domain"}
+    if sections == {"speed"}:  # the timing alone, on the held-out shapes (the domain section also prints it)
+        return speed_rows(tr, X, args.frames)
     people = {} if args.no_real else enrolled_people(args.media, log)
     if people:
         log(f"real people: {len(people)} enrollments of the development media in {args.media} (read only; "
@@ -381,19 +398,7 @@ def run(args: argparse.Namespace) -> list[Row]:
     rows.append(Row("jitter_smoothed", round(float(np.mean(js)), 4), "mm/f^2", "latent smoothing on (default mu)"))
     rows.append(Row("jitter_input", round(float(np.mean(ji)), 4), "mm/f^2", f"weight noise std {JITTER_NOISE}"))
 
-    # speed
-    one = X[:1]
-    tr.translate(one)
-    times, cpu = [], []
-    for i in range(args.frames or 50):
-        t0, c0 = time.perf_counter(), time.process_time()
-        tr.translate(X[i % len(X)][None])
-        times.append((time.perf_counter() - t0) * 1000)
-        cpu.append((time.process_time() - c0) * 1000)
-    load = os.getloadavg()[0]
-    rows.append(Row("translate_ms", round(float(np.median(times)), 3), "ms",
-                    f"target <= 10 ms; paper ~40 ms (GTX 1070); wall clock at load {load:.1f} on {os.cpu_count()} cores"))
-    rows.append(Row("translate_cpu_ms", round(float(np.median(cpu)), 3), "ms", "CPU time of the same frames"))
+    rows += speed_rows(tr, X, args.frames)
 
     # VAE reconstruction beside PCA of the same latent size
     rows.append(Row("pca_x_rec_mm", round(_pca_rec_mm(sub_x, X, tr.latent_x), 3), "mm",
