@@ -186,6 +186,19 @@ def render_subject(head, seed: int, size: int = 1024, samples: int = 16, views=V
 
 # ------------------------------------------------------------------------------------- metric ----
 
+def enrolled_subject(head, seed: int, sigma: float, log=print) -> tuple[np.ndarray, Path]:
+    """(true neutral vertices, enrollment folder) of sealed synthetic subject ``seed``: rendered from
+    its 5 neutral views and enrolled from them, both cached (the tracking benches' subjects)."""
+    from magic_mirror_addon.enroll import run_enrollment
+
+    verts, paths, _ = render_subject(head, seed, sigma=sigma, sealed=True)
+    out = CACHE_DIR / "track_bench" / f"enroll_subject{seed}_{paths[0].parent.name}"
+    if not (out / "enrollment.npz").is_file():
+        log(f"enrolling synthetic subject {seed} from its 5 views into {out}")
+        run_enrollment(list(paths), out, overwrite=True)
+    return verts, out
+
+
 def surface_error_mm(head, recon: np.ndarray, gt: np.ndarray) -> float:
     """Mean distance (mm) from the ground-truth face vertices to the reconstructed surface after a
     similarity alignment (Umeyama on the face vertices)."""

@@ -63,20 +63,14 @@ def heldout_clip(seed: int, log=print, neutral: bool = False) -> dict:
     """Render (cached) held-out subject ``seed`` performing its performance; enroll it from its own
     5 views (cached); detect its landmarks as the tracker does (cached). Returns truth + landmarks
     + the enrolled subject's folder."""
-    from magic_mirror_addon.enroll import run_enrollment
     from magic_mirror_addon.head import load_head
-    from magic_mirror_addon.paths import CACHE_DIR
     from magic_mirror_addon.track import TrackInfo, subject_model, track_video
 
     from . import subjects
     from .performance import cached_performance, load_truth
 
     head = load_head()
-    verts, paths, _ = subjects.render_subject(head, seed, sigma=HELDOUT_SIGMA, sealed=True)
-    out = CACHE_DIR / "track_bench" / f"enroll_subject{seed}_{paths[0].parent.name}"
-    if not (out / "enrollment.npz").is_file():
-        log(f"enrolling held-out subject {seed}")
-        run_enrollment(list(paths), out, overwrite=True)
+    verts, out = subjects.enrolled_subject(head, seed, HELDOUT_SIGMA, log)
     tex = subjects.astronaut_texture(head, 1024)
     perf = neutral_performance(seed) if neutral else heldout_performance(seed)
     rendered = cached_performance(perf, size=256, samples=4, shape=(verts, head.expression_deltas, tex))

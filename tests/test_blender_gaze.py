@@ -23,17 +23,12 @@ def _pupil_in_head(bpy, eye, head_obj):
 def _eyeball_in_head(bpy, eye, head_obj) -> np.ndarray:
     """(n, 3) the evaluated eyeball's vertices in the head object's coordinates."""
     dg = bpy.context.evaluated_depsgraph_get()
-    ev = eye.evaluated_get(dg)
-    me = ev.to_mesh()
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
-    ev.to_mesh_clear()
-    M = np.linalg.inv(np.array(head_obj.evaluated_get(dg).matrix_world)) @ np.array(ev.matrix_world)
-    p = co.reshape(-1, 3).astype(np.float64)
-    return p @ M[:3, :3].T + M[:3, 3]
+    M = np.linalg.inv(np.array(head_obj.evaluated_get(dg).matrix_world)) @ np.array(eye.evaluated_get(dg).matrix_world)
+    return _head_co(bpy, eye) @ M[:3, :3].T + M[:3, 3]
 
 
 def _head_co(bpy, obj) -> np.ndarray:
+    """(n, 3) the evaluated object's vertices in its own coordinates."""
     dg = bpy.context.evaluated_depsgraph_get()
     ev = obj.evaluated_get(dg)
     me = ev.to_mesh()

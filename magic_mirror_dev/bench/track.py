@@ -120,17 +120,11 @@ def _synthetic_subject(head, log, seed: int = SUBJECT_SEED, sigma: float = SUBJE
     detail kept off the lids and lips, so that its blinks close and its lips meet: subjects.py): its
     true neutral with the template's 46 expressions and the astronaut texture performs; the tracker
     uses its enrollment from its own 5 neutral views (magic_mirror_dev.subjects, cached)."""
-    from magic_mirror_addon.enroll import run_enrollment
-    from magic_mirror_addon.paths import CACHE_DIR
     from magic_mirror_addon.track import subject_model
 
     from .. import subjects
 
-    verts, paths, _ = subjects.render_subject(head, seed, sigma=sigma, sealed=True)
-    out = CACHE_DIR / "track_bench" / f"enroll_subject{seed}_{paths[0].parent.name}"
-    if not (out / "enrollment.npz").is_file():
-        log(f"enrolling synthetic subject {seed} from its 5 views into {out}")
-        run_enrollment(list(paths), out, overwrite=True)
+    verts, out = subjects.enrolled_subject(head, seed, sigma, log)
     tex = subjects.astronaut_texture(head, 1024)
     return (verts, head.expression_deltas, tex), subject_model(out)
 
