@@ -90,3 +90,26 @@ def test_landmark_deform_pulls_landmarks_to_detections_and_keeps_handles(head):
     assert np.all(after < 0.7 * before), (before, after)
     n = vertex_normals(v, head.triangles)[handles]
     assert 1000 * np.abs(np.einsum("ij,ij->i", moved[handles] - v[handles], n)).mean() < 0.3  # mm, handles held
+
+
+def test_unfold_takes_a_fold_back_and_leaves_the_rest(head):
+    """A vertex pushed through its neighbours (a fold of the kind the sweep made under the chin of a
+    3-view subject) comes back until no triangle is turned over; vertices far from it do not move."""
+    from magic_mirror_addon.enroll.refine import UNFOLD_MIN_COS, unfold
+    from magic_mirror_addon.mesh.geometry import face_normals
+
+    base = head.vertices.astype(np.float64)
+    tri = head.triangles
+    v = int(tri[len(tri) // 2][0])
+    folded = base.copy()
+    folded[v] -= 0.02 * vertex_normals(base, tri)[v]  # 2 cm inward: its fan turns over
+    cos = lambda x: np.einsum("ij,ij->i", face_normals(x, tri), face_normals(base, tri))  # noqa: E731
+    assert (cos(folded) < UNFOLD_MIN_COS).sum() >= 3
+    out, n_folded = unfold(folded, base, tri)
+    assert n_folded >= 3
+    assert cos(out).min() >= UNFOLD_MIN_COS
+    far = np.linalg.norm(base - base[v], axis=1) > 0.03
+    np.testing.assert_allclose(out[far], base[far], atol=1e-6)
+    assert np.linalg.norm(out[v] - base[v]) > 0  # taken back toward the coarse shape, not reset wholesale
+    unchanged, none = unfold(base, base, tri)
+    assert none == 0 and np.allclose(unchanged, base, atol=1e-6)

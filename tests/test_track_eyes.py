@@ -254,3 +254,17 @@ def test_frames_held_back_for_the_focal_length_keep_their_own_gaze(gaze_clip):
     res = list(track_video(rendered.video, template_model(), landmarker=FaceLandmarker(threads=1)))
     yaw = np.degrees(np.stack([r.gaze for r in res])[:, 0, 0])
     assert np.abs(yaw[:2]).max() < 10.0 and yaw[2:4].min() > 8.0, yaw
+
+
+def test_gaze_is_read_only_where_the_eyeballs_are_placed():
+    """The template (its own eyeballs) and enrollments from two or more views read a gaze; a
+    one-photo enrollment, whose eyeballs' depth is a guess, keeps the eyes looking ahead."""
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track.eyes import gaze_measurable
+    from magic_mirror_addon.track.model import make_model, template_model
+
+    head = load_head()
+    assert gaze_measurable(template_model(head))
+    one = make_model(head.vertices, head.expression_deltas, head, cameras=[object()], source="subject")
+    two = make_model(head.vertices, head.expression_deltas, head, cameras=[object(), object()], source="subject")
+    assert not gaze_measurable(one) and gaze_measurable(two)

@@ -376,7 +376,7 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, s
         return coarse.vertices, coarse.cameras, None
     run.progress(0.45, "refining the shape from all views")
     with run.timer.step("refine"):
-        from .refine import refine as refine_fn
+        from .refine import refine as refine_fn, unfold
         ref = refine_fn(head, coarse.vertices, coarse.cameras, obs, [o.image for o in obs], coarse.phi)
         if ref.stats.get("points", 0) == 0:
             run.warnings.append("the multi-view refinement found no reliable correspondences between the views "
@@ -385,6 +385,8 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, s
         if ref.stats.get("points", 0):
             vertices, cameras, refined_nme, scale, w = guarded_refinement(head, coarse, ref, obs, coarse_nme)
             ref.stats["landmark_weight"] = [round(float(x), 3) for x in w]
+            vertices, ref.stats["unfolded_triangles"] = unfold(vertices, coarse.vertices, head.triangles)
+            refined_nme = reprojection_nme(head, vertices, cameras, obs)
         else:
             vertices, cameras, scale = ref.vertices, ref.cameras, 1.0
             refined_nme = reprojection_nme(head, vertices, cameras, obs)
@@ -626,10 +628,11 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     coarse, obs = _coarse_fit(run, head, all_views, photo_weight)
     used = [v for v in all_views if v.used]
     neutral, cameras, refine_stats = _refine(run, head, coarse, obs, refine, [v.source for v in used])
-    # the lid fit is held to the refinement guard (coarse fit + 2 %) with or without a refinement
-    neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids,
-                                                               reprojection_nme(head, coarse.vertices,
-                                                                                coarse.cameras, obs))
+    # with several views the lid fit is held to the refinement guard (coarse fit + 2 %); one view has
+    # no refinement to guard and its lids only from the lid fit (held at 40 % on the demo's astronaut,
+    # its eyes came out half shut: eye-dark share 0.25 -> 0.23 in the previews), so it gets it in full
+    guard = reprojection_nme(head, coarse.vertices, coarse.cameras, obs) if len(obs) > 1 else None
+    neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids, guard)
     nme = reprojection_nme(head, neutral, cameras, obs)
     run.warnings += view_coverage_warnings([camera_yaw_pitch(c)[0] for c in cameras])
     run.warnings += poor_fit_warnings(nme, [v.source for v in used])

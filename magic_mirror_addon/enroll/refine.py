@@ -651,3 +651,33 @@ def refine_once(head, vertices: np.ndarray, cameras: list[Camera], views: list[V
             return Refinement(refined, cams, phi_new, handles, refined[handles].astype(np.float64), stats)
     refined = deform_to_points(vertices, head.triangles, ids_p[keep], X[keep], A)
     return Refinement(refined, cams, phi_new, ids_p[keep], X[keep], stats)
+
+
+UNFOLD_MIN_COS = 0.2  # a triangle whose normal turned by more than ~78 degrees from the coarse fit's is a fold
+UNFOLD_STEPS = 8
+
+
+def unfold(vertices: np.ndarray, coarse_vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, int]:
+    """The refined shape with its folds taken back toward the coarse fit: where a triangle's normal
+    turned past UNFOLD_MIN_COS against the coarse fit's (the sweep or the deformation pulled a vertex
+    through its neighbours, mostly at grazing views under the chin), the offset of its vertices and
+    their neighbours is halved, up to UNFOLD_STEPS times, until none is left; elsewhere nothing moves.
+    Returns (vertices, triangles that were folded)."""
+    from ..mesh.geometry import face_normals, vertex_adjacency
+
+    out = np.asarray(vertices, np.float64).copy()
+    base = np.asarray(coarse_vertices, np.float64)
+    n0 = face_normals(base, triangles)
+    A = vertex_adjacency(triangles, len(base))
+    folded = 0
+    for step in range(UNFOLD_STEPS):
+        bad = np.einsum("ij,ij->i", face_normals(out, triangles), n0) < UNFOLD_MIN_COS
+        if step == 0:
+            folded = int(bad.sum())
+        if not bad.any():
+            break
+        near = np.zeros(len(base), bool)
+        near[triangles[bad].ravel()] = True
+        near |= (A @ near.astype(np.float64)) > 0
+        out[near] = base[near] + 0.5 * (out[near] - base[near])
+    return out.astype(np.float32), folded

@@ -153,6 +153,8 @@ def _track(args, head) -> int:
           f"without the person, {len(report['flagged_frames'])} flagged; reprojection NME median "
           f"{report['reprojection_nme_pct_median']} %; intrinsics {info.intrinsics_source} "
           f"(focal {info.K[0, 0]:.1f} px); {report['frames_per_second']} frames/s")
+    if info.gaze_note:
+        print(f"note: {info.gaze_note}", file=sys.stderr)
     if error is not None:
         print(f"error: {error}; the {take.n_frames} frames read are in {output}, {args.output} is untouched",
               file=sys.stderr)

@@ -144,3 +144,29 @@ class GazeTracker:
             return self.last.copy()
         self.last = np.repeat(g[seen].mean(0)[None], 2, 0)
         return self.last.copy()
+
+
+GAZE_MEDIAN_FRAMES = 5  # one-frame spikes of the iris model (a centre caught on a lid edge) are 1-2 frames long
+
+
+def steady_gaze(gaze: np.ndarray, frames: int = GAZE_MEDIAN_FRAMES) -> np.ndarray:
+    """(F, 2, 2) the take's gaze through a running median over ``frames`` frames. A median keeps a
+    saccade's step where it is (a mean would smear it over the window) and drops the one- and
+    two-frame jumps of a misread iris, which on the demo's one-photo enrollment turned still eyes
+    by 18-27 degrees for a frame."""
+    from scipy.ndimage import median_filter
+
+    g = np.asarray(gaze, np.float64)
+    if len(g) < 3:
+        return g.astype(np.float32)
+    return median_filter(g, size=(min(frames, len(g) | 1), 1, 1), mode="nearest").astype(np.float32)
+
+
+def gaze_measurable(model) -> bool:
+    """Whether the model's eyeballs are placed well enough to read a gaze from the iris (a ray onto
+    the eyeball sphere): the template head (its own eyeballs), a performer fitted from many frames
+    of the footage, or an enrollment from two or more views. A one-photo enrollment guesses its
+    eyeballs' depth from the head prior, and on the demo (one photo, still eyes in the footage) the
+    gaze read from it swung 5-27 degrees with the head turns and rolled the irises under the lids,
+    so its eyes are left looking ahead."""
+    return model.source == "template" or model.source.startswith("performer") or len(model.cameras) >= 2

@@ -66,6 +66,7 @@ class TrackInfo:
     stopped_early: str = ""
     solve_ms: list[float] = field(default_factory=list)
     iris_runs: int = 0  # eyes the iris model ran on (GatedIris: when the mesh's lids moved)
+    gaze_note: str = ""  # why no gaze was read, when it was not
 
 
 def enrollment_intrinsics(model: TrackModel, width: int, height: int) -> np.ndarray | None:
@@ -166,9 +167,13 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
     iris = gaze = None
     if eyes:
         from ..face.iris import GatedIris
-        from .eyes import GAZE_EVERY, GazeTracker
+        from .eyes import GAZE_EVERY, GazeTracker, gaze_measurable
 
-        iris, gaze = GatedIris(gaze_every=GAZE_EVERY), GazeTracker(model)
+        if gaze_measurable(model):
+            iris, gaze = GatedIris(gaze_every=GAZE_EVERY), GazeTracker(model)
+        else:  # the lids still come from the iris model; the eyes look ahead (gaze_measurable)
+            iris = GatedIris()
+            info.gaze_note = "no gaze: a one-photo enrollment places the eyeballs too roughly (enroll more views)"
     appearance = None
     if model.texture is not None and occlusion_check:
         from .occlusion import AppearanceCheck

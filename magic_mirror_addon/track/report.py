@@ -26,4 +26,5 @@ def take_report(take: Take, results: list, info, seconds: float) -> dict:
         "frames_per_second": round(take.n_frames / max(seconds, 1e-9), 1),
         "solve_ms_median": round(float(np.median(info.solve_ms)), 3) if info.solve_ms else None,
         "stopped_early": info.stopped_early or None,
+        "gaze": info.gaze_note or "read from the iris",
     }
