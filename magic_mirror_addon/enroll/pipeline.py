@@ -460,6 +460,7 @@ def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lid
     Returns (neutral, view landmarks (N,468,2), Eyeballs, eye-opening error, iris RGB)."""
     from ..head.complete import place_eyeballs
     from . import eyes as eyes_mod
+    from .refine import folded_triangles
 
     view_landmarks = np.stack([np.asarray(o.landmarks, np.float32) for o in obs])
     eyeballs = place_eyeballs(head, neutral)
@@ -467,20 +468,21 @@ def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lid
     if fit_lids:
         with run.timer.step("lid_fit"):
             lids = eyes_mod.fit_lids(head, neutral, cameras, view_landmarks, eyeballs.centers)
-            share = 1.0
-            if coarse_nme is not None:
-                share = 0.0
-                for beta in LID_SHARES:
-                    v = (neutral + beta * (lids - neutral)).astype(np.float32)
-                    if refinement_accepted(coarse_nme, reprojection_nme(head, v, cameras, obs))[0]:
-                        share = beta
-                        break
-                if share < 1.0:
-                    run.warnings.append(
-                        f"the eyelid fit was applied at {100 * share:.0f} %: in full it would have fitted some "
-                        "view's landmarks worse than the coarse fit" if share > 0 else
-                        "the eyelid fit was left out: it would have fitted some view's landmarks worse than the "
-                        "coarse fit")
+            # the largest share that folds no triangle (a lid corner turned over) and, with
+            # ``coarse_nme``, passes the refinement guard
+            share = 0.0
+            for beta in LID_SHARES:
+                v = (neutral + beta * (lids - neutral)).astype(np.float32)
+                if folded_triangles(v, neutral, head.triangles) == 0 and (
+                        coarse_nme is None or refinement_accepted(coarse_nme, reprojection_nme(head, v, cameras, obs))[0]):
+                    share = beta
+                    break
+            if share < 1.0:
+                run.warnings.append(
+                    f"the eyelid fit was applied at {100 * share:.0f} %: in full it would have folded an eye "
+                    "corner or fitted some view's landmarks worse than the coarse fit" if share > 0 else
+                    "the eyelid fit was left out: it would have folded an eye corner or fitted some view's "
+                    "landmarks worse than the coarse fit")
             neutral = (neutral + share * (lids - neutral)).astype(np.float32)
             eye_error["lid_fit_share"] = share
         eye_error["after"] = eyes_mod.eye_opening_error_px(head, neutral, cameras, view_landmarks)["mean"]

@@ -681,3 +681,12 @@ def unfold(vertices: np.ndarray, coarse_vertices: np.ndarray, triangles: np.ndar
         near |= (A @ near.astype(np.float64)) > 0
         out[near] = base[near] + 0.5 * (out[near] - base[near])
     return out.astype(np.float32), folded
+
+
+def folded_triangles(vertices: np.ndarray, base_vertices: np.ndarray, triangles: np.ndarray) -> int:
+    """How many triangles' normals turned past UNFOLD_MIN_COS against ``base_vertices``' (folds)."""
+    from ..mesh.geometry import face_normals
+
+    n = np.einsum("ij,ij->i", face_normals(np.asarray(vertices, np.float64), triangles),
+                  face_normals(np.asarray(base_vertices, np.float64), triangles))
+    return int((n < UNFOLD_MIN_COS).sum())
