@@ -452,7 +452,7 @@ LID_SHARES = tuple(np.round(np.linspace(1.0, 0.1, 10), 2))
 
 
 def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lids: bool,
-          coarse_nme: np.ndarray | None = None):
+          coarse_nme: np.ndarray | None = None, coarse_vertices: np.ndarray | None = None):
     """Step 3b: the lid contours onto the detected eye contours, eyeballs behind them, the iris
     colour. With ``coarse_nme`` the lid fit is held to the refinement guard too (it moves the
     embedded eye landmarks): applied at the largest share in LID_SHARES whose landmark fit is within
@@ -473,7 +473,8 @@ def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lid
             share = 0.0
             for beta in LID_SHARES:
                 v = (neutral + beta * (lids - neutral)).astype(np.float32)
-                if folded_triangles(v, neutral, head.triangles) == 0 and (
+                base = neutral if coarse_vertices is None else coarse_vertices  # no fold against the coarse fit
+                if folded_triangles(v, base, head.triangles) == 0 and (
                         coarse_nme is None or refinement_accepted(coarse_nme, reprojection_nme(head, v, cameras, obs))[0]):
                     share = beta
                     break
@@ -634,7 +635,8 @@ def run_enrollment(photos: list[Path], out_dir: Path, video: Path | None = None,
     # no refinement to guard and its lids only from the lid fit (held at 40 % on the demo's astronaut,
     # its eyes came out half shut: eye-dark share 0.25 -> 0.23 in the previews), so it gets it in full
     guard = reprojection_nme(head, coarse.vertices, coarse.cameras, obs) if len(obs) > 1 else None
-    neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids, guard)
+    neutral, view_landmarks, eyeballs, eye_error, iris = _eyes(run, head, neutral, cameras, obs, fit_lids, guard,
+                                                               coarse.vertices)
     nme = reprojection_nme(head, neutral, cameras, obs)
     run.warnings += view_coverage_warnings([camera_yaw_pitch(c)[0] for c in cameras])
     run.warnings += poor_fit_warnings(nme, [v.source for v in used])
