@@ -471,9 +471,9 @@ def _eyes(run: _Run, head, neutral, cameras, obs: list[ViewObservation], fit_lid
             # the largest share that folds no triangle (a lid corner turned over) and, with
             # ``coarse_nme``, passes the refinement guard
             share = 0.0
+            base = neutral if coarse_vertices is None else coarse_vertices  # no fold against the coarse fit
             for beta in LID_SHARES:
                 v = (neutral + beta * (lids - neutral)).astype(np.float32)
-                base = neutral if coarse_vertices is None else coarse_vertices  # no fold against the coarse fit
                 if folded_triangles(v, base, head.triangles) == 0 and (
                         coarse_nme is None or refinement_accepted(coarse_nme, reprojection_nme(head, v, cameras, obs))[0]):
                     share = beta

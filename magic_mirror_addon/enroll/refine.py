@@ -671,7 +671,7 @@ def unfold(vertices: np.ndarray, coarse_vertices: np.ndarray, triangles: np.ndar
     A = vertex_adjacency(triangles, len(base))
     folded = 0
     for step in range(UNFOLD_STEPS):
-        bad = np.einsum("ij,ij->i", face_normals(out, triangles), n0) < UNFOLD_MIN_COS
+        bad = _turned_over(out, n0, triangles)
         if step == 0:
             folded = int(bad.sum())
         if not bad.any():
@@ -687,6 +687,11 @@ def folded_triangles(vertices: np.ndarray, base_vertices: np.ndarray, triangles:
     """How many triangles' normals turned past UNFOLD_MIN_COS against ``base_vertices``' (folds)."""
     from ..mesh.geometry import face_normals
 
-    n = np.einsum("ij,ij->i", face_normals(np.asarray(vertices, np.float64), triangles),
-                  face_normals(np.asarray(base_vertices, np.float64), triangles))
-    return int((n < UNFOLD_MIN_COS).sum())
+    return int(_turned_over(vertices, face_normals(np.asarray(base_vertices, np.float64), triangles), triangles).sum())
+
+
+def _turned_over(vertices: np.ndarray, base_normals: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(T,) bool: the triangles whose normal turned past UNFOLD_MIN_COS against ``base_normals``."""
+    from ..mesh.geometry import face_normals
+
+    return np.einsum("ij,ij->i", face_normals(np.asarray(vertices, np.float64), triangles), base_normals) < UNFOLD_MIN_COS
