@@ -59,7 +59,8 @@ def test_a_smile_crosses_its_threshold_and_a_still_face_stays_still():
 
 def test_unit_tau_sets_how_much_evidence_a_unit_needs():
     """A unit alone on the landmarks: with a small tau it comes back nearly whole, and the larger its
-    tau the less of it comes back (the pose takes part of a shrunk unit, so not exactly w - tau)."""
+    tau the less of it comes back (the pose takes part of a shrunk unit, so not exactly w - tau); the
+    whole-face solve alone (the lip refit, MOUTH_TAU, off)."""
     head = load_head()
     model = template_model(head)
     names = list(model.expression_names)
@@ -67,6 +68,39 @@ def test_unit_tau_sets_how_much_evidence_a_unit_needs():
     w = np.zeros(len(names))
     w[jaw] = 0.5
     K, frames = _frames(model, w, [0.0] * 6)
-    got = [np.array(_solve(model, K, frames, Params(unit_tau={"jawOpen": tau}, mu_sm=0.0)))[-1, jaw]
+    got = [np.array(_solve(model, K, frames, Params(unit_tau={"jawOpen": tau}, mu_sm=0.0, mouth_tau={})))[-1, jaw]
            for tau in (0.02, 0.1, 0.25)]
     assert abs(got[0] - 0.5) < 0.05 and got[0] > got[1] > got[2] > 0.0, got
+
+
+def test_the_lip_refit_reads_a_funnel_and_leaves_a_jaw_a_jaw():
+    """solve.MOUTH_TAU: funnel and jawOpen refitted on the lip points alone. A funnel the whole-face
+    solve reads at under its threshold (0.44 weight units) comes back at about its weight less its
+    tau; a jaw opening alone stays mostly jaw; a still face stays still."""
+    from magic_mirror_addon.track.solve import MOUTH_TAU
+
+    head = load_head()
+    model = template_model(head)
+    names = list(model.expression_names)
+    funnel, jaw = names.index("mouthFunnel"), names.index("jawOpen")
+    assert set(MOUTH_TAU) == {"mouthFunnel", "jawOpen"}
+    w = np.zeros(len(names))
+    w[funnel] = 0.8
+    K, frames = _frames(model, w, list(np.linspace(-20.0, 20.0, 5)) + list(np.linspace(20.0, -20.0, 5)))
+    refit = np.array(_solve(model, K, frames))[-5:]
+    whole = np.array(_solve(model, K, frames, Params(mouth_tau={})))[-5:]
+    # measured: 0.57-0.58 with the refit, 0.17-0.35 without
+    assert np.all(refit[:, funnel] > 0.8 - MOUTH_TAU["mouthFunnel"] - 0.1), refit[:, funnel]
+    assert refit[:, funnel].mean() > whole[:, funnel].mean() + 0.15
+    others = [k for k in range(len(names)) if k != funnel]
+    assert refit[:, others].max() < 0.05, names[others[int(np.argmax(refit[:, others].max(0)))]]
+
+    w = np.zeros(len(names))
+    w[jaw] = 0.5
+    K, frames = _frames(model, w, [0.0] * 6)
+    got = np.array(_solve(model, K, frames))[-1]
+    # measured: jawOpen 0.32 and funnel 0.13 (the lips of an open jaw look a little like a funnel)
+    assert got[jaw] > 0.5 - 2 * MOUTH_TAU["jawOpen"] - 0.05 and got[jaw] > 2 * got[funnel], (got[jaw], got[funnel])
+
+    K, still = _frames(model, np.zeros(len(names)), np.linspace(-25.0, 25.0, 11))
+    assert np.array(_solve(model, K, still)).max() < 0.02

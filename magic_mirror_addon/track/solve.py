@@ -84,6 +84,23 @@ GAIN_FLOOR = 0.6
 # as pucker + jawOpen); pucker at 0.08-0.2 corr 0.21-0.29; the brows and squints carry no landmark
 # signal to let through (docs/method.md section 5)
 UNIT_TAU: dict[str, float] = {"mouthSmileLeft": 0.2, "mouthSmileRight": 0.2}
+# Refitted after the whole-face solve on the 40 lip points alone (Solver._mouth_refit), the other
+# units held, each with an L1 threshold in weight units: funnel, which the whole face reads as pucker
+# + jawOpen and whose threshold there (0.44) it never crosses, and jawOpen beside it (with jawOpen
+# held, funnel took the jaw's misfit: corr 0.30 on the held-out clip at funnel 0.2). Chosen on
+# held-out clips (magic_mirror_dev/track_heldout.py; the template performing held-out performance 2,
+# and subject 1's still face), funnel / jawOpen tau -> funnel corr / slope, jawOpen corr / slope,
+# weight MAE x all-zero, the still face's funnel mean / max: none: 0 / 0, 0.91 / 1.00, 0.931;
+# 0.2 / 0.03: 0.30 / 0.01, 0.92 / 1.11, 0.950, 0.012 / 0.24; 0.15 / 0.1: 0.84 / 0.35, 0.95 / 1.07,
+# 0.890, 0.032 / 0.55; 0.2 / 0.1: 0.94 / 0.24, 0.95 / 1.07, 0.881, 0.026 / 0.50; 0.25 / 0.15:
+# 0.93 / 0.25, 0.95 / 0.99, 0.867, 0.021 / 0.45. Funnel's slope stays 0.2-0.5 whatever the
+# thresholds (and with the L1 term dropped on the active units: the relaxed lasso, 0.23-0.40):
+# the lip points show part of a funnel as jawOpen. Not pucker: on the lip points alone it read up to
+# 1.0 on the still face at every threshold up to 0.3 (0.6 at 0.5) and correlated 0.0-0.3 with the
+# truth; its landmark motion (mouth width -0.03 eye-corner distances per unit, MediaPipe's lip
+# depth +0.015) is under the still face's pose-driven spread of the same measures (0.011 / 0.004),
+# and the lip depth from MediaPipe's z, after the model's own, correlated 0.06 with the pucker
+MOUTH_TAU: dict[str, float] = {"mouthFunnel": 0.2, "jawOpen": 0.1}
 
 
 @dataclass
@@ -99,6 +116,7 @@ class Params:
     gain_floor: float = GAIN_FLOOR  # E_spa's per-unit scale is max(detector gain, this)
     eye_fuse: float = EYE_FUSE  # the refit's L1 threshold on eyeBlinkLeft - eyeBlinkRight, weight units
     unit_tau: dict | None = None  # {unit: L1 threshold in weight units} overriding mu_spa for those units (None: UNIT_TAU)
+    mouth_tau: dict | None = None  # {unit: L1 threshold} of the lip-point refit (_mouth_refit; None: MOUTH_TAU, {}: off)
 
 
 @dataclass
@@ -174,6 +192,14 @@ class Solver:
         taus = UNIT_TAU if self.params.unit_tau is None else self.params.unit_tau
         self.tau = np.array([taus.get(n, 0.0) for n in names], np.float64)
         self.tau_units = self.tau > 0
+        from ..head.landmark_groups import LIPS_INNER, LIPS_OUTER
+
+        mouth = MOUTH_TAU if self.params.mouth_tau is None else self.params.mouth_tau
+        self.mouth_units = np.array([n in mouth for n in names])
+        self.mouth_tau = np.array([mouth[n] for n in names if n in mouth], np.float64)
+        lips = np.zeros(468, bool)
+        lips[list(LIPS_OUTER) + list(LIPS_INNER)] = True
+        self.mouth_rows = np.repeat(lips, 2)
         self.reset()
 
     def reset(self) -> None:
@@ -274,7 +300,34 @@ class Solver:
         w = box_qp(H, g, w0, p.sweeps)
         if p.eye_tau > 0:
             w = self._eye_refit(J, c, sw, w)
+        if self.mouth_units.any():
+            w = self._mouth_refit(J, c, sw, w)
         return w
+
+    def _refit_problem(self, J, c, sw, w, row_mask, S):
+        """The QP of units S on the residual rows ``row_mask`` (of the landmarks) alone, the other
+        units held at w: (H, g without the L1 term)."""
+        rows = np.zeros(len(J), bool)
+        rows[:len(row_mask)] = row_mask
+        Jr = J[rows].astype(np.float64)
+        swr = sw[rows].astype(np.float64)
+        cr = c[rows].astype(np.float64) + Jr[:, ~S] @ w[~S]
+        A = Jr[:, S]
+        H = 2.0 * (A * swr[:, None]).T @ A
+        return H, 2.0 * (A * swr[:, None]).T @ cr
+
+    def _mouth_refit(self, J, c, sw, w) -> np.ndarray:
+        """Funnel and jawOpen again, on the 40 lip points alone, the other units held (as the blinks
+        on the lids, _eye_refit): on the whole face funnel's motion is explained as pucker + jawOpen
+        and never crosses its threshold. Each unit's L1 weight is set so that its threshold is
+        MOUTH_TAU weight units."""
+        S = self.mouth_units
+        H, g = self._refit_problem(J, c, sw, w, self.mouth_rows, S)
+        g = g + self.mouth_tau * np.diag(H)
+        H[np.diag_indices(len(H))] += RIDGE
+        out = w.copy()
+        out[S] = box_qp(H, g, w[S], self.params.sweeps)
+        return out
 
     def _eye_refit(self, J, c, sw, w) -> np.ndarray:
         """The blinks again, on the 16 lid points of each eye alone (from the iris model, face/iris.py),
