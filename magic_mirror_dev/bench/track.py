@@ -214,6 +214,10 @@ def section_synthetic(args, log) -> list[Row]:
     moving = t_sub["weights"].max(0) > 0.05
     rt = unit_stats(W_rt, t_sub["weights"], list(head.expression_names), moving)
     rt_corr = float(np.mean([v[0] for v in rt.values()]))
+    # the units the landmarks show at all: those the enrolled track reads (the rest read 0 whoever's model)
+    readable = [k for k, v in sub["units"].items() if v[0] != 0.0]
+    rt_read = float(np.mean([rt[k][0] for k in readable])) if readable else float("nan")
+    sub_read = float(np.mean([sub["units"][k][0] for k in readable])) if readable else float("nan")
     # who is it: the identity change each clip asks of each model (right person / someone else)
     gaps = {(clip, who): fit_identity(m, t["K"], pick_frames(face_landmarks(res))).gap
             for clip, res, t in (("subject", res_sub, t_sub), ("template", res_tpl, t_tpl))
@@ -249,6 +253,9 @@ def section_synthetic(args, log) -> list[Row]:
         Row("retarget_corr", rt_corr, "", f"the subject's clip read with the performer's identity fitted from the "
             f"footage (track --retarget), mean corr over the performed units (enrolled: {sub['corr']:.3f}); "
             f"target >= 0.8; jawOpen {rt.get('jawOpen', (0,))[0]:.2f}"),
+        Row("retarget_corr_readable", rt_read, "", f"the same over the {len(readable)} performed units the enrolled "
+            f"track reads ({', '.join(readable)}); enrolled {sub_read:.3f}; the other "
+            f"{len(rt) - len(readable)} read 0 with either model"),
         Row("identity_gap_right", max(gaps[("subject", "subject")], gaps[("template", "template")]), "",
             f"identity change the footage asks of its own model (subject {gaps[('subject', 'subject')]:.3f}, template "
             f"{gaps[('template', 'template')]:.3f}); someone else: subject clip on the template "
