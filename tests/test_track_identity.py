@@ -84,3 +84,50 @@ def test_a_video_without_a_face_exits_1_and_an_existing_take_is_kept(tmp_path):
     assert main(["track", str(noise), "-o", str(take)]) == 1
     assert take.read_bytes() == b"an earlier take"
     assert not (tmp_path / "report.json").exists()
+
+
+def _enrollment_folder(path, neutral, head):
+    """A minimal enrollment folder (no views, no textures) of ``neutral`` with the template's
+    expressions: what `track --subject` reads."""
+    path.mkdir(parents=True)
+    np.savez(path / "enrollment.npz", neutral=np.asarray(neutral, np.float32),
+             expression_deltas=head.expression_deltas.astype(np.float32),
+             expression_names=np.array(head.expression_names), identity=np.zeros(len(head.identity_sigma)),
+             camera_K=np.zeros((0, 3, 3)), camera_R=np.zeros((0, 3, 3)), camera_t=np.zeros((0, 3)),
+             image_sizes=np.zeros((0, 2), int), sh=np.zeros((0, 9, 3)))
+    return path
+
+
+def test_the_cli_refuses_someone_elses_footage_keeps_the_take_and_retargets_it(tmp_path, performance):
+    """`track CLIP --subject STRANGER` on the template's clip: exit 1 with an error that counts the
+    frames and names --retarget, the earlier take and report untouched; with --retarget the take is
+    written."""
+    from magic_mirror_addon.cli import main
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import load_take
+
+    rendered, truth = performance
+    head = load_head()
+    rng = np.random.default_rng(5)
+    stranger = _enrollment_folder(tmp_path / "stranger",
+                                  head.shape(identity=rng.normal(size=len(head.identity_sigma)) * head.identity_sigma * 2.5),
+                                  head)
+    take = tmp_path / "take.npz"
+    take.write_bytes(b"an earlier take")
+    (tmp_path / "report.json").write_text("an earlier report")
+    focal = str(float(truth["K"][0, 0]))
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc = main(["track", str(rendered.video), "--subject", str(stranger), "-o", str(take), "--focal", focal])
+    assert rc == 1
+    assert "error:" in err.getvalue() and "--retarget" in err.getvalue() and "frames" in err.getvalue(), err.getvalue()
+    assert take.read_bytes() == b"an earlier take"
+    assert (tmp_path / "report.json").read_text() == "an earlier report"
+    out = tmp_path / "retarget" / "take.npz"
+    assert main(["track", str(rendered.video), "--subject", str(stranger), "--retarget", "-o", str(out),
+                 "--focal", focal]) == 0
+    got = load_take(out)
+    assert got.n_frames == len(truth["weights"]) and got.valid.all()
