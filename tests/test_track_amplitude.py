@@ -104,3 +104,21 @@ def test_the_lip_refit_reads_a_funnel_and_leaves_a_jaw_a_jaw():
 
     K, still = _frames(model, np.zeros(len(names)), np.linspace(-25.0, 25.0, 11))
     assert np.array(_solve(model, K, still)).max() < 0.02
+
+
+def test_mouth_left_and_right_need_evidence_but_still_come_through():
+    """UNIT_TAU holds mouthLeft / mouthRight (never performed, they took still faces' misfit at 25-30
+    degrees of yaw): one performed alone on the template's own landmarks still reads (measured
+    0.20-0.28 for a 0.6 mouthRight at tau 0.2) and no other unit takes it whole."""
+    head = load_head()
+    model = template_model(head)
+    names = list(model.expression_names)
+    assert UNIT_TAU.get("mouthRight", 0) > 0 and UNIT_TAU.get("mouthLeft", 0) > 0
+    k = names.index("mouthRight")
+    w = np.zeros(len(names))
+    w[k] = 0.6
+    K, frames = _frames(model, w, list(np.linspace(-20.0, 20.0, 5)) + list(np.linspace(20.0, -20.0, 5)))
+    got = np.array(_solve(model, K, frames))[-5:]
+    assert np.all(got[:, k] > 0.6 - 2 * UNIT_TAU["mouthRight"] - 0.05), got[:, k]
+    others = [j for j in range(len(names)) if j != k]
+    assert got[:, others].max() < 0.1

@@ -83,7 +83,13 @@ GAIN_FLOOR = 0.6
 # already (tau 0.3 gave it slope 0.01); funnel at 0.1 reached corr 0.75-0.78 at slope 0.22-0.35 (read
 # as pucker + jawOpen); pucker at 0.08-0.2 corr 0.21-0.29; the brows and squints carry no landmark
 # signal to let through (docs/method.md section 5)
-UNIT_TAU: dict[str, float] = {"mouthSmileLeft": 0.2, "mouthSmileRight": 0.2}
+# mouthLeft / mouthRight likewise at 0.2, against a mouthRight the whole-face solve put on still faces
+# at 25-30 degrees of yaw (never performed; chosen on the same held-out clips, with the lip refit):
+# the still face's mouthRight mean / max 0.021 / 0.25 -> 0.002 / 0.04 (0.1: 0.077 / 0.35; 0.3: 0),
+# the held-out performance's weight MAE 0.881 -> 0.880x all-zero (0.1: 0.901). On the tracking
+# model's own landmarks a mouthRight of 0.6 alone then reads 0.20-0.28 (0.12-0.20 under mu_spa),
+# a mouthLeft 0.03-0.16 (0.10-0.16), smileLeft taking up to 0.22 of it
+UNIT_TAU: dict[str, float] = {"mouthSmileLeft": 0.2, "mouthSmileRight": 0.2, "mouthLeft": 0.2, "mouthRight": 0.2}
 # Refitted after the whole-face solve on the 40 lip points alone (Solver._mouth_refit), the other
 # units held, each with an L1 threshold in weight units: funnel, which the whole face reads as pucker
 # + jawOpen and whose threshold there (0.44) it never crosses, and jawOpen beside it (with jawOpen
