@@ -148,11 +148,15 @@ def check_footage(results: list, model: TrackModel, K: np.ndarray, source: str, 
     fit = fit_identity(model, K, frames)
     far = fit.gap > OTHER_PERSON_GAP
     template_gap = fit_identity(template_model(model.head), K, frames).gap if far else float("nan")
-    if other > 0.5 * len(faces) or (far and fit.gap > OTHER_PERSON_SHARE * template_gap):
+    by_shape = far and fit.gap > OTHER_PERSON_SHARE * template_gap
+    if other > 0.5 * len(faces) or by_shape:
+        # how many frames: those followed as someone else, or all of them when the shape says so
+        frames_else = len(faces) if by_shape else other
+        shape = (f"the footage's face is {fit.gap:.2f} prior deviations from the enrolled one (the same person: "
+                 f"below {OTHER_PERSON_GAP}, or below {OTHER_PERSON_SHARE} x the {template_gap:.2f} it is from the "
+                 "template head)" if far else f"its face is {fit.gap:.2f} prior deviations from the enrolled one")
         raise TrackError(
-            f"{source}: the face is not the enrolled person's ({model.source}): {other} of {len(faces)} frames with "
-            f"a face were followed as someone else, and the footage's face is {fit.gap:.2f} prior deviations from "
-            f"the enrolled one (the same person: below {OTHER_PERSON_GAP}, or below {OTHER_PERSON_SHARE} x the "
-            f"{template_gap:.2f} it is from the template head). To drive this head with another "
-            "performer, track with --retarget (in the Track panel: Performer: someone else)")
+            f"{source}: the face is not the enrolled person's ({model.source}) in {frames_else} of its {len(faces)} "
+            f"frames with a face: {shape}, and {other} frames were followed as someone else. To drive this "
+            "head with another performer, track with --retarget (in the Track panel: Performer: someone else)")
     return fit
