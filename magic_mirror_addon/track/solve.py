@@ -23,8 +23,9 @@ factor (468 / 68) / IOD_px^2 ~ 7e-4 for a ~100 px eye distance: mu_spa 10 -> ~7e
 MU_SM below were chosen on the synthetic performances and real footage; the measurements, and
 what was tried and not used, are in docs/tracking_history.md. The L1 threshold of a unit,
 mu_spa / (2 |dE_fea/dw_k|^2), keeps the eye and brow units (about 2 for the blinks, 30-600 for
-the brows at MU_SPA 8e-2) at 0 in this solve (the smiles' is set in weight units instead, UNIT_TAU); the blinks are then refitted on the lid points alone (``_eye_refit``,
-docs/method.md section 5 says why and what else was measured).
+the brows at MU_SPA 8e-2) at 0 in this solve (the smiles' is set in weight units instead, UNIT_TAU); the blinks are then refitted on the lid points alone (``_eye_refit``), and funnel
+and jawOpen on the lip points (``_mouth_refit``; docs/method.md section 5 says why and what else was
+measured).
 """
 
 from __future__ import annotations
