@@ -215,3 +215,32 @@ def test_performer_someone_else_retargets_onto_the_head(magic_mirror, performanc
     clip.frame_start = 1
     assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name, performer="OTHER") == {"FINISHED"}
     _check_keys(bpy, head, [1.0 + i for i in range(N_FRAMES)], "performance")
+
+
+def test_someone_elses_footage_is_refused_and_the_take_kept(magic_mirror, performance, tmp_path):
+    """A head enrolled as someone else (a minimal enrollment folder: another identity with the
+    template's expressions) and the template's clip: Performer "the enrolled person" reports an
+    error that counts the frames and names Performer: Someone Else, keys nothing and keeps the
+    head's earlier take; Performer "someone else" keys the clip."""
+    from track_helpers import enrollment_folder
+
+    from magic_mirror_addon.head import load_head
+
+    bpy = magic_mirror
+    rendered, _ = performance
+    head = _template_head(bpy)
+    clip = bpy.data.movieclips.load(str(rendered.video))
+    clip.frame_start = 1
+    assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name) == {"FINISHED"}
+    earlier = head.animation_data.action
+    n_actions = len(bpy.data.actions)
+    model = load_head()
+    rng = np.random.default_rng(5)
+    alpha = rng.normal(size=len(model.identity_sigma)) * model.identity_sigma * 2.5
+    head["magic_mirror_enrollment"] = str(enrollment_folder(tmp_path / "stranger", model.shape(identity=alpha), model))
+    with pytest.raises(RuntimeError, match="Performer: Someone Else") as err:
+        bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name)
+    assert "frames" in str(err.value)
+    assert head.animation_data.action == earlier and len(bpy.data.actions) == n_actions
+    assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name, performer="OTHER") == {"FINISHED"}
+    assert head.animation_data.action != earlier and earlier.name in bpy.data.actions

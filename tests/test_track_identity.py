@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from track_helpers import enrollment_folder as _enrollment_folder
 from track_helpers import performance as _performance
 
 
@@ -84,18 +85,6 @@ def test_a_video_without_a_face_exits_1_and_an_existing_take_is_kept(tmp_path):
     assert main(["track", str(noise), "-o", str(take)]) == 1
     assert take.read_bytes() == b"an earlier take"
     assert not (tmp_path / "report.json").exists()
-
-
-def _enrollment_folder(path, neutral, head):
-    """A minimal enrollment folder (no views, no textures) of ``neutral`` with the template's
-    expressions: what `track --subject` reads."""
-    path.mkdir(parents=True)
-    np.savez(path / "enrollment.npz", neutral=np.asarray(neutral, np.float32),
-             expression_deltas=head.expression_deltas.astype(np.float32),
-             expression_names=np.array(head.expression_names), identity=np.zeros(len(head.identity_sigma)),
-             camera_K=np.zeros((0, 3, 3)), camera_R=np.zeros((0, 3, 3)), camera_t=np.zeros((0, 3)),
-             image_sizes=np.zeros((0, 2), int), sh=np.zeros((0, 9, 3)))
-    return path
 
 
 def test_the_cli_refuses_someone_elses_footage_keeps_the_take_and_retargets_it(tmp_path, performance):

@@ -11,3 +11,18 @@ def performance():
 
     rendered = cached_performance(scripted_performance(N_FRAMES, FPS), size=SIZE, samples=SAMPLES)
     return rendered, load_truth(rendered.truth)
+
+
+def enrollment_folder(path, neutral, head):
+    """A minimal enrollment folder (no views, no textures) of ``neutral`` with the template's
+    expressions: what `track --subject` reads."""
+    import numpy as np
+
+    path.mkdir(parents=True)
+    np.savez(path / "enrollment.npz", neutral=np.asarray(neutral, np.float32),
+             expression_deltas=head.expression_deltas.astype(np.float32),
+             expression_names=np.array(head.expression_names), identity=np.zeros(len(head.identity_sigma)),
+             camera_K=np.zeros((0, 3, 3)), camera_R=np.zeros((0, 3, 3)), camera_t=np.zeros((0, 3)),
+             image_sizes=np.zeros((0, 2), int), sh=np.zeros((0, 9, 3)))
+    return path
+
