@@ -244,3 +244,16 @@ def test_someone_elses_footage_is_refused_and_the_take_kept(magic_mirror, perfor
     assert head.animation_data.action == earlier and len(bpy.data.actions) == n_actions
     assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name, performer="OTHER") == {"FINISHED"}
     assert head.animation_data.action != earlier and earlier.name in bpy.data.actions
+
+
+def test_a_clip_without_a_face_is_an_error_and_keys_nothing(magic_mirror, tmp_path):
+    from magic_mirror_addon.performance import write_mp4
+
+    bpy = magic_mirror
+    rng = np.random.default_rng(0)
+    noise = write_mp4(tmp_path / "noise.mp4", [rng.integers(0, 255, (160, 160, 3), np.uint8) for _ in range(12)], 24.0)
+    head = _template_head(bpy)
+    clip = bpy.data.movieclips.load(str(noise))
+    with pytest.raises(RuntimeError, match="no face"):
+        bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name)
+    assert head.animation_data is None or head.animation_data.action is None
