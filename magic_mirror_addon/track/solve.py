@@ -46,7 +46,15 @@ from .model import TrackModel
 # 0.86/0.82 -> 0.87/0.79, smiles 0.81/0.67, 0.78/0.78 -> 0.77/0.61, 0.92/1.04; mouthPucker and
 # mouthFunnel (slopes 0.19 and 0.08 at 3e-2) no longer cross it
 MU_SPA = 8e-2
-MU_SM = 0.1
+# E_sm's weight: at 0.1 the smiles (whose curvature in E_fea is small) lagged their onsets by 2
+# frames (bench track: a smile of 0.63 / 0.90 / 1.00 read 0.13 / 0.42 / 0.72). Chosen on the
+# held-out clips (track_heldout.py; the template's held-out performance: weight MAE x all-zero,
+# smileLeft corr / slope; the still face's non-eye mean) and real footage (5 lp clips, 120 frames,
+# each on its own enrollment: mean jitter of the face vertices, mm / frame^2): 0.1: 0.880, 0.82 /
+# 0.87, 0.0017, 0.205; 0.05: 0.870, 0.87 / 1.04, 0.0017, 0.213; 0.03: 0.870, 0.89 / 1.09, 0.0017,
+# 0.217; 0.01: 0.870, 0.90 / 1.07, 0.0017, 0.225; reprojection NME unchanged (1.88 % mean of the
+# clips' medians)
+MU_SM = 0.05
 MU_FLOW = 1.0
 HUBER = 0.04  # residuals above 4 % of the eye-corner distance are down-weighted (Huber)
 OUTLIER = 0.10  # a landmark this far off counts as occluded
