@@ -108,7 +108,8 @@ UNIT_TAU: dict[str, float] = {"mouthSmileLeft": 0.2, "mouthSmileRight": 0.2, "mo
 # weight MAE x all-zero, the still face's funnel mean / max: none: 0 / 0, 0.91 / 1.00, 0.931;
 # 0.2 / 0.03: 0.30 / 0.01, 0.92 / 1.11, 0.950, 0.012 / 0.24; 0.15 / 0.1: 0.84 / 0.35, 0.95 / 1.07,
 # 0.890, 0.032 / 0.55; 0.2 / 0.1: 0.94 / 0.24, 0.95 / 1.07, 0.881, 0.026 / 0.50; 0.25 / 0.15:
-# 0.93 / 0.25, 0.95 / 0.99, 0.867, 0.021 / 0.45. Funnel's slope stays 0.2-0.5 whatever the
+# 0.93 / 0.25, 0.95 / 0.99, 0.867, 0.021 / 0.45 (the held-out best, but on bench track jawOpen's
+# slope 0.60 against 0.72 at 0.2 / 0.1: this choice looked at the bench). Funnel's slope stays 0.2-0.5 whatever the
 # thresholds (and with the L1 term dropped on the active units: the relaxed lasso, 0.23-0.40):
 # the lip points show part of a funnel as jawOpen. Not pucker: on the lip points alone it read up to
 # 1.0 on the still face at every threshold up to 0.3 (0.6 at 0.5) and correlated 0.0-0.3 with the
