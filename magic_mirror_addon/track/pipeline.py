@@ -67,6 +67,7 @@ class TrackInfo:
     solve_ms: list[float] = field(default_factory=list)
     iris_runs: int = 0  # eyes the iris model ran on (GatedIris: when the mesh's lids moved)
     gaze_note: str = ""  # why no gaze was read, when it was not
+    brow_ms: list[float] = field(default_factory=list)  # the brows from the image (track/brows.py), per frame
 
 
 def enrollment_intrinsics(model: TrackModel, width: int, height: int) -> np.ndarray | None:
@@ -141,12 +142,16 @@ def _solve_with_flow(solver: Solver, flow_term, u: np.ndarray, rgb: np.ndarray, 
 def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *, K: np.ndarray | None = None,
                  landmarker: FaceLandmarker | None = None, params: Params | None = None, first_index: int = 0,
                  info: TrackInfo | None = None, flow: bool = False, should_cancel: Callable[[], bool] | None = None,
-                 focal: float | None = None, occlusion_check: bool = True, eyes: bool = True) -> Iterator[FrameResult]:
+                 focal: float | None = None, occlusion_check: bool = True, eyes: bool = True,
+                 brows: bool = True) -> Iterator[FrameResult]:
     """Track RGB frames in order (a causal stream: each result depends on past frames only, except
     that when K must be estimated the first FOCAL_FRAMES frames are held back until it is).
     ``eyes``: the lids from the iris model (face/iris.py; the mesh model barely closes them), run
     when the mesh's lids move (GatedIris), and the gaze from its iris centres (track/eyes.py; the
-    iris model then also runs on each eye every other frame, the eyes taking turns)."""
+    iris model then also runs on each eye every other frame, the eyes taking turns).
+    ``brows``: the six brow units read from the frame against the subject's texture (track/brows.py;
+    the landmarks barely see them), when the model has a texture; the solver's own past is left as
+    it solved it."""
     info = info if info is not None else TrackInfo()
     info.fps = fps
     lm = landmarker or FaceLandmarker(threads=1)
@@ -179,6 +184,11 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         from .occlusion import AppearanceCheck
 
         appearance = AppearanceCheck(model, model.texture)
+    brow_reader = None
+    if brows and model.texture is not None:
+        from .brows import BrowReader, enrollment_views
+
+        brow_reader = BrowReader(model, model.texture, enrollment_views(model))
     flow_term = None
     if flow:
         if model.texture is None:
@@ -205,11 +215,15 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         if face_lm is None:
             solver.reset()
             segment.clear()
+            if brow_reader is not None:
+                brow_reader.reset()
             res = _nan_result(index, t, last, n, "no face")
             return res
         if cut or new_track:
             solver.reset()
             segment.clear()
+            if brow_reader is not None:
+                brow_reader.reset()
         t0 = _time.perf_counter()
         if flow_term is not None and solver.prev is not None and rgb is not None:
             sol = _solve_with_flow(solver, flow_term, face_lm, rgb, info.K)
@@ -230,7 +244,12 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             else:
                 event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
         g = gaze(irises[0], sol, info.K, irises[1]) if gaze is not None and irises is not None else np.zeros((2, 2))
-        res = FrameResult(index, t, valid, flagged, sol.R, sol.t, sol.w.astype(np.float32), sol.residual,
+        w = sol.w
+        if brow_reader is not None and rgb is not None:
+            t1 = _time.perf_counter()
+            w = brow_reader.read(rgb, sol.R, sol.t, info.K, sol.w)
+            info.brow_ms.append(1000.0 * (_time.perf_counter() - t1))
+        res = FrameResult(index, t, valid, flagged, sol.R, sol.t, w.astype(np.float32), sol.residual,
                           face_lm.astype(np.float32), event, ms, g.astype(np.float32))
         if not valid:
             res = FrameResult(index, t, False, True, last.rotation if last else sol.R,
@@ -268,7 +287,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         if face is not None:
             face_lm = (iris.refine(rgb, face.landmarks) if iris is not None else face.landmarks)[:, :2].astype(np.float64)
             info.iris_runs = iris.runs if iris is not None else 0
-        keep = flow_term is not None or appearance is not None
+        keep = flow_term is not None or appearance is not None or brow_reader is not None
         # this frame's iris centres and lid openness (GatedIris moves on while frames wait for K)
         irises = (iris.iris_centers.copy(), iris.openness()) if iris is not None and face is not None else None
         pending.append((index, t, rgb if keep else None, face_lm, cut, switched, irises))
@@ -300,7 +319,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
 def track_video(path: Path | str, model: TrackModel, *, start: float | None = None, end: float | None = None,
                 K: np.ndarray | None = None, landmarker: FaceLandmarker | None = None, params: Params | None = None,
                 info: TrackInfo | None = None, flow: bool = False, focal: float | None = None,
-                should_cancel: Callable[[], bool] | None = None, eyes: bool = True) -> Iterator[FrameResult]:
+                should_cancel: Callable[[], bool] | None = None, eyes: bool = True,
+                brows: bool = True) -> Iterator[FrameResult]:
     """Stream a video file's frames (from ``start`` to ``end`` seconds) through :func:`track_frames`.
 
     A video that stops before its reported length raises TrackError after the frames it read were
@@ -328,7 +348,8 @@ def track_video(path: Path | str, model: TrackModel, *, start: float | None = No
             index += 1
 
     yield from track_frames(selected(), model, fps, K=K, landmarker=landmarker, params=params, first_index=i0,
-                            info=info, flow=flow, should_cancel=should_cancel, focal=focal, eyes=eyes)
+                            info=info, flow=flow, should_cancel=should_cancel, focal=focal, eyes=eyes,
+                            brows=brows)
     if info.frames_expected and info.frames_read < info.frames_expected - 1:
         info.stopped_early = (f"{path}: the video stopped at frame {i0 + info.frames_read} of {i0 + info.frames_expected} "
                               "(truncated or damaged); the frames before it were kept")
@@ -347,6 +368,9 @@ def resolve_frames(results: list[FrameResult], model: TrackModel, K: np.ndarray,
     restarts where the original track did (no face, a cut)."""
     solver = Solver(model, K, params)
     out, last = [], None
+    from .brows import brow_units
+
+    brows = [k for ks in brow_units(list(model.expression_names)).values() for k in ks]
     with bounded_blas(1):
         for r in results:
             if not np.isfinite(r.landmarks).all():
@@ -356,8 +380,10 @@ def resolve_frames(results: list[FrameResult], model: TrackModel, K: np.ndarray,
             if r.event == "cut":
                 solver.reset()
             sol = solver.solve(r.landmarks.astype(np.float64))
+            w = sol.w.astype(np.float32)
+            w[brows] = r.weights[brows]  # read from the image (track/brows.py), not the landmarks: as first read
             res = FrameResult(r.index, r.time, True, sol.residual > FLAG_NME or sol.occluded > OCCLUDED_FRACTION,
-                              sol.R, sol.t, sol.w.astype(np.float32), sol.residual, r.landmarks, r.event, r.solve_ms,
+                              sol.R, sol.t, w, sol.residual, r.landmarks, r.event, r.solve_ms,
                               r.gaze)  # the gaze as first read (head axes: the performer's eyes turn S's)
             out.append(res)
             last = res
