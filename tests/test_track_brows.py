@@ -62,9 +62,9 @@ def test_a_rendered_brow_raise_and_frown_are_read_with_their_sign(tracked):
     raises = _units("browInnerUpLeft", "browInnerUpRight", "browOuterUpLeft", "browOuterUpRight")
     downs = _units("browDownLeft", "browDownRight")
     full_raise, full_down = np.r_[6:8], np.r_[12:14]
-    assert W[full_raise][:, raises].mean() > 0.4  # a full raise read as a raise ...
+    assert W[full_raise][:, raises].mean() > 0.5  # a full raise read as a raise ...
     assert W[full_raise][:, downs].max() < 0.15  # ... not as a frown
-    assert W[full_down][:, downs].mean() > 0.4
+    assert W[full_down][:, downs].mean() > 0.5
     assert W[full_down][:, raises].max() < 0.15
     # the landmarks alone do not see them (the reason for the image term)
     assert tracked[False][:, raises + downs].max() < 0.1

@@ -291,9 +291,43 @@ def _still_face(log) -> list[Row]:
     eye = np.array([n.startswith("eye") for n in names])
     top = int(np.argmax(W[:, ~eye].max(0)))
     worst = names[int(np.flatnonzero(~eye)[top])]
-    return [Row("still_face_weight_mean", float(W.mean()), "", f"held-out still face, {len(W)} frames (truth: all 0, "
+    rows = [Row("still_face_weight_mean", float(W.mean()), "", f"held-out still face, {len(W)} frames (truth: all 0, "
                 f"so this is its weight MAE); without the eye units {W[:, ~eye].mean():.4f}, their largest "
-                f"{W[:, ~eye].max():.2f} ({worst}); eye units' mean {W[:, eye].mean():.3f}")]
+                f"{W[:, ~eye].max():.2f} ({worst}); eye units' mean {W[:, eye].mean():.3f} (the solve alone)")]
+    return rows + _still_brows(clip, model, log)
+
+
+def _still_brows(clip, model, log) -> list[Row]:
+    """The same still face's brows read from its frames (track/brows.py, as the tracker does after
+    each solve): their weights should stay 0 (floor 0)."""
+    import time
+
+    from magic_mirror_addon.face import read_image
+    from magic_mirror_addon.threads import bounded_blas
+    from magic_mirror_addon.track import Solver
+    from magic_mirror_addon.track.brows import BrowReader, brow_units, enrollment_views
+
+    if model.texture is None:
+        return []
+    frames = sorted(clip["folder"].glob("frame_*.png"))
+    reader = BrowReader(model, model.texture, enrollment_views(model))
+    solver = Solver(model, clip["truth"]["K"])
+    ks = [k for u in brow_units(list(model.expression_names)).values() for k in u]
+    out, cpu = [], []
+    with bounded_blas(1):
+        for u, f in zip(clip["landmarks"], frames):
+            if not np.isfinite(u).all():
+                continue
+            sol = solver.solve(u)
+            rgb = read_image(f)
+            c0 = time.process_time()
+            out.append(reader.read(rgb, sol.R, sol.t, clip["truth"]["K"], sol.w)[ks])
+            cpu.append(1000 * (time.process_time() - c0))
+    B = np.stack(out)
+    return [Row("still_face_brows_mean", float(B.mean()), "", f"the six brow units read from the image on the held-out "
+                f"still face (floor 0: truth all 0), largest {B.max():.2f}, frames above 0.15: "
+                f"{int((B.max(1) > 0.15).sum())} of {len(B)}; {np.median(cpu):.2f} ms per frame (process CPU time, "
+                "median)")]
 
 
 def _jitter_mm(model, results) -> float:
