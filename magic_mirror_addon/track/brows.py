@@ -7,7 +7,8 @@ subject's neutral surface (an orthographic rasterization of the neutral seen fro
 CELL mm cells, from the glabella to the temple and from the eye corners to the forehead). Per
 frame the grid, posed by the tracked (R, t) and moved by the other units' solved weights, is
 projected into the frame and sampled: a frontalized patch of the brow in head millimetres,
-whatever the head's pose. The same grid sampled in the subject's texture (its UVs) is the
+whatever the head's pose. The same grid sampled in the enrollment's most frontal neutral view
+(``enrollment_views``), or in the subject's texture (its UVs) for a model without one, is the
 neutral reference.
 
 On the frontal grid a brow unit k moves the surface by its own field U_k(c) (the rig's deltas,
