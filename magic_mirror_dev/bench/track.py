@@ -209,14 +209,24 @@ def section_synthetic(args, log) -> list[Row]:
     from magic_mirror_addon.track import resolve_frames
     from magic_mirror_addon.track.identity import face_landmarks, fit_identity, performer_model, pick_frames
 
-    performer, _ = performer_model(head, t_sub["K"], pick_frames(face_landmarks(res_sub)))
-    W_rt = np.stack([r.weights for r in resolve_frames(res_sub, performer, t_sub["K"])])
+    # as `track --retarget` runs it (track/cli.py): a first pass on the template head (no texture: no
+    # brows from the image, no occlusion check), then its frames re-solved with the fitted performer
+    from magic_mirror_addon.track import TrackInfo, track_video
+
+    res_first = list(track_video(r_sub.video, template_model(head), K=t_sub["K"], landmarker=FaceLandmarker(threads=1),
+                                 info=TrackInfo()))
+    performer, _ = performer_model(head, t_sub["K"], pick_frames(face_landmarks(res_first)))
+    W_rt = np.stack([r.weights for r in resolve_frames(res_first, performer, t_sub["K"])])
     moving = t_sub["weights"].max(0) > 0.05
     rt = unit_stats(W_rt, t_sub["weights"], list(head.expression_names), moving)
     rt_corr = float(np.mean([v[0] for v in rt.values()]))
+    # the enrolled track's frames re-solved instead (its brows, read against the subject's own look, kept)
+    W_rs = np.stack([r.weights for r in resolve_frames(res_sub, performer, t_sub["K"])])
+    rs = unit_stats(W_rs, t_sub["weights"], list(head.expression_names), moving)
     # the units the landmarks show at all: those the enrolled track reads (the rest read 0 whoever's model)
     readable = [k for k, v in sub["units"].items() if v[0] != 0.0]
     rt_read = float(np.mean([rt[k][0] for k in readable])) if readable else float("nan")
+    rs_read = float(np.mean([rs[k][0] for k in readable])) if readable else float("nan")
     sub_read = float(np.mean([sub["units"][k][0] for k in readable])) if readable else float("nan")
     # who is it: the identity change each clip asks of each model (right person / someone else)
     gaps = {(clip, who): fit_identity(m, t["K"], pick_frames(face_landmarks(res))).gap
@@ -251,11 +261,12 @@ def section_synthetic(args, log) -> list[Row]:
         *_unit_rows(sub, tpl),
         Row("weight_corr", sub["corr"], "", f"mean correlation over the performed units; template {tpl['corr']:.3f}"),
         Row("retarget_corr", rt_corr, "", f"the subject's clip read with the performer's identity fitted from the "
-            f"footage (track --retarget), mean corr over the performed units (enrolled: {sub['corr']:.3f}); "
-            f"target >= 0.8; jawOpen {rt.get('jawOpen', (0,))[0]:.2f}"),
+            f"footage, as track --retarget runs it (a first pass on the template head, no texture), mean corr over "
+            f"the performed units (enrolled: {sub['corr']:.3f}; the enrolled track's frames re-solved, its brows "
+            f"kept: {np.mean([v[0] for v in rs.values()]):.3f}); target >= 0.8; jawOpen {rt.get('jawOpen', (0,))[0]:.2f}"),
         Row("retarget_corr_readable", rt_read, "", f"the same over the {len(readable)} performed units the enrolled "
-            f"track reads ({', '.join(readable)}); enrolled {sub_read:.3f}; the other "
-            f"{len(rt) - len(readable)} read 0 with either model"),
+            f"track reads ({', '.join(readable)}); enrolled {sub_read:.3f}; the enrolled track's frames re-solved "
+            f"{rs_read:.3f}; the other {len(rt) - len(readable)} read 0 with either model"),
         Row("identity_gap_right", max(gaps[("subject", "subject")], gaps[("template", "template")]), "",
             f"identity change the footage asks of its own model (subject {gaps[('subject', 'subject')]:.3f}, template "
             f"{gaps[('template', 'template')]:.3f}); someone else: subject clip on the template "
