@@ -307,7 +307,8 @@ class MAGIC_MIRROR_OT_track(Operator):
             self.report({"ERROR"}, str(self._error or f"{self._path}: no frame could be tracked"))
             return {"CANCELLED"}
         from ..magic_mirror_addon.head import load_head
-        from ..magic_mirror_addon.track.identity import check_footage, face_landmarks, performer_model, pick_frames
+        from ..magic_mirror_addon.track.identity import (check_footage, face_landmarks, performer_model, pick_frames,
+                                                          retarget_brows)
 
         info = self._info
         retarget = self.performer == "OTHER"
@@ -319,7 +320,7 @@ class MAGIC_MIRROR_OT_track(Operator):
         results = self._results
         if retarget:
             performer, _ = performer_model(load_head(), info.K, pick_frames(face_landmarks(results)))
-            results = track.resolve_frames(results, performer, info.K)
+            results = retarget_brows(self._path, track.resolve_frames(results, performer, info.K), performer, info.K)
         take = track.take_from_frames(results, info.fps, info.K, info.image_size, str(self._path),
                                       load_head().expression_names)
         key_take(self._head, take, context, self._label, self._frame0)

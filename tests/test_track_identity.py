@@ -120,3 +120,32 @@ def test_the_cli_refuses_someone_elses_footage_keeps_the_take_and_retargets_it(t
                  "--focal", focal]) == 0
     got = load_take(out)
     assert got.n_frames == len(truth["weights"]) and got.valid.all()
+
+
+def test_retarget_reads_the_brows_against_the_footages_own_neutral_frame(performance, tracked):
+    """--retarget's first pass is on the template head (no texture: no brows from the image); the
+    performer's brows are then read against the footage's own most neutral frame: the clip's brow
+    raise (frame 7) and frown (frame 9) come back on both sides."""
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import resolve_frames
+    from magic_mirror_addon.track.brows import brow_units
+    from magic_mirror_addon.track.identity import face_landmarks, neutral_frame, performer_model, pick_frames, retarget_brows
+
+    rendered, truth = performance
+    head = load_head()
+    names = list(head.expression_names)
+    model, _ = performer_model(head, truth["K"], pick_frames(face_landmarks(tracked)))
+    resolved = resolve_frames(tracked, model, truth["K"])
+    k = neutral_frame(resolved)
+    assert k is not None and truth["weights"][k].sum() < 0.1  # a neutral frame of the clip
+    brows = [j for ks in brow_units(names).values() for j in ks]
+    assert np.abs(np.stack([r.weights for r in resolved])[:, brows]).max() == 0  # no texture, no brows
+    W = np.stack([r.weights for r in retarget_brows(rendered.video, resolved, model, truth["K"])])
+    raise_at = int(np.argmax(truth["weights"][:, names.index("browInnerUpLeft")]))
+    frown_at = int(np.argmax(truth["weights"][:, names.index("browDownLeft")]))
+    # measured: inner raises 0.46 / 0.38 at the raise, browDown 0.51 / 0.90 at the frown
+    for side in ("Left", "Right"):
+        assert W[raise_at, names.index(f"browInnerUp{side}")] > 0.2, (side, W[raise_at, brows])
+        assert W[frown_at, names.index(f"browDown{side}")] > 0.25, (side, W[frown_at, brows])
+    assert np.abs(W[:, [j for j in range(len(names)) if j not in brows]]
+                  - np.stack([r.weights for r in resolved])[:, [j for j in range(len(names)) if j not in brows]]).max() == 0

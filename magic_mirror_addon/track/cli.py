@@ -103,7 +103,7 @@ def _track(args, head) -> int:
     from ..atomic import Outputs
     from ..face import FaceLandmarker
     from .arkit_csv import write_arkit_csv
-    from .identity import check_footage, face_landmarks, performer_model, pick_frames
+    from .identity import check_footage, face_landmarks, performer_model, pick_frames, retarget_brows
     from .model import template_model
     from .pipeline import TrackInfo, resolve_frames, track_video
     from .report import take_report
@@ -132,7 +132,7 @@ def _track(args, head) -> int:
     identity = check_footage(results, model, info.K, str(args.video), retarget=args.retarget)
     if args.retarget:
         model, identity = performer_model(head, info.K, pick_frames(face_landmarks(results)))
-        results = resolve_frames(results, model, info.K)
+        results = retarget_brows(args.video, resolve_frames(results, model, info.K), model, info.K)
     take = take_from_frames(results, info.fps, info.K, info.image_size, str(args.video), head.expression_names)
     report = take_report(take, results, info, seconds)
     report["identity_gap"] = round(identity.gap, 3) if identity is not None else None

@@ -160,3 +160,75 @@ def check_footage(results: list, model: TrackModel, K: np.ndarray, source: str, 
             f"frames with a face: {shape}, and {other} frames were followed as someone else. To drive this "
             "head with another performer, track with --retarget (in the Track panel: Performer: someone else)")
     return fit
+
+
+
+def neutral_frame(results: list) -> int | None:
+    """Index into ``results`` of the frame that best shows the performer's neutral look: among the
+    valid frames, the least expression (the sum of its weights) plus how far the head is turned from
+    the camera (its view direction's x and z in head axes; brows.enrollment_views likewise picks the
+    most frontal view), or None without a valid frame."""
+    best, score = None, float("inf")
+    for i, r in enumerate(results):
+        if not r.valid or not np.isfinite(r.landmarks).all():
+            continue
+        d = -np.asarray(r.rotation, np.float64).T @ np.asarray(r.translation, np.float64)
+        d /= max(float(np.linalg.norm(d)), 1e-12)
+        s = float(np.sum(r.weights)) + 2.0 * float(np.hypot(d[0], d[2]))
+        if s < score:
+            best, score = i, s
+    return best
+
+
+def retarget_brows(video, results: list, model: TrackModel, K: np.ndarray) -> list:
+    """Retargeting's brows (track/brows.py): the performer has no enrollment and no texture to match
+    the frames against, so the footage's own most neutral, most frontal frame (``neutral_frame``,
+    posed by the re-solve) is the reference the other frames' six brow units are read against.
+    ``video``: the footage the results were tracked from (read twice: to the reference frame, then
+    from the first result's frame on). Returns the results with those units replaced (the reader
+    restarted after a frame without a face and at a cut)."""
+    import dataclasses
+    import itertools
+
+    import cv2
+
+    from ..face import iter_video_frames
+    from .brows import BrowReader
+
+    if not results:
+        return results
+
+    def open_frames():
+        return itertools.islice(iter_video_frames(video), results[0].index, None)
+
+    k = neutral_frame(results)
+    if k is None:
+        return results
+    first, ref = results[0].index, results[k]
+    reader = None
+    for j, rgb in enumerate(open_frames()):
+        if first + j == ref.index:
+            gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
+            view = (cv2.GaussianBlur(gray, (0, 0), 1.0), np.asarray(K, np.float64),
+                    np.asarray(ref.rotation, np.float64), np.asarray(ref.translation, np.float64))
+            flat = np.full((8, 8), 128.0, np.float32)  # no texture: cells the reference frame does not see carry nothing
+            reader = BrowReader(model, flat, [view])
+            break
+    if reader is None:
+        return results
+    at = {r.index: i for i, r in enumerate(results)}
+    out, last = list(results), None
+    for j, rgb in enumerate(open_frames()):
+        i = at.get(first + j)
+        if i is None:
+            break
+        r = results[i]
+        if not r.valid or not np.isfinite(r.landmarks).all():
+            reader.reset()
+            last = None
+            continue
+        if last is not None and (r.event == "cut" or r.index != last + 1):
+            reader.reset()
+        out[i] = dataclasses.replace(r, weights=reader.read(rgb, r.rotation, r.translation, K, r.weights).astype(np.float32))
+        last = r.index
+    return out

@@ -216,7 +216,11 @@ def section_synthetic(args, log) -> list[Row]:
     res_first = list(track_video(r_sub.video, template_model(head), K=t_sub["K"], landmarker=FaceLandmarker(threads=1),
                                  info=TrackInfo()))
     performer, _ = performer_model(head, t_sub["K"], pick_frames(face_landmarks(res_first)))
-    W_rt = np.stack([r.weights for r in resolve_frames(res_first, performer, t_sub["K"])])
+    from magic_mirror_addon.track.identity import retarget_brows
+
+    resolved = retarget_brows(r_sub.video, resolve_frames(res_first, performer, t_sub["K"]), performer,
+                              t_sub["K"])  # the brows against the footage's own neutral frame
+    W_rt = np.stack([r.weights for r in resolved])
     moving = t_sub["weights"].max(0) > 0.05
     rt = unit_stats(W_rt, t_sub["weights"], list(head.expression_names), moving)
     rt_corr = float(np.mean([v[0] for v in rt.values()]))
@@ -261,7 +265,8 @@ def section_synthetic(args, log) -> list[Row]:
         *_unit_rows(sub, tpl),
         Row("weight_corr", sub["corr"], "", f"mean correlation over the performed units; template {tpl['corr']:.3f}"),
         Row("retarget_corr", rt_corr, "", f"the subject's clip read with the performer's identity fitted from the "
-            f"footage, as track --retarget runs it (a first pass on the template head, no texture), mean corr over "
+            f"footage, as track --retarget runs it (a first pass on the template head, the brows against the "
+            f"footage's own most neutral frame), mean corr over "
             f"the performed units (enrolled: {sub['corr']:.3f}; the enrolled track's frames re-solved, its brows "
             f"kept: {np.mean([v[0] for v in rs.values()]):.3f}); target >= 0.8; jawOpen {rt.get('jawOpen', (0,))[0]:.2f}"),
         Row("retarget_corr_readable", rt_read, "", f"the same over the {len(readable)} performed units the enrolled "
