@@ -119,3 +119,40 @@ def test_the_brow_reader_follows_the_rig_on_its_own_texture():
     raises = [k for s in units.values() for k in s[1:]]
     assert 0.5 < up[raises].mean() < 1.0
     assert up[[s[0] for s in units.values()]].max() < 0.1
+
+
+def test_the_patch_translation_says_where_the_pose_is_off_around_the_eyes():
+    """Frames rendered at a known pose, then one read with the pose put 1.5 mm too high (head +Z):
+    the brows stay at 0 and the eye offsets (which move the eyeballs for the gaze, track/eyes.py)
+    point down by about that much; at the right pose they stay near 0."""
+    import cv2
+
+    from magic_mirror_addon.camera import intrinsics
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import template_model
+    from magic_mirror_addon.track.brows import BrowReader, brow_units
+    from magic_mirror_addon.track.flow import FlowTerm
+    from magic_mirror_addon.track.solve import Solution
+    from magic_mirror_dev.subjects import astronaut_texture
+
+    head = load_head()
+    tex = astronaut_texture(head, 1024)
+    model = template_model(head, texture=tex)
+    n = len(model.expression_names)
+    K = intrinsics(700.0, 320, 320)
+    R = cv2.Rodrigues(np.array([0.0, -0.15, 0.0]))[0] @ np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+    t = np.array([0.0, -0.01, 0.45]) - R @ model.neutral.mean(0)
+    img, mask, _, _, _ = FlowTerm(model, tex).render(Solution(R, t, np.zeros(n), 0.0, 0.0, np.zeros((468, 2))), K,
+                                                      (0, 0, 320, 320), 1.0)
+    rgb = np.repeat(np.where(mask, img, 90.0).astype(np.uint8)[..., None], 3, 2)
+    reader = BrowReader(model, tex)
+    for _ in range(3):
+        reader.read(rgb, R, t, K, np.zeros(n))
+    assert np.abs(reader.eye_offsets()).max() < 0.0004
+    high = t + R @ np.array([0.0, 0.0, 0.0015])
+    w = reader.read(rgb, R, high, K, np.zeros(n))
+    ks = [k for u in brow_units(list(model.expression_names)).values() for k in u]
+    assert w[ks].max() < 0.15
+    off = reader.eye_offsets()
+    assert (-0.0021 < off[:, 2]).all() and (off[:, 2] < -0.0007).all()
+    assert np.abs(off[:, 0]).max() < 0.0006

@@ -301,7 +301,8 @@ class BrowReader:
         ref0 = side.levels[0][0]
         f0 = _blur(f_img, mask, LEVELS[0])[r.astype(int), c.astype(int)].astype(np.float64)
         f0 -= f0.mean()
-        starts = [wb] + [np.eye(3)[k] * v for k in range(3) for v in START_STEPS]
+        m = len(side.units)
+        starts = [wb] + [np.eye(m)[k] * v for k in range(m) for v in START_STEPS]
         costs = [self._mismatch(ref0, f0, r, c, Ux, Uy, T0, w0) for w0 in starts]
         wb = starts[int(np.argmin(costs))].copy()
         if int(np.argmin(costs)) > 0:
@@ -347,6 +348,19 @@ class BrowReader:
                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
         rs -= rs.mean()
         return 1.0 - float(f @ rs) / (np.sqrt(float(f @ f) * float(rs @ rs)) + 1e-12)
+
+    def eye_offsets(self) -> np.ndarray:
+        """(2, 3) head metres per eye (the subject's right, then left, as track/eyes.py): the brow
+        side's last patch translation less its running median (the take's own offset between the
+        reference and the frames), i.e. how far this frame's pose is off around that eye."""
+        out = np.zeros((2, 3))
+        for k, key in enumerate(("Right", "Left")):
+            past = self.shifts.get(key)
+            if not past:
+                continue
+            d = past[-1] - np.median(np.array(past), 0)  # (col, row) cells
+            out[k] = d[0] * CELL, 0.0, -d[1] * CELL
+        return out
 
     def read(self, rgb: np.ndarray, R, t, K, w) -> np.ndarray:
         """(46,) ``w`` with the six brow units replaced by what the image shows."""

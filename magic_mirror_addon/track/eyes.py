@@ -74,14 +74,17 @@ def ray_sphere(ray: np.ndarray, center: np.ndarray, radius: float) -> np.ndarray
 
 
 def gaze_angles(iris_px: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray, eyes: EyeGeometry,
-                iris_depth: float = IRIS_DEPTH) -> np.ndarray:
+                iris_depth: float = IRIS_DEPTH, offsets: np.ndarray | None = None) -> np.ndarray:
     """(2, 2) radians (yaw, pitch) per eye (subject's right, left) in head axes, from the detected
-    iris centres ``iris_px`` (2, 2) px and the pose (x_cam = R x_head + t)."""
+    iris centres ``iris_px`` (2, 2) px and the pose (x_cam = R x_head + t); ``offsets`` (2, 3) head
+    metres: where the image shows each eye's surroundings beyond where the pose puts them
+    (track/brows.py's patch translations), the eyeball centres moved by them."""
     Kinv = np.linalg.inv(K)
     out = np.zeros((2, 2))
     for k in (0, 1):
         u = np.asarray(iris_px[k], np.float64)
-        C = R @ eyes.centers[k] + t
+        c = eyes.centers[k] if offsets is None else eyes.centers[k] + offsets[k]
+        C = R @ c + t
         X = ray_sphere(Kinv @ np.array([u[0], u[1], 1.0]), C, iris_depth * float(eyes.radius[k]))
         g = R.T @ (X - C)
         g /= max(np.linalg.norm(g), 1e-12)
@@ -132,13 +135,14 @@ class GazeTracker:
         self.eyes = eye_geometry(model)
         self.last = np.zeros((2, 2))
 
-    def __call__(self, iris_centers: np.ndarray, sol, K: np.ndarray, openness: np.ndarray | None = None) -> np.ndarray:
+    def __call__(self, iris_centers: np.ndarray, sol, K: np.ndarray, openness: np.ndarray | None = None,
+                 offsets: np.ndarray | None = None) -> np.ndarray:
         """(2, 2) radians, the same for both eyes: the mean of the open eyes' (``openness`` >= GAZE_OPEN;
         the eyes turn together, and on bench track's gaze render the mean of the two was 1.2 degrees
         closer to the truth than each eye's own); with both eyes shut, the last gaze."""
         if not np.isfinite(iris_centers).all():
             return self.last.copy()
-        g = gaze_angles(iris_centers, sol.R, sol.t, K, self.eyes) / np.asarray(GAZE_GAIN)
+        g = gaze_angles(iris_centers, sol.R, sol.t, K, self.eyes, offsets=offsets) / np.asarray(GAZE_GAIN)
         seen = np.ones(2, bool) if openness is None else np.asarray(openness) >= GAZE_OPEN
         if not seen.any():
             return self.last.copy()

@@ -119,6 +119,9 @@ def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
                        gaze=g)
 
 
+# the eyeball centres moved by where the image shows the brows' surroundings beyond the pose
+# (BrowReader.eye_offsets: the pose follows the lids when they follow a vertical gaze)
+GAZE_OFFSETS = True
 FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
 
 
@@ -243,12 +246,14 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 event = "occluded " + "+".join(hidden)
             else:
                 event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
-        g = gaze(irises[0], sol, info.K, irises[1]) if gaze is not None and irises is not None else np.zeros((2, 2))
-        w = sol.w
+        w, offsets = sol.w, None
         if brow_reader is not None and rgb is not None:
             t1 = _time.perf_counter()
             w = brow_reader.read(rgb, sol.R, sol.t, info.K, sol.w)
             info.brow_ms.append(1000.0 * (_time.perf_counter() - t1))
+            offsets = brow_reader.eye_offsets() if GAZE_OFFSETS else None
+        g = (gaze(irises[0], sol, info.K, irises[1], offsets) if gaze is not None and irises is not None
+             else np.zeros((2, 2)))
         res = FrameResult(index, t, valid, flagged, sol.R, sol.t, w.astype(np.float32), sol.residual,
                           face_lm.astype(np.float32), event, ms, g.astype(np.float32))
         if not valid:
