@@ -150,9 +150,10 @@ def test_the_patch_translation_says_where_the_pose_is_off_around_the_eyes():
         reader.read(rgb, R, t, K, np.zeros(n))
     assert np.abs(reader.eye_offsets()).max() < 0.0004
     high = t + R @ np.array([0.0, 0.0, 0.0015])
-    w = reader.read(rgb, R, high, K, np.zeros(n))
     ks = [k for u in brow_units(list(model.expression_names)).values() for k in u]
-    assert w[ks].max() < 0.15
+    for _ in range(2):  # the sides take turns (brows.EVERY)
+        w = reader.read(rgb, R, high, K, np.zeros(n))
+        assert w[ks].max() < 0.15
     off = reader.eye_offsets()
     assert (-0.0021 < off[:, 2]).all() and (off[:, 2] < -0.0007).all()
     assert np.abs(off[:, 0]).max() < 0.0006

@@ -40,7 +40,7 @@ LID_MM = 3.0  # grid cells a lid unit (blink, squint, wide, look) moves by more 
 FACING = 0.25  # cosine between the surface normal and the view ray below which a grid point is not used
 TAU = 0.15  # L1 threshold, weight units
 LEVELS = tuple(s / (CELL * 1000) for s in (3.6, 1.8, 0.9))  # Gaussian blur (cells; mm in the tuple), coarse to fine
-ITERATIONS = 2  # Gauss-Newton steps per level
+ITERATIONS = (2, 1, 1)  # Gauss-Newton steps per level
 HIGHPASS = 4.8 / (CELL * 1000)  # cells (4.8 mm): Gaussian sigma removed from both patches (shading)
 T_MAX = 7.2 / (CELL * 1000)  # cells (7.2 mm): the largest patch translation (pose error) searched
 MIN_VISIBLE = 0.5  # a side with less of its grid facing the camera is not read (held)
@@ -51,7 +51,7 @@ T_FRAMES = 300
 Z_BELOW, Z_ABOVE = 0.004, 0.001  # m: the grid from below the eye corners to just above the raises' areas
 START_STEPS = (0.5, 1.0)  # the single-unit starts tried (weight units)
 EDGE = 0.006  # m: grid cells nearer than this to a vertex outside the face (hairline, scalp) are not used
-EVERY = 1  # each side is read every EVERY frames, the sides taking turns (held in between)
+EVERY = 2  # each side is read every EVERY frames, the sides taking turns (held in between)
 SIDES = ("Left", "Right")  # the subject's left (+X) and right
 LID_UNITS = ("eyeBlink", "eyeSquint", "eyeWide", "eyesLook")
 
@@ -106,12 +106,18 @@ def _box_solve(H: np.ndarray, q: np.ndarray, p0: np.ndarray) -> np.ndarray:
     lo = np.array([-T_MAX, -T_MAX] + [0.0] * (n - 2))
     hi = np.array([T_MAX, T_MAX] + [1.0] * (n - 2))
     H = H + 1e-9 * np.trace(H) * np.eye(n)
-    fixed = np.zeros(n, bool)
-    p = np.clip(p0, lo, hi)
+    p = np.linalg.solve(H, q)
+    if ((p >= lo) & (p <= hi)).all():  # the usual case: nothing at a bound
+        return p
+    fixed = (p < lo) | (p > hi)  # held at the bound they crossed, the rest solved again
+    p = np.clip(p, lo, hi)
     for _ in range(4):
         free = ~fixed
-        rhs = q[free] - H[np.ix_(free, fixed)] @ p[fixed]
-        p[free] = np.linalg.solve(H[np.ix_(free, free)], rhs)
+        fi, xi = np.flatnonzero(free), np.flatnonzero(fixed)
+        if not len(fi):
+            break
+        rhs = q[fi] - H[fi][:, xi] @ p[xi]
+        p[fi] = np.linalg.solve(H[fi][:, fi], rhs)
         out = free & ((p < lo) | (p > hi))
         if not out.any():
             break
@@ -121,9 +127,8 @@ def _box_solve(H: np.ndarray, q: np.ndarray, p0: np.ndarray) -> np.ndarray:
     g = H @ p - q
     release = fixed & (((p <= lo) & (g < 0)) | ((p >= hi) & (g > 0)))
     if release.any():
-        free = ~fixed | release
-        rhs = q[free] - H[np.ix_(free, ~free)] @ p[~free]
-        p[free] = np.linalg.solve(H[np.ix_(free, free)], rhs)
+        fi, xi = np.flatnonzero(~fixed | release), np.flatnonzero(fixed & ~release)
+        p[fi] = np.linalg.solve(H[fi][:, fi], q[fi] - H[fi][:, xi] @ p[xi])
     return np.clip(p, lo, hi)
 
 
@@ -167,7 +172,7 @@ class _Side:
         for s in LEVELS:
             b = _blur(ref, ok, s)
             gy, gx = np.gradient(b)
-            self.levels.append((b, gx.astype(np.float32), gy.astype(np.float32)))
+            self.levels.append(np.ascontiguousarray(np.stack([b, gx, gy], -1).astype(np.float32)))  # one remap reads all three
         # the core grid (the cells read in the frame): inside the margin, on the surface, not on the lids
         core = np.zeros((H, W), bool)
         core[m:H - m, m:W - m] = True
@@ -298,24 +303,24 @@ class BrowReader:
         wb = self.last[side.units].copy()
         # the start: the last frame's, or one unit alone at a third, two thirds or all of its range,
         # whichever the coarsest level matches best (Gauss-Newton's basin is about that level's blur)
-        ref0 = side.levels[0][0]
-        f0 = _blur(f_img, mask, LEVELS[0])[r.astype(int), c.astype(int)].astype(np.float64)
+        ri, ci = r.astype(int), c.astype(int)
+        f0 = _blur(f_img, mask, LEVELS[0])[ri, ci].astype(np.float64)
         f0 -= f0.mean()
         m = len(side.units)
-        starts = [wb] + [np.eye(m)[k] * v for k in range(m) for v in START_STEPS]
-        costs = [self._mismatch(ref0, f0, r, c, Ux, Uy, T0, w0) for w0 in starts]
-        wb = starts[int(np.argmin(costs))].copy()
-        if int(np.argmin(costs)) > 0:
+        starts = np.concatenate([wb[None], np.concatenate([np.eye(m) * v for v in START_STEPS])])
+        costs = self._mismatch(side.levels[0], f0, r, c, Ux, Uy, T0, starts)
+        best = int(np.argmin(costs))
+        wb = starts[best].copy()
+        if best > 0:
             T = T0.copy()
-        for sigma, (ref, gx, gy) in zip(LEVELS, side.levels):
-            f = _blur(f_img, mask, sigma)[r.astype(int), c.astype(int)].astype(np.float64)
+        for sigma, level, steps in zip(LEVELS, side.levels, ITERATIONS):
+            f = _blur(f_img, mask, sigma)[ri, ci].astype(np.float64)
             f -= f.mean()
-            for _ in range(ITERATIONS):
+            for _ in range(steps):
                 mx = (c - T[0] - Ux @ wb).astype(np.float32)[None]  # the displaced cells (col, row)
                 my = (r - T[1] - Uy @ wb).astype(np.float32)[None]
-                rs = cv2.remap(ref, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
-                ex = cv2.remap(gx, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
-                ey = cv2.remap(gy, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
+                s3 = cv2.remap(level, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
+                rs, ex, ey = s3[:, 0], s3[:, 1], s3[:, 2]
                 mu = rs.mean()
                 rs0 = rs - mu
                 a = float(f @ rs0) / max(float(rs0 @ rs0), 1e-9)  # photometric gain (the offset: the means)
@@ -342,12 +347,14 @@ class BrowReader:
         return wb
 
     @staticmethod
-    def _mismatch(ref, f, r, c, Ux, Uy, T, w) -> float:
-        """1 - NCC of the frame's cells and the reference displaced by T + U w."""
-        rs = cv2.remap(ref, (c - T[0] - Ux @ w).astype(np.float32)[None], (r - T[1] - Uy @ w).astype(np.float32)[None],
-                       cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
-        rs -= rs.mean()
-        return 1.0 - float(f @ rs) / (np.sqrt(float(f @ f) * float(rs @ rs)) + 1e-12)
+    def _mismatch(level, f, r, c, Ux, Uy, T, W) -> np.ndarray:
+        """(len(W),) 1 - NCC of the frame's cells and the reference displaced by T + U w, for each
+        row w of W (one remap for all)."""
+        mx = (c[None] - T[0] - W @ Ux.T).astype(np.float32)
+        my = (r[None] - T[1] - W @ Uy.T).astype(np.float32)
+        rs = cv2.remap(level, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[..., 0].astype(np.float64)
+        rs -= rs.mean(1, keepdims=True)
+        return 1.0 - (rs @ f) / (np.sqrt(float(f @ f) * (rs * rs).sum(1)) + 1e-12)
 
     def eye_offsets(self) -> np.ndarray:
         """(2, 3) head metres per eye (the subject's right, then left, as track/eyes.py): the brow

@@ -11,6 +11,10 @@ up; the rest gaze is -Y, as ``performance.gaze_direction``).
 Measured on bench track's gaze render (``--only gaze``): taking the ray through the iris centre moved
 by the eye's corner misfit (detected minus projected corners) was worse (12.5 vs 11.2 degrees), so
 the ray goes through the detected centre; the two eyes' gazes are averaged (the eyes turn together).
+The pose follows the lids when they follow a vertical gaze, so the projected eyeball centre moves
+with the iris and the pitch is lost; the eyeball centres are moved by where the image shows the
+eyes' surroundings beyond the pose (track/brows.py: each brow patch's translation less its running
+median, ``BrowReader.eye_offsets``), which brings the pitch back (docs/method.md section 5).
 
 ARKit's eight eyeLook units are the gaze angles over GAZE_FULL_DEG (``arkit_gaze``); the head
 model's eyesLookUp / eyesLookDown for a pitch are the pitch over its own look angles (``look_weights``).
