@@ -157,3 +157,18 @@ def test_the_patch_translation_says_where_the_pose_is_off_around_the_eyes():
     off = reader.eye_offsets()
     assert (-0.0021 < off[:, 2]).all() and (off[:, 2] < -0.0007).all()
     assert np.abs(off[:, 0]).max() < 0.0006
+
+
+def test_without_a_texture_the_brows_are_read_against_the_footage_itself(brow_clip):
+    """``track --retarget``'s performer has no texture: its first frame (brows at rest) is the reference."""
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.track import template_model, track_video
+
+    rendered, truth = brow_clip
+    W = np.stack([r.weights for r in track_video(rendered.video, template_model(), K=truth["K"],
+                                                 landmarker=FaceLandmarker(threads=1), brows_from_footage=True)])
+    raises = _units("browInnerUpLeft", "browInnerUpRight", "browOuterUpLeft", "browOuterUpRight")
+    downs = _units("browDownLeft", "browDownRight")
+    assert W[np.r_[6:8]][:, raises].mean() > 0.4
+    assert W[np.r_[12:14]][:, downs].mean() > 0.4
+    assert W[np.r_[0:4]][:, raises + downs].max() < 0.15

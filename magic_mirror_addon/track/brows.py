@@ -243,14 +243,17 @@ class BrowReader:
     """Per frame: the six brow weights from the image (``read``), given the frame's solved pose and
     weights. ``reset`` at a cut."""
 
-    def __init__(self, model, texture: np.ndarray, views=()):
+    def __init__(self, model, texture: np.ndarray | None, views=()):
         """``views``: the enrollment's neutral views as (gray float32, K, R, t) (the reference then is
-        theirs, the texture's only where none sees the brow)."""
+        theirs, the texture's only where none sees the brow); ``texture`` None: the views alone."""
         names = list(model.expression_names)
         self.units = brow_units(names)
         self.n = len(names)
-        gray = texture if texture.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(texture), cv2.COLOR_RGB2GRAY)
-        gray = gray.astype(np.float32)
+        if texture is None:
+            gray = np.full((8, 8), 128.0, np.float32)  # no texture: a flat reference wherever no view sees
+        else:
+            gray = texture if texture.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(texture), cv2.COLOR_RGB2GRAY)
+            gray = gray.astype(np.float32)
         V = model.neutral.astype(np.float64)
         D = model.deltas.astype(np.float64)
         lm = model.head.landmarks(model.neutral).astype(np.float64)
@@ -355,6 +358,15 @@ class BrowReader:
         rs = cv2.remap(level, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[..., 0].astype(np.float64)
         rs -= rs.mean(1, keepdims=True)
         return 1.0 - (rs @ f) / (np.sqrt(float(f @ f) * (rs * rs).sum(1)) + 1e-12)
+
+    @classmethod
+    def from_frame(cls, model, rgb: np.ndarray, R, t, K) -> "BrowReader":
+        """A reader whose reference is a frame of the footage itself at its solved pose (a model
+        without a texture, e.g. the performer of ``track --retarget``): the brows are read relative
+        to that frame, which should hold them at rest."""
+        gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
+        return cls(model, None, [(gray, np.asarray(K, np.float64), np.asarray(R, np.float64),
+                                  np.asarray(t, np.float64))])
 
     def eye_offsets(self) -> np.ndarray:
         """(2, 3) head metres per eye (the subject's right, then left, as track/eyes.py): the brow

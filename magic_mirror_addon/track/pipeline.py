@@ -146,7 +146,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                  landmarker: FaceLandmarker | None = None, params: Params | None = None, first_index: int = 0,
                  info: TrackInfo | None = None, flow: bool = False, should_cancel: Callable[[], bool] | None = None,
                  focal: float | None = None, occlusion_check: bool = True, eyes: bool = True,
-                 brows: bool = True) -> Iterator[FrameResult]:
+                 brows: bool = True, brows_from_footage: bool = False) -> Iterator[FrameResult]:
     """Track RGB frames in order (a causal stream: each result depends on past frames only, except
     that when K must be estimated the first FOCAL_FRAMES frames are held back until it is).
     ``eyes``: the lids from the iris model (face/iris.py; the mesh model barely closes them), run
@@ -154,7 +154,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
     iris model then also runs on each eye every other frame, the eyes taking turns).
     ``brows``: the six brow units read from the frame against the subject's texture (track/brows.py;
     the landmarks barely see them), when the model has a texture; the solver's own past is left as
-    it solved it."""
+    it solved it. ``brows_from_footage``: for a model without a texture, the brows' reference is the
+    first frame with a face (BrowReader.from_frame; it should hold the brows at rest)."""
     info = info if info is not None else TrackInfo()
     info.fps = fps
     lm = landmarker or FaceLandmarker(threads=1)
@@ -213,7 +214,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             return _solve(index, t, rgb, face_lm, cut, new_track, irises)
 
     def _solve(index, t, rgb, face_lm, cut, new_track=False, irises=None) -> FrameResult:
-        nonlocal last
+        nonlocal last, brow_reader
         solver = state["solver"]
         if face_lm is None:
             solver.reset()
@@ -247,6 +248,10 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             else:
                 event = "occluded" if sol.occluded > OCCLUDED_FRACTION else "residual"
         w, offsets = sol.w, None
+        if brow_reader is None and brows and brows_from_footage and rgb is not None and valid:
+            from .brows import BrowReader
+
+            brow_reader = BrowReader.from_frame(model, rgb, sol.R, sol.t, info.K)
         if brow_reader is not None and rgb is not None:
             t1 = _time.perf_counter()
             w = brow_reader.read(rgb, sol.R, sol.t, info.K, sol.w)
@@ -292,7 +297,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         if face is not None:
             face_lm = (iris.refine(rgb, face.landmarks) if iris is not None else face.landmarks)[:, :2].astype(np.float64)
             info.iris_runs = iris.runs if iris is not None else 0
-        keep = flow_term is not None or appearance is not None or brow_reader is not None
+        keep = flow_term is not None or appearance is not None or brow_reader is not None or (
+            brows and brows_from_footage)
         # this frame's iris centres and lid openness (GatedIris moves on while frames wait for K)
         irises = (iris.iris_centers.copy(), iris.openness()) if iris is not None and face is not None else None
         pending.append((index, t, rgb if keep else None, face_lm, cut, switched, irises))
@@ -325,7 +331,7 @@ def track_video(path: Path | str, model: TrackModel, *, start: float | None = No
                 K: np.ndarray | None = None, landmarker: FaceLandmarker | None = None, params: Params | None = None,
                 info: TrackInfo | None = None, flow: bool = False, focal: float | None = None,
                 should_cancel: Callable[[], bool] | None = None, eyes: bool = True,
-                brows: bool = True) -> Iterator[FrameResult]:
+                brows: bool = True, brows_from_footage: bool = False) -> Iterator[FrameResult]:
     """Stream a video file's frames (from ``start`` to ``end`` seconds) through :func:`track_frames`.
 
     A video that stops before its reported length raises TrackError after the frames it read were
@@ -354,7 +360,7 @@ def track_video(path: Path | str, model: TrackModel, *, start: float | None = No
 
     yield from track_frames(selected(), model, fps, K=K, landmarker=landmarker, params=params, first_index=i0,
                             info=info, flow=flow, should_cancel=should_cancel, focal=focal, eyes=eyes,
-                            brows=brows)
+                            brows=brows, brows_from_footage=brows_from_footage)
     if info.frames_expected and info.frames_read < info.frames_expected - 1:
         info.stopped_early = (f"{path}: the video stopped at frame {i0 + info.frames_read} of {i0 + info.frames_expected} "
                               "(truncated or damaged); the frames before it were kept")
