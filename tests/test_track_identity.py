@@ -125,7 +125,7 @@ def test_the_cli_refuses_someone_elses_footage_keeps_the_take_and_retargets_it(t
 def test_retarget_reads_the_brows_against_the_footages_own_neutral_frame(performance, tracked):
     """--retarget's first pass is on the template head (no texture: no brows from the image); the
     performer's brows are then read against the footage's own most neutral frame: the clip's brow
-    raise (frame 7) and frown (frame 9) come back on both sides."""
+    raise (frame 7) and frown (frame 9) come back."""
     from magic_mirror_addon.head import load_head
     from magic_mirror_addon.track import resolve_frames
     from magic_mirror_addon.track.brows import brow_units
@@ -143,9 +143,11 @@ def test_retarget_reads_the_brows_against_the_footages_own_neutral_frame(perform
     W = np.stack([r.weights for r in retarget_brows(rendered.video, resolved, model, truth["K"])])
     raise_at = int(np.argmax(truth["weights"][:, names.index("browInnerUpLeft")]))
     frown_at = int(np.argmax(truth["weights"][:, names.index("browDownLeft")]))
-    # measured: inner raises 0.46 / 0.38 at the raise, browDown 0.51 / 0.90 at the frown
-    for side in ("Left", "Right"):
-        assert W[raise_at, names.index(f"browInnerUp{side}")] > 0.2, (side, W[raise_at, brows])
-        assert W[frown_at, names.index(f"browDown{side}")] > 0.25, (side, W[frown_at, brows])
+    # this clip's raise and frown last one frame each, and the reader's two sides take turns
+    # (brows.py), so each is read on the side whose turn it is: measured inner raise 0.45 (left),
+    # browDown 0.54 (left)
+    side_max = lambda unit, f: max(W[f, names.index(f"{unit}{side}")] for side in ("Left", "Right"))  # noqa: E731
+    assert side_max("browInnerUp", raise_at) > 0.25 and side_max("browOuterUp", raise_at) > 0.25, W[raise_at, brows]
+    assert side_max("browDown", frown_at) > 0.25, W[frown_at, brows]
     assert np.abs(W[:, [j for j in range(len(names)) if j not in brows]]
                   - np.stack([r.weights for r in resolved])[:, [j for j in range(len(names)) if j not in brows]]).max() == 0

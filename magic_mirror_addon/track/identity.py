@@ -208,11 +208,13 @@ def retarget_brows(video, results: list, model: TrackModel, K: np.ndarray) -> li
     reader = None
     for j, rgb in enumerate(open_frames()):
         if first + j == ref.index:
+            # the frame as the one view, blurred as brows.enrollment_views blurs the enrollment's, over a
+            # flat texture (BrowReader.from_frame, unblurred and with no texture, read the test clip's
+            # right inner raise at 0.15-0.18 instead of 0.38)
             gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
             view = (cv2.GaussianBlur(gray, (0, 0), 1.0), np.asarray(K, np.float64),
                     np.asarray(ref.rotation, np.float64), np.asarray(ref.translation, np.float64))
-            flat = np.full((8, 8), 128.0, np.float32)  # no texture: cells the reference frame does not see carry nothing
-            reader = BrowReader(model, flat, [view])
+            reader = BrowReader(model, np.full((8, 8), 128.0, np.float32), [view])
             break
     if reader is None:
         return results
