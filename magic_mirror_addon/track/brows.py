@@ -51,6 +51,10 @@ T_FRAMES = 300
 Z_BELOW, Z_ABOVE = 0.004, 0.001  # m: the grid from below the eye corners to just above the raises' areas
 START_STEPS = (0.5, 1.0)  # the single-unit starts tried (weight units)
 EDGE = 0.006  # m: grid cells nearer than this to a vertex outside the face (hairline, scalp) are not used
+# the take's own rest: each brow weight less the running median of its past reads (over BASELINE_FRAMES,
+# once BASELINE_MIN are seen): a constant offset between the reference and the footage (lit or
+# posed otherwise) is not a raise held through the take; brows rest most of a take
+BASELINE_MIN, BASELINE_FRAMES = 15, 300
 EVERY = 2  # each side is read every EVERY frames, the sides taking turns (held in between)
 SIDES = ("Left", "Right")  # the subject's left (+X) and right
 LID_UNITS = ("eyeBlink", "eyeSquint", "eyeWide", "eyesLook")
@@ -248,6 +252,7 @@ class BrowReader:
         theirs, the texture's only where none sees the brow); ``texture`` None: the views alone."""
         names = list(model.expression_names)
         self.units = brow_units(names)
+        self.brow_index = np.array([k for ks in self.units.values() for k in ks])
         self.n = len(names)
         if texture is None:
             gray = np.full((8, 8), 128.0, np.float32)  # no texture: a flat reference wherever no view sees
@@ -276,6 +281,7 @@ class BrowReader:
         self.frame = 0
         self.shift = {s: np.zeros(2) for s in self.sides}
         self.shifts: dict[str, list[np.ndarray]] = {s: [] for s in self.sides}
+        self.reads: list[np.ndarray] = []  # the brow weights as read, for the take's rest (BASELINE_*)
 
     def _patch(self, gray, side: _Side, R, t, K, w):
         X = (side.a + side.b @ w[side.others]) @ R.T + t
@@ -393,4 +399,9 @@ class BrowReader:
                 v = self.solve_side(gray, side, R, t, K, w, key)
             out[side.units] = self.last[side.units] if v is None else v
         self.last = out.copy()
+        ks = self.brow_index
+        self.reads.append(out[ks].copy())
+        del self.reads[:-BASELINE_FRAMES]
+        if len(self.reads) >= BASELINE_MIN:
+            out[ks] = np.clip(out[ks] - np.median(np.array(self.reads), 0), 0.0, 1.0)
         return out
