@@ -172,3 +172,40 @@ def test_without_a_texture_the_brows_are_read_against_the_footage_itself(brow_cl
     assert W[np.r_[6:8]][:, raises].mean() > 0.4
     assert W[np.r_[12:14]][:, downs].mean() > 0.4
     assert W[np.r_[0:4]][:, raises + downs].max() < 0.15
+
+
+def test_a_raise_held_through_the_take_becomes_its_rest():
+    """The take's own rest (brows.BASELINE_MIN): a constant raise is read as a raise at first, then,
+    once enough frames are seen, as the take's rest (a constant offset between the reference and
+    the footage must not stay a raise through a real take)."""
+    import cv2
+
+    from magic_mirror_addon.camera import intrinsics
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import template_model
+    from magic_mirror_addon.track.brows import BASELINE_MIN, BrowReader, brow_units
+    from magic_mirror_addon.track.flow import FlowTerm
+    from magic_mirror_addon.track.solve import Solution
+    from magic_mirror_dev.subjects import astronaut_texture
+
+    head = load_head()
+    tex = astronaut_texture(head, 1024)
+    model = template_model(head, texture=tex)
+    names = list(model.expression_names)
+    n = len(names)
+    K = intrinsics(700.0, 320, 320)
+    R = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+    t = np.array([0.0, -0.01, 0.45]) - R @ model.neutral.mean(0)
+    units = brow_units(names)
+    w = np.zeros(n)
+    for s in units.values():
+        w[s[1:]] = 0.7
+    img, mask, _, _, _ = FlowTerm(model, tex).render(Solution(R, t, w, 0.0, 0.0, np.zeros((468, 2))), K,
+                                                      (0, 0, 320, 320), 1.0)
+    rgb = np.repeat(np.where(mask, img, 90.0).astype(np.uint8)[..., None], 3, 2)
+    reader = BrowReader(model, tex)
+    raises = [k for s in units.values() for k in s[1:]]
+    reads = [reader.read(rgb, R, t, K, np.zeros(n))[raises].mean() for _ in range(BASELINE_MIN + 3)]
+    assert reads[0] > 0.4
+    assert min(reads[:BASELINE_MIN - 1]) > 0.15  # T's median takes part of a held raise over (method.md 5)
+    assert max(reads[BASELINE_MIN:]) < 0.1
