@@ -20,7 +20,10 @@ offset: shading, exposure), solved per side for T and (browDown, browInnerUp, br
 Gauss-Newton on the high-passed gray values (Lucas-Kanade with a deformation basis), coarse to
 fine, the weights boxed to [0, 1] with an L1 weight that makes their threshold TAU weight units
 (as the lids' refit, solve.Solver._eye_refit). The cells the lids move are left out (a blink the
-solve misreads would move them), so T is pinned by the parts no brow unit moves.
+solve misreads would move them), so T is pinned by the parts no brow unit moves. Each weight is
+then read less the running median of its past reads (the take's own rest), and T's deviation from
+its running median (the pose's error around the eye) moves the eyeballs for the gaze
+(``eye_offsets``, track/eyes.py). docs/method.md section 5 has the measurements.
 """
 
 from __future__ import annotations
@@ -31,7 +34,6 @@ import numpy as np
 from ..camera import pixels
 from ..mesh.geometry import vertex_normals
 from ..texture.raster import rasterize
-from .solve import box_qp
 
 CELL = 0.0013  # m: grid cell on the neutral's frontal projection
 MARGIN = 0.006  # m: the reference reaches this far beyond the grid (the largest displacement read)
@@ -236,7 +238,7 @@ class _Side:
             mx.ravel()[cells], my.ravel()[cells] = p[:, 0], p[:, 1]
             mask = np.zeros((H, W), bool)
             mask.ravel()[cells] = vis
-            patch = cv2.remap(gray, mx, my, cv2.INTER_AREA if False else cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            patch = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             hp = _highpass(patch, mask, HIGHPASS)
             acc += np.where(mask, hp, 0.0)
             cnt += mask
@@ -304,7 +306,6 @@ class BrowReader:
         if vis.mean() < MIN_VISIBLE:
             return None
         r, c = side.rows[vis], side.cols[vis]
-        U = side.U[vis]  # (n, 3, 2)
         Ux, Uy = side.Ux[vis], side.Uy[vis]
         T = self.shift[key].copy()
         past = self.shifts[key]
