@@ -20,7 +20,10 @@ offset: shading, exposure), solved per side for T and (browDown, browInnerUp, br
 Gauss-Newton on the high-passed gray values (Lucas-Kanade with a deformation basis), coarse to
 fine, the weights boxed to [0, 1] with an L1 weight that makes their threshold TAU weight units
 (as the lids' refit, solve.Solver._eye_refit). The cells the lids move are left out (a blink the
-solve misreads would move them), so T is pinned by the parts no brow unit moves.
+solve misreads would move them), so T is pinned by the parts no brow unit moves. Each weight is
+then read less the running median of its past reads (the take's own rest), and T's deviation from
+its running median (the pose's error around the eye) moves the eyeballs for the gaze
+(``eye_offsets``, track/eyes.py). docs/method.md section 5 has the measurements.
 """
 
 from __future__ import annotations
@@ -31,7 +34,6 @@ import numpy as np
 from ..camera import pixels
 from ..mesh.geometry import vertex_normals
 from ..texture.raster import rasterize
-from .solve import box_qp
 
 CELL = 0.0013  # m: grid cell on the neutral's frontal projection
 MARGIN = 0.006  # m: the reference reaches this far beyond the grid (the largest displacement read)
@@ -51,6 +53,10 @@ T_FRAMES = 300
 Z_BELOW, Z_ABOVE = 0.004, 0.001  # m: the grid from below the eye corners to just above the raises' areas
 START_STEPS = (0.5, 1.0)  # the single-unit starts tried (weight units)
 EDGE = 0.006  # m: grid cells nearer than this to a vertex outside the face (hairline, scalp) are not used
+# the take's own rest: each brow weight less the running median of its past reads (over BASELINE_FRAMES,
+# once BASELINE_MIN are seen): a constant offset between the reference and the footage (lit or
+# posed otherwise) is not a raise held through the take; brows rest most of a take
+BASELINE_MIN, BASELINE_FRAMES = 15, 300
 EVERY = 2  # each side is read every EVERY frames, the sides taking turns (held in between)
 SIDES = ("Left", "Right")  # the subject's left (+X) and right
 LID_UNITS = ("eyeBlink", "eyeSquint", "eyeWide", "eyesLook")
@@ -232,7 +238,7 @@ class _Side:
             mx.ravel()[cells], my.ravel()[cells] = p[:, 0], p[:, 1]
             mask = np.zeros((H, W), bool)
             mask.ravel()[cells] = vis
-            patch = cv2.remap(gray, mx, my, cv2.INTER_AREA if False else cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            patch = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             hp = _highpass(patch, mask, HIGHPASS)
             acc += np.where(mask, hp, 0.0)
             cnt += mask
@@ -248,6 +254,7 @@ class BrowReader:
         theirs, the texture's only where none sees the brow); ``texture`` None: the views alone."""
         names = list(model.expression_names)
         self.units = brow_units(names)
+        self.brow_index = np.array([k for ks in self.units.values() for k in ks])
         self.n = len(names)
         if texture is None:
             gray = np.full((8, 8), 128.0, np.float32)  # no texture: a flat reference wherever no view sees
@@ -276,6 +283,7 @@ class BrowReader:
         self.frame = 0
         self.shift = {s: np.zeros(2) for s in self.sides}
         self.shifts: dict[str, list[np.ndarray]] = {s: [] for s in self.sides}
+        self.reads: list[np.ndarray] = []  # the brow weights as read, for the take's rest (BASELINE_*)
 
     def _patch(self, gray, side: _Side, R, t, K, w):
         X = (side.a + side.b @ w[side.others]) @ R.T + t
@@ -298,7 +306,6 @@ class BrowReader:
         if vis.mean() < MIN_VISIBLE:
             return None
         r, c = side.rows[vis], side.cols[vis]
-        U = side.U[vis]  # (n, 3, 2)
         Ux, Uy = side.Ux[vis], side.Uy[vis]
         T = self.shift[key].copy()
         past = self.shifts[key]
@@ -393,4 +400,9 @@ class BrowReader:
                 v = self.solve_side(gray, side, R, t, K, w, key)
             out[side.units] = self.last[side.units] if v is None else v
         self.last = out.copy()
+        ks = self.brow_index
+        self.reads.append(out[ks].copy())
+        del self.reads[:-BASELINE_FRAMES]
+        if len(self.reads) >= BASELINE_MIN:
+            out[ks] = np.clip(out[ks] - np.median(np.array(self.reads), 0), 0.0, 1.0)
         return out
