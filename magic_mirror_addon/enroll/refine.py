@@ -123,6 +123,19 @@ def _remap(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return out.ravel()[: len(flat)].reshape(shp)
 
 
+def _remap_xy(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a single-channel image at float32 pixel coordinates x, y (same shape)."""
+    shp = x.shape
+    n = x.size
+    rows = int(np.ceil(n / 1024))
+    mx = np.zeros(rows * 1024, np.float32)
+    my = np.zeros(rows * 1024, np.float32)
+    mx[:n], my[:n] = x.ravel(), y.ravel()
+    out = cv2.remap(img, mx.reshape(rows, 1024), my.reshape(rows, 1024), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.ravel()[:n].reshape(shp)
+
+
 def _normalise(s: np.ndarray):
     m = s.mean(-1, keepdims=True)
     sd = np.sqrt(((s - m) ** 2).mean(-1, keepdims=True)) + 1e-4
@@ -413,8 +426,8 @@ def offset_inliers(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
 
 def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray, cameras: list[Camera],
                  images: list[np.ndarray], ids: np.ndarray, offsets: np.ndarray, blur: float, step_px: float,
-                 greys: list[np.ndarray] | None = None, visibility: tuple | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 greys: list[np.ndarray] | None = None, visibility: tuple | None = None,
+                 blurred: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Multi-view photo consistency along the normals (a plane sweep, Collins 1996, per vertex):
     for each vertex the offset h in ``offsets`` (m) along its normal whose tangent-plane patch
     (PATCH x PATCH, ``step_px`` px apart in the reference view at 1024 px) has the highest
@@ -424,6 +437,7 @@ def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarra
     Unlike eq:correspondence + triangulation, the unknown is the one number the Laplacian
     deformation uses (the offset along the normal) and every view votes on it at once.
     ``visibility``: (vis (N, M), cos (N, M)) from :func:`sweep_visibility`, else computed here.
+    ``blurred``: the grey images already blurred by ``blur`` (:func:`blurred_greys`), else blurred here.
     Returns (h (M,), best score (M,), ok (M,): seen by >= 2 views, textured, peak inside the range)."""
     P = vertices[ids].astype(np.float64)
     n = normals[ids].astype(np.float64)
@@ -434,17 +448,27 @@ def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarra
     g = np.arange(PATCH) - (PATCH - 1) / 2.0
     ga, gb = [a.ravel() for a in np.meshgrid(g, g)]
     res = np.array([max(c.width, c.height) / 1024.0 for c in cameras])
-    greys = greys if greys is not None else [_grey(im) for im in images]
-    ims = [cv2.GaussianBlur(gr, (0, 0), blur * res[j]) for j, gr in enumerate(greys)]
+    if blurred is None:
+        greys = greys if greys is not None else [_grey(im) for im in images]
+        blurred = blurred_greys(greys, cameras, blur)
+    ims = blurred
     z_ref = np.stack([c.to_camera(P)[:, 2] for c in cameras])[ref, np.arange(M)]
     f_ref = np.array([c.K[0, 0] for c in cameras])[ref]
     hstep = step_px * res[ref] * z_ref / f_ref
-    X = (P[:, None, None] + offsets[None, :, None, None] * n[:, None, None]
-         + hstep[:, None, None, None] * (ga[None, None, :, None] * t1[:, None, None] + gb[None, None, :, None] * t2[:, None, None]))
+    off32 = np.asarray(offsets, np.float32)[None, :, None, None]
+    g32 = np.stack([ga, gb], 1).astype(np.float32)                      # (Q, 2)
 
     def patches(j: int, sel: np.ndarray):
-        uv = cameras[j].project(X[sel].reshape(-1, 3)).reshape(len(sel), S, Q, 2)
-        smp = _remap(ims[j], uv)
+        # X(h, q) = P + h n + hstep (ga_q t1 + gb_q t2) is affine in (h, ga, gb), so its homogeneous
+        # projection K (R X + t) is one base point plus three per-vertex directions: summed in float32
+        # over (vertex, offset, patch sample) instead of projecting the (M, S, Q, 3) points
+        KR = cameras[j].K @ cameras[j].R
+        base = (P[sel] @ KR.T + cameras[j].K @ cameras[j].t).astype(np.float32)         # (m, 3)
+        along = (n[sel] @ KR.T).astype(np.float32)
+        across = np.stack([(hstep[sel, None] * t1[sel]) @ KR.T, (hstep[sel, None] * t2[sel]) @ KR.T], 1)
+        patch = np.einsum("qk,mkc->mqc", g32, across.astype(np.float32))                 # (m, Q, 3)
+        hom = base[:, None, None] + off32 * along[:, None, None] + patch[:, None]        # (m, S, Q, 3)
+        smp = _remap_xy(ims[j], hom[..., 0] / hom[..., 2], hom[..., 1] / hom[..., 2])
         zn, _, sd = _normalise(smp)
         return zn, sd[..., 0]
 
@@ -474,6 +498,11 @@ def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarra
     return h, score[r_, k], ok
 
 
+def blurred_greys(greys: list[np.ndarray], cameras: list[Camera], blur: float) -> list[np.ndarray]:
+    """The grey images blurred by ``blur`` px at 1024 px (scaled with each view's resolution)."""
+    return [cv2.GaussianBlur(g, (0, 0), blur * max(c.width, c.height) / 1024.0) for g, c in zip(greys, cameras)]
+
+
 def sweep_visibility(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray, cameras: list[Camera],
                      ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(vis (N, M), cos (N, M)): which views see the vertices ``ids`` well enough to vote in the sweep."""
@@ -495,6 +524,7 @@ def sweep_refine(vertices: np.ndarray, triangles: np.ndarray, cameras: list[Came
     Returns (vertices, handle ids, stats)."""
     v = np.asarray(vertices, np.float64)
     greys = [_grey(im) for im in images]
+    blurred = {blur: blurred_greys(greys, cameras, blur) for blur, _ in LEVELS}  # once for every round
     handles = np.zeros(0, int)
     stats = {}
     for rnd in range(SWEEP_ROUNDS):
@@ -505,7 +535,7 @@ def sweep_refine(vertices: np.ndarray, triangles: np.ndarray, cameras: list[Came
             vv = v.copy()
             vv[ids] += h[:, None] * nrm[ids]
             dh, score, good = normal_sweep(vv, nrm, triangles, cameras, images, ids, np.linspace(lo, hi, count),
-                                           blur, step, greys)
+                                           blur, step, greys, blurred=blurred[blur])
             h += dh
             ok &= good
         ok &= score > SWEEP_MIN_SCORE
