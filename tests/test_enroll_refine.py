@@ -113,3 +113,36 @@ def test_unfold_takes_a_fold_back_and_leaves_the_rest(head):
     assert np.linalg.norm(out[v] - base[v]) > 0  # taken back toward the coarse shape, not reset wholesale
     unchanged, none = unfold(base, base, tri)
     assert none == 0 and np.allclose(unchanged, base, atol=1e-6)
+
+
+def test_relayout_puts_the_vertices_where_the_identity_model_lays_out_the_surface(head):
+    """The true surface of a sampled identity, but carrying the mean head's layout (each mean-head
+    vertex moved onto it along its normal, as the sweep moves vertices): refine.relayout keeps the
+    surface and moves the vertices toward the ones of the true identity (which point of the face
+    each stands for), starting from the mean identity."""
+    from scipy.spatial import cKDTree
+
+    from magic_mirror_addon.enroll.refine import deform_to_points, relayout
+
+    rng = np.random.default_rng(5)
+    alpha = rng.normal(size=len(head.identity_sigma)) * 1.5 * head.identity_sigma
+    truth = identity_shape(head, alpha).astype(np.float64)
+    face = np.flatnonzero(head.groups["face"])
+    tris = head.triangles[head.groups["face"][head.triangles].all(1)]
+    b = np.array([[i, j, 6 - i - j] for i in range(7) for j in range(7 - i)], float) / 6.0
+    dense = np.einsum("sk,tkc->tsc", b, truth[tris]).reshape(-1, 3)
+    mean = head.vertices.astype(np.float64)
+    _, nn = cKDTree(dense).query(mean[face])
+    wrong_layout = deform_to_points(mean.astype(np.float32), head.triangles, face, dense[nn],
+                                    adjacency(head.triangles, head.n_vertices), smooth_iters=0).astype(np.float64)
+    out = relayout(head, wrong_layout, np.zeros(len(alpha))).astype(np.float64)
+
+    def vertex_mm(v):
+        return 1000 * np.linalg.norm(v[face] - truth[face], axis=1).mean()
+
+    def surface_mm(v):
+        return 1000 * cKDTree(dense).query(v[face])[0].mean()
+
+    assert vertex_mm(out) < 0.75 * vertex_mm(wrong_layout), (vertex_mm(out), vertex_mm(wrong_layout))  # 3.3 -> 2.1 mm
+    # still on the surface, as closely as the soft handles of the deformation put the input there (0.6 mm)
+    assert surface_mm(out) < surface_mm(wrong_layout) + 0.15, (surface_mm(out), surface_mm(wrong_layout))

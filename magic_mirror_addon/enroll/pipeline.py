@@ -341,15 +341,27 @@ def refinement_accepted(coarse_nme: np.ndarray, refined_nme: np.ndarray,
 
 
 def guarded_refinement(head, coarse, ref, obs: list[ViewObservation], coarse_nme: np.ndarray):
-    """The refined shape the guard allows: the points alone (ref.vertices), then with a landmark
-    weight (refine.landmark_deform) for the views the guard refuses, LANDMARK_WEIGHT_START doubled
-    each round, LANDMARK_ROUNDS solves at most; the last one at the largest share that passes
-    (limit_refinement). Returns (vertices, cameras, NME per view, share, landmark weight per view)."""
-    from .refine import LANDMARK_ROUNDS, LANDMARK_WEIGHT_START, landmark_deform
+    """The refined shape the guard allows. First the refined surface with its vertices laid out
+    again by the identity model (refine.relayout), its landmark term at RELAYOUT_LANDMARK_WEIGHTS
+    in turn, the first that the guard passes in full. Else the points alone (ref.vertices), then
+    with a landmark weight (refine.landmark_deform) for the views the guard refuses,
+    LANDMARK_WEIGHT_START times LANDMARK_WEIGHT_STEP each round, LANDMARK_ROUNDS solves at most;
+    the last one at the largest share that passes (limit_refinement). Returns (vertices, cameras,
+    NME per view, share, landmark weight per view, relayout landmark weight or None)."""
+    from . import refine as rf
+    from .refine import landmark_deform, relayout
 
+    if len(ref.point_ids) >= 20:
+        posed = repose_to_landmarks(head, ref.vertices, ref.cameras, obs)
+        for wl in RELAYOUT_LANDMARK_WEIGHTS:
+            cand = relayout(head, ref.vertices, coarse.identity, posed, obs, landmark_weight=wl)
+            vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras, cand,
+                                                                     ref.cameras, obs, coarse_nme, (1.0,))
+            if refinement_accepted(coarse_nme, refined_nme)[0]:
+                return vertices, cameras, refined_nme, scale, np.zeros(len(obs)), wl
     w = np.zeros(len(obs))
-    for k in range(LANDMARK_ROUNDS):
-        last = k == LANDMARK_ROUNDS - 1
+    for k in range(rf.LANDMARK_ROUNDS):
+        last = k == rf.LANDMARK_ROUNDS - 1
         cand = ref.vertices if not w.any() else landmark_deform(head, coarse.vertices, ref.cameras, obs,
                                                                  ref.point_ids, ref.points, landmark_weight=w)
         vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras, cand,
@@ -359,8 +371,17 @@ def guarded_refinement(head, coarse, ref, obs: list[ViewObservation], coarse_nme
         if ok or last:
             break
         for j in (worse or range(len(obs))):
-            w[j] = LANDMARK_WEIGHT_START if w[j] == 0 else 2.0 * w[j]
-    return vertices, cameras, refined_nme, scale, w
+            w[j] = rf.LANDMARK_WEIGHT_START if w[j] == 0 else rf.LANDMARK_WEIGHT_STEP * w[j]
+    return vertices, cameras, refined_nme, scale, w, None
+
+
+# refine.relayout's landmark weight w_l, tried in turn. On the tuning subjects 3-5 of `bench enroll`
+# the ground-truth mesh itself fits the detected landmarks 1.4-2.6x worse than the coarse fit (true
+# or re-posed cameras), so the layout the surface alone asks for (w_l = 0) never passed the guard;
+# 0.3 passed on subject 4 (1.106 -> 1.052 mm), on 3 and 5 nothing passed (1, 3 neither). Heavier
+# weights pull the layout toward the detector's landmarks, which cost surface error (subject 3:
+# sliding the refined mesh onto them, 1.74 -> 1.88 mm at 1.5, 2.03 at 10), so they are not tried.
+RELAYOUT_LANDMARK_WEIGHTS = (0.3,)
 
 
 def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, sources: list[str]):
@@ -383,8 +404,9 @@ def _refine(run: _Run, head, coarse, obs: list[ViewObservation], refine: bool, s
                                 "(blurry, textureless or very different photos?): the shape is the coarse fit")
         coarse_nme = reprojection_nme(head, coarse.vertices, coarse.cameras, obs)
         if ref.stats.get("points", 0):
-            vertices, cameras, refined_nme, scale, w = guarded_refinement(head, coarse, ref, obs, coarse_nme)
+            vertices, cameras, refined_nme, scale, w, wl = guarded_refinement(head, coarse, ref, obs, coarse_nme)
             ref.stats["landmark_weight"] = [round(float(x), 3) for x in w]
+            ref.stats["relayout_landmark_weight"] = wl
             vertices, ref.stats["unfolded_triangles"] = unfold(vertices, coarse.vertices, head.triangles)
             refined_nme = reprojection_nme(head, vertices, cameras, obs)
         else:

@@ -40,6 +40,11 @@
    that the refined shape keeps the detected landmarks (the refinement guard in pipeline.py
    refuses a shape that fits them worse than the coarse fit); the pipeline gives the landmarks a
    weight only in the views the guard refuses (pipeline.guarded_refinement).
+6. :func:`relayout` -- the sweep moves vertices along their normals only, so which point of the
+   face each vertex stands for stays the coarse fit's; the identity model is fitted to the refined
+   surface (point-to-plane ICP with the identity prior and a light landmark term) and moved onto it
+   again, so the vertices are laid out as the identity model lays out that surface. The pipeline
+   tries it first (pipeline.guarded_refinement) and keeps it when the guard passes it in full.
 The face region refined is the head's ``face`` group less the REFINE_EYE_RINGS rings around the eye
 holes (left to the lid fit, enroll/eyes.py); the eye region's 700 dense vertices were left to the
 coarse fit before (true offsets on every face vertex but those: 1.09 mm; with them 0.69).
@@ -83,6 +88,7 @@ LANDMARK_WEIGHT = 1.5               # landmark_deform: w_l against the handles' 
 # solves: the detector's landmarks are biased toward an average face, so the least weight the
 # guard allows keeps most of what the photos show
 LANDMARK_WEIGHT_START = 0.25
+LANDMARK_WEIGHT_STEP = 2.0
 LANDMARK_ROUNDS = 6
 REFINE_EYE_RINGS = 2                # face vertices this many edges or fewer from an eye hole are left to the lid fit
 REFINE_ITERATIONS = 2               # with the sweep (tuning subject 3): 1.97 mm after 1 round, 1.78 after 2 (eq:bundle recalibrates the cameras on the better mesh); with triangulated points 1 round was as good as 2-3
@@ -638,6 +644,86 @@ def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewOb
         vertices, cameras, phi = out.vertices, out.cameras, out.phi
     out.stats = dict(stats[-1], iterations=len(stats), points_per_iteration=[s.get("points", 0) for s in stats])
     return out
+
+
+RELAYOUT_LAMBDA = 3.0     # identity prior against point-to-plane residuals of RELAYOUT_NOISE (tuning subjects 3, 4, no landmark term: 1, 3, 10, 30 gave 1.20, 1.19, 1.18, 1.22 mm mean)
+RELAYOUT_NOISE = 0.001    # m, the refined surface's expected error
+RELAYOUT_ITERATIONS = 8
+
+
+@bounded
+def relayout(head, vertices: np.ndarray, identity0: np.ndarray, cameras: list[Camera] | None = None,
+             views: list[ViewObservation] | None = None, *, landmark_weight: float = 0.0,
+             lam: float = RELAYOUT_LAMBDA, iterations: int = RELAYOUT_ITERATIONS) -> np.ndarray:
+    """The refined face surface with its vertices laid out again by the identity model.
+
+    The sweep and the deformation move vertices along their normals only, so where each vertex
+    sits *on* the surface (which point of the face it stands for) stays where the coarse fit put it
+    from the landmarks and the photo term. Here the identity weights and a similarity are fitted
+    to the refined face surface (point-to-plane ICP, Chen & Medioni 1992, with the coarse fit's
+    Gaussian identity prior and, with ``landmark_weight`` > 0, its landmark term)::
+
+        E(alpha, s, R, t) = sum_i ( n_i . (s R X_i(alpha) + t - q_i) / RELAYOUT_NOISE )^2
+                          + w_l sum_j sum_l omega_l || (P_j(s R L_jl(alpha) + t) - x_jl) / (sigma_lm s_j) ||^2
+                          + lam || alpha / sigma_id ||^2
+
+    (X_i the identity shape's face vertices, q_i / n_i the nearest point of the refined surface and
+    its normal, L_jl the landmarks as the detector sees them, head.landmarks_for_view; Gauss-Newton
+    in alpha, Umeyama for the similarity, alternated), and the fitted shape is moved onto the
+    refined surface again (point-to-plane handles on every face vertex, :func:`deform_to_points`):
+    the refined shape with the identity model's layout of it. Tuning subjects 3 and 4 of `bench
+    enroll`, before the guard and the lid fit: 1.75 -> 1.34 and 1.06 -> 1.03 mm without the landmark
+    term; with w_l = 0.3 1.47 and 1.03 (the landmarks' NME rises less). Returns (V, 3) float32."""
+    from scipy.spatial import cKDTree
+
+    from ..mesh.align import umeyama
+    from ..mesh.geometry import face_normals
+    from .fit import SIGMA_LM, base_landmark_weights
+
+    face = head.groups["face"]
+    ids = np.flatnonzero(face)
+    target = np.asarray(vertices, np.float64)
+    tris = head.triangles[face[head.triangles].all(1)]
+    b = np.array([[i, j, 4 - i - j] for i in range(5) for j in range(5 - i)], float) / 4.0
+    pts = np.einsum("sk,tkc->tsc", b, target[tris]).reshape(-1, 3)      # dense samples of the surface
+    nrm = np.repeat(face_normals(target, tris), len(b), 0)
+    tree = cKDTree(pts)
+    basis = head.identity_basis.astype(np.float64)                     # (K, V, 3)
+    sig2 = head.identity_sigma.astype(np.float64) ** 2
+    mean = head.vertices.astype(np.float64)
+    use_lm = landmark_weight > 0 and cameras is not None and views is not None
+    if use_lm:
+        tri = head.triangles[head.landmark_triangles]
+        lm_basis = np.einsum("lk,nlkc->nlc", head.landmark_barycentrics.astype(np.float64), basis[:, tri])
+        if head.landmark_shape_shrink is not None:
+            lm_basis = lm_basis * (1.0 - head.landmark_shape_shrink.astype(np.float64))[None]
+        omega = base_landmark_weights(head)
+        omega = np.sqrt(landmark_weight * omega / omega.max())
+    alpha = np.asarray(identity0, np.float64).copy()
+    shape = mean + np.einsum("k,kvc->vc", alpha, basis)
+    s, R, t = umeyama(shape[ids], target[ids])
+    for _ in range(iterations):
+        v = s * shape[ids] @ R.T + t
+        _, nn = tree.query(v)
+        rs = [np.einsum("ij,ij->i", v - pts[nn], nrm[nn]) / RELAYOUT_NOISE]
+        Js = [np.einsum("ic,kic->ik", nrm[nn] @ (s * R), basis[:, ids]) / RELAYOUT_NOISE]
+        if use_lm:
+            placed = (s * shape @ R.T + t).astype(np.float32)
+            for cam, o in zip(cameras, views):
+                lm = head.landmarks_for_view(placed, cam.R, cam.t).astype(np.float64)
+                sc = omega / (SIGMA_LM * o.scale)
+                rs.append(((cam.project(lm) - o.landmarks) * sc[:, None]).ravel())
+                A = projection_jacobian(cam.to_camera(lm), cam.K) @ cam.R @ (s * R)   # (468, 2, 3)
+                Js.append((np.einsum("lac,klc->lak", A, lm_basis) * sc[:, None, None]).reshape(-1, len(alpha)))
+        r, J = np.concatenate(rs), np.vstack(Js)
+        alpha -= np.linalg.solve(J.T @ J + lam * np.diag(1.0 / sig2), J.T @ r + lam * alpha / sig2)
+        shape = mean + np.einsum("k,kvc->vc", alpha, basis)
+        _, nn = tree.query(s * shape[ids] @ R.T + t)
+        s, R, t = umeyama(shape[ids], pts[nn])
+    laid = s * shape @ R.T + t
+    _, nn = tree.query(laid[ids])
+    return deform_to_points(laid.astype(np.float32), head.triangles, ids, pts[nn], adjacency(head.triangles, len(laid)),
+                            smooth_iters=0)
 
 
 def refine_once(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
