@@ -84,12 +84,14 @@ SWEEP_MIN_SCORE = 0.8               # mean NCC a swept offset needs to become a 
 SWEEP_MIN_COS = 0.3                 # views seeing the vertex more obliquely do not vote
 LANDMARK_WEIGHT = 1.5               # landmark_deform: w_l against the handles' w_h = HANDLE_WEIGHT (10): (0.7 / 1.8 mm)^2 x 10, the points' vs the landmarks' noise
 # the enrollment starts from the points alone (w_l = 0) and gives the views the refinement guard
-# refuses a landmark weight, LANDMARK_WEIGHT_START then doubled, for at most LANDMARK_ROUNDS
+# refuses a landmark weight, LANDMARK_WEIGHT_START then x LANDMARK_WEIGHT_STEP, for at most LANDMARK_ROUNDS
 # solves: the detector's landmarks are biased toward an average face, so the least weight the
 # guard allows keeps most of what the photos show
 LANDMARK_WEIGHT_START = 0.25
-LANDMARK_WEIGHT_STEP = 2.0
-LANDMARK_ROUNDS = 6
+# x sqrt 2 a round (it was doubled): the guard's NME ratio crosses its 2 % by a hair, and a doubling then
+# costs the shape (tuning subjects 3-5: 1.414 -> 1.412 mm; subject 3's weights 1, 1 -> 0.71, 1)
+LANDMARK_WEIGHT_STEP = 2.0 ** 0.5
+LANDMARK_ROUNDS = 9                 # weights up to 0.25 x 2^3.5 = 2.8 (6 doublings reached 4; no tuning subject needed more than 1)
 REFINE_EYE_RINGS = 2                # face vertices this many edges or fewer from an eye hole are left to the lid fit
 REFINE_ITERATIONS = 2               # with the sweep (tuning subject 3): 1.97 mm after 1 round, 1.78 after 2 (eq:bundle recalibrates the cameras on the better mesh); with triangulated points 1 round was as good as 2-3
 SIGMA_LOGF_BA = 0.1                 # focal prior around the coarse fit (bench: the landmark fit underestimates f by ~15 %, eq:bundle recovers most of it)
