@@ -341,7 +341,8 @@ def refinement_accepted(coarse_nme: np.ndarray, refined_nme: np.ndarray,
 
 
 def guarded_refinement(head, coarse, ref, obs: list[ViewObservation], coarse_nme: np.ndarray):
-    """The refined shape the guard allows. First the refined surface with its vertices laid out
+    """The refined shape the guard allows, each candidate with its folds taken out first
+    (refine.unfold). First the refined surface with its vertices laid out
     again by the identity model (refine.relayout), its landmark term at RELAYOUT_LANDMARK_WEIGHTS
     in turn, the first that the guard passes in full. Else the points alone (ref.vertices), then
     with a landmark weight (refine.landmark_deform) for the views the guard refuses,
@@ -349,12 +350,18 @@ def guarded_refinement(head, coarse, ref, obs: list[ViewObservation], coarse_nme
     the last one at the largest share that passes (limit_refinement). Returns (vertices, cameras,
     NME per view, share, landmark weight per view, relayout landmark weight or None)."""
     from . import refine as rf
-    from .refine import landmark_deform, relayout
+    from .refine import landmark_deform, relayout, unfold
+
+    def unfolded(v):
+        # the folds are taken out before the guard looks (fr_obama + fr_obama2: the guard passed
+        # 3.28 / 3.15 % against 3.69 / 3.12, then unfolding 8 triangles gave 4.25 / 4.89 and the
+        # refinement fell back to the coarse fit)
+        return unfold(v, coarse.vertices, head.triangles)[0]
 
     if len(ref.point_ids) >= 20:
         posed = repose_to_landmarks(head, ref.vertices, ref.cameras, obs)
         for wl in RELAYOUT_LANDMARK_WEIGHTS:
-            cand = relayout(head, ref.vertices, coarse.identity, posed, obs, landmark_weight=wl)
+            cand = unfolded(relayout(head, ref.vertices, coarse.identity, posed, obs, landmark_weight=wl))
             vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras, cand,
                                                                      ref.cameras, obs, coarse_nme, (1.0,))
             if refinement_accepted(coarse_nme, refined_nme)[0]:
@@ -362,8 +369,8 @@ def guarded_refinement(head, coarse, ref, obs: list[ViewObservation], coarse_nme
     w = np.zeros(len(obs))
     for k in range(rf.LANDMARK_ROUNDS):
         last = k == rf.LANDMARK_ROUNDS - 1
-        cand = ref.vertices if not w.any() else landmark_deform(head, coarse.vertices, ref.cameras, obs,
-                                                                 ref.point_ids, ref.points, landmark_weight=w)
+        cand = unfolded(ref.vertices if not w.any() else landmark_deform(head, coarse.vertices, ref.cameras, obs,
+                                                                          ref.point_ids, ref.points, landmark_weight=w))
         vertices, cameras, refined_nme, scale = limit_refinement(head, coarse.vertices, coarse.cameras, cand,
                                                                  ref.cameras, obs, coarse_nme,
                                                                  REFINE_SCALES if last else (1.0,))
