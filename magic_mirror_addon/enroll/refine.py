@@ -40,6 +40,11 @@
    that the refined shape keeps the detected landmarks (the refinement guard in pipeline.py
    refuses a shape that fits them worse than the coarse fit); the pipeline gives the landmarks a
    weight only in the views the guard refuses (pipeline.guarded_refinement).
+6. :func:`relayout` -- the sweep moves vertices along their normals only, so which point of the
+   face each vertex stands for stays the coarse fit's; the identity model is fitted to the refined
+   surface (point-to-plane ICP with the identity prior and a light landmark term) and moved onto it
+   again, so the vertices are laid out as the identity model lays out that surface. The pipeline
+   tries it first (pipeline.guarded_refinement) and keeps it when the guard passes it in full.
 The face region refined is the head's ``face`` group less the REFINE_EYE_RINGS rings around the eye
 holes (left to the lid fit, enroll/eyes.py); the eye region's 700 dense vertices were left to the
 coarse fit before (true offsets on every face vertex but those: 1.09 mm; with them 0.69).
@@ -79,11 +84,14 @@ SWEEP_MIN_SCORE = 0.8               # mean NCC a swept offset needs to become a 
 SWEEP_MIN_COS = 0.3                 # views seeing the vertex more obliquely do not vote
 LANDMARK_WEIGHT = 1.5               # landmark_deform: w_l against the handles' w_h = HANDLE_WEIGHT (10): (0.7 / 1.8 mm)^2 x 10, the points' vs the landmarks' noise
 # the enrollment starts from the points alone (w_l = 0) and gives the views the refinement guard
-# refuses a landmark weight, LANDMARK_WEIGHT_START then doubled, for at most LANDMARK_ROUNDS
+# refuses a landmark weight, LANDMARK_WEIGHT_START then x LANDMARK_WEIGHT_STEP, for at most LANDMARK_ROUNDS
 # solves: the detector's landmarks are biased toward an average face, so the least weight the
 # guard allows keeps most of what the photos show
 LANDMARK_WEIGHT_START = 0.25
-LANDMARK_ROUNDS = 6
+# x sqrt 2 a round (it was doubled): the guard's NME ratio crosses its 2 % by a hair, and a doubling then
+# costs the shape (tuning subjects 3-5: 1.414 -> 1.412 mm; subject 3's weights 1, 1 -> 0.71, 1)
+LANDMARK_WEIGHT_STEP = 2.0 ** 0.5
+LANDMARK_ROUNDS = 9                 # weights up to 0.25 x 2^3.5 = 2.8 (6 doublings reached 4; no tuning subject needed more than 1)
 REFINE_EYE_RINGS = 2                # face vertices this many edges or fewer from an eye hole are left to the lid fit
 REFINE_ITERATIONS = 2               # with the sweep (tuning subject 3): 1.97 mm after 1 round, 1.78 after 2 (eq:bundle recalibrates the cameras on the better mesh); with triangulated points 1 round was as good as 2-3
 SIGMA_LOGF_BA = 0.1                 # focal prior around the coarse fit (bench: the landmark fit underestimates f by ~15 %, eq:bundle recovers most of it)
@@ -121,6 +129,19 @@ def _remap(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
     my = np.r_[flat[:, 1], np.zeros(pad, np.float32)].reshape(rows, 1024)
     out = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return out.ravel()[: len(flat)].reshape(shp)
+
+
+def _remap_xy(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a single-channel image at float32 pixel coordinates x, y (same shape)."""
+    shp = x.shape
+    n = x.size
+    rows = int(np.ceil(n / 1024))
+    mx = np.zeros(rows * 1024, np.float32)
+    my = np.zeros(rows * 1024, np.float32)
+    mx[:n], my[:n] = x.ravel(), y.ravel()
+    out = cv2.remap(img, mx.reshape(rows, 1024), my.reshape(rows, 1024), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.ravel()[:n].reshape(shp)
 
 
 def _normalise(s: np.ndarray):
@@ -413,8 +434,8 @@ def offset_inliers(vertices: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
 
 def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray, cameras: list[Camera],
                  images: list[np.ndarray], ids: np.ndarray, offsets: np.ndarray, blur: float, step_px: float,
-                 greys: list[np.ndarray] | None = None, visibility: tuple | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 greys: list[np.ndarray] | None = None, visibility: tuple | None = None,
+                 blurred: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Multi-view photo consistency along the normals (a plane sweep, Collins 1996, per vertex):
     for each vertex the offset h in ``offsets`` (m) along its normal whose tangent-plane patch
     (PATCH x PATCH, ``step_px`` px apart in the reference view at 1024 px) has the highest
@@ -424,6 +445,7 @@ def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarra
     Unlike eq:correspondence + triangulation, the unknown is the one number the Laplacian
     deformation uses (the offset along the normal) and every view votes on it at once.
     ``visibility``: (vis (N, M), cos (N, M)) from :func:`sweep_visibility`, else computed here.
+    ``blurred``: the grey images already blurred by ``blur`` (:func:`blurred_greys`), else blurred here.
     Returns (h (M,), best score (M,), ok (M,): seen by >= 2 views, textured, peak inside the range)."""
     P = vertices[ids].astype(np.float64)
     n = normals[ids].astype(np.float64)
@@ -434,17 +456,27 @@ def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarra
     g = np.arange(PATCH) - (PATCH - 1) / 2.0
     ga, gb = [a.ravel() for a in np.meshgrid(g, g)]
     res = np.array([max(c.width, c.height) / 1024.0 for c in cameras])
-    greys = greys if greys is not None else [_grey(im) for im in images]
-    ims = [cv2.GaussianBlur(gr, (0, 0), blur * res[j]) for j, gr in enumerate(greys)]
+    if blurred is None:
+        greys = greys if greys is not None else [_grey(im) for im in images]
+        blurred = blurred_greys(greys, cameras, blur)
+    ims = blurred
     z_ref = np.stack([c.to_camera(P)[:, 2] for c in cameras])[ref, np.arange(M)]
     f_ref = np.array([c.K[0, 0] for c in cameras])[ref]
     hstep = step_px * res[ref] * z_ref / f_ref
-    X = (P[:, None, None] + offsets[None, :, None, None] * n[:, None, None]
-         + hstep[:, None, None, None] * (ga[None, None, :, None] * t1[:, None, None] + gb[None, None, :, None] * t2[:, None, None]))
+    off32 = np.asarray(offsets, np.float32)[None, :, None, None]
+    g32 = np.stack([ga, gb], 1).astype(np.float32)                      # (Q, 2)
 
     def patches(j: int, sel: np.ndarray):
-        uv = cameras[j].project(X[sel].reshape(-1, 3)).reshape(len(sel), S, Q, 2)
-        smp = _remap(ims[j], uv)
+        # X(h, q) = P + h n + hstep (ga_q t1 + gb_q t2) is affine in (h, ga, gb), so its homogeneous
+        # projection K (R X + t) is one base point plus three per-vertex directions: summed in float32
+        # over (vertex, offset, patch sample) instead of projecting the (M, S, Q, 3) points
+        KR = cameras[j].K @ cameras[j].R
+        base = (P[sel] @ KR.T + cameras[j].K @ cameras[j].t).astype(np.float32)         # (m, 3)
+        along = (n[sel] @ KR.T).astype(np.float32)
+        across = np.stack([(hstep[sel, None] * t1[sel]) @ KR.T, (hstep[sel, None] * t2[sel]) @ KR.T], 1)
+        patch = np.einsum("qk,mkc->mqc", g32, across.astype(np.float32))                 # (m, Q, 3)
+        hom = base[:, None, None] + off32 * along[:, None, None] + patch[:, None]        # (m, S, Q, 3)
+        smp = _remap_xy(ims[j], hom[..., 0] / hom[..., 2], hom[..., 1] / hom[..., 2])
         zn, _, sd = _normalise(smp)
         return zn, sd[..., 0]
 
@@ -474,6 +506,11 @@ def normal_sweep(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarra
     return h, score[r_, k], ok
 
 
+def blurred_greys(greys: list[np.ndarray], cameras: list[Camera], blur: float) -> list[np.ndarray]:
+    """The grey images blurred by ``blur`` px at 1024 px (scaled with each view's resolution)."""
+    return [cv2.GaussianBlur(g, (0, 0), blur * max(c.width, c.height) / 1024.0) for g, c in zip(greys, cameras)]
+
+
 def sweep_visibility(vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray, cameras: list[Camera],
                      ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(vis (N, M), cos (N, M)): which views see the vertices ``ids`` well enough to vote in the sweep."""
@@ -495,6 +532,7 @@ def sweep_refine(vertices: np.ndarray, triangles: np.ndarray, cameras: list[Came
     Returns (vertices, handle ids, stats)."""
     v = np.asarray(vertices, np.float64)
     greys = [_grey(im) for im in images]
+    blurred = {blur: blurred_greys(greys, cameras, blur) for blur, _ in LEVELS}  # once for every round
     handles = np.zeros(0, int)
     stats = {}
     for rnd in range(SWEEP_ROUNDS):
@@ -505,7 +543,7 @@ def sweep_refine(vertices: np.ndarray, triangles: np.ndarray, cameras: list[Came
             vv = v.copy()
             vv[ids] += h[:, None] * nrm[ids]
             dh, score, good = normal_sweep(vv, nrm, triangles, cameras, images, ids, np.linspace(lo, hi, count),
-                                           blur, step, greys)
+                                           blur, step, greys, blurred=blurred[blur])
             h += dh
             ok &= good
         ok &= score > SWEEP_MIN_SCORE
@@ -608,6 +646,86 @@ def refine(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewOb
         vertices, cameras, phi = out.vertices, out.cameras, out.phi
     out.stats = dict(stats[-1], iterations=len(stats), points_per_iteration=[s.get("points", 0) for s in stats])
     return out
+
+
+RELAYOUT_LAMBDA = 3.0     # identity prior against point-to-plane residuals of RELAYOUT_NOISE (tuning subjects 3, 4, no landmark term: 1, 3, 10, 30 gave 1.20, 1.19, 1.18, 1.22 mm mean)
+RELAYOUT_NOISE = 0.001    # m, the refined surface's expected error
+RELAYOUT_ITERATIONS = 8
+
+
+@bounded
+def relayout(head, vertices: np.ndarray, identity0: np.ndarray, cameras: list[Camera] | None = None,
+             views: list[ViewObservation] | None = None, *, landmark_weight: float = 0.0,
+             lam: float = RELAYOUT_LAMBDA, iterations: int = RELAYOUT_ITERATIONS) -> np.ndarray:
+    """The refined face surface with its vertices laid out again by the identity model.
+
+    The sweep and the deformation move vertices along their normals only, so where each vertex
+    sits *on* the surface (which point of the face it stands for) stays where the coarse fit put it
+    from the landmarks and the photo term. Here the identity weights and a similarity are fitted
+    to the refined face surface (point-to-plane ICP, Chen & Medioni 1992, with the coarse fit's
+    Gaussian identity prior and, with ``landmark_weight`` > 0, its landmark term)::
+
+        E(alpha, s, R, t) = sum_i ( n_i . (s R X_i(alpha) + t - q_i) / RELAYOUT_NOISE )^2
+                          + w_l sum_j sum_l omega_l || (P_j(s R L_jl(alpha) + t) - x_jl) / (sigma_lm s_j) ||^2
+                          + lam || alpha / sigma_id ||^2
+
+    (X_i the identity shape's face vertices, q_i / n_i the nearest point of the refined surface and
+    its normal, L_jl the landmarks as the detector sees them, head.landmarks_for_view; Gauss-Newton
+    in alpha, Umeyama for the similarity, alternated), and the fitted shape is moved onto the
+    refined surface again (point-to-plane handles on every face vertex, :func:`deform_to_points`):
+    the refined shape with the identity model's layout of it. Tuning subjects 3 and 4 of `bench
+    enroll`, before the guard and the lid fit: 1.75 -> 1.34 and 1.06 -> 1.03 mm without the landmark
+    term; with w_l = 0.3 1.47 and 1.03 (the landmarks' NME rises less). Returns (V, 3) float32."""
+    from scipy.spatial import cKDTree
+
+    from ..mesh.align import umeyama
+    from ..mesh.geometry import face_normals
+    from .fit import SIGMA_LM, base_landmark_weights
+
+    face = head.groups["face"]
+    ids = np.flatnonzero(face)
+    target = np.asarray(vertices, np.float64)
+    tris = head.triangles[face[head.triangles].all(1)]
+    b = np.array([[i, j, 4 - i - j] for i in range(5) for j in range(5 - i)], float) / 4.0
+    pts = np.einsum("sk,tkc->tsc", b, target[tris]).reshape(-1, 3)      # dense samples of the surface
+    nrm = np.repeat(face_normals(target, tris), len(b), 0)
+    tree = cKDTree(pts)
+    basis = head.identity_basis.astype(np.float64)                     # (K, V, 3)
+    sig2 = head.identity_sigma.astype(np.float64) ** 2
+    mean = head.vertices.astype(np.float64)
+    use_lm = landmark_weight > 0 and cameras is not None and views is not None
+    if use_lm:
+        tri = head.triangles[head.landmark_triangles]
+        lm_basis = np.einsum("lk,nlkc->nlc", head.landmark_barycentrics.astype(np.float64), basis[:, tri])
+        if head.landmark_shape_shrink is not None:
+            lm_basis = lm_basis * (1.0 - head.landmark_shape_shrink.astype(np.float64))[None]
+        omega = base_landmark_weights(head)
+        omega = np.sqrt(landmark_weight * omega / omega.max())
+    alpha = np.asarray(identity0, np.float64).copy()
+    shape = mean + np.einsum("k,kvc->vc", alpha, basis)
+    s, R, t = umeyama(shape[ids], target[ids])
+    for _ in range(iterations):
+        v = s * shape[ids] @ R.T + t
+        _, nn = tree.query(v)
+        rs = [np.einsum("ij,ij->i", v - pts[nn], nrm[nn]) / RELAYOUT_NOISE]
+        Js = [np.einsum("ic,kic->ik", nrm[nn] @ (s * R), basis[:, ids]) / RELAYOUT_NOISE]
+        if use_lm:
+            placed = (s * shape @ R.T + t).astype(np.float32)
+            for cam, o in zip(cameras, views):
+                lm = head.landmarks_for_view(placed, cam.R, cam.t).astype(np.float64)
+                sc = omega / (SIGMA_LM * o.scale)
+                rs.append(((cam.project(lm) - o.landmarks) * sc[:, None]).ravel())
+                A = projection_jacobian(cam.to_camera(lm), cam.K) @ cam.R @ (s * R)   # (468, 2, 3)
+                Js.append((np.einsum("lac,klc->lak", A, lm_basis) * sc[:, None, None]).reshape(-1, len(alpha)))
+        r, J = np.concatenate(rs), np.vstack(Js)
+        alpha -= np.linalg.solve(J.T @ J + lam * np.diag(1.0 / sig2), J.T @ r + lam * alpha / sig2)
+        shape = mean + np.einsum("k,kvc->vc", alpha, basis)
+        _, nn = tree.query(s * shape[ids] @ R.T + t)
+        s, R, t = umeyama(shape[ids], pts[nn])
+    laid = s * shape @ R.T + t
+    _, nn = tree.query(laid[ids])
+    return deform_to_points(laid.astype(np.float32), head.triangles, ids, pts[nn], adjacency(head.triangles, len(laid)),
+                            smooth_iters=0)
 
 
 def refine_once(head, vertices: np.ndarray, cameras: list[Camera], views: list[ViewObservation],
