@@ -80,7 +80,7 @@ SHAPE_FROM_SWEEP = True             # the shape from normal_sweep (eq:bundle the
 SWEEP_RANGES = (((-0.006, 0.006, 25), (-0.001, 0.001, 11)),   # round 1: +-6 mm coarse, +-1 mm fine (m, samples)
                 ((-0.0015, 0.0015, 13), (-0.0005, 0.0005, 6)))  # later rounds
 SWEEP_ROUNDS = 2
-SWEEP_MIN_SCORE = 0.8               # mean NCC a swept offset needs to become a handle
+SWEEP_MIN_SCORE = 0.93              # mean NCC a swept offset needs to become a handle (tuning subjects 3-5, after the guard and the lid fit: 0.8 1.412 mm, 0.9 1.394, 0.93 1.386; before the guard on 3, 4: 0.95 worse)
 SWEEP_MIN_COS = 0.3                 # views seeing the vertex more obliquely do not vote
 LANDMARK_WEIGHT = 1.5               # landmark_deform: w_l against the handles' w_h = HANDLE_WEIGHT (10): (0.7 / 1.8 mm)^2 x 10, the points' vs the landmarks' noise
 # the enrollment starts from the points alone (w_l = 0) and gives the views the refinement guard
