@@ -489,7 +489,7 @@ def section_speed(args, log) -> list[Row]:
                             f"{2 * n} eyes (GatedIris); decode + landmarks "
                             f"{1000 / ref_cpu:.2f} ms, whole tracker {1000 / full_cpu:.2f} ms per frame (CPU time)"))
         os.environ.pop("MM_THREADS", None)
-        target = 100 if threads == 2 else 60
+        target = 60  # issue 17: >= 60 fps end to end at 480^2 on 2 threads (and the BRIEF: >= 60 with eyes and gaze)
         cpu = f"; from CPU time {full_cpu:.1f} fps (decode + landmarks {ref_cpu:.1f})" if threads == 1 else ""
         rows.append(Row(f"end_to_end_fps_{threads}t", full, "fps",
                         f"target >= {target}; decode + landmarks alone {ref:.1f} fps{cpu}; lp_d18 480x480, {n} frames, "
