@@ -451,12 +451,81 @@ def frame_camera(context, caricature):
     return cam
 
 
-def stage(context, caricature) -> None:
+FACTORY_LIGHT_LOCATION = (4.0762, 1.0055, 5.9039)   # the factory startup scene's point light "Light", 1000 W
+
+
+def _is_factory_light(obj) -> bool:
+    """The factory startup scene's "Light" (a 1000 W point light at its place), untouched."""
+    from mathutils import Vector
+
+    data = getattr(obj, "data", None)
+    return (obj.type == "LIGHT" and obj.name.split(".")[0] == "Light" and data.type == "POINT"
+            and abs(data.energy - 1000.0) < 1e-3
+            and (obj.matrix_world.translation - Vector(FACTORY_LIGHT_LOCATION)).length < 0.01)
+
+
+def _is_factory_cube(obj) -> bool:
+    """The factory startup scene's "Cube" (2 m, 8 vertices, at the origin), untouched."""
+    import numpy as np
+
+    if obj.type != "MESH" or obj.name.split(".")[0] != "Cube" or len(obj.data.vertices) != 8:
+        return False
+    co = np.array([obj.matrix_world @ v.co for v in obj.data.vertices])
+    return bool(np.allclose(np.abs(co), 1.0, atol=1e-4))
+
+
+def _encloses(obj, points) -> bool:
+    from mathutils import Vector
+
+    corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
+    lo = [min(c[i] for c in corners) for i in range(3)]
+    hi = [max(c[i] for c in corners) for i in range(3)]
+    return any(all(lo[i] - 1e-4 <= p[i] <= hi[i] + 1e-4 for i in range(3)) for p in points)
+
+
+def clear_view(context, points, keep=()) -> list[str]:
+    """The factory startup scene's cube and light hidden (viewport and render; kept in the file:
+    unhide them in the outliner), so the result does not depend on the startup scene: the cube
+    holds the origin, where the take camera sits, and with it the face (it shuts out the world and
+    the key light); the 1000 W light would outshine the key light. Any other mesh whose bounding
+    box holds one of ``points`` (the camera, the face) is the user's (a set, a room) and only named
+    in a warning. Objects in ``keep``, their children and the add-on's own are never touched.
+    Returns the warnings."""
+    context.view_layer.update()
+    kept = set()
+    for o in keep:
+        if o is not None:
+            kept |= {o.name} | {c.name for c in o.children_recursive}
+    hidden, enclosing = [], []
+    for o in context.scene.objects:
+        if o.name in kept or o.get(STAGE_TAG) or o.hide_render or o.get(BAKE_SOURCE) is not None:
+            continue
+        if _is_factory_light(o) or (_is_factory_cube(o) and _encloses(o, points)):
+            try:
+                o.hide_set(True)
+            except RuntimeError:   # not in the view layer
+                pass
+            o.hide_render = True
+            hidden.append(o.name)
+        elif o.type == "MESH" and _encloses(o, points):
+            enclosing.append(o.name)
+    out = []
+    if hidden:
+        out.append(f"hid the startup scene's {', '.join(repr(n) for n in hidden)} (kept; unhide in the outliner): "
+                   "the cube enclosed the camera and the face, the light would outshine the caricature's key light")
+    if enclosing:
+        out.append(f"{', '.join(repr(n) for n in enclosing)} enclose the camera or the caricature and may block its "
+                   "view or light: hide them for a clear render")
+    return out
+
+
+def stage(context, caricature) -> list[str]:
     """A light and world of the add-on's own, so the caricature renders lit whatever the scene
     held: an area key light 1 m from the face toward the scene camera (``frame_camera`` adds one
     framing the face where the scene has none),
     30 degrees up and to the side, aimed at the caricature; a neutral grey world. Made once per
-    scene and reused by later bakes; the scene's earlier world is kept (fake user)."""
+    scene and reused by later bakes; the scene's earlier world is kept (fake user). What would
+    block the view or outshine the key light is hidden (``clear_view``). Returns its warnings."""
     from mathutils import Vector
 
     scene = context.scene
@@ -495,6 +564,8 @@ def stage(context, caricature) -> None:
     if scene.world is not None and scene.world != world:
         scene.world.use_fake_user = True   # the scene's own world stays in the file
     scene.world = world
+    points = [centre] + ([cam.matrix_world.translation.copy()] if cam is not None else [])
+    return clear_view(context, points, keep=[caricature, cam, caricature.get(BAKE_SOURCE)])
 
 
 def finish(context, head, job: BakeJob, frames, bake_id):
@@ -508,7 +579,7 @@ def finish(context, head, job: BakeJob, frames, bake_id):
         Path(job.result[2].path).unlink(missing_ok=True)
         raise
     hide_source(head)
-    stage(context, obj)
+    warnings = warnings + stage(context, obj)
     obj[BAKE_TIMINGS] = {"engine_s": job.seconds, "blender_s": time.perf_counter() - t0}
     return obj, warnings
 

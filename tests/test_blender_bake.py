@@ -268,6 +268,35 @@ def test_bake_in_a_scene_without_camera_adds_one_that_frames_the_caricature(magi
     assert 0.6 < max(hi - lo) and (lo > -0.05).all() and (hi < 1.05).all(), (lo, hi)
 
 
+def test_bake_in_the_startup_scene_hides_its_cube_and_light(magic_mirror, installed_extension, subject, takes, capfd):
+    """Blender's startup scene: its 2 m cube holds the take camera (at the origin) and the face, its
+    1000 W point light would outshine the key light. Bake hides both (kept in the file) and says
+    so; a mesh of the user's own round the face is only named, never hidden."""
+    bpy = magic_mirror
+    bpy.ops.wm.read_homefile(use_factory_startup=True)
+    if installed_extension not in bpy.context.preferences.addons:
+        bpy.ops.preferences.addon_enable(module=installed_extension)
+    _, bake, _ = _ops(installed_extension)
+    assert {"Cube", "Light"} <= set(bpy.data.objects.keys())
+    room = bpy.data.meshes.new("Room")
+    room.from_pydata([(x, y, z) for x in (-4, 4) for y in (-4, 4) for z in (-3, 3)], [], [])
+    bpy.context.scene.collection.objects.link(bpy.data.objects.new("Room", room))
+    tracked = _tracked_head(bpy, installed_extension, subject, takes["tracked"])
+    capfd.readouterr()
+    assert bpy.ops.magic_mirror.bake_caricature() == {"FINISHED"}
+    out = capfd.readouterr().out
+    car = bpy.context.view_layer.objects.active
+    cube, light, user_room = (bpy.data.objects[n] for n in ("Cube", "Light", "Room"))
+    assert cube.hide_render and cube.hide_get() and light.hide_render and light.hide_get()   # hidden, kept
+    assert not user_room.hide_render and not user_room.hide_get()
+    assert "'Cube'" in out and "'Light'" in out and "'Room'" in out, out
+    assert not car.hide_render and tracked.hide_render
+    stage_lights = [o for o in bpy.context.scene.objects if o.get(bake.STAGE_TAG) == "light"]
+    assert [o.hide_render for o in stage_lights] == [False]
+    rendered = [o for o in bpy.context.scene.objects if o.type == "LIGHT" and not o.hide_render]
+    assert rendered == stage_lights   # the caricature is lit by the add-on's key light alone
+
+
 def test_caricature_changes_where_the_expression_changed_and_nowhere_else(magic_mirror, installed_extension,
                                                                            subject, takes, head):
     from magic_mirror_addon.bake import rig
