@@ -217,7 +217,7 @@ def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fr
     fleck is 0.27 on the small face). Measured: at most 0.82 (watercolour, small face), photo 0.
     Without the fleck clean-up (``clean=False``) every style but pencil and watercolour is clean by
     construction (at most 0.82, oil on the small face); those two draw a stroke for the small
-    face's pores (6.55 and 1.36) and need it."""
+    face's pores (1.91 and 1.36; pencil 6.55 before its bilateral pre-filter) and need it."""
     import cv2
     from skimage import data
 
@@ -272,3 +272,101 @@ def test_toon_is_flat_with_ink_along_the_features(enrollment_dir):
     face = face_texels(TextureGeometry.from_head(head), size)
     away = face & (cv2.dilate(ink, np.ones((25, 25), np.uint8)) == 0)
     assert np.percentile(grey(toon)[away], 5) > 0.5 * np.median(grey(plain)[away])   # no ink elsewhere
+
+
+@pytest.fixture(scope="module")
+def astronaut_view(landmarker):
+    """The astronaut's head crop at 512 (as the texture pipeline styles it) and her 468 landmarks."""
+    import cv2
+    from skimage import data
+
+    from magic_mirror_addon.caricature_texture.pipeline import head_box
+
+    src = data.astronaut()
+    x0, y0, x1, y1 = head_box(landmarker.detect(src, refine=True)[0].landmarks, src.shape[1], src.shape[0])
+    img = cv2.resize(src[y0:y1, x0:x1], (512, 512), interpolation=cv2.INTER_CUBIC)
+    return img, landmarker.detect(img, refine=True)[0].landmarks[:, :2]
+
+
+def _lab(img):
+    import cv2
+
+    return cv2.cvtColor(img, cv2.COLOR_RGB2LAB).astype(np.float64)
+
+
+def _dark_lines(img, mask, eye_d: float, levels: float = 12.0) -> np.ndarray:
+    """``mask`` pixels in long dark lines: ``levels`` (Lab L) darker than their 21-pixel median, in
+    8-connected pieces at least a quarter of the eye-corner distance long."""
+    import cv2
+
+    L = cv2.cvtColor(img, cv2.COLOR_RGB2LAB)[..., 0]
+    dark = ((L.astype(np.float64) < cv2.medianBlur(L, 21).astype(np.float64) - levels) & mask).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+    long_ = np.zeros(n, bool)
+    long_[1:] = np.maximum(stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]) >= 0.25 * eye_d
+    return long_[lab]
+
+
+def _streaks(img, photo, mask, eye_d: float) -> float:
+    """Share of ``mask`` pixels in long dark lines that the photo has not (its lines found with the
+    threshold scaled by its lightness spread over the style's, as keep_features brings the photo's
+    lightness to the style's range; grown 3 px): the lines a style drew itself."""
+    import cv2
+
+    spread = lambda x: float(_lab(x)[..., 0][mask].std())
+    lines = _dark_lines(photo, mask, eye_d, 12.0 * spread(photo) / max(spread(img), 1e-3))
+    near = cv2.dilate(lines.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    return float((_dark_lines(img, mask, eye_d) & ~near)[mask].mean())
+
+
+def test_learned_styles_keep_the_skin_colour_and_draw_no_streaks(astronaut_view):
+    """A learned style on the face: the skin's mean colour (Lab a, b) within 4 of the photo's, and
+    on the skin below the eyes away from the features (regions.face_regions) at most 4 % of the
+    pixels in long dark lines the photo has not, and at most half the network's own output's
+    (``features=False``: the floor; its streaks beside the nose and down from the eyes), which
+    also tints the skin."""
+    import cv2
+
+    from magic_mirror_addon.caricature_texture.learned import learned_styles, run_style_network
+    from magic_mirror_addon.caricature_texture.regions import face_regions
+
+    img, lm = astronaut_view
+    r = face_regions(img.shape, lm)
+    k = 2 * int(0.05 * r.eye_d) + 1   # off the oval's edge, where a 21-pixel median is half hair
+    skin = cv2.erode((r.skin & ~r.features).astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    k = 2 * int(0.15 * r.eye_d) + 1   # off the face's outline, which a style may ink
+    inner = cv2.erode(r.face.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    cheeks = skin & inner & (np.arange(img.shape[0])[:, None] > lm[[33, 263], 1].mean())   # below the eyes, beside the nose
+    smooth = cv2.bilateralFilter(img, d=9, sigmaColor=30, sigmaSpace=7)
+    ref = _lab(smooth)
+    for name, (_, _, path) in learned_styles().items():
+        ours, raw = st.stylize(img, name, landmarks=lm), run_style_network(img, path, lm, features=False)
+        tint = {k: float(np.linalg.norm(_lab(x)[skin][:, 1:].mean(0) - ref[skin][:, 1:].mean(0)))
+                for k, x in (("ours", ours), ("raw", raw))}
+        streak = {k: _streaks(x, smooth, cheeks, r.eye_d) for k, x in (("ours", ours), ("raw", raw))}
+        print(name, "skin tint", {k: round(v, 1) for k, v in tint.items()}, "streak share", {k: round(v, 3) for k, v in streak.items()})
+        assert tint["ours"] <= 4.0, (name, tint)
+        assert streak["ours"] <= 0.04 and streak["ours"] <= 0.5 * streak["raw"], (name, streak)
+
+
+def test_cartoon_inks_the_features_only_and_toon_and_cartoon_keep_the_hair_flat(astronaut_view):
+    """Cartoon with the view's landmarks: no ink on the skin away from the features (without them
+    its ink ridges drew the nose-to-mouth folds and the shading beside the nose), ink still on the
+    eyes, brows and mouth; Cartoon and Toon give the hair one tone (its lightness spread a
+    fraction of what the tone steps made of it: the scalp's stripes)."""
+    from magic_mirror_addon.caricature_texture.regions import face_regions
+
+    img, lm = astronaut_view
+    r = face_regions(img.shape, lm)
+    plain = _lab(st.stylize(img, "cartoon", landmarks=lm, line_strength=0.0))[..., 0]
+    ink = {k: plain - _lab(st.stylize(img, "cartoon", landmarks=m))[..., 0] > 25 for k, m in (("ours", lm), ("none", None))}
+    away = r.skin & ~r.features
+    print("cartoon ink on the skin away from the features", {k: round(float(v[away].mean()), 4) for k, v in ink.items()},
+          "on the features", round(float(ink["ours"][r.features].mean()), 3))
+    assert ink["ours"][away].mean() < min(0.01, 0.1 * ink["none"][away].mean())   # (the lines' soft edges)
+    assert ink["ours"][r.features & r.face].mean() > 0.05
+    hair = r.hair & (r.hair_weight > 0.99) & r.hair_band
+    for name in ("cartoon", "toon"):
+        spread = {k: float(_lab(st.stylize(img, name, landmarks=m))[..., 0][hair].std()) for k, m in (("ours", lm), ("none", None))}
+        print(name, "hair lightness spread", {k: round(v, 1) for k, v in spread.items()})
+        assert spread["ours"] < 0.3 * spread["none"], (name, spread)

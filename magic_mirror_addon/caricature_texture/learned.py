@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from ..paths import MODELS_DIR
+from .regions import face_regions
 
 STYLES_DIR = MODELS_DIR / "styles"
 MAX_SIDE = 768  # the network runs at most at this size (its strokes are sized for ~512 px faces)
@@ -28,9 +29,12 @@ def _net(path: str):
     return cv2.dnn.readNetFromONNX(path)
 
 
-def run_style_network(img: np.ndarray, path: Path | str) -> np.ndarray:
+def run_style_network(img: np.ndarray, path: Path | str, landmarks: np.ndarray | None = None,
+                      features: bool = True) -> np.ndarray:
     """One view through a style network: RGB in [0, 1], NCHW, sides a multiple of 4 (reflect
-    padding), at most MAX_SIDE; the output is resized back to the view."""
+    padding), at most MAX_SIDE; the output is resized back to the view and given the photo's
+    features and skin colour back (``keep_features``, unless ``features`` is False; ``landmarks``
+    (468, 2) px of the view)."""
     h, w = img.shape[:2]
     s = min(1.0, MAX_SIDE / max(h, w))
     work = cv2.resize(img, (max(4, int(round(w * s))), max(4, int(round(h * s)))), interpolation=cv2.INTER_AREA) if s < 1 else img
@@ -47,23 +51,55 @@ def run_style_network(img: np.ndarray, path: Path | str) -> np.ndarray:
     out = np.clip(out * 255.0 + 0.5, 0, 255).astype(np.uint8)
     if out.shape[:2] != (h, w):
         out = cv2.resize(out, (w, h), interpolation=cv2.INTER_CUBIC)
-    return keep_features(img, out)
+    return keep_features(img, out, landmarks) if features else out
 
 
 FEATURE_LIGHTNESS = 0.45  # share of the photo's (smoothed) lightness kept in a learned style
+STYLE_CHROMA = 0.5        # share of the style's own local colour variation laid on the photo's colours
+PALETTE_SHIFT = 0.5       # share of the skin's colour correction the rest of the view gets (a blue pastel stays bluish)
+STREAK_MARGIN = 8.0       # Lab L (0-255): on the skin a style's line may be this much darker than the photo's shading
 
 
-def keep_features(photo: np.ndarray, styled: np.ndarray, share: float = FEATURE_LIGHTNESS) -> np.ndarray:
-    """The network's colours and strokes with part of the photo's lightness put back (Lab L,
-    after an edge-preserving smoothing): the painting networks turn the shading under the eyes and
-    beside the nose into dark streaks and lose the eyes and mouth at face scale; the photo's
-    lightness keeps the features where they are while the style keeps its palette."""
+def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray | None = None,
+                  share: float = FEATURE_LIGHTNESS) -> np.ndarray:
+    """The network's strokes on the photo's features and skin colour (Lab, the photo after an
+    edge-preserving smoothing):
+
+    - lightness: ``share`` of the photo's (brought to the style's range, so a dark or pale style
+      stays so) mixed into the network's: the networks lose the eyes and mouth at face scale;
+    - colour: the network's a, b shifted by PALETTE_SHIFT x the difference of its mean skin colour
+      from the photo's (the hair, clothes and background keep the style's palette, moved toward
+      the skin's correction), and on the skin the
+      photo's a, b plus STYLE_CHROMA x the network's local colour variation (its a, b less their
+      blur): the palettes tinted skin grey-green, blue or orange, which reads as ill, not drawn;
+    - streaks: on the skin no darker than the style's local tone (a median of its lightness) plus the
+      photo's own local shading less STREAK_MARGIN: the networks turn the shading beside the nose
+      and under the eyes into long dark streaks; the photo's shading and the features stay.
+
+    The skin is the face less its features (``regions.face_regions`` of ``landmarks``); without
+    landmarks the whole view is treated as skin."""
     smooth = cv2.bilateralFilter(photo, d=9, sigmaColor=30, sigmaSpace=7)
     a = cv2.cvtColor(styled, cv2.COLOR_RGB2LAB).astype(np.float32)
     b = cv2.cvtColor(smooth, cv2.COLOR_RGB2LAB).astype(np.float32)
-    # the photo's lightness brought to the style's range, so a dark or pale style stays so
     lb = (b[..., 0] - b[..., 0].mean()) / max(float(b[..., 0].std()), 1e-3) * float(a[..., 0].std()) + float(a[..., 0].mean())
-    a[..., 0] = (1 - share) * a[..., 0] + share * lb
+    L = (1 - share) * a[..., 0] + share * lb
+    if landmarks is not None:
+        r = face_regions(photo.shape, landmarks)
+        inside = r.skin & ~r.features
+        skin = cv2.GaussianBlur((r.face & ~r.features).astype(np.float32), (0, 0), max(1.0, 0.05 * r.eye_d))
+    else:
+        inside = np.ones(L.shape, bool)
+        skin = np.ones(L.shape, np.float32)
+    sigma = max(2.0, max(photo.shape[:2]) / 64.0)
+    for c in (1, 2):
+        shifted = a[..., c] + PALETTE_SHIFT * float(b[..., c][inside].mean() - a[..., c][inside].mean())
+        own = b[..., c] + STYLE_CHROMA * (a[..., c] - cv2.GaussianBlur(a[..., c], (0, 0), sigma))
+        a[..., c] = shifted + skin * (own - shifted)
+    # the style's local tone plus the photo's own local shading: a line darker than that is the network's
+    k = max(3, int(round(max(photo.shape[:2]) / 24)) | 1)
+    med = lambda x: cv2.medianBlur(np.clip(x, 0, 255).astype(np.uint8), k).astype(np.float32)   # robust to the lines
+    floor = med(L) + np.minimum(lb - med(lb), 0.0) - STREAK_MARGIN
+    a[..., 0] = L + skin * np.maximum(floor - L, 0.0)
     return cv2.cvtColor(np.clip(a, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB)
 
 

@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from ..errors import MagicMirrorError
+from .regions import face_regions, flat_hair
 
 
 class StyleError(MagicMirrorError):
@@ -42,13 +43,15 @@ def _odd(x: float) -> int:
 
 
 def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width: float = 1.5,
-            line_strength: float = 1.0) -> np.ndarray:
+            line_strength: float = 1.0, landmarks: np.ndarray | None = None) -> np.ndarray:
     """Flat colours and ink lines: repeated bilateral filtering, the lightness quantized into
     ``levels`` steps (the chroma kept smooth, so skin does not posterize into coloured patches),
     the step map cleaned of blobs under ~0.1 % of the image, and ink where a difference of
     Gaussians of the smoothed lightness finds dark ridges in long connected strokes (``line_width``
     pixels at 512; ``line_strength`` 0 turns them off). No adaptive threshold: that drew every
-    pore as a fleck."""
+    pore as a fleck. With the view's ``landmarks`` (``face_regions``) the ink stays on the
+    features (the ridges beside the nose and the nose-to-mouth folds are shading, and inked they
+    read as scars) and the hair is one flat tone (``flat_hair``: quantized, it striped the scalp)."""
     s = _scale(img)
     small = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if s > 1.5 else img
     f = small.copy()
@@ -68,6 +71,9 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
     lab[..., 0] = lo + q.astype(np.float32) * step + step / 2
     for c in (1, 2):
         lab[..., c] = cv2.GaussianBlur(lab[..., c], (0, 0), 3 * s)
+    regions = face_regions(img.shape, landmarks) if landmarks is not None else None
+    if regions is not None:
+        lab = flat_hair(lab, cv2.cvtColor(f, cv2.COLOR_RGB2LAB).astype(np.float32), regions)
     out = cv2.cvtColor(np.clip(lab, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB).astype(np.float32)
     out = cv2.GaussianBlur(out, (0, 0), 0.6 * s)
     if line_strength > 0:
@@ -78,7 +84,10 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
         long_ = np.zeros(n, bool)
         extent = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
         long_[1:] = extent[1:] >= 14 * s   # strokes, not dots
-        ink = cv2.GaussianBlur(long_[lab_c].astype(np.float32), (0, 0), 0.7 * s)
+        ink = long_[lab_c]
+        if regions is not None:
+            ink &= regions.features
+        ink = cv2.GaussianBlur(ink.astype(np.float32), (0, 0), 0.7 * s)
         ink = np.clip(ink * 1.6, 0, 1) * float(np.clip(line_strength, 0, 1))
         out = out * (1.0 - 0.85 * ink[..., None])
     return np.clip(out, 0, 255).astype(np.uint8)
@@ -119,8 +128,12 @@ def oil(img: np.ndarray, brush: float = 1.0, dynamics: int = 1) -> np.ndarray:
 
 
 def pencil(img: np.ndarray, detail: float = 1.0, shade: float = 0.04, color: bool = False) -> np.ndarray:
-    """Pencil sketch (cv2.pencilSketch): grey strokes on paper, or coloured pencil."""
+    """Pencil sketch (cv2.pencilSketch of the view after a bilateral filter): grey strokes on
+    paper, or coloured pencil."""
     s = _scale(img)
+    # edge-preserving smoothing first: pencilSketch draws a stroke round every pore and grain of
+    # noise (6.55 flecks per 10k face pixels on a small face), the features survive it
+    img = cv2.bilateralFilter(img, d=_odd(5 * s), sigmaColor=30, sigmaSpace=4 * s)
     gray, colour = cv2.pencilSketch(cv2.cvtColor(img, cv2.COLOR_RGB2BGR), sigma_s=float(np.clip(30 * s * detail, 1, 200)),
                                     sigma_r=0.08, shade_factor=float(np.clip(shade, 0.0, 0.1)))
     if color:
@@ -163,15 +176,6 @@ def despeckle(img: np.ndarray, max_area: float = 40.0, dark: float = 0.85) -> np
     return out
 
 
-def _poly_mask(shape, landmarks: np.ndarray, ids, grow: float = 0.0) -> np.ndarray:
-    m = np.zeros(shape[:2], np.uint8)
-    cv2.fillPoly(m, [np.rint(np.asarray(landmarks)[list(ids), :2] * 16).astype(np.int32)], 1, shift=4)
-    if grow > 0:
-        r = int(round(grow))
-        m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-    return m > 0
-
-
 def _clean_labels(labels: np.ndarray, n: int, min_area: int, k: int) -> np.ndarray:
     """A tone map without specks: median-filtered, then every blob under ``min_area`` pixels
     merged into the middle tone."""
@@ -191,13 +195,12 @@ def toon(img: np.ndarray, landmarks: np.ndarray | None = None, shadow: float = 0
     """Face-aware flat tones (the ink lines are drawn on the fused texture from the mesh,
     caricature.feature_lines): the photo smoothed (bilateral, then mean shift), cut into regions
     from the 468 landmarks (skin: the face oval less brows, lips and eyes; lips; brows; the rest:
-    hair, ears, neck), each region flat tones (shadow, base and, with ``highlight`` > 0, a
+    ears, neck), each region flat tones (shadow, base and, with ``highlight`` > 0, a
     highlight: its darkest ``shadow`` and lightest ``highlight`` fractions of smoothed lightness; by
     default two tones, since a photo's highlights read as pale blotches), cleaned of blobs
     smaller than ~1/400 of the face), each tone one colour (the region's median chroma; the rest
-    keeps its smoothed chroma, since hair and clothes differ)."""
-    from ..head import landmark_groups as lg
-
+    keeps its smoothed chroma, since hair and clothes differ); the hair and scalp one flat tone
+    (``regions.flat_hair``: in tones it striped the scalp)."""
     s = _scale(img)
     f = img.copy()
     for _ in range(max(1, int(round(2 * flatness)))):
@@ -207,20 +210,12 @@ def toon(img: np.ndarray, landmarks: np.ndarray | None = None, shadow: float = 0
     L = cv2.GaussianBlur(lab[..., 0], (0, 0), 3.0 * s)
     h, w = img.shape[:2]
     regions = []
+    hair = None
     if landmarks is not None:
-        lm = np.asarray(landmarks, np.float64)[:, :2]
-        eye_d = float(np.linalg.norm(lm[33] - lm[263]))
-        face = _poly_mask(img.shape, lm, lg.FACE_OVAL)
-        lips = _poly_mask(img.shape, lm, lg.LIPS_OUTER) & ~_poly_mask(img.shape, lm, lg.LIPS_INNER)
-        mouth = _poly_mask(img.shape, lm, lg.LIPS_INNER)
-        brows = np.zeros((h, w), bool)
-        for b in (lg.LEFT_EYEBROW, lg.RIGHT_EYEBROW):   # lower edge outer -> inner, then the upper edge
-            brows |= _poly_mask(img.shape, lm, b[:5] + b[5:][::-1], 0.01 * eye_d)
-        eyes = _poly_mask(img.shape, lm, lg.LEFT_EYE, 0.02 * eye_d) | _poly_mask(img.shape, lm, lg.RIGHT_EYE, 0.02 * eye_d)
-        skin = face & ~lips & ~mouth & ~brows & ~eyes
-        regions = [(skin, True), (lips, True), (brows, True), (mouth | eyes, True)]
-        rest = ~face
-        min_area = max(12, int(eye_d * eye_d / 60))
+        r = face_regions(img.shape, landmarks)
+        regions = [(r.skin, True), (r.lips, True), (r.brows, True), (r.mouth | r.eyes, True)]
+        rest, hair = ~r.face & ~r.hair, r.hair
+        min_area = max(12, int(r.eye_d * r.eye_d / 60))
     else:
         rest = np.ones((h, w), bool)
         min_area = int(120 * s * s)
@@ -245,6 +240,8 @@ def toon(img: np.ndarray, landmarks: np.ndarray | None = None, shadow: float = 0
                 out[..., 1][sel], out[..., 2][sel] = ab[0], ab[1]
             else:
                 out[..., 1][sel], out[..., 2][sel] = chroma_s[sel][:, 0], chroma_s[sel][:, 1]
+    if hair is not None:
+        out = flat_hair(out, lab, r)
     rgb = cv2.cvtColor(np.clip(out, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB)
     return cv2.GaussianBlur(rgb, (0, 0), 0.7 * s)   # tone edges antialiased
 
@@ -263,12 +260,13 @@ class Style:
     params: dict = field(default_factory=dict)  # defaults of the parameters ``apply`` takes
     face_aware: bool = False  # ``apply`` takes the view's 468 landmarks (``landmarks=``), and the
     #                           fused texture gets the feature ink lines (caricature.feature_lines)
+    landmarks: bool = False   # ``apply`` takes the view's landmarks (``landmarks=``, may be None)
 
 
 BUILTIN_STYLES: dict[str, Style] = {
     s.name: s for s in (
         Style("cartoon", "Cartoon", "flat colours and ink lines", cartoon,
-              {"smoothing": 1.0, "levels": 6, "line_width": 1.5, "line_strength": 1.0}),
+              {"smoothing": 1.0, "levels": 6, "line_width": 1.5, "line_strength": 1.0}, landmarks=True),
         Style("oil", "Oil Paint", "oil paint strokes", oil, {"brush": 1.0, "dynamics": 1}),
         Style("pencil", "Pencil Sketch", "pencil strokes on paper", pencil, {"detail": 1.0, "shade": 0.04, "color": False}),
         Style("watercolour", "Watercolour", "flat washes on grainy paper", watercolour,
@@ -289,7 +287,8 @@ def available_styles() -> dict[str, Style]:
 
     out = dict(BUILTIN_STYLES)
     for name, (label, description, path) in learned_styles().items():
-        out[name] = Style(name, label, description, lambda img, _p=path: run_style_network(img, _p), {})
+        out[name] = Style(name, label, description,
+                          lambda img, landmarks=None, _p=path: run_style_network(img, _p, landmarks), {}, landmarks=True)
     return out
 
 
@@ -323,7 +322,7 @@ def stylize(img: np.ndarray, style: str | Style, strength: float = 1.0, landmark
         raise StyleError(f"style {st.name!r} has no parameter {', '.join(sorted(unknown))}; "
                          f"its parameters: {', '.join(st.params) or 'none'}")
     kw = {**st.params, **params}
-    if st.face_aware:
+    if st.face_aware or st.landmarks:
         kw["landmarks"] = landmarks
     out = st.apply(img, **kw)
     return blend(img, out, strength)
