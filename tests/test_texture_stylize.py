@@ -320,7 +320,8 @@ def _streaks(img, photo, mask, eye_d: float) -> float:
 
 
 def test_learned_styles_keep_the_skin_colour_and_draw_no_streaks(astronaut_view):
-    """A learned style on the face: the skin's mean colour (Lab a, b) within 4 of the photo's, and
+    """A learned style on the face: the skin's mean colour (Lab a, b) within 4 of the photo's and its
+    mean lightness within 6 (0-255 L: a pale style must not make a dark-skinned face pale), and
     on the skin below the eyes away from the features (regions.face_regions) at most 4 % of the
     pixels in long dark lines the photo has not, and at most half the network's own output's
     (``features=False``: the floor; its streaks beside the nose and down from the eyes), which
@@ -345,7 +346,9 @@ def test_learned_styles_keep_the_skin_colour_and_draw_no_streaks(astronaut_view)
                 for k, x in (("ours", ours), ("raw", raw))}
         streak = {k: _streaks(x, smooth, cheeks, r.eye_d) for k, x in (("ours", ours), ("raw", raw))}
         print(name, "skin tint", {k: round(v, 1) for k, v in tint.items()}, "streak share", {k: round(v, 3) for k, v in streak.items()})
-        assert tint["ours"] <= 4.0, (name, tint)
+        light = {k: float(_lab(x)[skin][:, 0].mean() - ref[skin][:, 0].mean()) for k, x in (("ours", ours), ("raw", raw))}
+        print(name, "skin lightness against the photo's", {k: round(v, 1) for k, v in light.items()})
+        assert tint["ours"] <= 4.0 and abs(light["ours"]) <= 6.0, (name, tint, light)
         assert streak["ours"] <= 0.04 and streak["ours"] <= 0.5 * streak["raw"], (name, streak)
 
 

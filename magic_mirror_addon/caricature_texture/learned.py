@@ -65,19 +65,21 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
     """The network's strokes on the photo's features and skin colour (Lab, the photo after an
     edge-preserving smoothing):
 
-    - lightness: ``share`` of the photo's (brought to the style's range, so a dark or pale style
-      stays so) mixed into the network's: the networks lose the eyes and mouth at face scale;
+    - lightness: ``share`` of the photo's (brought to the style's range) mixed into the
+      network's (the networks lose the eyes and mouth at face scale), then moved so that the skin
+      has the photo's mean skin lightness (the rest of the view PALETTE_SHIFT of that): a pale
+      style made a dark-skinned face pale, which changes who it is;
     - colour: the network's a, b shifted by PALETTE_SHIFT x the difference of its mean skin colour
       from the photo's (the hair, clothes and background keep the style's palette, moved toward
-      the skin's correction), and on the skin the
-      photo's a, b plus STYLE_CHROMA x the network's local colour variation (its a, b less their
-      blur): the palettes tinted skin grey-green, blue or orange, which reads as ill, not drawn;
+      the skin's correction), and on the face (its features too: a blue mouth corner reads as a
+      bruise) the photo's a, b plus STYLE_CHROMA x the network's local colour variation (its a, b
+      less their blur): the palettes tinted skin grey-green, blue or orange, which reads as ill;
     - streaks: on the skin no darker than the style's local tone (a median of its lightness) plus the
       photo's own local shading less STREAK_MARGIN: the networks turn the shading beside the nose
       and under the eyes into long dark streaks; the photo's shading and the features stay.
 
-    The skin is the face less its features (``regions.face_regions`` of ``landmarks``); without
-    landmarks the whole view is treated as skin."""
+    The face is the landmarks' oval, the skin the face less its features (``regions.face_regions``
+    of ``landmarks``); without landmarks the whole view is treated as skin."""
     smooth = cv2.bilateralFilter(photo, d=9, sigmaColor=30, sigmaSpace=7)
     a = cv2.cvtColor(styled, cv2.COLOR_RGB2LAB).astype(np.float32)
     b = cv2.cvtColor(smooth, cv2.COLOR_RGB2LAB).astype(np.float32)
@@ -86,18 +88,23 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
     if landmarks is not None:
         r = face_regions(photo.shape, landmarks)
         inside = r.skin & ~r.features
-        skin = cv2.GaussianBlur((r.face & ~r.features).astype(np.float32), (0, 0), max(1.0, 0.05 * r.eye_d))
+        soft = lambda m: cv2.GaussianBlur(m.astype(np.float32), (0, 0), max(1.0, 0.05 * r.eye_d))
+        face, skin = soft(r.face), soft(r.face & ~r.features)
     else:
         inside = np.ones(L.shape, bool)
-        skin = np.ones(L.shape, np.float32)
+        face = skin = np.ones(L.shape, np.float32)
     sigma = max(2.0, max(photo.shape[:2]) / 64.0)
     for c in (1, 2):
         shifted = a[..., c] + PALETTE_SHIFT * float(b[..., c][inside].mean() - a[..., c][inside].mean())
         own = b[..., c] + STYLE_CHROMA * (a[..., c] - cv2.GaussianBlur(a[..., c], (0, 0), sigma))
-        a[..., c] = shifted + skin * (own - shifted)
+        a[..., c] = shifted + face * (own - shifted)
     # the style's local tone plus the photo's own local shading: a line darker than that is the network's
     k = max(3, int(round(max(photo.shape[:2]) / 24)) | 1)
     med = lambda x: cv2.medianBlur(np.clip(x, 0, 255).astype(np.uint8), k).astype(np.float32)   # robust to the lines
+    # the skin's own lightness: a pale style on a dark-skinned face would change who it is
+    dL = float(b[..., 0][inside].mean() - L[inside].mean())
+    L = L + dL * (PALETTE_SHIFT + (1.0 - PALETTE_SHIFT) * face)
+    lb = lb + dL * (PALETTE_SHIFT + (1.0 - PALETTE_SHIFT) * face)
     floor = med(L) + np.minimum(lb - med(lb), 0.0) - STREAK_MARGIN
     a[..., 0] = L + skin * np.maximum(floor - L, 0.0)
     return cv2.cvtColor(np.clip(a, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB)
