@@ -42,6 +42,9 @@ def _odd(x: float) -> int:
     return k if k % 2 else k + 1
 
 
+SKIN_SHADOW = 0.15  # Cartoon: the skin's lightness steps go no darker than this quantile's
+
+
 def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width: float = 1.5,
             line_strength: float = 1.0, landmarks: np.ndarray | None = None) -> np.ndarray:
     """Flat colours and ink lines: repeated bilateral filtering, the lightness quantized into
@@ -51,7 +54,9 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
     pixels at 512; ``line_strength`` 0 turns them off). No adaptive threshold: that drew every
     pore as a fleck. With the view's ``landmarks`` (``face_regions``) the ink stays on the
     features (the ridges beside the nose and the nose-to-mouth folds are shading, and inked they
-    read as scars) and the hair is one flat tone (``flat_hair``: quantized, it striped the scalp)."""
+    read as scars), the skin's steps stop at its SKIN_SHADOW quantile (deeper steps drew the
+    shadow beside the nose as dark streaks) and the hair is one flat tone (``flat_hair``:
+    quantized, it striped the scalp)."""
     s = _scale(img)
     small = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if s > 1.5 else img
     f = small.copy()
@@ -67,11 +72,17 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
     lo, hi = (float(v) for v in np.percentile(L, [2, 90]))
     step = max(hi - lo, 1.0) / levels
     q = np.clip(np.floor((L - lo) / step), 0, levels - 1).astype(np.uint8)
+    regions = face_regions(img.shape, landmarks) if landmarks is not None else None
+    if regions is not None and (regions.skin & ~regions.features).sum() > 16:
+        # the skin's darkest steps are shadow beside the nose and under the eyes: drawn as tones of
+        # their own they read as dark streaks; the skin's shadow is its SKIN_SHADOW-quantile step
+        skin = regions.skin & ~regions.features
+        base = np.uint8(np.clip(np.floor((np.quantile(L[skin], SKIN_SHADOW) - lo) / step), 0, levels - 1))
+        q = np.where(skin, np.maximum(q, base), q).astype(np.uint8)
     q = _merge_small_tones(cv2.medianBlur(q, _odd(5 * s)), levels, int(400 * s * s))
     lab[..., 0] = lo + q.astype(np.float32) * step + step / 2
     for c in (1, 2):
         lab[..., c] = cv2.GaussianBlur(lab[..., c], (0, 0), 3 * s)
-    regions = face_regions(img.shape, landmarks) if landmarks is not None else None
     if regions is not None:
         lab = flat_hair(lab, cv2.cvtColor(f, cv2.COLOR_RGB2LAB).astype(np.float32), regions)
     out = cv2.cvtColor(np.clip(lab, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB).astype(np.float32)
