@@ -357,16 +357,18 @@ def test_cartoon_inks_the_features_only_and_toon_and_cartoon_keep_the_hair_flat(
     its ink ridges drew the nose-to-mouth folds and the shading beside the nose), ink still on the
     eyes, brows and mouth; Cartoon and Toon give the hair one tone (its lightness spread a
     fraction of what the tone steps made of it: the scalp's stripes)."""
+    import cv2
+
     from magic_mirror_addon.caricature_texture.regions import face_regions
 
     img, lm = astronaut_view
     r = face_regions(img.shape, lm)
     plain = _lab(st.stylize(img, "cartoon", landmarks=lm, line_strength=0.0))[..., 0]
     ink = {k: plain - _lab(st.stylize(img, "cartoon", landmarks=m))[..., 0] > 25 for k, m in (("ours", lm), ("none", None))}
-    away = r.skin & ~r.features
+    away = r.skin & ~(cv2.dilate(r.features.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0)   # off the lines' soft edges
     print("cartoon ink on the skin away from the features", {k: round(float(v[away].mean()), 4) for k, v in ink.items()},
           "on the features", round(float(ink["ours"][r.features].mean()), 3))
-    assert ink["ours"][away].mean() < min(0.01, 0.1 * ink["none"][away].mean())   # (the lines' soft edges)
+    assert ink["ours"][away].mean() < min(0.005, 0.05 * ink["none"][away].mean())
     assert ink["ours"][r.features & r.face].mean() > 0.05
     hair = r.hair & (r.hair_weight > 0.99) & r.hair_band
     for name in ("cartoon", "toon"):

@@ -60,7 +60,7 @@ def face_regions(shape, landmarks: np.ndarray) -> FaceRegions:
     hair = ~face & up & _poly_mask(shape, lm, lg.FACE_OVAL, 1.3 * eye_d)   # the head, not the picture's top
     near = _poly_mask(shape, lm, lg.FACE_OVAL, 0.35 * eye_d)
     hair_band = near & hair & np.broadcast_to(yy < float(lm[[10, 109, 338], 1].max()) + 0.1 * eye_d, (h, w))
-    feats = (_poly_mask(shape, lm, lg.LEFT_EYE, 0.12 * eye_d) | _poly_mask(shape, lm, lg.RIGHT_EYE, 0.12 * eye_d)
+    feats = (_poly_mask(shape, lm, lg.LEFT_EYE, 0.08 * eye_d) | _poly_mask(shape, lm, lg.RIGHT_EYE, 0.08 * eye_d)
              | _poly_mask(shape, lm, lg.LEFT_EYEBROW[:5] + lg.LEFT_EYEBROW[5:][::-1], 0.08 * eye_d)
              | _poly_mask(shape, lm, lg.RIGHT_EYEBROW[:5] + lg.RIGHT_EYEBROW[5:][::-1], 0.08 * eye_d)
              | _poly_mask(shape, lm, lg.LIPS_OUTER, 0.06 * eye_d)
@@ -75,7 +75,7 @@ def face_regions(shape, landmarks: np.ndarray) -> FaceRegions:
     return FaceRegions(face, skin, lips, mouth, brows, eyes, hair, weight, feats, hair_band, eye_d)
 
 
-NOSTRILS = (98, 64, 48, 115, 220, 45, 4, 275, 440, 344, 278, 294, 327, 326, 2, 97)  # the nose's lower half, a loop
+NOSTRILS = (129, 64, 98, 97, 2, 326, 327, 294, 358, 279, 4, 49)  # the nostril wings and the tip, a loop (not the nose's sides)
 
 
 def flat_hair(out_lab: np.ndarray, lab: np.ndarray, r: FaceRegions) -> np.ndarray:
