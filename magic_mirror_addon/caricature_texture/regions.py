@@ -78,16 +78,26 @@ def face_regions(shape, landmarks: np.ndarray) -> FaceRegions:
 NOSTRILS = (129, 64, 98, 97, 2, 326, 327, 294, 358, 279, 4, 49)  # the nostril wings and the tip, a loop (not the nose's sides)
 
 
+HAIR_COLOUR_DISTANCE = 40.0  # Lab (OpenCV 0-255 units, lightness at half weight): a hair-region pixel this close to the hair's colour is hair
+
+
 def flat_hair(out_lab: np.ndarray, lab: np.ndarray, r: FaceRegions) -> np.ndarray:
     """The hair and scalp one flat tone (float Lab ``out_lab`` changed in place and returned): the
-    median colour of ``lab`` (the smoothed view) in the hair next to the forehead, blended in over a
-    soft edge. Quantized lightness draws the strands and the hair's shading as stripes across the
-    scalp (the tiger stripes of issue 18); a drawn head has its hair as one shape."""
+    median colour of ``lab`` (the smoothed view) in the hair next to the forehead, over the pixels
+    of the hair region within HAIR_COLOUR_DISTANCE of it (lightness at half weight: the hair's shading
+    is mostly lightness; so the background beside the head keeps
+    its own look), blended in over a soft edge. Quantized lightness draws the strands and the
+    hair's shading as stripes across the scalp (the tiger stripes of issue 18); a drawn head has
+    its hair as one shape."""
     band = r.hair_band
     if band.sum() < 16:
         return out_lab
     colour = np.median(lab[band], 0)
-    soft = cv2.GaussianBlur(r.hair.astype(np.float32), (0, 0), max(1.0, 0.04 * r.eye_d))
+    d = (lab - colour[None, None, :]) * np.float32([0.5, 1.0, 1.0])   # hair's shading is mostly lightness
+    near = np.linalg.norm(d, axis=2) < HAIR_COLOUR_DISTANCE
+    k = max(3, int(round(0.1 * r.eye_d)) | 1)
+    hair = cv2.morphologyEx((r.hair & near).astype(np.uint8), cv2.MORPH_CLOSE, np.ones((k, k), np.uint8)) > 0
+    soft = cv2.GaussianBlur((hair & r.hair).astype(np.float32), (0, 0), max(1.0, 0.04 * r.eye_d))
     soft = (soft * r.hair_weight)[..., None]
     out_lab[:] = out_lab * (1 - soft) + colour[None, None, :] * soft
     return out_lab
