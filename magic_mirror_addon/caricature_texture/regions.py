@@ -14,7 +14,10 @@ def _poly_mask(shape, landmarks: np.ndarray, ids, grow: float = 0.0) -> np.ndarr
     cv2.fillPoly(m, [np.rint(np.asarray(landmarks)[list(ids), :2] * 16).astype(np.int32)], 1, shift=4)
     if grow > 0:
         r = int(round(grow))
-        m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+        if r <= 3:
+            m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+        else:   # a large disc: the distance transform is far cheaper than the dilation
+            return cv2.distanceTransform((m == 0).astype(np.uint8), cv2.DIST_L2, 3) <= r
     return m > 0
 
 
