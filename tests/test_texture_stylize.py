@@ -363,8 +363,8 @@ def test_cartoon_inks_the_features_only_and_toon_and_cartoon_keep_the_hair_flat(
 
     img, lm = astronaut_view
     r = face_regions(img.shape, lm)
-    plain = _lab(st.stylize(img, "cartoon", landmarks=lm, line_strength=0.0))[..., 0]
-    ink = {k: plain - _lab(st.stylize(img, "cartoon", landmarks=m))[..., 0] > 25 for k, m in (("ours", lm), ("none", None))}
+    L = lambda m, **kw: _lab(st.stylize(img, "cartoon", landmarks=m, **kw))[..., 0]
+    ink = {k: L(m, line_strength=0.0) - L(m) > 25 for k, m in (("ours", lm), ("none", None))}   # the lines alone
     away = r.skin & ~(cv2.dilate(r.features.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0)   # off the lines' soft edges
     print("cartoon ink on the skin away from the features", {k: round(float(v[away].mean()), 4) for k, v in ink.items()},
           "on the features", round(float(ink["ours"][r.features].mean()), 3))
