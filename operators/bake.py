@@ -483,8 +483,8 @@ def _encloses(obj, points) -> bool:
     return any(all(lo[i] - 1e-4 <= p[i] <= hi[i] + 1e-4 for i in range(3)) for p in points)
 
 
-def clear_view(context, points, keep=()) -> list[str]:
-    """The factory startup scene's cube and light hidden (viewport and render; kept in the file:
+def clear_view(context, points, keep=(), hide_lights: bool = True) -> list[str]:
+    """The factory startup scene's cube and (with ``hide_lights``) light hidden (viewport and render; kept in the file:
     unhide them in the outliner), so the result does not depend on the startup scene: the cube
     holds the origin, where the take camera sits, and with it the face (it shuts out the world and
     the key light); the 1000 W light would outshine the key light. Any other mesh whose bounding
@@ -500,7 +500,7 @@ def clear_view(context, points, keep=()) -> list[str]:
     for o in context.scene.objects:
         if o.name in kept or o.get(STAGE_TAG) or o.hide_render or o.get(BAKE_SOURCE) is not None:
             continue
-        if _is_factory_light(o) or (_is_factory_cube(o) and _encloses(o, points)):
+        if (hide_lights and _is_factory_light(o)) or (_is_factory_cube(o) and _encloses(o, points)):
             try:
                 o.hide_set(True)
             except RuntimeError:   # not in the view layer
@@ -511,8 +511,9 @@ def clear_view(context, points, keep=()) -> list[str]:
             enclosing.append(o.name)
     out = []
     if hidden:
-        out.append(f"hid the startup scene's {', '.join(repr(n) for n in hidden)} (kept; unhide in the outliner): "
-                   "the cube enclosed the camera and the face, the light would outshine the caricature's key light")
+        why = "the cube enclosed the camera and the face" + (
+            ", the light would outshine the caricature's key light" if hide_lights else "")
+        out.append(f"hid the startup scene's {', '.join(repr(n) for n in hidden)} (kept; unhide in the outliner): {why}")
     if enclosing:
         out.append(f"{', '.join(repr(n) for n in enclosing)} enclose the camera or the caricature and may block its "
                    "view or light: hide them for a clear render")

@@ -324,12 +324,16 @@ class MAGIC_MIRROR_OT_track(Operator):
         take = track.take_from_frames(results, info.fps, info.K, info.image_size, str(self._path),
                                       load_head().expression_names)
         key_take(self._head, take, context, self._label, self._frame0)
-        if self.add_camera:
-            add_take_camera(take, context, self._label, self._clip)
+        cam = add_take_camera(take, context, self._label, self._clip) if self.add_camera else None
+        from .bake import clear_view  # the startup cube holds the take camera and the head: hidden, kept
+        points = [self._head.matrix_world.translation.copy()] + ([cam.matrix_world.translation.copy()] if cam else [])
+        notes = clear_view(context, points, keep=[self._head, cam], hide_lights=False)
         context.view_layer.objects.active = self._head
         lost = int((~take.valid).sum())
         msg = (f'Tracked {take.n_frames} frames of "{self._label}" onto "{self._head.name}" '
                f"({lost} without the face, interpolated; intrinsics {info.intrinsics_source})")
+        for note in notes:
+            self.report({"WARNING"}, note)
         if getattr(self, "_cancelled", False):
             self.report({"WARNING"}, f"Stopped: {msg}")
         elif self._error is not None:

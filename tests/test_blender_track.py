@@ -257,3 +257,27 @@ def test_a_clip_without_a_face_is_an_error_and_keys_nothing(magic_mirror, tmp_pa
     with pytest.raises(RuntimeError, match="no face"):
         bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name)
     assert head.animation_data is None or head.animation_data.action is None
+
+
+def test_track_in_the_startup_scene_hides_its_cube_round_the_camera(magic_mirror, installed_extension, performance,
+                                                                    capfd):
+    """Blender's startup cube (2 m, at the origin) holds the take camera: after Track the camera view
+    would show the cube's inside, not the head on the footage. Track hides it (kept in the file) and
+    says so; the startup light stays (Bake replaces it with the add-on's own key light)."""
+    bpy = magic_mirror
+    bpy.ops.wm.read_homefile(use_factory_startup=True)
+    if installed_extension not in bpy.context.preferences.addons:
+        bpy.ops.preferences.addon_enable(module=installed_extension)
+    cube, light = bpy.data.objects["Cube"], bpy.data.objects["Light"]
+    assert not cube.hide_render and not cube.hide_get()
+    rendered, _ = performance
+    head = _template_head(bpy)
+    clip = bpy.data.movieclips.load(str(rendered.video))
+    capfd.readouterr()
+    assert bpy.ops.magic_mirror.track(source="CLIP", clip_name=clip.name) == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert cube.name in bpy.data.objects and cube.hide_render and cube.hide_get()   # hidden, kept
+    assert not light.hide_render and not light.hide_get()
+    assert not head.hide_render and not head.hide_get()
+    assert "'Cube'" in out, out
+    assert bpy.context.scene.camera.name != "Camera"   # the take camera is the scene's
