@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from track_helpers import event_clip
+
 N, FPS, SIZE, SAMPLES = 16, 30.0, 256, 2
 RAISE = slice(5, 9)  # both brows raised (inner and outer), 0.6 / 1 / 1 / 0.6
 DOWN = slice(11, 15)  # both brows lowered
@@ -15,22 +17,9 @@ DOWN = slice(11, 15)  # both brows lowered
 @pytest.fixture(scope="module")
 def brow_clip():
     """Frames 0-4, 9-10 and 15 neutral; the head turning from -15 to +15 degrees of yaw throughout."""
-    from magic_mirror_addon.head import load_head
-    from magic_mirror_addon.performance import Performance
-    from magic_mirror_dev.performance import cached_performance, load_truth
-
-    head = load_head()
-    names = list(head.expression_names)
-    w = np.zeros((N, len(names)), np.float32)
-    for k in ("browInnerUpLeft", "browInnerUpRight", "browOuterUpLeft", "browOuterUpRight"):
-        w[RAISE, names.index(k)] = [0.6, 1.0, 1.0, 0.6]
-    for k in ("browDownLeft", "browDownRight"):
-        w[DOWN, names.index(k)] = [0.6, 1.0, 1.0, 0.6]
-    ypr = np.zeros((N, 3))
-    ypr[:, 0] = np.linspace(-15.0, 15.0, N)
-    perf = Performance(w, ypr, np.zeros((N, 3)), FPS, names)
-    rendered = cached_performance(perf, size=SIZE, samples=SAMPLES)
-    return rendered, load_truth(rendered.truth)
+    return event_clip(N, FPS, SIZE, SAMPLES, [
+        (RAISE, ("browInnerUpLeft", "browInnerUpRight", "browOuterUpLeft", "browOuterUpRight")),
+        (DOWN, ("browDownLeft", "browDownRight"))], yaw_deg=15.0)
 
 
 @pytest.fixture(scope="module")

@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from track_helpers import event_clip
+
 N, FPS, SIZE, SAMPLES = 14, 30.0, 256, 2
 BLINK = slice(5, 9)
 
@@ -15,20 +17,7 @@ BLINK = slice(5, 9)
 def blink_clip():
     """Frames 0-4 and 9-13 neutral, 5-8 both eyes closing fully and opening; the head turning
     from -20 to +20 degrees of yaw throughout."""
-    from magic_mirror_addon.head import load_head
-    from magic_mirror_addon.performance import Performance
-    from magic_mirror_dev.performance import cached_performance, load_truth
-
-    head = load_head()
-    names = list(head.expression_names)
-    w = np.zeros((N, len(names)), np.float32)
-    for k in ("eyeBlinkLeft", "eyeBlinkRight"):
-        w[BLINK, names.index(k)] = [0.6, 1.0, 1.0, 0.6]
-    ypr = np.zeros((N, 3))
-    ypr[:, 0] = np.linspace(-20.0, 20.0, N)
-    perf = Performance(w, ypr, np.zeros((N, 3)), FPS, names)
-    rendered = cached_performance(perf, size=SIZE, samples=SAMPLES)
-    return rendered, load_truth(rendered.truth)
+    return event_clip(N, FPS, SIZE, SAMPLES, [(BLINK, ("eyeBlinkLeft", "eyeBlinkRight"))], yaw_deg=20.0)
 
 
 @pytest.fixture(scope="module")

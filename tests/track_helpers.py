@@ -13,6 +13,27 @@ def performance():
     return rendered, load_truth(rendered.truth)
 
 
+def event_clip(n: int, fps: float, size: int, samples: int, events: list, yaw_deg: float):
+    """The template head rendered performing ``events`` ([(slice of frames, unit names)], each
+    unit's weight rising 0.6 / 1 / 1 / 0.6 over its four frames) while turning from -yaw_deg to
+    +yaw_deg; returns (rendered, truth)."""
+    import numpy as np
+
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.performance import Performance
+    from magic_mirror_dev.performance import cached_performance, load_truth
+
+    names = list(load_head().expression_names)
+    w = np.zeros((n, len(names)), np.float32)
+    for frames, units in events:
+        for k in units:
+            w[frames, names.index(k)] = [0.6, 1.0, 1.0, 0.6]
+    ypr = np.zeros((n, 3))
+    ypr[:, 0] = np.linspace(-yaw_deg, yaw_deg, n)
+    rendered = cached_performance(Performance(w, ypr, np.zeros((n, 3)), fps, names), size=size, samples=samples)
+    return rendered, load_truth(rendered.truth)
+
+
 def enrollment_folder(path, neutral, head):
     """A minimal enrollment folder (no views, no textures) of ``neutral`` with the template's
     expressions: what `track --subject` reads."""
