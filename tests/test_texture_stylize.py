@@ -215,9 +215,9 @@ def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fr
     stylized view (the texture pipeline's head crop, stylize_head) has no more small isolated dark
     flecks on the face than 1.0 per 10k face pixels (the bench's speckle count, on the view; one
     fleck is 0.27 on the small face). Measured: at most 0.82 (watercolour, small face), photo 0.
-    Without the fleck clean-up (``clean=False``) every style but pencil and watercolour is clean by
-    construction (at most 0.82, oil on the small face); those two draw a stroke for the small
-    face's pores (1.91 and 1.36; pencil 6.55 before its bilateral pre-filter) and need it."""
+    Without the fleck clean-up (``clean=False``) every style but watercolour is clean by
+    construction (at most 0.82, oil on the small face; pencil 0.27); watercolour's grain draws some
+    of the small face's pores (1.36) and needs it."""
     import cv2
     from skimage import data
 
@@ -243,7 +243,7 @@ def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fr
     # every style (the relative target is the bench's, on textures, where the photo has some)
     bad = {k: v for k, v in counts.items() if k != "photo" and v > (min(1.0, 1.5 * base) if base > 0.3 else 1.0)}
     assert not bad, (base, bad)
-    by_construction = {k: v for k, v in raw.items() if k not in ("pencil", "watercolour") and v > 1.0}
+    by_construction = {k: v for k, v in raw.items() if k != "watercolour" and v > 1.0}
     assert not by_construction, by_construction
 
 
@@ -375,3 +375,31 @@ def test_cartoon_inks_the_features_only_and_toon_and_cartoon_keep_the_hair_flat(
         spread = {k: float(_lab(st.stylize(img, name, landmarks=m))[..., 0][hair].std()) for k, m in (("ours", lm), ("none", None))}
         print(name, "hair lightness spread", {k: round(v, 1) for k, v in spread.items()})
         assert spread["ours"] < 0.3 * spread["none"], (name, spread)
+
+
+def test_pencil_draws_dark_and_light_skin_alike_on_paper(astronaut_view):
+    """Pencil Sketch tones relative to the face's own median: the astronaut and the same view with
+    a fifth of its light (a dark-skinned face, same shading in stops) both get light paper skin
+    (median tone >= 200 of 255, within 6 levels of each other), graphite that follows the photo's
+    shading (the skin's tone correlates with its lightness: not inverted) and dark lines on the
+    features. Printed beside cv2.pencilSketch's (the old style's filter) on the same views."""
+    import cv2
+
+    from magic_mirror_addon.caricature_texture.regions import face_regions
+
+    img, lm = astronaut_view
+    dark_img = np.clip(255 * (0.2 * (img / 255.0) ** 2.2) ** (1 / 2.2), 0, 255).astype(np.uint8)
+    r = face_regions(img.shape, lm)
+    skin = r.skin & ~r.features
+    def figures(out, src):
+        g, L = out[..., 0].astype(np.float64), _lab(src)[..., 0]
+        med = float(np.median(g[skin]))
+        return {"skin": round(med, 1), "corr": round(float(np.corrcoef(g[skin], L[skin])[0, 1]), 2),
+                "lines": round(float((g[r.features & r.face] < med - 60).mean()), 3)}
+    old = lambda x: cv2.pencilSketch(cv2.cvtColor(x, cv2.COLOR_RGB2BGR), sigma_s=30, sigma_r=0.08, shade_factor=0.04)[0][..., None]
+    ours = {k: figures(st.stylize(x, "pencil", landmarks=lm), x) for k, x in (("light", img), ("dark", dark_img))}
+    floor = {k: figures(old(x), x) for k, x in (("light", img), ("dark", dark_img))}
+    print("pencil", ours, "cv2.pencilSketch", floor)
+    for k in ("light", "dark"):
+        assert ours[k]["skin"] >= 200 and ours[k]["corr"] > 0.5 and ours[k]["lines"] > 0.03, (k, ours[k])
+    assert abs(ours["light"]["skin"] - ours["dark"]["skin"]) <= 6, ours

@@ -6,8 +6,9 @@ that the cameras fitted to the photos still map it onto the mesh. Every stylizer
 filter that moves no pixel:
 
 - built-in styles made with OpenCV (contrib): ``cartoon`` (edge-preserving smoothing, colour
-  quantization, ink lines), ``oil`` (xphoto.oilPainting), ``pencil`` (pencilSketch), ``watercolour``
-  (stylization: edge-preserving flattening plus a paper grain); ``photo`` leaves the view as it is;
+  quantization, ink lines), ``oil`` (xphoto.oilPainting), ``pencil`` (graphite tone relative to
+  the face's median, hatching, lines), ``watercolour`` (stylization: edge-preserving flattening
+  plus a paper grain); ``photo`` leaves the view as it is;
 - ``reference_style``: the look of one picture the user gives: the built-in style whose image
   statistics are closest to it, then Lab colour statistics transfer (Reinhard et al. 2001);
 - ``check_own_images``: views the user stylized with any 2D tool, checked for size and alignment;
@@ -138,18 +139,71 @@ def oil(img: np.ndarray, brush: float = 1.0, dynamics: int = 1) -> np.ndarray:
     return out
 
 
-def pencil(img: np.ndarray, detail: float = 1.0, shade: float = 0.04, color: bool = False) -> np.ndarray:
-    """Pencil sketch (cv2.pencilSketch of the view after a bilateral filter): grey strokes on
-    paper, or coloured pencil."""
+PENCIL_PAPER = 246.0   # the paper's grey level (a little off white)
+PENCIL_SKIN = 224.0    # the face's median lightness is drawn as this light graphite
+PENCIL_DARKEST = 70.0  # the deepest graphite tone (the lines go darker)
+
+
+def pencil(img: np.ndarray, detail: float = 1.0, shade: float = 1.0, color: bool = False,
+           landmarks: np.ndarray | None = None) -> np.ndarray:
+    """Graphite on paper: tone from the photo's lightness *relative to the face's own median*
+    (z = log2 of linear luminance over the skin's median: stops, since shading multiplies the
+    skin's colour; the median is drawn as PENCIL_SKIN, lighter toward the paper, darker down to
+    PENCIL_DARKEST), a diagonal hatching whose depth follows the tone, and dark lines where a difference of
+    Gaussians of z finds long ridges. cv2.pencilSketch (a dodge blend) drew dark skin as a pale
+    mask with dark patches and skin shading as blotches; z makes dark and light skin the same
+    light paper with the same shading. With the view's ``landmarks`` (``face_regions``) the
+    lines stay on the features (eyes, brows, lips, nostrils, jaw), as Cartoon's ink does.
+    ``detail`` scales the line width down (finer) or up, ``shade`` the tone's depth (0: lines
+    only), ``color`` keeps some of the photo's chroma (coloured pencil)."""
     s = _scale(img)
-    # edge-preserving smoothing first: pencilSketch draws a stroke round every pore and grain of
-    # noise (6.55 flecks per 10k face pixels on a small face), the features survive it
-    img = cv2.bilateralFilter(img, d=_odd(5 * s), sigmaColor=30, sigmaSpace=4 * s)
-    gray, colour = cv2.pencilSketch(cv2.cvtColor(img, cv2.COLOR_RGB2BGR), sigma_s=float(np.clip(30 * s * detail, 1, 200)),
-                                    sigma_r=0.08, shade_factor=float(np.clip(shade, 0.0, 0.1)))
-    if color:
-        return cv2.cvtColor(colour, cv2.COLOR_BGR2RGB)
-    return cv2.cvtColor(gray, cv2.COLOR_GRAY2RGB)
+    detail = float(np.clip(detail, 0.25, 4.0))
+    f = img
+    for _ in range(2):   # pores and noise out, edges kept
+        f = cv2.bilateralFilter(f, d=_odd(5 * s), sigmaColor=30, sigmaSpace=4 * s)
+    lab = cv2.cvtColor(f, cv2.COLOR_RGB2LAB).astype(np.float32)
+    L = cv2.GaussianBlur(lab[..., 0], (0, 0), 1.0 * s)
+    regions = face_regions(img.shape, landmarks) if landmarks is not None else None
+    ref = regions.skin & ~regions.features if regions is not None else None
+    if ref is None or ref.sum() <= 16:
+        ref = np.ones(L.shape, bool)
+    # shading multiplies the skin's colour: its tone is a ratio of linear luminance to the face's
+    # median, in stops (the same shadow on dark and on light skin is the same number of stops)
+    Y = np.power(np.maximum(L, 1.0) / 255.0, 3.0)   # CIE L* ~ Y^(1/3)
+    z = np.log2(Y / max(float(np.median(Y[ref])), 1e-6))
+    k = float(np.clip(shade, 0.0, 2.0))
+    tone = np.where(z < 0, PENCIL_SKIN + 40.0 * k * z, PENCIL_SKIN + 14.0 * k * z)
+    tone = np.clip(tone, PENCIL_DARKEST, PENCIL_PAPER)
+    # hatching: diagonal strokes, ~6 px apart at 512, wavering a little, deeper where the tone is
+    h, w = L.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    rng = np.random.default_rng(11)
+    waver = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 8 * s)
+    waver /= max(float(waver.std()), 1e-6)
+    hatch = 0.5 + 0.5 * np.sin(2 * np.pi * (xx + yy) / (6.0 * s * 1.4142) + 1.5 * waver)
+    dark = (PENCIL_PAPER - tone) * (0.8 + 0.4 * hatch)
+    out = PENCIL_PAPER - dark
+    # lines: dark ridges of z (relative, so dark skin gets them as light skin does), long strokes only
+    dog = cv2.GaussianBlur(z, (0, 0), 1.0 * s * detail) - cv2.GaussianBlur(z, (0, 0), 2.5 * s * detail)
+    ridge = (dog < -0.08).astype(np.uint8)
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(ridge, connectivity=8)
+    long_ = np.zeros(n, bool)
+    long_[1:] = np.maximum(stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]) >= 14 * s
+    ink = long_[comp]
+    if regions is not None:
+        ink &= regions.features
+    ink = np.clip(cv2.GaussianBlur(ink.astype(np.float32), (0, 0), 0.7 * s) * 1.6, 0, 1)
+    strength = np.clip(-dog / 0.4, 0.5, 1.0)   # deeper ridges, darker lines
+    out = out * (1.0 - 0.75 * ink * strength)
+    out = np.clip(out, 0, 255)
+    if not color:
+        g = out.astype(np.uint8)
+        return cv2.cvtColor(g, cv2.COLOR_GRAY2RGB)
+    col = np.empty_like(lab)
+    col[..., 0] = out * (100.0 / 255.0)
+    col[..., 1:] = (cv2.GaussianBlur(lab[..., 1:], (0, 0), 3 * s) - 128.0) * 0.6
+    rgb = cv2.cvtColor(col, cv2.COLOR_Lab2RGB)
+    return np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
 
 def watercolour(img: np.ndarray, flatness: float = 1.0, wash: float = 0.45, grain: float = 0.5) -> np.ndarray:
@@ -279,7 +333,8 @@ BUILTIN_STYLES: dict[str, Style] = {
         Style("cartoon", "Cartoon", "flat colours and ink lines", cartoon,
               {"smoothing": 1.0, "levels": 6, "line_width": 1.5, "line_strength": 1.0}, landmarks=True),
         Style("oil", "Oil Paint", "oil paint strokes", oil, {"brush": 1.0, "dynamics": 1}),
-        Style("pencil", "Pencil Sketch", "pencil strokes on paper", pencil, {"detail": 1.0, "shade": 0.04, "color": False}),
+        Style("pencil", "Pencil Sketch", "graphite tone and lines on paper", pencil,
+              {"detail": 1.0, "shade": 1.0, "color": False}, landmarks=True),
         Style("watercolour", "Watercolour", "flat washes on grainy paper", watercolour,
               {"flatness": 1.0, "wash": 0.45, "grain": 0.5}),
         Style("toon", "Toon", "face-aware: flat tones for skin, hair and lips, ink lines along the eyes, brows, "
