@@ -122,3 +122,27 @@ def test_mouth_left_and_right_need_evidence_but_still_come_through():
     assert np.all(got[:, k] > 0.6 - 2 * UNIT_TAU["mouthRight"] - 0.05), got[:, k]
     others = [j for j in range(len(names)) if j != k]
     assert got[:, others].max() < 0.1
+
+
+def test_the_blinks_are_read_against_the_takes_own_open_lids():
+    """solve.EYE_REST_*: a person whose open lids sit lower than the model's (here: the model's own
+    landmarks with both blinks at 0.4 throughout) reads as half blinking without the take's rest;
+    with it, once EYE_REST_MIN frames are seen, the open frames read near 0 and a full close on top
+    of them still reads as a blink."""
+    head = load_head()
+    model = template_model(head)
+    names = list(model.expression_names)
+    blinks = [names.index("eyeBlinkLeft"), names.index("eyeBlinkRight")]
+    yaws = list(np.linspace(-15.0, 15.0, 20)) + list(np.linspace(15.0, -15.0, 20))
+    w = np.zeros(len(names))
+    w[blinks] = 0.4
+    K, frames = _frames(model, w, yaws)
+    w[blinks] = 1.0
+    _, closed = _frames(model, w, yaws[30:33])
+    frames[30:33] = closed
+    off = np.array(_solve(model, K, frames, Params(eye_rest_frames=0)))[:, blinks]
+    on = np.array(_solve(model, K, frames))[:, blinks]
+    rest = np.r_[20:30, 34:40]
+    assert off[rest].min() > 0.25  # the lower lids alone read as a blink (0.4 less the threshold)
+    assert on[rest].max() < 0.1
+    assert on[30:33].min() > 0.4  # the close read from the rest: 1 - 0.4, less the threshold

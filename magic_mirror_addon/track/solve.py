@@ -72,6 +72,29 @@ EYE_TAU = 0.1  # their L1 threshold there, in weight units
 # 0.68 / 0.70, 0.98; 0.4 at MU_SPA 3e-2: 0.74 / 0.79, the one-eyed blinks flattened). On lp_d19 a
 # one-eyed close peaks at 0.56 / 0.50 / 0.44 at fuse 0.15 / 0.2 / 0.25
 EYE_FUSE = 0.2
+# The take's own open lids (Solver._eye_refit): the lid refit's unboxed least-squares blinks of the
+# last EYE_REST_FRAMES frames (once EYE_REST_MIN are seen), their EYE_REST_QUANTILE quantile per eye
+# (floored at 0: only lids that sit lower than the model's), is this person's open eye as this camera
+# sees it, and the blinks are read from there. Chosen on held-out clips (magic_mirror_dev/
+# track_heldout.py), NOT on bench track's clip: held-out subject 1 (its own enrollment) performing
+# held-out performance 1 and holding a still face (the eye units' mean: bench track's still_face row),
+# and the template performing held-out performance 2; eyeBlinkLeft / Right corr / slope. Without the
+# rest: subject 0.38 / 0.80, 0.51 / 1.14 (blink MAE 0.37 / 0.29: its lids read as closing 0.3-0.9,
+# with the pose); still face 0.085 (its blinks 0.34 mean); template 0.90 / 0.50, 0.69 / 0.35. With it
+# (120 frames, median, floored, 5 frames before a rest): subject 0.64 / 0.85, 0.86 / 1.41 (MAE 0.065 /
+# 0.071); still face 0.019; template unchanged. Over 30 / 60 frames the still face's blinks were the
+# same (0.072-0.073 mean, unfloored); quantile 0.3: 0.17-0.20; 0.6: 0.046; 15 frames before a rest:
+# 0.115 (the first frames read the offset). Unfloored, real footage's lids (more open than the
+# model's) read as closing: lp_d18 2 extra blinks, its blinks' mean 0.024 -> 0.126; floored none.
+# EYE_GAIN, the lids' response to a blink relative to the tracking basis's, stays 1: below 1 the
+# template's slopes rose (0.7: 0.85 / 0.63; 0.5 with tau 0.25: 1.08 / 0.81) but the subject's
+# right blink overshot (0.85: slope 1.50) and the still face rose (0.5: 0.041); tau 0.15 / 0.2 at gain 1:
+# subject 0.67 / 0.81, 0.89 / 1.37 and 0.70 / 0.77, 0.92 / 1.31, template slopes 0.42 / 0.29 and
+# 0.35 / 0.24: tau stays 0.1.
+EYE_REST_FRAMES = 120
+EYE_REST_QUANTILE = 0.5
+EYE_REST_MIN = 5
+EYE_GAIN = 1.0
 # E_spa's per-unit scale (the detector gain, Solver.__init__) floored here: the units the detector
 # barely moves (mouthClose 0.39, the frowns 0.36-0.38, brows 0.14-0.37) otherwise get an L1 weight
 # so low that they absorb the other units' misfit (mouthClose 0.07 weight MAE with all-zero truth):
@@ -133,6 +156,11 @@ class Params:
     eye_fuse: float = EYE_FUSE  # the refit's L1 threshold on eyeBlinkLeft - eyeBlinkRight, weight units
     unit_tau: dict | None = None  # {unit: L1 threshold in weight units} overriding mu_spa for those units (None: UNIT_TAU)
     mouth_tau: dict | None = None  # {unit: L1 threshold} of the lip-point refit (_mouth_refit; None: MOUTH_TAU, {}: off)
+    eye_rest_frames: int = EYE_REST_FRAMES  # > 0: the blinks read against the take's own open lids (_eye_refit)
+    eye_rest_quantile: float = EYE_REST_QUANTILE  # that rest: this quantile of the past frames' unboxed blinks
+    eye_rest_open: bool = True  # only lids that sit lower than the model's are read from their rest
+    eye_gain: float = EYE_GAIN  # the lids' response to a blink, relative to the tracking basis's
+    eye_rest_min: int = EYE_REST_MIN  # past frames needed before there is a rest (before: the model's own open lids)
 
 
 @dataclass
@@ -221,6 +249,8 @@ class Solver:
     def reset(self) -> None:
         self.prev: Solution | None = None
         self.history: list[np.ndarray] = []  # last two solved weights, newest last
+        self.lid_history: list[np.ndarray] = []  # the lid refit's unboxed blinks, newest last (_eye_refit)
+        self._lids: np.ndarray | None = None
 
     def solve(self, u: np.ndarray, targets: Targets | None = None, init: Solution | None = None,
               commit: bool = True) -> Solution:
@@ -270,6 +300,9 @@ class Solver:
         """Make ``sol`` this frame's result (the next frame starts from it and smooths toward it)."""
         self.prev = sol
         self.history = (self.history + [sol.w])[-2:]
+        if self._lids is not None:
+            self.lid_history = (self.lid_history + [self._lids])[-max(self.params.eye_rest_frames - 1, 1):]
+            self._lids = None
 
     def _pose_step(self, P, u, R, t, lw, scale, robust):
         a = P @ R.T
@@ -351,7 +384,9 @@ class Solver:
         units' small misfits elsewhere (and the halo and brow points, which the detector barely
         moves in a blink) drown it under any L1 weight that keeps a still face still. Here each
         unit's L1 weight is set so that its threshold is ``eye_tau`` weight units (mu_k = eye_tau x
-        its curvature)."""
+        its curvature). The blinks are read from the take's own open lids (EYE_REST_*: the running
+        median of this refit's unboxed blinks, committed frames only) with the lids' response scaled
+        by ``eye_gain``."""
         n_lm = len(self.eye_rows)
         rows = np.zeros(len(J), bool)
         rows[:n_lm] = self.eye_rows
@@ -359,10 +394,23 @@ class Solver:
         Jr = J[rows].astype(np.float64)
         swr = sw[rows].astype(np.float64)
         cr = c[rows].astype(np.float64) + Jr[:, ~S] @ w[~S]
-        A = Jr[:, S]
+        A = Jr[:, S] * self.params.eye_gain
         H = 2.0 * (A * swr[:, None]).T @ A
-        g = 2.0 * (A * swr[:, None]).T @ cr + self.params.eye_tau * np.diag(H)
+        g = 2.0 * (A * swr[:, None]).T @ cr
         H[np.diag_indices(len(H))] += RIDGE
+        p = self.params
+        if p.eye_rest_frames > 0:
+            # the take's own open lids: the unboxed least-squares blinks of the past frames (a blink is
+            # short, so their median is this person's open eye as this camera sees it); the
+            # blinks are read from there (the minimizer shifted by it)
+            z = -np.linalg.solve(H, g)
+            self._lids = z  # this frame's, kept by commit()
+            if len(self.lid_history) >= p.eye_rest_min:
+                rest = np.quantile(np.array(self.lid_history + [z]), p.eye_rest_quantile, axis=0)
+                if p.eye_rest_open:
+                    rest = np.maximum(rest, 0.0)
+                g = g + H @ rest
+        g = g + p.eye_tau * np.diag(H)
         out = w.copy()
         if self.params.eye_fuse > 0 and len(H) == 2:
             out[S] = fused_pair_qp(H, g, self.params.eye_fuse * 0.5 * (H[0, 0] + H[1, 1]), w[S], self.params.sweeps)
