@@ -57,7 +57,10 @@ EDGE = 0.006  # m: grid cells nearer than this to a vertex outside the face (hai
 # once BASELINE_MIN are seen): a constant offset between the reference and the footage (lit or
 # posed otherwise) is not a raise held through the take; brows rest most of a take
 BASELINE_MIN, BASELINE_FRAMES = 15, 300
-EVERY = 2  # each side is read every EVERY frames, the sides taking turns (held in between)
+EVERY = 2  # each side is read every EVERY frames, the sides taking turns (held in between) ...
+# ... unless its last read had a brow weight above ACTIVE: then every frame (a brow moving; on held-out
+# subject 1 browInnerUpRight's slope 0.37 -> 0.51, browOuterUpLeft's corr 0.54 -> 0.65, docs/method.md 5)
+ACTIVE = 0.05
 SIDES = ("Left", "Right")  # the subject's left (+X) and right
 LID_UNITS = ("eyeBlink", "eyeSquint", "eyeWide", "eyesLook")
 
@@ -396,7 +399,7 @@ class BrowReader:
         self.frame += 1
         for j, (key, side) in enumerate(self.sides.items()):
             v = None
-            if self.frame == 1 or (self.frame + j) % EVERY == 0:
+            if self.frame == 1 or (self.frame + j) % EVERY == 0 or self.last[side.units].max() > ACTIVE:
                 v = self.solve_side(gray, side, R, t, K, w, key)
             out[side.units] = self.last[side.units] if v is None else v
         self.last = out.copy()
