@@ -110,6 +110,26 @@ def heldout_template_clip(seed: int) -> dict:
     return {"truth": truth, "landmarks": lms, "subject": "", "folder": rendered.folder}
 
 
+def heldout_gaze_clip(seed: int, log=print) -> dict:
+    """Held-out subject ``seed`` (its own 5-view enrollment) with its eyeballs turning as bench track's
+    gaze render does (``performance.gaze_performance``, 48 frames), under the head yaw reversed: the
+    gaze's constants checked on a subject and head motion that are not the bench's. Returns the
+    rendered clip (cached), its truth and the enrolled subject's folder."""
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.performance import gaze_performance
+
+    from . import subjects
+    from .performance import cached_performance, load_truth
+
+    head = load_head()
+    verts, out = subjects.enrolled_subject(head, seed, HELDOUT_SIGMA, log)
+    tex = subjects.astronaut_texture(head, 1024)
+    perf = gaze_performance(48, 30.0)
+    perf.yaw_pitch_roll[:, 0] *= -1
+    rendered = cached_performance(perf, size=256, samples=4, shape=(verts, head.expression_deltas, tex))
+    return {"truth": load_truth(rendered.truth), "video": rendered.video, "subject": out, "folder": rendered.folder}
+
+
 if __name__ == "__main__":
     for s in sys.argv[1:]:
         if s.startswith("t"):  # t2: the template performing held-out performance 2
