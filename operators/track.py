@@ -307,20 +307,18 @@ class MAGIC_MIRROR_OT_track(Operator):
             self.report({"ERROR"}, str(self._error or f"{self._path}: no frame could be tracked"))
             return {"CANCELLED"}
         from ..magic_mirror_addon.head import load_head
-        from ..magic_mirror_addon.track.identity import (check_footage, face_landmarks, performer_model, pick_frames,
-                                                          retarget_brows)
+        from ..magic_mirror_addon.track.identity import check_footage, retarget
 
         info = self._info
-        retarget = self.performer == "OTHER"
+        someone_else = self.performer == "OTHER"
         try:  # someone else's face (without retargeting) or no face at all: an error, nothing keyed
-            check_footage(self._results, self._track_model, info.K, self._label, retarget=retarget)
+            check_footage(self._results, self._track_model, info.K, self._label, retarget=someone_else)
         except track.TrackError as exc:
             self.report({"ERROR"}, str(exc).replace("--retarget", "Performer: Someone Else"))
             return {"CANCELLED"}
         results = self._results
-        if retarget:
-            performer, _ = performer_model(load_head(), info.K, pick_frames(face_landmarks(results)))
-            results = retarget_brows(self._path, track.resolve_frames(results, performer, info.K), performer, info.K)
+        if someone_else:
+            results, _ = retarget(self._path, results, load_head(), info.K)
         take = track.take_from_frames(results, info.fps, info.K, info.image_size, str(self._path),
                                       load_head().expression_names)
         key_take(self._head, take, context, self._label, self._frame0)

@@ -39,6 +39,7 @@ CELL = 0.0013  # m: grid cell on the neutral's frontal projection
 MARGIN = 0.006  # m: the reference reaches this far beyond the grid (the largest displacement read)
 MOVED = 0.3  # a vertex belongs to a unit's area where its motion is above this share of the unit's largest
 LID_MM = 3.0  # grid cells a lid unit (blink, squint, wide, look) moves by more than this are not used
+VIEW_BLUR = 1.0  # px: Gaussian sigma on a reference view (the enrollment's, or a frame of the footage)
 FACING = 0.25  # cosine between the surface normal and the view ray below which a grid point is not used
 TAU = 0.15  # L1 threshold, weight units
 LEVELS = tuple(s / (CELL * 1000) for s in (3.6, 1.8, 0.9))  # Gaussian blur (cells; mm in the tuple), coarse to fine
@@ -88,7 +89,7 @@ def enrollment_views(model) -> list:
     except (OSError, ValueError, MagicMirrorError):
         return []
     cam = e.cameras[k]
-    return [(cv2.GaussianBlur(gray, (0, 0), 1.0), np.asarray(cam.K, np.float64), np.asarray(cam.R, np.float64),
+    return [(cv2.GaussianBlur(gray, (0, 0), VIEW_BLUR), np.asarray(cam.K, np.float64), np.asarray(cam.R, np.float64),
              np.asarray(cam.t, np.float64))]
 
 
@@ -373,10 +374,11 @@ class BrowReader:
     def from_frame(cls, model, rgb: np.ndarray, R, t, K) -> "BrowReader":
         """A reader whose reference is a frame of the footage itself at its solved pose (a model
         without a texture, e.g. the performer of ``track --retarget``): the brows are read relative
-        to that frame, which should hold them at rest."""
+        to that frame, which should hold them at rest. Blurred as ``enrollment_views`` blurs the
+        enrollment's view (unblurred, the test clip's right inner raise read 0.15-0.18 instead of 0.38)."""
         gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
-        return cls(model, None, [(gray, np.asarray(K, np.float64), np.asarray(R, np.float64),
-                                  np.asarray(t, np.float64))])
+        return cls(model, None, [(cv2.GaussianBlur(gray, (0, 0), VIEW_BLUR), np.asarray(K, np.float64),
+                                  np.asarray(R, np.float64), np.asarray(t, np.float64))])
 
     def eye_offsets(self) -> np.ndarray:
         """(2, 3) head metres per eye (the subject's right, then left, as track/eyes.py): the brow

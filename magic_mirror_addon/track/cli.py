@@ -103,9 +103,9 @@ def _track(args, head) -> int:
     from ..atomic import Outputs
     from ..face import FaceLandmarker
     from .arkit_csv import write_arkit_csv
-    from .identity import check_footage, face_landmarks, performer_model, pick_frames, retarget_brows
+    from .identity import check_footage, retarget
     from .model import template_model
-    from .pipeline import TrackInfo, resolve_frames, track_video
+    from .pipeline import TrackInfo, track_video
     from .report import take_report
     from .take import save_take, take_from_frames
 
@@ -131,8 +131,7 @@ def _track(args, head) -> int:
         raise error or TrackError(f"{args.video}: no frame could be tracked")
     identity = check_footage(results, model, info.K, str(args.video), retarget=args.retarget)
     if args.retarget:
-        model, identity = performer_model(head, info.K, pick_frames(face_landmarks(results)))
-        results = retarget_brows(args.video, resolve_frames(results, model, info.K), model, info.K)
+        results, identity = retarget(args.video, results, head, info.K)
     take = take_from_frames(results, info.fps, info.K, info.image_size, str(args.video), head.expression_names)
     report = take_report(take, results, info, seconds)
     report["identity_gap"] = round(identity.gap, 3) if identity is not None else None

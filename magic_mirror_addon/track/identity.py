@@ -162,7 +162,6 @@ def check_footage(results: list, model: TrackModel, K: np.ndarray, source: str, 
     return fit
 
 
-
 def neutral_frame(results: list) -> int | None:
     """Index into ``results`` of the frame that best shows the performer's neutral look: among the
     valid frames, the least expression (the sum of its weights) plus how far the head is turned from
@@ -190,8 +189,6 @@ def retarget_brows(video, results: list, model: TrackModel, K: np.ndarray) -> li
     import dataclasses
     import itertools
 
-    import cv2
-
     from ..face import iter_video_frames
     from .brows import BrowReader
 
@@ -208,13 +205,7 @@ def retarget_brows(video, results: list, model: TrackModel, K: np.ndarray) -> li
     reader = None
     for j, rgb in enumerate(open_frames()):
         if first + j == ref.index:
-            # the frame as the one view, blurred as brows.enrollment_views blurs the enrollment's, over a
-            # flat texture (BrowReader.from_frame, unblurred and with no texture, read the test clip's
-            # right inner raise at 0.15-0.18 instead of 0.38)
-            gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
-            view = (cv2.GaussianBlur(gray, (0, 0), 1.0), np.asarray(K, np.float64),
-                    np.asarray(ref.rotation, np.float64), np.asarray(ref.translation, np.float64))
-            reader = BrowReader(model, np.full((8, 8), 128.0, np.float32), [view])
+            reader = BrowReader.from_frame(model, rgb, ref.rotation, ref.translation, K)
             break
     if reader is None:
         return results
@@ -234,3 +225,13 @@ def retarget_brows(video, results: list, model: TrackModel, K: np.ndarray) -> li
         out[i] = dataclasses.replace(r, weights=reader.read(rgb, r.rotation, r.translation, K, r.weights).astype(np.float32))
         last = r.index
     return out
+
+
+def retarget(video, results: list, head, K: np.ndarray) -> tuple[list, IdentityFit]:
+    """Retargeting (``track --retarget``, Performer: Someone Else): the performer's model fitted from
+    the footage's landmarks (``performer_model``), every frame re-solved with it, and the brows read
+    against the footage's own neutral frame (``retarget_brows``). Returns the results and the fit."""
+    from .pipeline import resolve_frames
+
+    model, fit = performer_model(head, K, pick_frames(face_landmarks(results)))
+    return retarget_brows(video, resolve_frames(results, model, K), model, K), fit
