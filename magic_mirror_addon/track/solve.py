@@ -353,15 +353,15 @@ class Solver:
             w = self._mouth_refit(J, c, sw, w)
         return w
 
-    def _refit_problem(self, J, c, sw, w, row_mask, S):
+    def _refit_problem(self, J, c, sw, w, row_mask, S, gain: float = 1.0):
         """The QP of units S on the residual rows ``row_mask`` (of the landmarks) alone, the other
-        units held at w: (H, g without the L1 term)."""
+        units held at w, their response scaled by ``gain``: (H, g without the L1 term)."""
         rows = np.zeros(len(J), bool)
         rows[:len(row_mask)] = row_mask
         Jr = J[rows].astype(np.float64)
         swr = sw[rows].astype(np.float64)
         cr = c[rows].astype(np.float64) + Jr[:, ~S] @ w[~S]
-        A = Jr[:, S]
+        A = Jr[:, S] * gain
         H = 2.0 * (A * swr[:, None]).T @ A
         return H, 2.0 * (A * swr[:, None]).T @ cr
 
@@ -387,16 +387,8 @@ class Solver:
         its curvature). The blinks are read from the take's own open lids (EYE_REST_*: the running
         median of this refit's unboxed blinks, committed frames only) with the lids' response scaled
         by ``eye_gain``."""
-        n_lm = len(self.eye_rows)
-        rows = np.zeros(len(J), bool)
-        rows[:n_lm] = self.eye_rows
         S = self.eye_units
-        Jr = J[rows].astype(np.float64)
-        swr = sw[rows].astype(np.float64)
-        cr = c[rows].astype(np.float64) + Jr[:, ~S] @ w[~S]
-        A = Jr[:, S] * self.params.eye_gain
-        H = 2.0 * (A * swr[:, None]).T @ A
-        g = 2.0 * (A * swr[:, None]).T @ cr
+        H, g = self._refit_problem(J, c, sw, w, self.eye_rows, S, self.params.eye_gain)
         H[np.diag_indices(len(H))] += RIDGE
         p = self.params
         if p.eye_rest_frames > 0:
