@@ -269,8 +269,17 @@ def test_enroll_operator_end_to_end_on_renders(magic_mirror, subject_renders, he
     rendered = _render_flat(bpy, enrollment.cameras[0], tmp_path / "front.png")
     face = _face_pixels(enrollment, head, enrollment.cameras[0])
     assert face.sum() > 2000
-    err = np.abs(rendered - front).max(axis=2)[face]
-    assert np.median(err) < 8.0, np.median(err)
+    # Compared after a 1.5 px blur (the renders' sampling noise differs between CPUs), against the
+    # floor of a flat face of the photo's median colour (44 grey levels here). Measured: 5.5; the
+    # same render shifted by 4 px: 11.4.
+    import cv2
+
+    def blurred(image):
+        return cv2.GaussianBlur(image, (0, 0), 1.5)
+
+    err = np.median(np.abs(blurred(rendered) - blurred(front)).max(axis=2)[face])
+    flat_floor = np.median(np.abs(np.median(front[face], axis=0) - front).max(axis=2)[face])
+    assert err < 0.22 * flat_floor, (err, flat_floor)
     # Enrolling again under the same name: a new folder and a new object, the first kept.
     result = bpy.ops.magic_mirror.enroll(directory=str(photos), files=[{"name": n} for n in names[:3]],
                                          subject_name="Bea", output_dir=str(out), texture_size="512", refine=False)
