@@ -35,6 +35,7 @@ class FaceRegions:
     features: np.ndarray   # where a drawn face has ink: lids, brows, lips, nostril wings, jaw
     hair_band: np.ndarray  # the hair next to the oval's upper half (its colour is the hair's)
     eye_d: float        # eye-corner distance, pixels
+    lines: np.ndarray | None = None   # thin bands along the contours an illustrator draws (``line_bands``)
 
 
 def face_regions(shape, landmarks: np.ndarray) -> FaceRegions:
@@ -75,7 +76,34 @@ def face_regions(shape, landmarks: np.ndarray) -> FaceRegions:
     feats |= (jaw > 0) & np.broadcast_to(yy > nose_y, (h, w))
     brow_y = float(lm[[105, 334, 66, 296], 1].mean())
     weight = np.broadcast_to(np.clip((eye_y - yy) / max(eye_y - brow_y, 1.0), 0.0, 1.0), (h, w)).astype(np.float32)
-    return FaceRegions(face, skin, lips, mouth, brows, eyes, hair, weight, feats, hair_band, eye_d)
+    return FaceRegions(face, skin, lips, mouth, brows, eyes, hair, weight, feats, hair_band, eye_d,
+                       line_bands(shape, lm, eye_d) & feats)
+
+
+def _band(shape, lm: np.ndarray, ids, width: float, closed: bool = True) -> np.ndarray:
+    m = np.zeros(shape[:2], np.uint8)
+    cv2.polylines(m, [np.rint(lm[list(ids)] * 16).astype(np.int32)], closed, 1, max(1, int(round(width))), cv2.LINE_8, shift=4)
+    return m > 0
+
+
+def line_bands(shape, lm: np.ndarray, eye_d: float) -> np.ndarray:
+    """Where a drawn face has its lines, as thin bands along the landmark contours: the eye
+    contours (0.05 eye distances wide: the lids, not the skin under them), the brows (grown 0.03),
+    the lips' outline (0.04) and the mouth's opening (0.03: the teeth's outline, not the gaps
+    between them), the nostril wings (grown 0.04). Ink thresholded inside the wider ``features``
+    bands drew Obama's under-eye skin and the gaps between the astronaut's teeth as black blobs."""
+    from ..head import landmark_groups as lg
+
+    m = _band(shape, lm, lg.LEFT_EYE, 0.05 * eye_d) | _band(shape, lm, lg.RIGHT_EYE, 0.05 * eye_d)
+    for b in (lg.LEFT_EYEBROW, lg.RIGHT_EYEBROW):
+        m |= _poly_mask(shape, lm, b[:5] + b[5:][::-1], 0.03 * eye_d)
+    m |= _band(shape, lm, lg.LIPS_OUTER, 0.04 * eye_d) | _band(shape, lm, lg.LIPS_INNER, 0.03 * eye_d)
+    m |= _poly_mask(shape, lm, NOSTRILS, 0.04 * eye_d)
+    jaw = np.zeros(shape[:2], np.uint8)
+    cv2.polylines(jaw, [np.rint(lm[list(lg.FACE_OVAL)] * 16).astype(np.int32)], True, 1,
+                  max(1, int(round(0.08 * eye_d))), cv2.LINE_8, shift=4)
+    yy = np.arange(shape[0], dtype=np.float64)[:, None]
+    return m | ((jaw > 0) & np.broadcast_to(yy > float(lm[2, 1]), shape[:2]))
 
 
 NOSTRILS = (129, 64, 98, 97, 2, 326, 327, 294, 358, 279, 4, 49)  # the nostril wings and the tip, a loop (not the nose's sides)

@@ -43,7 +43,8 @@ def _odd(x: float) -> int:
     return k if k % 2 else k + 1
 
 
-SKIN_SHADOW = 0.15  # Cartoon: the skin's lightness steps go no darker than this quantile's
+SKIN_SHADOW = 0.3  # Cartoon: the skin's lightness steps go no darker than this quantile's
+SKIN_LIGHT = 0.8   # ... and no lighter than this one's
 
 
 def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width: float = 1.5,
@@ -79,7 +80,12 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
         # their own they read as dark streaks; the skin's shadow is its SKIN_SHADOW-quantile step
         skin = regions.skin & ~regions.features
         base = np.uint8(np.clip(np.floor((np.quantile(L[skin], SKIN_SHADOW) - lo) / step), 0, levels - 1))
-        q = np.where(skin, np.maximum(q, base), q).astype(np.uint8)
+        # the floor holds on the skin round the features too (the lids' and the mouth's
+        # surroundings): there the dark steps drew the under-eye skin as one dark patch
+        q = np.where(regions.skin, np.maximum(q, base), q).astype(np.uint8)
+        # and its lightest steps are highlights: pale blotches on the forehead, nose and cheeks
+        top = np.uint8(np.clip(np.floor((np.quantile(L[skin], SKIN_LIGHT) - lo) / step), base, levels - 1))
+        q = np.where(regions.skin, np.minimum(q, top), q).astype(np.uint8)
     q = _merge_small_tones(cv2.medianBlur(q, _odd(5 * s)), levels, int(400 * s * s))
     lab[..., 0] = lo + q.astype(np.float32) * step + step / 2
     for c in (1, 2):
@@ -98,7 +104,12 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
         long_[1:] = extent[1:] >= 14 * s   # strokes, not dots
         ink = long_[lab_c]
         if regions is not None:
-            ink &= regions.features
+            # on the mouth the ridges are the teeth's gaps and the lips' shadow, wider than a line:
+            # thinned there by an erosion of 0.015 eye distances (they drew the mouth as black blobs)
+            k = 2 * max(1, int(round(0.015 * regions.eye_d))) + 1
+            thin = cv2.erode(ink.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+            mouth = cv2.dilate((regions.mouth | regions.lips).astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+            ink = np.where(mouth, thin, ink) & regions.lines
         ink = cv2.GaussianBlur(ink.astype(np.float32), (0, 0), 0.7 * s)
         ink = np.clip(ink * 1.6, 0, 1) * float(np.clip(line_strength, 0, 1))
         out = out * (1.0 - 0.85 * ink[..., None])
