@@ -54,29 +54,35 @@ def run_style_network(img: np.ndarray, path: Path | str, landmarks: np.ndarray |
     return keep_features(img, out, landmarks) if features else out
 
 
-FEATURE_LIGHTNESS = 0.45  # share of the photo's (smoothed) lightness kept in a learned style
-STYLE_CHROMA = 0.5        # share of the style's own local colour variation laid on the photo's colours
-PALETTE_SHIFT = 0.5       # share of the skin's colour correction the rest of the view gets (a blue pastel stays bluish)
-STREAK_MARGIN = 8.0       # Lab L (0-255): on the skin a style's line may be this much darker than the photo's shading
+FEATURE_LIGHTNESS = 0.5  # share of the photo's (smoothed) lightness kept on the features (eyes, brows, lips, nostrils)
+STYLE_CHROMA = 0.8       # share of the style's own colour variation (about its mean on the skin) kept on the face
+PALETTE_SHIFT = 0.5      # share of the skin's colour correction the rest of the view gets (a blue pastel stays bluish)
+STREAK_MARGIN = 8.0      # Lab L (0-255): on the skin a style's line may be this much darker than the photo's shading
+HAIR_CALM = 0.8          # share of a style's strokes taken off the hair (blurred at HAIR_STROKE eye distances)
+HAIR_STROKE = 0.08
+SKIN_STROKE = 10.0         # Lab L (0-255): the soft limit of a stroke's contrast on the skin
 
 
 def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray | None = None,
                   share: float = FEATURE_LIGHTNESS) -> np.ndarray:
-    """The network's strokes on the photo's features and skin colour (Lab, the photo after an
-    edge-preserving smoothing):
+    """The network's strokes and palette, with the photo's skin colour and lightness and its
+    features (Lab; the photo after an edge-preserving smoothing):
 
-    - lightness: ``share`` of the photo's (brought to the style's range) mixed into the
-      network's (the networks lose the eyes and mouth at face scale), then moved so that the skin
-      has the photo's mean skin lightness (the rest of the view PALETTE_SHIFT of that): a pale
-      style made a dark-skinned face pale, which changes who it is;
-    - colour: the network's a, b shifted by PALETTE_SHIFT x the difference of its mean skin colour
-      from the photo's (the hair, clothes and background keep the style's palette, moved toward
-      the skin's correction), and on the face (its features too: a blue mouth corner reads as a
-      bruise) the photo's a, b plus STYLE_CHROMA x the network's local colour variation (its a, b
-      less their blur): the palettes tinted skin grey-green, blue or orange, which reads as ill;
+    - lightness: the network's, with ``share`` of the photo's (brought to the style's range) on
+      the features only (the networks lose the eyes and mouth at face scale), then moved so that
+      the skin has the photo's mean skin lightness (the rest of the view PALETTE_SHIFT of that):
+      a pale style made a dark-skinned face pale, which changes who it is;
+    - colour: the network's a, b with its mean on the skin moved to the photo's (on the face in
+      full, the rest of the view PALETTE_SHIFT of it: the hair, clothes and background keep the
+      style's palette), its variation about that mean STYLE_CHROMA of the network's on the face:
+      the palettes tinted skin grey-green, blue or orange, which reads as ill, while the photo's
+      own colours per pixel (the earlier rule) made every style look like the photo;
     - streaks: on the skin no darker than the style's local tone (a median of its lightness) plus the
       photo's own local shading less STREAK_MARGIN: the networks turn the shading beside the nose
-      and under the eyes into long dark streaks; the photo's shading and the features stay.
+      and under the eyes into long dark streaks; the photo's shading and the features stay;
+    - hair: HAIR_CALM of the strokes taken off the hair above the brows (``hair`` x ``hair_weight``:
+      the style's lightness and colour blurred at HAIR_STROKE eye distances): painted across the
+      scalp of the head mesh they read as stripes.
 
     The face is the landmarks' oval, the skin the face less its features (``regions.face_regions``
     of ``landmarks``); without landmarks the whole view is treated as skin."""
@@ -84,19 +90,26 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
     a = cv2.cvtColor(styled, cv2.COLOR_RGB2LAB).astype(np.float32)
     b = cv2.cvtColor(smooth, cv2.COLOR_RGB2LAB).astype(np.float32)
     lb = (b[..., 0] - b[..., 0].mean()) / max(float(b[..., 0].std()), 1e-3) * float(a[..., 0].std()) + float(a[..., 0].mean())
-    L = (1 - share) * a[..., 0] + share * lb
     if landmarks is not None:
         r = face_regions(photo.shape, landmarks)
-        inside = r.skin & ~r.features
+        eye_d = r.eye_d
+        k = 2 * int(0.05 * r.eye_d) + 1   # the skin's means off the oval's edge, where the hair blends in
+        inside = cv2.erode((r.skin & ~r.features).astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+        if inside.sum() < 16:
+            inside = r.skin & ~r.features
         soft = lambda m: cv2.GaussianBlur(m.astype(np.float32), (0, 0), max(1.0, 0.05 * r.eye_d))
-        face, skin = soft(r.face), soft(r.face & ~r.features)
+        face, skin, feats = soft(r.face), soft(r.face & ~r.features), soft(r.face & r.features)
+        hair = soft(r.hair) * r.hair_weight
     else:
-        inside = np.ones(L.shape, bool)
-        face = skin = np.ones(L.shape, np.float32)
-    sigma = max(2.0, max(photo.shape[:2]) / 64.0)
+        eye_d = max(photo.shape[:2]) / 5.0
+        inside = np.ones(a.shape[:2], bool)
+        face = skin = np.ones(a.shape[:2], np.float32)
+        feats = hair = np.zeros(a.shape[:2], np.float32)
+    L = a[..., 0] + share * feats * (lb - a[..., 0])
     for c in (1, 2):
-        shifted = a[..., c] + PALETTE_SHIFT * float(b[..., c][inside].mean() - a[..., c][inside].mean())
-        own = b[..., c] + STYLE_CHROMA * (a[..., c] - cv2.GaussianBlur(a[..., c], (0, 0), sigma))
+        m, target = float(a[..., c][inside].mean()), float(b[..., c][inside].mean())
+        shifted = a[..., c] + PALETTE_SHIFT * (target - m)
+        own = target + STYLE_CHROMA * (a[..., c] - m)
         a[..., c] = shifted + face * (own - shifted)
     # the style's local tone plus the photo's own local shading: a line darker than that is the network's
     k = max(3, int(round(max(photo.shape[:2]) / 24)) | 1)
@@ -106,7 +119,19 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
     L = L + dL * (PALETTE_SHIFT + (1.0 - PALETTE_SHIFT) * face)
     lb = lb + dL * (PALETTE_SHIFT + (1.0 - PALETTE_SHIFT) * face)
     floor = med(L) + np.minimum(lb - med(lb), 0.0) - STREAK_MARGIN
-    a[..., 0] = L + skin * np.maximum(floor - L, 0.0)
+    L = L + skin * np.maximum(floor - L, 0.0)
+    # strokes on the skin soft-limited to SKIN_STROKE about the style's local tone: on a soft
+    # (video) face the networks paint long bands across the cheeks; the fine texture stays
+    local = cv2.GaussianBlur(L, (0, 0), max(1.0, 0.06 * eye_d))
+    d = L - local
+    L = L + skin * (SKIN_STROKE * np.tanh(d / SKIN_STROKE) - d)
+    # the floor and the limit lightened the skin a little: its mean is the photo's again
+    a[..., 0] = L + float(b[..., 0][inside].mean() - L[inside].mean()) * (PALETTE_SHIFT + (1.0 - PALETTE_SHIFT) * face)
+    w = HAIR_CALM * hair
+    if w.max() > 0:
+        sigma = max(1.0, HAIR_STROKE * eye_d)
+        for c in range(3):
+            a[..., c] += w * (cv2.GaussianBlur(a[..., c], (0, 0), sigma) - a[..., c])
     return cv2.cvtColor(np.clip(a, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB)
 
 
