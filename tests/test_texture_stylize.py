@@ -403,3 +403,50 @@ def test_pencil_draws_dark_and_light_skin_alike_on_paper(astronaut_view):
     for k in ("light", "dark"):
         assert ours[k]["skin"] >= 200 and ours[k]["corr"] > 0.5 and ours[k]["lines"] > 0.03, (k, ours[k])
     assert abs(ours["light"]["skin"] - ours["dark"]["skin"]) <= 6, ours
+
+
+def test_learned_styles_keep_their_strokes_and_calm_the_hair(astronaut_view):
+    """A learned style keeps its own strokes and palette on the face (only the skin's mean colour
+    and lightness are the photo's): its mean delta-E from the photo over the face at least 11 and
+    at least 0.45x the network's alone (``features=False``; measured 12.6-25.4, 0.53-0.69x; the
+    photo's own colours per pixel gave 8.1-10.7, 0.27-0.47x: every style looked like the photo), and
+    on the hair its stroke-sized stripes (``bench texture``'s hair_stripes) no stronger than the
+    photo's strands and at most 0.6x the network's (measured 1.9-5.6 against the photo's 6.9,
+    0.37-0.48x; before 3.4-9.0, 0.69-0.78x: the stripes on the astronaut's scalp)."""
+    from magic_mirror_addon.caricature_texture.learned import learned_styles, run_style_network
+    from magic_mirror_addon.caricature_texture.regions import face_regions
+    from magic_mirror_dev.bench.texture import hair_stripes, style_distance
+
+    img, lm = astronaut_view
+    r = face_regions(img.shape, lm)
+    floor = hair_stripes(img, r)
+    for name, (_, _, path) in learned_styles().items():
+        ours, raw = st.stylize(img, name, landmarks=lm), run_style_network(img, path, lm, features=False)
+        dist = {k: style_distance(x, img, r) for k, x in (("ours", ours), ("raw", raw))}
+        hair = {k: hair_stripes(x, r) for k, x in (("ours", ours), ("raw", raw))}
+        print(name, "distance from the photo", {k: round(v, 1) for k, v in dist.items()},
+              "hair stripes", {k: round(v, 2) for k, v in hair.items()}, "photo", round(floor, 2))
+        assert dist["ours"] >= 11.0 and dist["ours"] >= 0.45 * dist["raw"], (name, dist)
+        assert hair["ours"] <= floor and hair["ours"] <= 0.6 * hair["raw"], (name, hair, floor)
+
+
+def test_cartoon_draws_the_mouth_in_lines_and_no_under_eye_patch(landmarker, astronaut_view):
+    """Cartoon's mouth: lines, not blobs (the share of the mouth in dark blobs, bench texture's
+    mouth_dark_blobs, within 0.03 of the photo's; measured 0.000 against the photo's 0.000, and
+    0.116 when its ink filled the teeth's gaps); and on the astronaut with dark circles (the skin
+    under her eyes at 0.75x its light, as Obama's) the under-eye skin is not one dark patch: the
+    share of it 10 L darker than the skin's median at most half the photo's (measured 0.027
+    against 0.271; 0.231 when the skin's shadow floor left out the skin round the eyes)."""
+    from magic_mirror_addon.caricature_texture.regions import face_regions
+    from magic_mirror_dev.bench.texture import _dark_circles, mouth_dark_blobs, under_eye_dark_share
+
+    img, lm = astronaut_view
+    r = face_regions(img.shape, lm)
+    mouth = {k: mouth_dark_blobs(x, r) for k, x in (("cartoon", st.stylize(img, "cartoon", landmarks=lm)), ("photo", img))}
+    circles = _dark_circles(img, r)
+    lc = landmarker.detect(circles, refine=True)[0].landmarks[:, :2]
+    rc = face_regions(circles.shape, lc)
+    under = {k: under_eye_dark_share(x, rc) for k, x in (("cartoon", st.stylize(circles, "cartoon", landmarks=lc)), ("photo", circles))}
+    print("mouth dark blobs", {k: round(v, 3) for k, v in mouth.items()}, "under-eye dark share", {k: round(v, 3) for k, v in under.items()})
+    assert mouth["cartoon"] <= mouth["photo"] + 0.03, mouth
+    assert under["photo"] > 0.1 and under["cartoon"] <= 0.5 * under["photo"], under

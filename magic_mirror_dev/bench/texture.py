@@ -19,6 +19,15 @@ Speckles: small isolated dark blobs per 10k face texels (``speckles``) of every 
 beside the photo texture's (the floor); each style twice: as made (``speckles_<style>``) and with
 the fleck clean-up left out (``speckles_raw_<style>``: the style's own strokes before the
 area opening that removes what the count counts).
+Style distance (``style_distance_<style>``): the mean CIE76 delta-E between each style's texture and
+the photo texture over the face (the photo's own is 0, the floor): a style whose strokes were
+lost to the photo's features reads as ~0.
+The looks on the astronaut (scikit-image's public-domain photo, its head crop at 512 as the texture
+pipeline styles it; ``look_*``, each style beside the photo's own figure in the same run): the
+style's distance from the photo on the face; hair stripes (``hair_stripes``: stroke-sized
+lightness contrast on the hair above the forehead); mouth dark blobs (``mouth_dark_blobs``);
+and, on the same view with its under-eye skin darkened by a quarter (dark circles, as Obama's),
+the under-eye dark share (``under_eye_dark_share``).
 texture_seconds: make the texture of 5 views into 2048x2048, end to end (masks, stylize,
 projection, fusion), first call in the process (cold caches), and a second call (warm).
 ``--figure PATH`` also writes the docs picture (every style; ours beside best-view and single-view).
@@ -177,13 +186,19 @@ def run(args) -> list[Row]:
         # speckles of every style beside the photo's, on the same fused 2048 texture pipeline
         from magic_mirror_addon.caricature_texture.stylize import available_styles
 
-        speck, raw = {}, {}
-        for name in available_styles():
+        speck, raw, made, dist = {}, {}, {}, {}
+        face_in = cv2.erode(face.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+        for name in sorted(available_styles(), key=lambda n: n != "photo"):   # the photo first
             print(f"[bench texture] speckles: {name}", file=sys.stderr, flush=True)
-            speck[name] = speckles(build_caricature_texture(subject, name, 1.0, size=SIZE, head=head).texture, face)
+            made[name] = build_caricature_texture(subject, name, 1.0, size=SIZE, head=head).texture
+            speck[name] = speckles(made[name], face)
             if name != "photo":
                 raw[name] = speckles(build_caricature_texture(subject, name, 1.0, size=SIZE, head=head,
                                                               clean=False).texture, face)
+
+            if name != "photo":
+                dist[name] = float(np.linalg.norm(_cielab(made[name])[face_in] - _cielab(made["photo"])[face_in], axis=1).mean())
+        looks = view_looks()
 
         if args.figure is not None:
             _figure(args.figure, subject, head, results, score)
@@ -205,6 +220,9 @@ def run(args) -> list[Row]:
         *[Row(f"speckles_raw_{name}", v, "per 10k face texels",
               f"without the fleck clean-up; same target (<= {min(1.0, 1.5 * speck['photo']):.2f})")
           for name, v in raw.items()],
+        *[Row(f"style_distance_{name}", v, "delta-E", "floor: the photo texture 0 (mean CIE76 over the face)")
+          for name, v in dist.items()],
+        *looks,
         Row("texture_seconds", cold, "s", f"target <= 10 (5 views -> {SIZE}^2, first call); {ours.timings}"),
         Row("texture_seconds_warm", warm, "s", "second call in the same process"),
     ]
@@ -269,3 +287,135 @@ def _reference_image() -> np.ndarray:
     img = data.coffee()
     return oil(img, brush=1.5)
 
+
+
+# ------------------------------------------------------------------- the looks, on one view ----
+# Figures of how a style looks on a view's head crop (at STYLE_FACE_SIZE, as the texture pipeline
+# styles it), each beside the photo's own (the floor): measured in the face's regions
+# (regions.face_regions of the view's landmarks).
+
+def _cielab(img: np.ndarray) -> np.ndarray:
+    """CIE Lab (L 0-100, a, b signed) of an RGB uint8 image."""
+    return cv2.cvtColor(img.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
+
+
+def _inner(mask: np.ndarray, eye_d: float, frac: float) -> np.ndarray:
+    k = 2 * int(frac * eye_d) + 1
+    return cv2.erode(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+
+
+def style_distance(styled: np.ndarray, photo: np.ndarray, r) -> float:
+    """Mean CIE76 colour difference (delta-E) between a stylized view and its photo over the face
+    (the oval less a 0.05 eye-distance rim): 0 for the photo itself, so a style that collapsed to
+    the photo reads as ~0 however its skin colour is kept."""
+    face = _inner(r.face, r.eye_d, 0.05)
+    return float(np.linalg.norm(_cielab(styled)[face] - _cielab(photo)[face], axis=1).mean())
+
+
+def hair_stripes(img: np.ndarray, r) -> float:
+    """Stripe contrast on the hair: the standard deviation (CIE L) of the lightness band-passed at
+    the size of a brush stroke (Gaussians of 0.03 and 0.15 eye distances), over the hair next to
+    the forehead (above the brows: ``hair_band`` where ``hair_weight`` is 1). Strands and the
+    photo's own shading give the photo's figure (the floor); strokes painted across the hair add to it."""
+    L = _cielab(img)[..., 0]
+    band = cv2.GaussianBlur(L, (0, 0), max(0.5, 0.03 * r.eye_d)) - cv2.GaussianBlur(L, (0, 0), 0.15 * r.eye_d)
+    hair = r.hair_band & (r.hair_weight > 0.99)
+    return float(band[hair].std()) if hair.sum() > 16 else 0.0
+
+
+def mouth_dark_blobs(img: np.ndarray, r) -> float:
+    """Share of the mouth (the lips and what is between them) in heavy dark blobs: darker than
+    0.35x the skin's median CIE L and still dark after an erosion of 0.02 eye distances (a drawn
+    line, up to ~0.04 eye distances wide, goes; a blot stays). The photo's mouth gaps are the floor."""
+    L = _cielab(img)[..., 0]
+    skin = r.skin & ~r.features
+    mouth = r.mouth | r.lips
+    if mouth.sum() < 16 or skin.sum() < 16:
+        return 0.0
+    k = 2 * max(1, int(round(0.02 * r.eye_d))) + 1
+    dark = cv2.erode((L < 0.35 * np.median(L[skin])).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    return float(dark[mouth].mean())
+
+
+UNDER_EYE_DARK = 10.0   # CIE L below the skin's median: a dark patch
+
+
+def under_eye_dark_share(img: np.ndarray, r) -> float:
+    """Share of the skin under the eyes (0.05-0.35 eye distances from the eye contours: past the
+    lower lid's line, below the eyes' middle) more than UNDER_EYE_DARK CIE L darker than the
+    skin's median: the photo's own dark circles give the floor; a flat style that puts them on
+    its shadow tone draws them as one dark patch."""
+    L = _cielab(img)[..., 0]
+    skin = r.skin & ~r.features
+    dist = cv2.distanceTransform((~r.eyes).astype(np.uint8), cv2.DIST_L2, 3)
+    ys = np.nonzero(r.eyes)[0]
+    below = np.broadcast_to(np.arange(img.shape[0])[:, None] > (np.median(ys) if ys.size else 0), img.shape[:2])
+    under = r.skin & (dist > 0.05 * r.eye_d) & (dist <= 0.35 * r.eye_d) & below
+    if under.sum() < 16 or skin.sum() < 16:
+        return 0.0
+    return float((L[under] < np.median(L[skin]) - UNDER_EYE_DARK).mean())
+
+
+LOOK_DARK_CIRCLES = 0.75   # the under-eye figure's view: the band under the eyes at this x its linear light
+
+
+def _dark_circles(img: np.ndarray, r) -> np.ndarray:
+    """The view with dark circles: the skin 0.05-0.35 eye distances under the eyes (soft-edged)
+    at LOOK_DARK_CIRCLES of its linear light (the astronaut has none; Obama's made Cartoon's patch)."""
+    dist = cv2.distanceTransform((~r.eyes).astype(np.uint8), cv2.DIST_L2, 3)
+    ys = np.nonzero(r.eyes)[0]
+    below = np.arange(img.shape[0])[:, None] > np.median(ys)
+    band = (r.skin & (dist <= 0.35 * r.eye_d) & below).astype(np.float32)
+    band = cv2.GaussianBlur(band, (0, 0), 0.05 * r.eye_d)[..., None]
+    lin = (img.astype(np.float32) / 255.0) ** 2.2
+    lin = lin * (1.0 - (1.0 - LOOK_DARK_CIRCLES) * band)
+    return np.clip(255.0 * lin ** (1 / 2.2) + 0.5, 0, 255).astype(np.uint8)
+
+
+def astronaut_view(landmarker=None):
+    """(the astronaut's head crop at STYLE_FACE_SIZE as the texture pipeline styles it, its 468
+    landmarks (468, 2)); scikit-image's public-domain photo."""
+    from skimage import data
+
+    from magic_mirror_addon.caricature_texture.pipeline import STYLE_FACE_SIZE, head_box
+    from magic_mirror_addon.face import FaceLandmarker
+
+    landmarker = landmarker or FaceLandmarker()
+    src = data.astronaut()
+    x0, y0, x1, y1 = head_box(landmarker.detect(src, refine=True)[0].landmarks, src.shape[1], src.shape[0])
+    img = cv2.resize(src[y0:y1, x0:x1], (STYLE_FACE_SIZE, STYLE_FACE_SIZE), interpolation=cv2.INTER_CUBIC)
+    return img, landmarker.detect(img, refine=True)[0].landmarks[:, :2]
+
+
+def view_looks() -> list[Row]:
+    """The look_* rows: every style on the astronaut's view (and on it with dark circles), each
+    figure beside the photo's own."""
+    from magic_mirror_addon.caricature_texture import stylize as st
+    from magic_mirror_addon.caricature_texture.regions import face_regions
+    from magic_mirror_addon.face import FaceLandmarker
+
+    print("[bench texture] looks on the astronaut's view", file=sys.stderr, flush=True)
+    landmarker = FaceLandmarker()
+    img, lm = astronaut_view(landmarker)
+    r = face_regions(img.shape, lm)
+    circles = _dark_circles(img, r)
+    lm_c = landmarker.detect(circles, refine=True)[0].landmarks[:, :2]
+    rc = face_regions(circles.shape, lm_c)
+    rows = {"distance": [], "hair": [], "mouth": [], "under_eye": []}
+    floor = {"distance": 0.0, "hair": hair_stripes(img, r), "mouth": mouth_dark_blobs(img, r),
+             "under_eye": under_eye_dark_share(circles, rc)}
+    for name in st.available_styles():
+        if name == "photo":
+            continue
+        out = st.stylize(img, name, landmarks=lm)
+        out_c = st.stylize(circles, name, landmarks=lm_c)
+        rows["distance"].append(Row(f"look_distance_{name}", style_distance(out, img, r), "delta-E",
+                                    "floor: the photo 0; mean CIE76 over the face of the view"))
+        rows["hair"].append(Row(f"look_hair_stripes_{name}", hair_stripes(out, r), "L",
+                                f"photo {floor['hair']:.2f}: stroke-sized lightness contrast on the hair"))
+        rows["mouth"].append(Row(f"look_mouth_blobs_{name}", mouth_dark_blobs(out, r), "share",
+                                 f"photo {floor['mouth']:.3f}: the mouth in dark blobs"))
+        rows["under_eye"].append(Row(f"look_under_eye_dark_{name}", under_eye_dark_share(out_c, rc), "share",
+                                     f"photo {floor['under_eye']:.3f} (dark circles x{LOOK_DARK_CIRCLES}): under-eye skin "
+                                     f"{UNDER_EYE_DARK:.0f} L darker than the skin's median"))
+    return [r_ for k in rows for r_ in rows[k]]
