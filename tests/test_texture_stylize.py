@@ -214,10 +214,10 @@ def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fr
     """The astronaut with her face a fifth of the frame, and filling most of it: every style's
     stylized view (the texture pipeline's head crop, stylize_head) has no more small isolated dark
     flecks on the face than 1.0 per 10k face pixels (the bench's speckle count, on the view; one
-    fleck is 0.27 on the small face). Measured: at most 0.82 (watercolour, small face), photo 0.
-    Without the fleck clean-up (``clean=False``) every style but watercolour is clean by
-    construction (at most 0.82, oil on the small face; pencil 0.27); watercolour's grain draws some
-    of the small face's pores (1.36) and needs it."""
+    fleck is 0.27 on the small face). Measured: at most 0.27 (pencil, small face), photo 0.
+    Without the fleck clean-up (``clean=False``) every style is clean by construction (at most
+    0.82, oil on the small face; pencil 0.27, watercolour 0.00: with cv2.stylization it drew some
+    of the small face's pores, 1.36, and needed the clean-up)."""
     import cv2
     from skimage import data
 
@@ -243,7 +243,7 @@ def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fr
     # every style (the relative target is the bench's, on textures, where the photo has some)
     bad = {k: v for k, v in counts.items() if k != "photo" and v > (min(1.0, 1.5 * base) if base > 0.3 else 1.0)}
     assert not bad, (base, bad)
-    by_construction = {k: v for k, v in raw.items() if k != "watercolour" and v > 1.0}
+    by_construction = {k: v for k, v in raw.items() if v > 1.0}
     assert not by_construction, by_construction
 
 

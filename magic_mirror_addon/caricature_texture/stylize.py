@@ -218,12 +218,31 @@ def pencil(img: np.ndarray, detail: float = 1.0, shade: float = 1.0, color: bool
 
 
 def watercolour(img: np.ndarray, flatness: float = 1.0, wash: float = 0.45, grain: float = 0.5) -> np.ndarray:
-    """Watercolour: cv2.stylization (edge-preserving flattening) plus a soft paper grain (a fixed
-    seed, so every view of one subject gets the same kind of grain)."""
+    """Watercolour: flat washes (two mean-shift passes over the view at half size after a
+    bilateral pre-filter; ``flatness`` their spatial reach, ``wash`` their colour range), the
+    colours bled (blurred chroma, a little more saturated), a thin darker rim where a wash's
+    lightness changes (pigment pooling at its edge), the whole lighter than the photo
+    (transparent paint on paper) and a soft paper grain (a fixed seed, so every view of one
+    subject gets the same kind of grain). cv2.stylization, the earlier filter, drew the skin's
+    shading as dark smudges and kept pores, the teeth's gaps and the nostrils' rims as dark flecks."""
     s = _scale(img)
-    out = cv2.stylization(cv2.cvtColor(img, cv2.COLOR_RGB2BGR), sigma_s=float(np.clip(40 * s * flatness, 1, 200)),
-                          sigma_r=float(np.clip(wash, 0.01, 1.0)))
-    out = cv2.cvtColor(out, cv2.COLOR_BGR2RGB).astype(np.float32)
+    h, w = img.shape[:2]
+    half = cv2.resize(img, (max(1, w // 2), max(1, h // 2)), interpolation=cv2.INTER_AREA)
+    for _ in range(2):
+        half = cv2.bilateralFilter(half, d=_odd(5 * s / 2), sigmaColor=30, sigmaSpace=3 * s)
+    flat = cv2.pyrMeanShiftFiltering(half, sp=max(2, int(round(8 * s * flatness))), sr=float(90 * wash))
+    flat = cv2.pyrMeanShiftFiltering(flat, sp=max(2, int(round(8 * s * flatness))), sr=float(90 * wash))
+    flat = cv2.resize(flat, (w, h), interpolation=cv2.INTER_LINEAR)
+    lab = cv2.cvtColor(flat, cv2.COLOR_RGB2LAB).astype(np.float32)
+    L = lab[..., 0]
+    # pigment pools at a wash's edge: a thin darker rim where the wash's lightness changes
+    g = cv2.GaussianBlur(L, (0, 0), 1.0 * s)
+    edge = np.hypot(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
+    L = L - 0.5 * np.clip(edge, 0, 30)
+    L = 255 - 0.8 * (255 - L)   # transparent: lighter than the photo
+    lab[..., 0] = L
+    lab[..., 1:] = 128 + 1.2 * (cv2.GaussianBlur(lab[..., 1:], (0, 0), 3 * s) - 128)
+    out = cv2.cvtColor(np.clip(lab, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB).astype(np.float32)
     if grain > 0:
         rng = np.random.default_rng(7)
         noise = cv2.GaussianBlur(rng.normal(0, 1, img.shape[:2]).astype(np.float32), (0, 0), 1.2 * s)
