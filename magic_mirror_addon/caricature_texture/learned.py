@@ -56,10 +56,11 @@ def run_style_network(img: np.ndarray, path: Path | str, landmarks: np.ndarray |
 
 FEATURE_LIGHTNESS = 0.5  # share of the photo's (smoothed) lightness kept on the features (eyes, brows, lips, nostrils)
 STYLE_CHROMA = 0.8       # share of the style's own colour variation (about its mean on the skin) kept on the face
+FEATURE_CHROMA = 0.3     # ... and on the features, laid on the photo's own colours there
 PALETTE_SHIFT = 0.5      # share of the skin's colour correction the rest of the view gets (a blue pastel stays bluish)
 STREAK_MARGIN = 8.0      # Lab L (0-255): on the skin a style's line may be this much darker than the photo's shading
 HAIR_CALM = 0.8          # share of a style's strokes taken off the hair (blurred at HAIR_STROKE eye distances)
-HAIR_STROKE = 0.08
+HAIR_STROKE = 0.12
 SKIN_STROKE = 10.0         # Lab L (0-255): the soft limit of a stroke's contrast on the skin
 
 
@@ -81,8 +82,9 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
       photo's own local shading less STREAK_MARGIN: the networks turn the shading beside the nose
       and under the eyes into long dark streaks; the photo's shading and the features stay;
     - hair: HAIR_CALM of the strokes taken off the hair above the brows (``hair`` x ``hair_weight``:
-      the style's lightness and colour blurred at HAIR_STROKE eye distances): painted across the
-      scalp of the head mesh they read as stripes.
+      the style's lightness and colour blurred at HAIR_STROKE eye distances, its colour patches
+      moved half-way to the hair's median colour): painted across the scalp of the head mesh they
+      read as stripes and bands.
 
     The face is the landmarks' oval, the skin the face less its features (``regions.face_regions``
     of ``landmarks``); without landmarks the whole view is treated as skin."""
@@ -110,6 +112,10 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
         m, target = float(a[..., c][inside].mean()), float(b[..., c][inside].mean())
         shifted = a[..., c] + PALETTE_SHIFT * (target - m)
         own = target + STYLE_CHROMA * (a[..., c] - m)
+        # the features in the photo's colours plus FEATURE_CHROMA of the style's play: the
+        # palettes drew brows and lips red, blue or green (a blue mouth corner reads as a bruise)
+        feat = b[..., c] + FEATURE_CHROMA * (a[..., c] - m)
+        own = own + feats * (feat - own)
         a[..., c] = shifted + face * (own - shifted)
     # the style's local tone plus the photo's own local shading: a line darker than that is the network's
     k = max(3, int(round(max(photo.shape[:2]) / 24)) | 1)
@@ -130,8 +136,11 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
     w = HAIR_CALM * hair
     if w.max() > 0:
         sigma = max(1.0, HAIR_STROKE * eye_d)
+        sel = hair > 0.5
         for c in range(3):
             a[..., c] += w * (cv2.GaussianBlur(a[..., c], (0, 0), sigma) - a[..., c])
+            if c and sel.sum() > 16:   # and the palette's patches on it half-way to the hair's median colour
+                a[..., c] += 0.5 * w * (float(np.median(a[..., c][sel])) - a[..., c])
     return cv2.cvtColor(np.clip(a, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB)
 
 

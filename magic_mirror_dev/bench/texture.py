@@ -305,10 +305,11 @@ def _inner(mask: np.ndarray, eye_d: float, frac: float) -> np.ndarray:
 
 
 def style_distance(styled: np.ndarray, photo: np.ndarray, r) -> float:
-    """Mean CIE76 colour difference (delta-E) between a stylized view and its photo over the face
-    (the oval less a 0.05 eye-distance rim): 0 for the photo itself, so a style that collapsed to
-    the photo reads as ~0 however its skin colour is kept."""
-    face = _inner(r.face, r.eye_d, 0.05)
+    """Mean CIE76 colour difference (delta-E) between a stylized view and its photo over the skin
+    (the face oval less its features and a 0.05 eye-distance rim; the learned styles keep the
+    photo's features on purpose): 0 for the photo itself, so a style that collapsed to the photo
+    reads as ~0 however its skin colour is kept."""
+    face = _inner(r.skin & ~r.features, r.eye_d, 0.05)
     return float(np.linalg.norm(_cielab(styled)[face] - _cielab(photo)[face], axis=1).mean())
 
 
@@ -410,7 +411,7 @@ def view_looks() -> list[Row]:
         out = st.stylize(img, name, landmarks=lm)
         out_c = st.stylize(circles, name, landmarks=lm_c)
         rows["distance"].append(Row(f"look_distance_{name}", style_distance(out, img, r), "delta-E",
-                                    "floor: the photo 0; mean CIE76 over the face of the view"))
+                                    "floor: the photo 0; mean CIE76 over the skin of the view"))
         rows["hair"].append(Row(f"look_hair_stripes_{name}", hair_stripes(out, r), "L",
                                 f"photo {floor['hair']:.2f}: stroke-sized lightness contrast on the hair"))
         rows["mouth"].append(Row(f"look_mouth_blobs_{name}", mouth_dark_blobs(out, r), "share",
