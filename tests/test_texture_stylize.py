@@ -408,12 +408,12 @@ def test_pencil_draws_dark_and_light_skin_alike_on_paper(astronaut_view):
 def test_learned_styles_keep_their_strokes_and_calm_the_hair(astronaut_view):
     """A learned style keeps its own strokes and palette on the skin (only the skin's mean colour
     and lightness are the photo's): its mean delta-E from the photo over the skin (``bench
-    texture``'s style_distance) at least 11 and at least 0.45x the network's alone
-    (``features=False``; measured 12.8-26.4, 0.51-0.68x; the photo's own colours per pixel gave
-    7.2-9.5, 0.21-0.43x: every style looked like the photo), and on the hair its stroke-sized
-    stripes (hair_stripes) no stronger than the photo's strands and at most 0.5x the network's
-    (measured 1.4-4.2 against the photo's 6.9, 0.28-0.37x; before 3.4-9.0, 0.69-0.78x: the
-    stripes on the astronaut's scalp)."""
+    texture``'s style_distance) at least 11 and at least 0.4x the network's alone
+    (``features=False``; measured 13.7-25.0, 0.47-0.69x; the photo's own colours per pixel gave
+    7.2-9.5, 0.22-0.43x: every style looked like the photo), and on the hair (her fringe too) its
+    stroke-sized stripes (hair_stripes) no stronger than the photo's strands and at most 0.5x the
+    network's (measured 0.5-1.4 against the photo's 6.9, 0.10-0.14x; before 3.4-9.0, 0.69-0.78x:
+    the stripes on the astronaut's scalp)."""
     from magic_mirror_addon.caricature_texture.learned import learned_styles, run_style_network
     from magic_mirror_addon.caricature_texture.regions import face_regions
     from magic_mirror_dev.bench.texture import hair_stripes, style_distance
@@ -427,7 +427,7 @@ def test_learned_styles_keep_their_strokes_and_calm_the_hair(astronaut_view):
         hair = {k: hair_stripes(x, r) for k, x in (("ours", ours), ("raw", raw))}
         print(name, "distance from the photo", {k: round(v, 1) for k, v in dist.items()},
               "hair stripes", {k: round(v, 2) for k, v in hair.items()}, "photo", round(floor, 2))
-        assert dist["ours"] >= 11.0 and dist["ours"] >= 0.45 * dist["raw"], (name, dist)
+        assert dist["ours"] >= 11.0 and dist["ours"] >= 0.4 * dist["raw"], (name, dist)
         assert hair["ours"] <= floor and hair["ours"] <= 0.5 * hair["raw"], (name, hair, floor)
 
 

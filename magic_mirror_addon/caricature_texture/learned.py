@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from ..paths import MODELS_DIR
-from .regions import face_regions
+from .regions import face_regions, hair_map
 
 STYLES_DIR = MODELS_DIR / "styles"
 MAX_SIDE = 768  # the network runs at most at this size (its strokes are sized for ~512 px faces)
@@ -59,8 +59,8 @@ STYLE_CHROMA = 0.8       # share of the style's own colour variation (about its 
 FEATURE_CHROMA = 0.3     # ... and on the features, laid on the photo's own colours there
 PALETTE_SHIFT = 0.5      # share of the skin's colour correction the rest of the view gets (a blue pastel stays bluish)
 STREAK_MARGIN = 8.0      # Lab L (0-255): on the skin a style's line may be this much darker than the photo's shading
-HAIR_CALM = 0.8          # share of a style's strokes taken off the hair (blurred at HAIR_STROKE eye distances)
-HAIR_STROKE = 0.12
+HAIR_CALM = 0.85         # share of a style's strokes taken off the hair (blurred at HAIR_STROKE eye distances)
+HAIR_STROKE = 0.25
 SKIN_STROKE = 10.0         # Lab L (0-255): the soft limit of a stroke's contrast on the skin
 
 
@@ -81,9 +81,10 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
     - streaks: on the skin no darker than the style's local tone (a median of its lightness) plus the
       photo's own local shading less STREAK_MARGIN: the networks turn the shading beside the nose
       and under the eyes into long dark streaks; the photo's shading and the features stay;
-    - hair: HAIR_CALM of the strokes taken off the hair above the brows (``hair`` x ``hair_weight``:
-      the style's lightness and colour blurred at HAIR_STROKE eye distances, its colour patches
-      moved half-way to the hair's median colour): painted across the scalp of the head mesh they
+    - hair: HAIR_CALM of the strokes taken off the hair above the brows (``regions.hair_map``, a
+      fringe over the forehead too:
+      the style's lightness and colour blurred at HAIR_STROKE eye distances, then moved half-way
+      to the hair's median colour): painted across the scalp of the head mesh they
       read as stripes and bands.
 
     The face is the landmarks' oval, the skin the face less its features (``regions.face_regions``
@@ -101,7 +102,7 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
             inside = r.skin & ~r.features
         soft = lambda m: cv2.GaussianBlur(m.astype(np.float32), (0, 0), max(1.0, 0.05 * r.eye_d))
         face, skin, feats = soft(r.face), soft(r.face & ~r.features), soft(r.face & r.features)
-        hair = soft(r.hair) * r.hair_weight
+        hair = hair_map(b, r)
     else:
         eye_d = max(photo.shape[:2]) / 5.0
         inside = np.ones(a.shape[:2], bool)
@@ -130,17 +131,17 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
     # (video) face the networks paint long bands across the cheeks; the fine texture stays
     local = cv2.GaussianBlur(L, (0, 0), max(1.0, 0.06 * eye_d))
     d = L - local
-    L = L + skin * (SKIN_STROKE * np.tanh(d / SKIN_STROKE) - d)
-    # the floor and the limit lightened the skin a little: its mean is the photo's again
-    a[..., 0] = L + float(b[..., 0][inside].mean() - L[inside].mean()) * (PALETTE_SHIFT + (1.0 - PALETTE_SHIFT) * face)
+    a[..., 0] = L + skin * (SKIN_STROKE * np.tanh(d / SKIN_STROKE) - d)
     w = HAIR_CALM * hair
     if w.max() > 0:
         sigma = max(1.0, HAIR_STROKE * eye_d)
         sel = hair > 0.5
         for c in range(3):
             a[..., c] += w * (cv2.GaussianBlur(a[..., c], (0, 0), sigma) - a[..., c])
-            if c and sel.sum() > 16:   # and the palette's patches on it half-way to the hair's median colour
+            if sel.sum() > 16:   # and its tone and palette patches half-way to the hair's median colour
                 a[..., c] += 0.5 * w * (float(np.median(a[..., c][sel])) - a[..., c])
+    # the floor, the limit and the hair's edge moved the skin's mean a little: it is the photo's again
+    a[..., 0] += float(b[..., 0][inside].mean() - a[..., 0][inside].mean()) * (PALETTE_SHIFT + (1.0 - PALETTE_SHIFT) * face)
     return cv2.cvtColor(np.clip(a, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB)
 
 

@@ -132,3 +132,20 @@ def flat_hair(out_lab: np.ndarray, lab: np.ndarray, r: FaceRegions) -> np.ndarra
     soft = (soft * r.hair_weight)[..., None]
     out_lab[:] = out_lab * (1 - soft) + colour[None, None, :] * soft
     return out_lab
+
+
+def hair_map(lab: np.ndarray, r: FaceRegions) -> np.ndarray:
+    """(H, W) float in [0, 1]: where the hair is, above the brows (``hair_weight``): the hair
+    region, and the pixels of the oval above the brows within HAIR_COLOUR_DISTANCE of the hair's
+    colour (``lab``: the smoothed photo in OpenCV Lab; the colour as ``flat_hair`` takes it) and
+    at most 0.6x as far from it as from the skin's median colour, so a fringe over the forehead
+    counts as hair and the forehead does not; soft-edged."""
+    band, skin = r.hair_band, r.skin & ~r.features
+    hair = r.hair.copy()
+    if band.sum() >= 16 and skin.sum() >= 16:
+        dist = lambda c: np.linalg.norm((lab - c[None, None, :]) * np.float32([0.5, 1.0, 1.0]), axis=2)
+        d_hair, d_skin = dist(np.median(lab[band], 0)), dist(np.median(lab[skin], 0))
+        # in the oval only what is clearly nearer the hair's colour than the skin's
+        hair |= r.face & ~r.features & (r.hair_weight > 0.99) & (d_hair < HAIR_COLOUR_DISTANCE) & (d_hair < 0.6 * d_skin)
+    soft = cv2.GaussianBlur(hair.astype(np.float32), (0, 0), max(1.0, 0.05 * r.eye_d))
+    return soft * r.hair_weight
