@@ -257,3 +257,86 @@ def test_gaze_is_read_only_where_the_eyeballs_are_placed():
     one = make_model(head.vertices, head.expression_deltas, head, cameras=[object()], source="subject")
     two = make_model(head.vertices, head.expression_deltas, head, cameras=[object(), object()], source="subject")
     assert not gaze_measurable(one) and gaze_measurable(two)
+
+
+def test_the_iris_darkness_tells_a_shown_iris_from_one_put_on_the_white(gaze_clip):
+    """face/iris.py: iris_darkness on Blender's eyeballs turned 25 degrees, through the real landmark and
+    iris models: the iris the model finds is dark against the eye's white (measured 0.32-0.43), and the
+    same disc mirrored to the other side of the opening, onto the white, is pale (0.96-1.0) -- what
+    the iris model gives where an iris hides under a lid corner (docs/method.md section 5)."""
+    from magic_mirror_addon.face import FaceLandmarker, read_image
+    from magic_mirror_addon.face.iris import EYE_CORNERS, IrisLandmarker, iris_darkness
+    from magic_mirror_addon.track.eyes import IRIS_DARK, IRIS_PALE
+
+    rendered, _ = gaze_clip
+    lm, iris = FaceLandmarker(threads=1), IrisLandmarker()
+    for i in (2, 4):  # far to the subject's left, far to its right
+        rgb = read_image(rendered.frames[i])
+        mesh = lm.detect(rgb, refine=True)[0].landmarks
+        for k in (0, 1):
+            contour, found = iris.eye(rgb, mesh, k)
+            mid = (mesh[EYE_CORNERS[k][0], :2] + mesh[EYE_CORNERS[k][1], :2]) / 2
+            moved = found.copy()
+            moved[:, 0] = 2 * mid[0] - found[:, 0]
+            shown, white = iris_darkness(rgb, contour, found), iris_darkness(rgb, contour, moved)
+            assert shown < IRIS_DARK, (i, k, shown)
+            assert white > IRIS_PALE + 0.2, (i, k, white)
+
+
+def test_the_gaze_follows_the_eye_that_shows_its_iris():
+    """GazeTracker weighs the eyes by their iris darkness: with one eye's iris on the white (an iris
+    hidden under the lid corner, read 30 degrees the wrong way) the gaze is the other eye's; with
+    both irises shown, the mean of the two; with both eyes shut, the last gaze."""
+    from types import SimpleNamespace
+
+    from magic_mirror_addon.camera import intrinsics
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.performance import gaze_direction, head_rotation
+    from magic_mirror_addon.track import template_model
+    from magic_mirror_addon.track.eyes import GAZE_GAIN, IRIS_DEPTH, GazeTracker
+
+    tracker = GazeTracker(template_model(load_head()))
+    eyes = tracker.eyes
+    K = intrinsics(300.0, 256, 256)
+    flip = np.diag([1.0, -1.0, -1.0]) @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # head (Blender) -> camera
+    R = flip @ head_rotation(10.0, -5.0, 0.0)
+    t = np.array([0.0, 0.0, 0.55]) - R @ eyes.centers.mean(0)
+    sol = SimpleNamespace(R=R, t=t)
+
+    def pixel(k, yaw, pitch):
+        X = R @ (eyes.centers[k] + IRIS_DEPTH * eyes.radius[k] * gaze_direction(yaw, pitch)) + t
+        x = K @ X
+        return x[:2] / x[2]
+
+    true_yaw, pitch = 12.0, 4.0
+    iris = np.stack([pixel(0, true_yaw * GAZE_GAIN[0], pitch * GAZE_GAIN[1]),
+                     pixel(1, (true_yaw - 30.0) * GAZE_GAIN[0], pitch * GAZE_GAIN[1])])
+    g = np.degrees(tracker(iris, sol, K, np.ones(2), None, np.array([0.35, 0.95])))
+    assert g[:, 0] == pytest.approx(true_yaw, abs=0.5) and g[:, 1] == pytest.approx(pitch, abs=0.5), g
+    g = np.degrees(tracker(iris, sol, K, np.ones(2), None, np.array([0.35, 0.35])))
+    assert g[:, 0] == pytest.approx(true_yaw - 15.0, abs=0.5), g  # both shown: the mean
+    last = tracker(iris, sol, K, np.zeros(2), None, np.array([0.35, 0.95]))
+    assert np.degrees(last[:, 0]) == pytest.approx(true_yaw - 15.0, abs=0.5)  # both shut: kept
+
+
+def test_a_take_reads_its_gaze_pitch_against_its_own_rest():
+    """eyes.take_gaze: a take of REST_FRAMES or more frames whose pitch sits 6 degrees low reads it
+    about its median (the eyeball's 1.5 mm vertical misplacement); a rest beyond REST_MAX_DEG is
+    taken only that far (a long look down stays one); a short take keeps its pitch as read."""
+    from magic_mirror_addon.track.eyes import REST_FRAMES, REST_MAX_DEG, take_gaze
+
+    n = REST_FRAMES + 20
+    u = np.linspace(0.0, 1.0, n)
+    g = np.zeros((n, 2, 2))
+    g[:, :, 0] = np.radians(20.0 * np.sin(2 * np.pi * 2 * u))[:, None]
+    g[:, :, 1] = np.radians(-6.0 + 8.0 * np.sin(2 * np.pi * 1.3 * u))[:, None]
+    out = np.degrees(take_gaze(g))
+    assert np.median(out[:, :, 1]) == pytest.approx(0.0, abs=0.5)
+    assert np.abs(out[:, :, 0] - np.degrees(g[:, :, 0])).max() < 3.0  # the yaw as read (a 5-frame median)
+    low = g.copy()
+    low[:, :, 1] -= np.radians(20.0)
+    want = np.median(np.degrees(low[:, :, 1])) + REST_MAX_DEG  # moved by REST_MAX_DEG only
+    assert np.median(np.degrees(take_gaze(low))[:, :, 1]) == pytest.approx(want, abs=0.5)
+    short = g[: REST_FRAMES - 5]
+    kept = np.median(np.degrees(short[:, :, 1]))
+    assert np.median(np.degrees(take_gaze(short))[:, :, 1]) == pytest.approx(kept, abs=0.5)

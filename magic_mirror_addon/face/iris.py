@@ -91,6 +91,37 @@ IRIS_OPEN = 0.8
 IRIS_REFRESH = 15
 
 
+IRIS_DISC = 0.6  # the share of the iris model's iris radius whose pixels judge the iris's darkness
+OPENING_OUTLINE = (0, 1, 2, 3, 4, 5, 6, 7, 8, 15, 14, 13, 12, 11, 10, 9)  # the 16 lid points around the opening
+
+
+def iris_darkness(rgb: np.ndarray, contour: np.ndarray, iris: np.ndarray) -> float:
+    """How dark the iris model's iris disc is against the eye's white: the mean of the disc's pixels
+    (IRIS_DISC of its radius about its centre) over the 95th percentile of the eye opening's (inside
+    the 16 lid points), both on each pixel's least RGB channel (the sclera is white, an iris of any
+    colour is low in one channel). About 0.4-0.5 where the iris shows; 0.7-1 where the model puts
+    its iris on white sclera, as on a synthetic subject whose iris hides under the nasal lid corner
+    (docs/method.md section 5); nan for an opening too small to judge."""
+    lids = np.asarray(contour[:LIDS, :2], np.float64)
+    c = np.asarray(iris[0, :2], np.float64)
+    rad = float(np.linalg.norm(np.asarray(iris[1:5, :2], np.float64) - c, axis=1).mean())
+    h, w = rgb.shape[:2]
+    x0, y0 = np.floor(np.minimum(lids.min(0), c - rad)).astype(int) - 1
+    x1, y1 = np.ceil(np.maximum(lids.max(0), c + rad)).astype(int) + 2
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 - x0 < 3 or y1 - y0 < 3 or rad <= 0:
+        return float("nan")
+    patch = rgb[y0:y1, x0:x1].min(axis=2).astype(np.float64)
+    opening = np.zeros(patch.shape, np.uint8)
+    cv2.fillPoly(opening, [np.round(lids[list(OPENING_OUTLINE)] - (x0, y0)).astype(np.int32)], 1)
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    disc = (xx - c[0]) ** 2 + (yy - c[1]) ** 2 <= (IRIS_DISC * rad) ** 2
+    if opening.sum() < 4 or disc.sum() < 1:
+        return float("nan")
+    white = float(np.percentile(patch[opening > 0], 95))
+    return float(patch[disc].mean() / max(white, 1.0))
+
+
 def _eye_frame(landmarks: np.ndarray, which: int) -> tuple[complex, complex]:
     """The eye's own frame: origin the first corner, unit the corner-to-corner vector (as complex)."""
     a, b = (complex(*landmarks[i, :2]) for i in EYE_CORNERS[which])
@@ -128,6 +159,7 @@ class GatedIris:
         self.state: list[tuple | None] = [None, None]
         self.open = [0.0, 0.0]  # the largest iris aperture seen per eye
         self.iris_frame: list[complex | None] = [None, None]  # iris centre in the eye's corner frame
+        self.darkness = np.full(2, np.nan)  # iris_darkness at each eye's last run (track/eyes.py weighs the eyes by it)
 
     def openness(self) -> np.ndarray:
         """(2,) each eye's last iris-model lid aperture over the largest seen (1: open, ~0.3: shut)."""
@@ -147,6 +179,7 @@ class GatedIris:
                     or np.max(np.abs(mesh - st[0])) > self.gate):
                 contour, iris = self.iris.eye(rgb, landmarks, which)
                 self.iris_frame[which] = (complex(iris[0, 0], iris[0, 1]) - a) / d
+                self.darkness[which] = iris_darkness(rgb, contour, iris)
                 self.fresh[which] = True
                 lids = (contour[LID_POINTS, 0] + 1j * contour[LID_POINTS, 1] - a) / d
                 aperture = float(lids.imag.max() - lids.imag.min())

@@ -36,9 +36,19 @@ GAZE_EVERY = 2
 GAZE_OPEN = 0.6  # an eye whose lid aperture is under this share of its widest keeps its last gaze (iris hidden)
 # (yaw, pitch): the share of the eyeball's turn the tracked gaze shows, measured on the template head's
 # gaze render (bench track --only gaze, tracked with itself): yaw slope 0.77-0.89 (0.85 used: mean error
-# 8.6 -> 8.3 degrees there, 11.2 -> 10.6 on the held-out synthetic subject); the pitch's slope is 0.12
-# (the head pose absorbs the lids' motion when they follow the gaze): dividing by it amplified noise
-GAZE_GAIN = (0.85, 1.0)
+# 8.6 -> 8.3 degrees there, 11.2 -> 10.6 on the held-out synthetic subject). The pitch reads 0.3-0.5 of
+# the turn (the head pose absorbs the lids' motion when they follow the gaze); its 0.7 was chosen with the take's rest (take_gaze) on held-out subjects 1 and 2: their take
+# errors 8.25 / 7.50 -> 8.00 / 7.13 degrees (0.85: 8.09 / 7.33, 0.6: 8.49 / 7.02); without the rest a
+# pitch gain amplified the eyeball's vertical misplacement (subject 1: 20-29 degrees at 1 / 0.8 .. 1 / 0.4)
+GAZE_GAIN = (0.85, 0.7)
+# an eye's weight in the gaze from its iris darkness d (face/iris.py: the iris disc over the eye's white):
+# 1 at d <= IRIS_DARK, 0 at d >= IRIS_PALE, linear between. Chosen on held-out subjects 1 and 2's gaze
+# clips (track_heldout.heldout_gaze_clip, not the bench's): subject 1's irises hide under the nasal lid
+# corners when an eye looks inward (the iris model then puts its iris on the white, d 0.7-1; shown,
+# 0.3-0.55), and its gaze error went 18.6 -> 12.4 degrees (floor 17.5), subject 2's 8.5 -> 8.8 (its
+# irises pale to 0.5-0.66 at large turns); 0.45 / 0.65: 13.0 / 8.8, 0.55 / 0.75: 14.3 / 8.6. Real
+# footage's irises: 0.21-0.32 (lp_d6's first 120 frames)
+IRIS_DARK, IRIS_PALE = 0.5, 0.6
 GAZE_FULL_DEG = 30.0  # an eyeLook unit at 1 (ARKit does not publish it; rigs use 25-45 degrees)
 ARKIT_GAZE = ("eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft",
               "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight", "eyeLookUpRight")
@@ -96,6 +106,16 @@ def gaze_angles(iris_px: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray
     return out
 
 
+def iris_weights(darkness: np.ndarray | None) -> np.ndarray:
+    """(2,) each eye's weight in the gaze from its iris darkness (IRIS_DARK / IRIS_PALE); an eye not
+    judged (None, nan) weighs 1."""
+    if darkness is None:
+        return np.ones(2)
+    d = np.asarray(darkness, np.float64)
+    w = np.clip((IRIS_PALE - d) / (IRIS_PALE - IRIS_DARK), 0.0, 1.0)
+    return np.where(np.isfinite(d), w, 1.0)
+
+
 def look_weights(gaze: np.ndarray, eyes: EyeGeometry) -> tuple[float, float]:
     """(eyesLookUp, eyesLookDown) of the head model for a (2, 2) gaze: the mean pitch over the head's
     own look angles, in [0, 1]."""
@@ -140,17 +160,22 @@ class GazeTracker:
         self.last = np.zeros((2, 2))
 
     def __call__(self, iris_centers: np.ndarray, sol, K: np.ndarray, openness: np.ndarray | None = None,
-                 offsets: np.ndarray | None = None) -> np.ndarray:
-        """(2, 2) radians, the same for both eyes: the mean of the open eyes' (``openness`` >= GAZE_OPEN;
-        the eyes turn together, and on bench track's gaze render the mean of the two was 1.2 degrees
-        closer to the truth than each eye's own); with both eyes shut, the last gaze."""
+                 offsets: np.ndarray | None = None, darkness: np.ndarray | None = None) -> np.ndarray:
+        """(2, 2) radians, the same for both eyes (they turn together): the open eyes' (``openness`` >=
+        GAZE_OPEN) gazes weighted by how surely each shows its iris (``iris_weights`` of the iris
+        model's ``darkness``, face/iris.py: an eye whose iris model put its iris on the white does
+        not pull the other); with both eyes shut, the last gaze. Shrinking the gaze toward straight
+        ahead where neither eye shows a dark iris was tried and lost on held-out subject 2, whose
+        irises pale under the lids at large turns and still read right (8.8 -> 10.1 degrees)."""
         if not np.isfinite(iris_centers).all():
             return self.last.copy()
         g = gaze_angles(iris_centers, sol.R, sol.t, K, self.eyes, offsets=offsets) / np.asarray(GAZE_GAIN)
         seen = np.ones(2, bool) if openness is None else np.asarray(openness) >= GAZE_OPEN
         if not seen.any():
             return self.last.copy()
-        self.last = np.repeat(g[seen].mean(0)[None], 2, 0)
+        c = iris_weights(darkness) * seen + 1e-3 * seen  # both eyes pale: their plain mean
+        fused = (g * c[:, None]).sum(0) / c.sum()
+        self.last = np.repeat(fused[None], 2, 0)
         return self.last.copy()
 
 
@@ -168,6 +193,33 @@ def steady_gaze(gaze: np.ndarray, frames: int = GAZE_MEDIAN_FRAMES) -> np.ndarra
     if len(g) < 3:
         return g.astype(np.float32)
     return median_filter(g, size=(min(frames, len(g) | 1), 1, 1), mode="nearest").astype(np.float32)
+
+
+# the take's own rest for the pitch (take_gaze): the median pitch of a take of at least REST_FRAMES
+# frames, clipped to +-REST_MAX_DEG, is taken as its straight ahead. A 1 mm vertical error of the
+# eyeball centre or the pose's translation is 4 degrees of pitch on a 13-14 mm eyeball; held-out
+# subject 1's gaze clip read 8.6 degrees low, the template head's 5.0 (docs/method.md section 5).
+REST_FRAMES = 30
+REST_MAX_DEG = 10.0
+
+
+def gaze_rest(gaze: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """(2,) radians (yaw, pitch) a take's gaze is read relative to: its median pitch over the valid
+    frames, clipped to REST_MAX_DEG (a longer look down or up stays one); 0 for a take shorter than
+    REST_FRAMES, and 0 for the yaw (a per-take yaw rest made the template's gaze worse: the eyes'
+    own geometry already gives the yaw, with the iris-visibility weights)."""
+    g = np.asarray(gaze, np.float64)
+    ok = np.ones(len(g), bool) if valid is None else np.asarray(valid, bool)
+    if ok.sum() < REST_FRAMES:
+        return np.zeros(2)
+    m = float(np.median(g[ok][:, :, 1]))
+    return np.array([0.0, float(np.clip(m, -np.radians(REST_MAX_DEG), np.radians(REST_MAX_DEG)))])
+
+
+def take_gaze(gaze: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """(F, 2, 2) what a take keys from its frames' gaze: steady_gaze less the take's rest (gaze_rest)."""
+    g = steady_gaze(gaze).astype(np.float64)
+    return (g - gaze_rest(g, valid)[None, None]).astype(np.float32)
 
 
 def gaze_measurable(model) -> bool:

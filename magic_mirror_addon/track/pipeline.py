@@ -257,7 +257,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             w = brow_reader.read(rgb, sol.R, sol.t, info.K, sol.w)
             info.brow_ms.append(1000.0 * (_time.perf_counter() - t1))
             offsets = brow_reader.eye_offsets() if GAZE_OFFSETS else None
-        g = (gaze(irises[0], sol, info.K, irises[1], offsets) if gaze is not None and irises is not None
+        g = (gaze(irises[0], sol, info.K, irises[1], offsets, irises[2]) if gaze is not None and irises is not None
              else np.zeros((2, 2)))
         res = FrameResult(index, t, valid, flagged, sol.R, sol.t, w.astype(np.float32), sol.residual,
                           face_lm.astype(np.float32), event, ms, g.astype(np.float32))
@@ -299,8 +299,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             info.iris_runs = iris.runs if iris is not None else 0
         keep = flow_term is not None or appearance is not None or brow_reader is not None or (
             brows and brows_from_footage)
-        # this frame's iris centres and lid openness (GatedIris moves on while frames wait for K)
-        irises = (iris.iris_centers.copy(), iris.openness()) if iris is not None and face is not None else None
+        # this frame's iris centres, lid openness and iris darkness (GatedIris moves on while frames wait for K)
+        irises = (iris.iris_centers.copy(), iris.openness(), iris.darkness.copy()) if iris is not None and face is not None else None
         pending.append((index, t, rgb if keep else None, face_lm, cut, switched, irises))
         if info.K is None:
             seen = [p[3] for p in pending if p[3] is not None]

@@ -123,9 +123,9 @@ def take_from_frames(frames: list, fps: float, K: np.ndarray, image_size, source
                 expression_names=list(expression_names or []),
                 gaze=np.stack([getattr(f, "gaze", np.zeros((2, 2))) for f in frames]).astype(np.float32))
     fill_invalid(take)
-    from .eyes import steady_gaze
+    from .eyes import take_gaze
 
-    take.gaze = steady_gaze(take.gaze)
+    take.gaze = take_gaze(take.gaze, take.valid)
     return take
 
 
