@@ -10,7 +10,10 @@ up; the rest gaze is -Y, as ``performance.gaze_direction``).
 
 Measured on bench track's gaze render (``--only gaze``): taking the ray through the iris centre moved
 by the eye's corner misfit (detected minus projected corners) was worse (12.5 vs 11.2 degrees), so
-the ray goes through the detected centre; the two eyes' gazes are averaged (the eyes turn together).
+the ray goes through the detected centre; the two eyes' gazes are averaged (the eyes turn together),
+each weighed by how dark its iris disc is against the eye's white (face/iris.py: iris_darkness: the
+iris model puts an iris hidden under a lid corner on the white), and a take's pitch is read against
+its own rest (take_gaze).
 The pose follows the lids when they follow a vertical gaze, so the projected eyeball centre moves
 with the iris and the pitch is lost; the eyeball centres are moved by where the image shows the
 eyes' surroundings beyond the pose (track/brows.py: each brow patch's translation less its running
