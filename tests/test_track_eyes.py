@@ -340,3 +340,32 @@ def test_a_take_reads_its_gaze_pitch_against_its_own_rest():
     short = g[: REST_FRAMES - 5]
     kept = np.median(np.degrees(short[:, :, 1]))
     assert np.median(np.degrees(take_gaze(short))[:, :, 1]) == pytest.approx(kept, abs=0.5)
+
+
+def test_the_upper_lids_image_shows_the_blink(blink_clip):
+    """track/lids.py: the blink read from the image of the upper lid (the template head rendered by
+    Blender with its texture, at the true pose): open frames read near 0 (measured 0.01-0.04), the
+    fully shut ones a third of the way (0.32-0.33; GAIN takes that share into account), the half-shut
+    ones between (0.25-0.28)."""
+    import cv2
+
+    from magic_mirror_addon.face import read_image
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import template_model
+    from magic_mirror_addon.track.lids import BlinkReader
+    from magic_mirror_dev import subjects
+
+    rendered, truth = blink_clip
+    head = load_head()
+    model = template_model(head, texture=subjects.astronaut_texture(head, 1024))
+    reader = BlinkReader(model, model.texture)
+    got = np.zeros((N, 2))
+    for i in range(N):
+        gray = cv2.cvtColor(read_image(rendered.frames[i]), cv2.COLOR_RGB2GRAY).astype(np.float32)
+        for j, side in enumerate(reader.sides.values()):
+            got[i, j] = reader.solve_side(gray, side, truth["rotation"][i], truth["translation"][i], truth["K"],
+                                          np.zeros(len(model.expression_names)), np.zeros(2))
+    open_ = np.r_[0:4, 10:N]
+    assert got[open_].max() < 0.1, got
+    assert got[[6, 7]].min() > 0.2 and got[[6, 7]].min() > 4 * got[open_].max(), got
+    assert (got[[5, 8]] < got[[6, 7]].max() + 0.02).all(), got  # half shut: not more than shut

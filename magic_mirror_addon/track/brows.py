@@ -152,7 +152,7 @@ def _blur(img: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
 class _Side:
     """One side's grid: cells on the neutral surface, their rig motion, the reference pyramid."""
 
-    def __init__(self, model, gray_tex, units, x_range, z_range, views=()):
+    def __init__(self, model, gray_tex, units, x_range, z_range, views=(), exclude=LID_UNITS):
         head = model.head
         V = model.neutral.astype(np.float64)
         D = model.deltas.astype(np.float64)
@@ -187,7 +187,7 @@ class _Side:
         core = np.zeros((H, W), bool)
         core[m:H - m, m:W - m] = True
         core &= ok
-        lid = [k for k, n in enumerate(names) if n.startswith(LID_UNITS)]
+        lid = [k for k, n in enumerate(names) if n.startswith(exclude)]  # (track/lids.py: not the blink's own)
         cells = np.flatnonzero(core.ravel())
         tc = t_img.ravel()[cells]
         bc = bary.reshape(-1, 3)[cells]

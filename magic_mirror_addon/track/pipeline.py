@@ -122,6 +122,8 @@ def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
 # the eyeball centres moved by where the image shows the brows' surroundings beyond the pose
 # (BrowReader.eye_offsets: the pose follows the lids when they follow a vertical gaze)
 GAZE_OFFSETS = True
+# the blinks also read from the image of the upper lids (track/lids.py), averaged with the lid refit's
+BLINKS_FROM_IMAGE = True
 FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
 
 
@@ -188,11 +190,16 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         from .occlusion import AppearanceCheck
 
         appearance = AppearanceCheck(model, model.texture)
-    brow_reader = None
+    brow_reader = blink_reader = None
     if brows and model.texture is not None:
         from .brows import BrowReader, enrollment_views
 
-        brow_reader = BrowReader(model, model.texture, enrollment_views(model))
+        views = enrollment_views(model)
+        brow_reader = BrowReader(model, model.texture, views)
+        if eyes and BLINKS_FROM_IMAGE:
+            from .lids import BlinkReader
+
+            blink_reader = BlinkReader(model, model.texture, views)
     flow_term = None
     if flow:
         if model.texture is None:
@@ -221,6 +228,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             segment.clear()
             if brow_reader is not None:
                 brow_reader.reset()
+            if blink_reader is not None:
+                blink_reader.reset()
             res = _nan_result(index, t, last, n, "no face")
             return res
         if cut or new_track:
@@ -228,6 +237,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             segment.clear()
             if brow_reader is not None:
                 brow_reader.reset()
+            if blink_reader is not None:
+                blink_reader.reset()
         t0 = _time.perf_counter()
         if flow_term is not None and solver.prev is not None and rgb is not None:
             sol = _solve_with_flow(solver, flow_term, face_lm, rgb, info.K)
@@ -255,6 +266,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         if brow_reader is not None and rgb is not None:
             t1 = _time.perf_counter()
             w = brow_reader.read(rgb, sol.R, sol.t, info.K, sol.w)
+            if blink_reader is not None:
+                w = blink_reader.read(rgb, sol.R, sol.t, info.K, w, brow_reader.shift)
             info.brow_ms.append(1000.0 * (_time.perf_counter() - t1))
             offsets = brow_reader.eye_offsets() if GAZE_OFFSETS else None
         g = (gaze(irises[0], sol, info.K, irises[1], offsets, irises[2]) if gaze is not None and irises is not None
