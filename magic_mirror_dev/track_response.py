@@ -38,6 +38,16 @@ RESPONSE_UNITS = ("eyeBlinkLeft", "eyeBlinkRight", "eyeSquintLeft", "eyeSquintRi
                   "mouthFrownLeft", "mouthFrownRight", "mouthClose")
 RESPONSE_SIZE = 256
 GAIN_RANGE = (0.1, 1.5)
+# Units whose detected motion is not a scaled copy of their own geometric motion: on these renders the
+# detector's funnel on the 40 lip points is best explained by 0.99 x the geometric funnel with 80 %
+# of its motion left over (its lips move as a part pucker, part jaw opening). Its column of the
+# tracking basis is the detector's motion instead: a non-negative combination of these units'
+# geometric motions (``solve_mix``), fitted on the lip points of all views; it transfers to any
+# subject through that subject's own geometric motions. Chosen on held-out clips
+# (magic_mirror_dev/track_heldout.py), not bench track's: jawOpen mixed too (0.71 jawOpen + 0.23
+# pucker) read held-out subject 2's jaw at slope 0.45 against 0.53, and on the model's own landmarks
+# a jaw opening of 0.5 came back as a funnel
+MIX_UNITS = {"mouthFunnel": ("jawOpen", "mouthFunnel", "mouthPucker")}
 OUT = MODELS_DIR / "track" / "detector_response.npz"
 
 
@@ -119,6 +129,46 @@ def solve_gain(model, truth: dict, keys: list, detected: np.ndarray) -> np.ndarr
     return np.where(den > 0, num / np.maximum(den, 1e-12), 1.0)
 
 
+def solve_mix(model, truth: dict, keys: list, detected: np.ndarray, log=print) -> np.ndarray:
+    """(46, 46) geometric unit motions -> the detector's: the identity except the columns of
+    MIX_UNITS, each the non-negative least-squares combination of its candidates' geometric landmark
+    motions (projected into each view) that best explains the unit's detected (aligned) motion on
+    the lip points over all views, each point weighted as in E_fea."""
+    from scipy.optimize import nnls
+
+    from magic_mirror_addon.camera import projection_jacobian
+    from magic_mirror_addon.head.landmark_groups import LIPS_INNER, LIPS_OUTER
+
+    names = list(model.expression_names)
+    K = np.asarray(truth["K"], np.float64)
+    lips = np.array(sorted(set(LIPS_OUTER) | set(LIPS_INNER)))
+    sw = np.sqrt(model.weights[lips])[:, None]
+    neutral_of = {yaw: i for i, (yaw, k, a) in enumerate(keys) if k < 0}
+    mix = np.eye(len(names))
+    for unit, candidates in MIX_UNITS.items():
+        k, ci = names.index(unit), [names.index(c) for c in candidates]
+        A, b = [], []
+        for i, (yaw, kk, a) in enumerate(keys):
+            j = neutral_of[yaw]
+            if kk != k or np.isnan(detected[i]).any() or np.isnan(detected[j]).any():
+                continue
+            R, t = truth["rotation"][j].astype(np.float64), truth["translation"][j].astype(np.float64)
+            X = model.landmarks(np.zeros(len(names)), R, t) @ R.T + t
+            geo = a * np.einsum("lij,ljk->lik", (projection_jacobian(X, K) @ R)[lips], model.basis[lips][:, :, ci])
+            d = aligned(detected[i], detected[j], model.basis[:, :, k]) - detected[j]
+            A.append((geo * sw[:, :, None]).reshape(-1, len(ci)))
+            b.append((d[lips] * sw).reshape(-1))
+        A, b = np.concatenate(A), np.concatenate(b)
+        x = nnls(A, b)[0]
+        own = A[:, ci.index(k)]
+        left = np.linalg.norm(b - own * (own @ b) / (own @ own)) / np.linalg.norm(b)
+        log(f"  {unit:22s} = " + " + ".join(f"{v:.2f} {c}" for c, v in zip(candidates, x)) +
+            f" (motion left over {np.linalg.norm(b - A @ x) / np.linalg.norm(b):.2f}; its own motion alone {left:.2f})")
+        mix[:, k] = 0.0
+        mix[ci, k] = x
+    return mix
+
+
 def build(out: Path = OUT, log=print) -> Path:
     from magic_mirror_addon.head import load_head
     from magic_mirror_addon.track.model import template_model
@@ -137,8 +187,10 @@ def build(out: Path = OUT, log=print) -> Path:
     for name, g in zip(head.expression_names, gain):
         if name in RESPONSE_UNITS:
             log(f"  {name:22s} detected / geometric landmark motion {g:.2f}")
+    mix = solve_mix(model, truth, keys, detected, log)
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out, gain=gain.astype(np.float32), expression_names=np.array(head.expression_names),
+    np.savez_compressed(out, gain=gain.astype(np.float32), mix=mix.astype(np.float32),
+                        mix_units=np.array(list(MIX_UNITS)), expression_names=np.array(head.expression_names),
                         units=np.array(RESPONSE_UNITS), yaws=np.array(RESPONSE_YAWS),
                         amplitudes=np.array(RESPONSE_AMPLITUDES), size=np.int32(RESPONSE_SIZE),
                         missed=np.int32(np.isnan(detected[:, 0, 0]).sum()))

@@ -27,6 +27,17 @@ def _frames(model, weights, yaws, size=256):
     return np.asarray(cam.K, np.float64), out
 
 
+def _gain_only(head):
+    """The template's tracking model with every unit's geometric motion scaled by its detector gain
+    alone (without model.detector_mix's columns)."""
+    from magic_mirror_addon.track.model import detector_gain
+
+    model = template_model(head, detector_response=False)
+    gain = detector_gain(head)
+    model.basis, model.unit_gain = model.basis * gain[None, None, :], gain
+    return model
+
+
 def _solve(model, K, frames, params=None):
     solver = Solver(model, K, params)
     return [solver.solve(u).w for u in frames]
@@ -60,9 +71,11 @@ def test_a_smile_crosses_its_threshold_and_a_still_face_stays_still():
 def test_unit_tau_sets_how_much_evidence_a_unit_needs():
     """A unit alone on the landmarks: with a small tau it comes back nearly whole, and the larger its
     tau the less of it comes back (the pose takes part of a shrunk unit, so not exactly w - tau); the
-    whole-face solve alone (the lip refit, MOUTH_TAU, off)."""
+    whole-face solve alone (the lip refit, MOUTH_TAU, off), each unit's geometric motion scaled by
+    its gain (with the detector's funnel, model.detector_mix, part jaw opening, a jaw held by a tau
+    of 0.1 is read as that funnel under mu_spa's cheaper threshold instead)."""
     head = load_head()
-    model = template_model(head)
+    model = _gain_only(head)
     names = list(model.expression_names)
     jaw = names.index("jawOpen")
     w = np.zeros(len(names))
@@ -89,8 +102,9 @@ def test_the_lip_refit_reads_a_funnel_and_leaves_a_jaw_a_jaw():
     K, frames = _frames(model, w, list(np.linspace(-20.0, 20.0, 5)) + list(np.linspace(20.0, -20.0, 5)))
     refit = np.array(_solve(model, K, frames))[-5:]
     whole = np.array(_solve(model, K, frames, Params(mouth_tau={})))[-5:]
-    # measured: 0.57-0.58 with the refit, 0.17-0.35 without
-    assert np.all(refit[:, funnel] > 0.8 - MOUTH_TAU["mouthFunnel"] - 0.1), refit[:, funnel]
+    # measured: 0.50-0.54 with the refit (0.57-0.58 before the funnel's column was the detector's
+    # motion, model.detector_mix), 0.17-0.35 without
+    assert np.all(refit[:, funnel] > 0.8 - MOUTH_TAU["mouthFunnel"] - 0.15), refit[:, funnel]
     assert refit[:, funnel].mean() > whole[:, funnel].mean() + 0.15
     others = [k for k in range(len(names)) if k != funnel]
     assert refit[:, others].max() < 0.05, names[others[int(np.argmax(refit[:, others].max(0)))]]
@@ -99,8 +113,9 @@ def test_the_lip_refit_reads_a_funnel_and_leaves_a_jaw_a_jaw():
     w[jaw] = 0.5
     K, frames = _frames(model, w, [0.0] * 6)
     got = np.array(_solve(model, K, frames))[-1]
-    # measured: jawOpen 0.32 and funnel 0.13 (the lips of an open jaw look a little like a funnel)
-    assert got[jaw] > 0.5 - 2 * MOUTH_TAU["jawOpen"] - 0.05 and got[jaw] > 2 * got[funnel], (got[jaw], got[funnel])
+    # measured: jawOpen 0.25 and funnel 0.19 (the lips of an open jaw look a little like a funnel, and
+    # the detector's funnel, model.detector_mix, is part jaw opening; 0.32 / 0.13 before it)
+    assert got[jaw] > 0.5 - 2 * MOUTH_TAU["jawOpen"] - 0.1 and got[jaw] > got[funnel], (got[jaw], got[funnel])
 
     K, still = _frames(model, np.zeros(len(names)), np.linspace(-25.0, 25.0, 11))
     assert np.array(_solve(model, K, still)).max() < 0.02
@@ -146,3 +161,38 @@ def test_the_blinks_are_read_against_the_takes_own_open_lids():
     assert off[rest].min() > 0.25  # the lower lids alone read as a blink (0.4 less the threshold)
     assert on[rest].max() < 0.1
     assert on[30:33].min() > 0.4  # the close read from the rest: 1 - 0.4, less the threshold
+
+
+def test_the_detectors_funnel_is_read_as_a_funnel_not_a_jaw_opening():
+    """model.detector_mix: the detector moves a funnel's lip points mostly as a part pucker, part jaw
+    opening (magic_mirror_dev/track_response.py), so with the funnel's column only its geometric
+    motion scaled, a full funnel rendered by Blender and seen through the real landmark model came
+    back as a jaw opening and a fraction of a funnel. With the column the detector's own motion, it
+    comes back as a funnel; the neutral frames stay still."""
+    from track_helpers import event_clip
+
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.track import track_video
+    from magic_mirror_addon.track.model import detector_mix
+
+    head = load_head()
+    names = list(head.expression_names)
+    funnel, jaw = names.index("mouthFunnel"), names.index("jawOpen")
+    mix = detector_mix(head)
+    assert mix is not None and np.abs(mix[:, funnel] - np.eye(len(names))[funnel]).max() > 0.1
+    rendered, truth = event_clip(12, 30.0, 256, 2, [(slice(4, 8), ("mouthFunnel",))], yaw_deg=15.0)
+    model = template_model(head)
+    lms = [r.landmarks for r in track_video(rendered.video, model, K=truth["K"], landmarker=FaceLandmarker(threads=1))]
+    assert len(lms) == 12 and all(np.isfinite(u).all() for u in lms)
+    plain = _gain_only(head)  # the funnel as its geometric motion x its gain
+    got = np.array(_solve(model, truth["K"], lms))
+    before = np.array(_solve(plain, truth["K"], lms))
+    event = slice(4, 8)  # the funnel at 0.6 / 1 / 1 / 0.6
+    f_now, j_now = got[event, funnel].mean(), got[event, jaw].mean()
+    f_then, j_then = before[event, funnel].mean(), before[event, jaw].mean()
+    # measured over the event: funnel / jaw 0.40 / 0.17 with the detector's column (the lasso takes
+    # one or the other on a frame: 0.36, 0, 0.51, 0.73), 0.26 / 0.32 with the geometric one
+    assert f_now > 0.3 and f_now > f_then + 0.08 and f_now > j_now, (f_now, j_now, f_then, j_then)
+    assert j_now < j_then - 0.05, (j_now, j_then)
+    rest = [0, 1, 2, 10, 11]
+    assert got[rest][:, [funnel, jaw]].max() < 0.1

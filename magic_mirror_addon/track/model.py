@@ -41,6 +41,7 @@ class TrackModel:
     texture: np.ndarray | None = None  # (H, W, 3) uint8 subject texture in the head's UV atlas (for E_flow)
     landmark_offset: np.ndarray | None = None  # (468, 3) the enrollment's landmark offsets, already in base
     unit_gain: np.ndarray | None = None  # (46,) the detector gain the basis was scaled by (detector_gain), or None
+    # (E_spa's per-unit scale; mouthFunnel's column is the detector's motion: detector_mix)
 
     def landmarks(self, w: np.ndarray, R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
         """(468, 3) head-coordinate landmarks for weights ``w`` seen from pose (R, t)."""
@@ -93,6 +94,33 @@ def detector_gain(head: HeadModel) -> np.ndarray:
     return _gain_cache[key]
 
 
+def detector_mix(head: HeadModel) -> np.ndarray | None:
+    """(46, 46) or None: the units whose detected landmark motion is not a scaled copy of their own
+    geometric motion (mouthFunnel: on the lips the detector's funnel is a part pucker, part jaw
+    opening), as combinations of geometric unit motions (column k: unit k as the detector shows it;
+    magic_mirror_dev/track_response.py: solve_mix). The other columns are the identity."""
+    key = ("mix", str(RESPONSE_FILE), tuple(head.expression_names))
+    if key not in _gain_cache:
+        m = None
+        if RESPONSE_FILE.is_file():
+            with np.load(RESPONSE_FILE) as z:
+                if "mix" in z and list(z["expression_names"]) == list(head.expression_names):
+                    m = z["mix"].astype(np.float64)
+        _gain_cache[key] = m
+    return _gain_cache[key]
+
+
+def response_basis(basis: np.ndarray, gain: np.ndarray, mix: np.ndarray | None) -> np.ndarray:
+    """The geometric landmark basis (468, 3, 46) as the detector shows it: each unit's motion scaled
+    by its gain, and the mixed units' columns (detector_mix) replaced by their combinations of
+    geometric motions (the gain is already in them)."""
+    out = basis * gain[None, None, :]
+    if mix is not None:
+        mixed = np.flatnonzero(np.any(np.abs(mix - np.eye(len(mix))) > 0, axis=0))
+        out[:, :, mixed] = basis @ mix[:, mixed]
+    return out
+
+
 OFFSET_RIDGE = 1e-2  # enrollment landmark offsets: ridge relative to the views' mean curvature (a few mm at most)
 
 
@@ -123,7 +151,8 @@ def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None =
                view_landmarks: np.ndarray | None = None, detector_response: bool = True) -> TrackModel:
     """The tracking model of a neutral and its 46 deltas; with the enrollment's ``cameras`` and the
     ``view_landmarks`` detected on them (one (468, 2) array per camera), its landmark offsets too;
-    ``detector_response``: the basis scaled by the detector's measured gain per unit (detector_gain)."""
+    ``detector_response``: the basis scaled by the detector's measured gain per unit (detector_gain),
+    mouthFunnel's column the detector's own motion (detector_mix)."""
     head = head or load_head()
     neutral = np.asarray(neutral, np.float32)
     deltas = np.asarray(deltas, np.float32)
@@ -133,7 +162,7 @@ def make_model(neutral: np.ndarray, deltas: np.ndarray, head: HeadModel | None =
     base, basis = _landmark_basis(head, neutral, deltas)
     gain = detector_gain(head) if detector_response else None
     if gain is not None:
-        basis = basis * gain[None, None, :]
+        basis = response_basis(basis, gain, detector_mix(head))
     lw = head.landmark_weights.astype(np.float64) if head.landmark_weights is not None else np.ones(468)
     model = TrackModel(head, neutral, deltas, base, basis, lw, list(head.expression_names), list(cameras or []), source,
                        texture, unit_gain=gain)
