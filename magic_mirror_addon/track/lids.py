@@ -12,7 +12,7 @@ view, or the texture) by Gauss-Newton over the unit's rig field U(c): F(c) = a R
 no lid unit moves), held: the lid's patch would otherwise take part of the blink as a shift. The
 read is taken less the running median of its past reads (the take's own open eye), over GAIN (the
 share of a blink it shows: 0.3-0.45 on the held-out clips), less a dead zone DEAD (other units'
-small motion of the lid skin), and averaged with the refit's blink.
+small motion of the lid skin), and averaged with the refit's blink (SHARE: the image's weight).
 Chosen on held-out clips only (magic_mirror_dev/track_heldout.py; docs/method.md section 5).
 """
 
@@ -28,9 +28,9 @@ EXCLUDE = ("eyeSquint", "eyesLook")  # the cells these move by more than brows.L
 AREA = 0.3  # the grid spans the cells where the blink moves by more than this share of its largest ...
 BELOW, ABOVE = 0.002, 0.004  # m: ... and this much below and above them
 TAU = 0.0  # L1 threshold, weight units (the take's rest and the [0, 1] box keep a still eye open)
-GAIN = 0.45  # the read over this, less DEAD (rescaled, clipped to [0, 1]), is averaged with the lid refit's blink
+GAIN = 0.4  # the read over this, less DEAD (rescaled, clipped to [0, 1]), is averaged with the lid refit's blink
 DEAD = 0.1  # (the brow raises, the jaw and the smiles move the upper lid's skin: false reads of 0.1-0.2)
-SHARE = 0.5  # the image's share in that average
+SHARE = 0.8  # the image's share in that average
 BASELINE_MIN, BASELINE_FRAMES = 15, 300
 
 
