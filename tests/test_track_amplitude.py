@@ -180,19 +180,20 @@ def test_the_detectors_funnel_is_read_as_a_funnel_not_a_jaw_opening():
     funnel, jaw = names.index("mouthFunnel"), names.index("jawOpen")
     mix = detector_mix(head)
     assert mix is not None and np.abs(mix[:, funnel] - np.eye(len(names))[funnel]).max() > 0.1
-    rendered, truth = event_clip(12, 30.0, 256, 2, [(slice(4, 8), ("mouthFunnel",))], yaw_deg=15.0)
+    events = [(slice(4, 8), ("mouthFunnel",)), (slice(11, 15), ("mouthFunnel",))]
+    rendered, truth = event_clip(18, 30.0, 256, 2, events, yaw_deg=20.0)
     model = template_model(head)
     lms = [r.landmarks for r in track_video(rendered.video, model, K=truth["K"], landmarker=FaceLandmarker(threads=1))]
-    assert len(lms) == 12 and all(np.isfinite(u).all() for u in lms)
+    assert len(lms) == 18 and all(np.isfinite(u).all() for u in lms)
     plain = _gain_only(head)  # the funnel as its geometric motion x its gain
     got = np.array(_solve(model, truth["K"], lms))
     before = np.array(_solve(plain, truth["K"], lms))
-    event = slice(4, 8)  # the funnel at 0.6 / 1 / 1 / 0.6
+    event = np.r_[4:8, 11:15]  # the funnel at 0.6 / 1 / 1 / 0.6, twice
     f_now, j_now = got[event, funnel].mean(), got[event, jaw].mean()
     f_then, j_then = before[event, funnel].mean(), before[event, jaw].mean()
-    # measured over the event: funnel / jaw 0.40 / 0.17 with the detector's column (the lasso takes
-    # one or the other on a frame: 0.36, 0, 0.51, 0.73), 0.26 / 0.32 with the geometric one
+    # measured over the two events: funnel / jaw 0.47 / 0.16 with the detector's column (the lasso
+    # takes one or the other on a frame: funnel 0.10-0.96), 0.26 / 0.34 with the geometric one
     assert f_now > 0.3 and f_now > f_then + 0.08 and f_now > j_now, (f_now, j_now, f_then, j_then)
     assert j_now < j_then - 0.05, (j_now, j_then)
-    rest = [0, 1, 2, 10, 11]
+    rest = [0, 1, 2, 9, 16, 17]
     assert got[rest][:, [funnel, jaw]].max() < 0.1
