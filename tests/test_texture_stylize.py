@@ -216,7 +216,7 @@ def test_every_style_is_clean_on_small_and_large_faces(landmarker, size, face_fr
     flecks on the face than 1.0 per 10k face pixels (the bench's speckle count, on the view; one
     fleck is 0.27 on the small face). Measured: at most 0.27 (pencil, small face), photo 0.
     Without the fleck clean-up (``clean=False``) every style is clean by construction (at most
-    0.82, oil on the small face; pencil 0.27, watercolour 0.00: with cv2.stylization it drew some
+    0.82, oil and cartoon on the small face; pencil 0.27, watercolour 0.00: with cv2.stylization it drew some
     of the small face's pores, 1.36, and needed the clean-up)."""
     import cv2
     from skimage import data
@@ -436,7 +436,7 @@ def test_cartoon_draws_the_mouth_in_lines_and_no_under_eye_patch(landmarker, ast
     mouth_dark_blobs, within 0.03 of the photo's; measured 0.000 against the photo's 0.000, and
     0.116 when its ink filled the teeth's gaps); and on the astronaut with dark circles (the skin
     under her eyes at 0.75x its light, as Obama's) the under-eye skin is not one dark patch: the
-    share of it 10 L darker than the skin's median at most half the photo's (measured 0.027
+    share of it 10 L darker than the skin's median at most half the photo's (measured 0.011
     against 0.271; 0.231 when the skin's shadow floor left out the skin round the eyes)."""
     from magic_mirror_addon.caricature_texture.regions import face_regions
     from magic_mirror_dev.bench.texture import _dark_circles, mouth_dark_blobs, under_eye_dark_share

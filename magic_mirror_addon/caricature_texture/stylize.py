@@ -54,11 +54,13 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
     the step map cleaned of blobs under ~0.1 % of the image, and ink where a difference of
     Gaussians of the smoothed lightness finds dark ridges in long connected strokes (``line_width``
     pixels at 512; ``line_strength`` 0 turns them off). No adaptive threshold: that drew every
-    pore as a fleck. With the view's ``landmarks`` (``face_regions``) the ink stays on the
-    features (the ridges beside the nose and the nose-to-mouth folds are shading, and inked they
-    read as scars), the skin's steps stop at its SKIN_SHADOW quantile (deeper steps drew the
-    shadow beside the nose as dark streaks) and the hair is one flat tone (``flat_hair``:
-    quantized, it striped the scalp)."""
+    pore as a fleck. With the view's ``landmarks`` (``face_regions``) the ink stays on thin
+    bands along the features' contours (``FaceRegions.lines``; the ridges beside the nose and the
+    nose-to-mouth folds are shading, and inked they read as scars), thinned on the mouth and the
+    nostrils; the skin's steps (round the features too) stay between its SKIN_SHADOW and
+    SKIN_LIGHT quantiles (deeper steps drew the shadow beside the nose as dark streaks and Obama's
+    under-eye skin as one dark patch, lighter ones pale blotches) and the hair is one flat tone
+    (``flat_hair``: quantized, it striped the scalp)."""
     s = _scale(img)
     small = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if s > 1.5 else img
     f = small.copy()
@@ -105,15 +107,23 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
         ink = long_[lab_c]
         if regions is not None:
             # on the mouth the ridges are the teeth's gaps and the lips' shadow, wider than a line:
-            # thinned there by an erosion of 0.015 eye distances (they drew the mouth as black blobs)
+            # thinned there and on the nostrils by an erosion of 0.015 eye distances (they drew the
+            # mouth and the nostrils as black blobs)
             k = 2 * max(1, int(round(0.015 * regions.eye_d))) + 1
             thin = cv2.erode(ink.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
             mouth = cv2.dilate((regions.mouth | regions.lips).astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+            mouth |= _nostrils(img.shape, landmarks, regions.eye_d)   # the nostrils' dark holes too
             ink = np.where(mouth, thin, ink) & regions.lines
         ink = cv2.GaussianBlur(ink.astype(np.float32), (0, 0), 0.7 * s)
         ink = np.clip(ink * 1.6, 0, 1) * float(np.clip(line_strength, 0, 1))
         out = out * (1.0 - 0.85 * ink[..., None])
     return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def _nostrils(shape, landmarks: np.ndarray, eye_d: float) -> np.ndarray:
+    from .regions import NOSTRILS, _poly_mask
+
+    return _poly_mask(shape, np.asarray(landmarks, np.float64)[:, :2], NOSTRILS, 0.04 * eye_d)
 
 
 def _merge_small_tones(q: np.ndarray, levels: int, min_area: int) -> np.ndarray:
