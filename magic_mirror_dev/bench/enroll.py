@@ -6,11 +6,14 @@ Subjects and the surface error: ``magic_mirror_dev/subjects.py``, here the hard 
 fit are printed beside the refined result. Also enrolls ../shared/media/mvfnet_{left,front,right}.jpg
 when present (development media, read only, never committed) and prints the per-view reprojection NME.
 
-Sections (``--only a,b``; default all): ``accuracy`` (the above) and ``busy``: the 5-view enrollment
+Sections (``--only a,b``; default accuracy and busy): ``accuracy`` (the above) and ``busy``: the 5-view enrollment
 of subject 0 timed on an idle machine and beside one and two competing busy processes (plain
 ``while True: pass`` loops, the stand-in for the user's own renders in Blender), interleaved, median
 of ``--frames`` runs each (default 3). Targets: under 1.3x and under 2x the idle time (one thread's
 fair share of two busy cores is 1.5x). The load average before the section is printed beside them.
+``landmark_oracle`` (only when named): the tuning subjects 3-5 enrolled as they are and with their own
+detector offsets (``magic_mirror_dev/landmark_bias.py``, an oracle from the truth): the headroom a model
+of where the detector puts the landmarks on non-average faces would open.
 """
 
 from __future__ import annotations
@@ -143,7 +146,65 @@ def section_busy(args, head, lm) -> list[Row]:
     ]
 
 
-SECTIONS = {"accuracy": section_accuracy, "busy": section_busy}
+# The tuning subjects (same recipe as HARD_SEEDS, never the reported ones) for the oracle section.
+TUNING_SEEDS = (3, 4, 5)
+
+
+def section_landmark_oracle(args, head, lm) -> list[Row]:
+    """How much of the accuracy target a model of where the detector puts the landmarks on
+    non-average faces could give (issue 20 (a)), measured on the tuning subjects: each enrolled as
+    it is and with its own detector offsets (magic_mirror_dev/landmark_bias.py: measured with the
+    true mesh and cameras, so an oracle no enrollment can have), beside the mean head and the
+    coarse fits of the same run."""
+    from magic_mirror_addon.enroll import run_enrollment
+    from magic_mirror_addon.enroll.views import load_photo_views
+
+    from ..landmark_bias import detector_offsets, landmark_nme, with_landmark_offsets
+
+    res = {k: [] for k in ("mean", "ours", "coarse", "oracle", "oracle_coarse", "gt_nme", "gt_nme_oracle",
+                           "coarse_nme", "oracle_nme", "oracle_coarse_nme")}
+    work = Path(tempfile.mkdtemp(prefix="mm_bench_enroll_oracle_"))
+    try:
+        for seed in TUNING_SEEDS:
+            gt, paths, cams = render_subject(head, seed, landmarker=lm, sigma=HARD_SIGMA, perturb_rms=HARD_PERTURB_RMS)
+            dets = [v.landmarks[:, :2] for v in load_photo_views(paths, lm)]
+            offsets = detector_offsets(head, gt, cams, dets)
+            res["mean"].append(surface_error_mm(head, head.vertices, gt))
+            res["gt_nme"].append(float(landmark_nme(head, gt, cams, dets).mean()))
+            res["gt_nme_oracle"].append(float(landmark_nme(head, gt, cams, dets, offsets).mean()))
+            for key, h in (("ours", head), ("oracle", with_landmark_offsets(head, offsets))):
+                e = run_enrollment(paths, work / f"s{seed}_{key}", head=h, landmarker=lm)
+                res[key].append(surface_error_mm(head, e.neutral, gt))
+                pre = "oracle_" if key == "oracle" else ""
+                res[pre + "coarse"].append(surface_error_mm(head, e.coarse_neutral, gt))
+                res[pre + "coarse_nme"].append(e.report["coarse_reprojection_nme_percent"])
+                if key == "oracle":
+                    res["oracle_nme"].append(e.report["reprojection_nme_percent"])
+            print(f"[bench enroll] tuning subject {seed}: ours {res['ours'][-1]:.3f} mm (coarse {res['coarse'][-1]:.3f}), "
+                  f"with its detector offsets {res['oracle'][-1]:.3f} (coarse {res['oracle_coarse'][-1]:.3f}); the true mesh "
+                  f"fits the detections at {res['gt_nme'][-1]:.2f} % NME (true cameras), {res['gt_nme_oracle'][-1]:.2f} % "
+                  f"with the offsets; coarse fit {res['coarse_nme'][-1]:.2f} %", file=sys.stderr, flush=True)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    m = lambda k: float(np.mean(res[k]))
+    each = lambda k: " / ".join(f"{x:.2f}" for x in res[k])
+    seeds = ", ".join(map(str, TUNING_SEEDS))
+    return [
+        Row("oracle_surface_error_mm_5views", m("oracle"), "mm",
+            f"({each('oracle')}); ours {m('ours'):.3f} ({each('ours')}) and mean head {m('mean'):.2f} in the same run; "
+            f"tuning subjects {seeds}, each enrolled with its own detector offsets (from the truth: an oracle)"),
+        Row("oracle_coarse_surface_error_mm_5views", m("oracle_coarse"), "mm",
+            f"({each('oracle_coarse')}); ours {m('coarse'):.3f} ({each('coarse')})"),
+        Row("gt_landmark_nme_percent", m("gt_nme"), "%",
+            f"the true mesh at the true cameras against the detections; coarse fit {m('coarse_nme'):.2f} % (its own "
+            f"cameras); the true mesh with its offsets {m('gt_nme_oracle'):.2f} %"),
+        Row("oracle_reprojection_nme_percent_5views", m("oracle_nme"), "%",
+            f"with the offsets: coarse fit {m('oracle_coarse_nme'):.2f} %"),
+    ]
+
+
+SECTIONS = {"accuracy": section_accuracy, "busy": section_busy, "landmark_oracle": section_landmark_oracle}
+DEFAULT_SECTIONS = ("accuracy", "busy")
 
 
 def run(args) -> list[Row]:
@@ -154,6 +215,6 @@ def run(args) -> list[Row]:
     lm = FaceLandmarker()
     only = getattr(args, "only", None)
     rows: list[Row] = []
-    for name in (only.split(",") if only else SECTIONS):
+    for name in (only.split(",") if only else DEFAULT_SECTIONS):
         rows += SECTIONS[name](args, head, lm)
     return rows
