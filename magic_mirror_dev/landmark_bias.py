@@ -9,12 +9,19 @@ mesh and the true cameras, the 3D offset per landmark (head coordinates, one per
 views) that puts the model's landmarks on the detections; ``with_landmark_offsets`` gives a head whose
 landmarks carry those offsets. Enrolling a subject with its own offsets (an oracle: no enrollment can
 know them) measures how much a model of the detector's offsets on non-average faces could give
-(``bench enroll --only landmark_oracle``). Development only: it needs the truth.
+(``bench enroll --only landmark_oracle``). ``render_training_subjects`` renders subjects of the
+bench's recipe (seeds the bench does not report) many at a time, for fitting such a model.
+Development only: it needs the truth.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -83,3 +90,69 @@ def with_landmark_offsets(head, offsets: np.ndarray):
     corr = np.zeros((6, n_l, 3), np.float32) if corr is None else np.array(corr, np.float32, copy=True)
     corr[0] += offsets
     return dataclasses.replace(head, landmark_view_correction=corr)
+
+
+@dataclass
+class TrainingSubject:
+    seed: int
+    identity: np.ndarray              # (K,) identity coefficients of the subject
+    vertices: np.ndarray              # (V, 3) true neutral mesh
+    cameras: list[Camera]
+    landmarks: list[np.ndarray | None]  # per view: the detector's (468, 2) px, None where it found no face
+
+
+def render_training_subjects(head, seeds, *, size: int = 384, samples: int = 8, views=None, sigma: float | None = None,
+                             perturb_rms: float | None = None, texture_size: int = 1024, landmarker=None,
+                             cache_dir: Path | None = None) -> list[TrainingSubject]:
+    """Synthetic subjects of ``bench enroll``'s recipe (subjects.subject_shape, the astronaut's face,
+    eyeballs and mouth cavity; default: the hard subjects' sigma and detail, the bench's 5 views),
+    rendered in ONE Blender process for all the seeds with the texture made once (about 5x faster
+    than subjects.render_subject per subject), cached under ``cache_dir`` (default
+    models/cache/landmark_training/<key>), with the detector's landmarks per view."""
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.face.media import read_image
+    from magic_mirror_addon.paths import CACHE_DIR, ROOT_DIR
+
+    from .bench.enroll import HARD_PERTURB_RMS, HARD_SIGMA
+    from .head_build import renders as head_renders
+    from .subjects import RENDER_VERSION, VIEWS_5, astronaut_texture, bench_cameras, subject_shape
+
+    views = VIEWS_5 if views is None else views
+    sigma = HARD_SIGMA if sigma is None else sigma
+    perturb_rms = HARD_PERTURB_RMS if perturb_rms is None else perturb_rms
+    landmarker = landmarker or FaceLandmarker()
+    key = hashlib.sha1(json.dumps([RENDER_VERSION, size, samples, views, sigma, perturb_rms, texture_size]).encode()
+                       + np.ascontiguousarray(head.vertices).tobytes()).hexdigest()[:16]
+    out = Path(cache_dir) if cache_dir is not None else CACHE_DIR / "landmark_training" / key
+    cams = bench_cameras(head, size, views)
+    shapes = {int(s): subject_shape(head, int(s), sigma, perturb_rms) for s in seeds}
+    name = lambda s, j: f"subject{s}_view{j}.png"
+    todo = [s for s in shapes if not all((out / name(s, j)).is_file() for j in range(len(cams)))]
+    if todo:
+        sys.path.insert(0, str(ROOT_DIR / "tools"))
+        from blender_render import render_views
+
+        tex = astronaut_texture(head, texture_size, landmarker)
+        verts, all_cams, cav, eyes, names = [], [], [], [], []
+        for s in todo:
+            v = shapes[s][1]
+            c = v[head_renders.mouth_loop(head)].mean(0) + head_renders.MOUTH_CAVITY_OFFSET
+            e = head_renders.eyeball_centers(head, v)
+            for j, cam in enumerate(cams):
+                verts.append(v)
+                all_cams.append(cam)
+                cav.append(c)
+                eyes.append(e)
+                names.append(name(s, j))
+        render_views(np.stack(verts), head.triangles, all_cams, out, uv=head.uv, triangle_uv=head.triangle_uv,
+                     texture=tex, samples=samples, threads=2, names=names, read=False,
+                     cavity_centers=np.stack(cav), eyeball_centers=np.stack(eyes),
+                     eyeball_radius=head.extras["eyeball_radius"])
+    result = []
+    for s, (alpha, v) in shapes.items():
+        dets = []
+        for j in range(len(cams)):
+            faces = landmarker.detect(read_image(out / name(s, j)), refine=True)   # as enrollment's views.py
+            dets.append(faces[0].landmarks[:, :2].astype(np.float64) if faces else None)
+        result.append(TrainingSubject(s, alpha, v, cams, dets))
+    return result

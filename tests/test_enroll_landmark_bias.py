@@ -73,3 +73,27 @@ def test_offsets_explain_the_true_mesh_landmark_error_on_renders(head, landmarke
     after = landmark_nme(head, gt, cams, dets, off)
     assert after.mean() < 0.5 * before.mean(), (before, after)
     assert np.all(after < before)
+
+
+def test_training_subjects_render_in_one_batch_and_are_cached(head, landmarker, tmp_path):
+    """Two subjects of the bench's recipe (training seeds, never the bench's 0-5), 2 views each at
+    256 px, rendered by one Blender process: the detector finds every face, the subjects' own
+    offsets explain most of their landmark error, and a second call reads the cache."""
+    from magic_mirror_dev.landmark_bias import render_training_subjects
+
+    kw = dict(size=256, samples=4, views=[(0.0, 0.0), (30.0, 0.0)], texture_size=512, landmarker=landmarker,
+              cache_dir=tmp_path)
+    subs = render_training_subjects(head, [120, 121], **kw)
+    assert [s.seed for s in subs] == [120, 121]
+    pngs = sorted(tmp_path.glob("*.png"))
+    assert len(pngs) == 4
+    stamps = [p.stat().st_mtime_ns for p in pngs]
+    for s in subs:
+        assert all(d is not None and d.shape == (468, 2) for d in s.landmarks)
+        off = detector_offsets(head, s.vertices, s.cameras, s.landmarks)
+        before = landmark_nme(head, s.vertices, s.cameras, s.landmarks)
+        after = landmark_nme(head, s.vertices, s.cameras, s.landmarks, off)
+        assert after.mean() < 0.5 * before.mean(), (before, after)
+    again = render_training_subjects(head, [121], **kw)
+    assert [p.stat().st_mtime_ns for p in sorted(tmp_path.glob("*.png"))] == stamps
+    np.testing.assert_array_equal(again[0].landmarks[0], subs[1].landmarks[0])
