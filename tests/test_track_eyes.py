@@ -369,3 +369,32 @@ def test_the_upper_lids_image_shows_the_blink(blink_clip):
     assert got[open_].max() < 0.1, got
     assert got[[6, 7]].min() > 0.2 and got[[6, 7]].min() > 4 * got[open_].max(), got
     assert (got[[5, 8]] < got[[6, 7]].max() + 0.02).all(), got  # half shut: not more than shut
+
+
+def test_the_tracker_reads_the_blinks_from_the_lids_image_too(blink_clip, monkeypatch):
+    """track_frames with a textured model averages the lid refit's blink with the upper lid's image
+    read (pipeline.BLINKS_FROM_IMAGE, track/lids.py): the shut frames still read shut (measured
+    0.72-0.87 with it, 1.0 from the refit alone on this template clip), the open ones open, and the
+    image read is in the result (it differs from the refit's alone where the eyes are shut)."""
+    from magic_mirror_addon.face import FaceLandmarker
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import pipeline, template_model, track_video
+    from magic_mirror_dev import subjects
+
+    rendered, truth = blink_clip
+    head = load_head()
+    model = template_model(head, texture=subjects.astronaut_texture(head, 1024))
+    names = list(model.expression_names)
+    k = [names.index("eyeBlinkLeft"), names.index("eyeBlinkRight")]
+
+    def blinks():
+        res = track_video(rendered.video, model, K=truth["K"], landmarker=FaceLandmarker(threads=1))
+        return np.stack([r.weights for r in res])[:, k]
+
+    with_image = blinks()
+    monkeypatch.setattr(pipeline, "BLINKS_FROM_IMAGE", False)
+    refit_only = blinks()
+    open_ = np.r_[0:4, 10:N]
+    assert with_image[[6, 7]].min() > 0.55, with_image
+    assert with_image[open_].max() < 0.2, with_image
+    assert np.abs(with_image[[6, 7]] - refit_only[[6, 7]]).max() > 0.05, (with_image, refit_only)
