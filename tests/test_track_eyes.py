@@ -372,10 +372,11 @@ def test_the_upper_lids_image_shows_the_blink(blink_clip):
 
 
 def test_the_tracker_reads_the_blinks_from_the_lids_image_too(blink_clip, monkeypatch):
-    """track_frames with a textured model averages the lid refit's blink with the upper lid's image
-    read (pipeline.BLINKS_FROM_IMAGE, track/lids.py): the shut frames still read shut (measured
-    0.72-0.87 with it, 1.0 from the refit alone on this template clip), the open ones open, and the
-    image read is in the result (it differs from the refit's alone where the eyes are shut)."""
+    """track_frames with a textured model and pipeline.BLINKS_FROM_IMAGE on (off by default: false
+    blinks on real footage, docs/method.md section 5) averages the lid refit's blink with the upper
+    lid's image read (track/lids.py): the shut frames still read shut (measured 0.72-0.87 with it,
+    1.0 from the refit alone on this template clip), the open ones open, and the image read is in
+    the result (it differs from the refit's alone where the eyes are shut)."""
     from magic_mirror_addon.face import FaceLandmarker
     from magic_mirror_addon.head import load_head
     from magic_mirror_addon.track import pipeline, template_model, track_video
@@ -391,6 +392,7 @@ def test_the_tracker_reads_the_blinks_from_the_lids_image_too(blink_clip, monkey
         res = track_video(rendered.video, model, K=truth["K"], landmarker=FaceLandmarker(threads=1))
         return np.stack([r.weights for r in res])[:, k]
 
+    monkeypatch.setattr(pipeline, "BLINKS_FROM_IMAGE", True)
     with_image = blinks()
     monkeypatch.setattr(pipeline, "BLINKS_FROM_IMAGE", False)
     refit_only = blinks()

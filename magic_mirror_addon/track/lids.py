@@ -14,6 +14,7 @@ read is taken less the running median of its past reads (the take's own open eye
 share of a blink it shows: 0.3-0.45 on the held-out clips), less a dead zone DEAD (other units'
 small motion of the lid skin), and averaged with the refit's blink (SHARE: the image's weight).
 Chosen on held-out clips only (magic_mirror_dev/track_heldout.py; docs/method.md section 5).
+Off by default (pipeline.BLINKS_FROM_IMAGE): on real footage (lp_d18) it added false blinks.
 """
 
 from __future__ import annotations
