@@ -408,9 +408,10 @@ def test_pencil_draws_dark_and_light_skin_alike_on_paper(astronaut_view):
 def test_learned_styles_keep_their_strokes_and_calm_the_hair(astronaut_view):
     """A learned style keeps its own strokes and palette on the skin (only the skin's mean colour
     and lightness are the photo's): its mean delta-E from the photo over the skin (``bench
-    texture``'s style_distance) at least 11 and at least 0.4x the network's alone
-    (``features=False``; measured 13.7-25.0, 0.47-0.69x; the photo's own colours per pixel gave
-    7.2-9.5, 0.22-0.43x: every style looked like the photo), and on the hair (her fringe too) its
+    texture``'s style_distance) at least 9.5 and at least 0.2x the network's alone
+    (``features=False``; measured 10.6-12.6, 0.27-0.51x, since the skin's colour play is
+    soft-limited (SKIN_HUE_SPREAD; 13.7-25.0 with the palettes' blotches); the photo's own colours
+    per pixel gave 7.2-9.5: every style looked like the photo), and on the hair (her fringe too) its
     stroke-sized stripes (hair_stripes) no stronger than the photo's strands and at most 0.5x the
     network's (measured 0.5-1.4 against the photo's 6.9, 0.10-0.14x; before 3.4-9.0, 0.69-0.78x:
     the stripes on the astronaut's scalp)."""
@@ -427,7 +428,7 @@ def test_learned_styles_keep_their_strokes_and_calm_the_hair(astronaut_view):
         hair = {k: hair_stripes(x, r) for k, x in (("ours", ours), ("raw", raw))}
         print(name, "distance from the photo", {k: round(v, 1) for k, v in dist.items()},
               "hair stripes", {k: round(v, 2) for k, v in hair.items()}, "photo", round(floor, 2))
-        assert dist["ours"] >= 11.0 and dist["ours"] >= 0.4 * dist["raw"], (name, dist)
+        assert dist["ours"] >= 9.5 and dist["ours"] >= 0.2 * dist["raw"], (name, dist)
         assert hair["ours"] <= floor and hair["ours"] <= 0.5 * hair["raw"], (name, hair, floor)
 
 
@@ -451,3 +452,26 @@ def test_cartoon_draws_the_mouth_in_lines_and_no_under_eye_patch(landmarker, ast
     print("mouth dark blobs", {k: round(v, 3) for k, v in mouth.items()}, "under-eye dark share", {k: round(v, 3) for k, v in under.items()})
     assert mouth["cartoon"] <= mouth["photo"] + 0.03, mouth
     assert under["photo"] > 0.1 and under["cartoon"] <= 0.5 * under["photo"], under
+
+
+def test_learned_styles_paint_no_hue_blotches_and_no_third_hue_on_the_brows(astronaut_view):
+    """A learned style's skin has brush texture, not patches of another hue: its hue blotches
+    (``bench texture``'s skin_hue_blotches, mean CIE ab from the skin's median colour) at most
+    1.5x the photo's (measured 1.8-4.5 against the photo's 3.8; the palettes' play gave 4.2-17.4,
+    Warm Paint's yellow and blue cheeks 17.4); and the brows keep the photo's hue, the style's or a
+    mix (feature_third_hue at most 1.0 CIE ab; measured 0.06-0.56, before 0.94-2.74: the style's
+    play about its skin mean laid on the photo's brows drew them blue-grey in sepia)."""
+    from magic_mirror_addon.caricature_texture.learned import learned_styles, run_style_network
+    from magic_mirror_addon.caricature_texture.regions import face_regions
+    from magic_mirror_dev.bench.texture import feature_third_hue, skin_hue_blotches
+
+    img, lm = astronaut_view
+    r = face_regions(img.shape, lm)
+    floor = skin_hue_blotches(img, r)
+    for name, (_, _, path) in learned_styles().items():
+        ours, raw = st.stylize(img, name, landmarks=lm), run_style_network(img, path, lm, features=False)
+        hue, third = skin_hue_blotches(ours, r), feature_third_hue(ours, img, raw, r)
+        print(name, "skin hue blotches", round(hue, 2), "photo", round(floor, 2), "raw", round(skin_hue_blotches(raw, r), 2),
+              "brows' third hue", round(third, 2))
+        assert hue <= 1.5 * floor, (name, hue, floor)
+        assert third <= 1.0, (name, third)

@@ -56,7 +56,8 @@ def run_style_network(img: np.ndarray, path: Path | str, landmarks: np.ndarray |
 
 FEATURE_LIGHTNESS = 0.5  # share of the photo's (smoothed) lightness kept on the features (eyes, brows, lips, nostrils)
 STYLE_CHROMA = 0.8       # share of the style's own colour variation (about its mean on the skin) kept on the face
-FEATURE_CHROMA = 0.3     # ... and on the features, laid on the photo's own colours there
+FEATURE_CHROMA = 0.3     # the features' colour: this share of the way from the photo's to the style's own
+SKIN_HUE_SPREAD = 4.0    # Lab a, b (8-bit): the soft limit of the skin's colour play about its mean
 PALETTE_SHIFT = 0.5      # share of the skin's colour correction the rest of the view gets (a blue pastel stays bluish)
 STREAK_MARGIN = 8.0      # Lab L (0-255): on the skin a style's line may be this much darker than the photo's shading
 HAIR_CALM = 0.85         # share of a style's strokes taken off the hair (blurred at HAIR_STROKE eye distances)
@@ -109,15 +110,22 @@ def keep_features(photo: np.ndarray, styled: np.ndarray, landmarks: np.ndarray |
         face = skin = np.ones(a.shape[:2], np.float32)
         feats = hair = np.zeros(a.shape[:2], np.float32)
     L = a[..., 0] + share * feats * (lb - a[..., 0])
-    for c in (1, 2):
-        m, target = float(a[..., c][inside].mean()), float(b[..., c][inside].mean())
-        shifted = a[..., c] + PALETTE_SHIFT * (target - m)
-        own = target + STYLE_CHROMA * (a[..., c] - m)
-        # the features in the photo's colours plus FEATURE_CHROMA of the style's play: the
-        # palettes drew brows and lips red, blue or green (a blue mouth corner reads as a bruise)
-        feat = b[..., c] + FEATURE_CHROMA * (a[..., c] - m)
-        own = own + feats * (feat - own)
-        a[..., c] = shifted + face * (own - shifted)
+    m = a[..., 1:][inside].mean(0)
+    target = b[..., 1:][inside].mean(0)
+    # the style's colour play about its skin mean, its spread soft-limited to SKIN_HUE_SPREAD:
+    # a paint style's palette laid yellow and blue blotches over the cheeks and forehead; the
+    # brush texture is in the lightness, which stays
+    dev = STYLE_CHROMA * (a[..., 1:] - m)
+    norm = np.linalg.norm(dev, axis=-1, keepdims=True)
+    dev = dev * (SKIN_HUE_SPREAD * np.tanh(norm / SKIN_HUE_SPREAD) / np.maximum(norm, 1e-6))
+    shifted = a[..., 1:] + PALETTE_SHIFT * (target - m)
+    own = target + dev
+    # the features: the photo's colours, FEATURE_CHROMA of the way to the style's own colour
+    # there, so a brow is the photo's hue, the palette's, or between: the style's play about its
+    # skin mean laid on the photo's dark brows drew them blue-grey in sepia (a third hue)
+    feat = b[..., 1:] + FEATURE_CHROMA * (a[..., 1:] - b[..., 1:])
+    own = own + feats[..., None] * (feat - own)
+    a[..., 1:] = shifted + face[..., None] * (own - shifted)
     # the style's local tone plus the photo's own local shading: a line darker than that is the network's
     k = max(3, int(round(max(photo.shape[:2]) / 24)) | 1)
     med = lambda x: cv2.medianBlur(np.clip(x, 0, 255).astype(np.uint8), k).astype(np.float32)   # robust to the lines

@@ -24,7 +24,8 @@ the photo texture over the face (the photo's own is 0, the floor): a style whose
 lost to the photo's features reads as ~0.
 The looks on the astronaut (scikit-image's public-domain photo, its head crop at 512 as the texture
 pipeline styles it; ``look_*``, each style beside the photo's own figure in the same run): the
-style's distance from the photo on the face; hair stripes (``hair_stripes``: stroke-sized
+style's distance from the photo on the face; the skin's hue blotches (``skin_hue_blotches``); the
+learned styles' brows' third hue (``feature_third_hue``); hair stripes (``hair_stripes``: stroke-sized
 lightness contrast on the hair above the forehead); mouth dark blobs (``mouth_dark_blobs``);
 and, on the same view with its under-eye skin darkened by a quarter (dark circles, as Obama's),
 the under-eye dark share (``under_eye_dark_share``).
@@ -338,6 +339,34 @@ def mouth_dark_blobs(img: np.ndarray, r) -> float:
     return float(dark[mouth].mean())
 
 
+def skin_hue_blotches(img: np.ndarray, r) -> float:
+    """Colour blotches on the skin: the mean CIE ab distance of the skin's colour (Gaussian-smoothed
+    at 0.03 eye distances: patches, not pixel noise) from the skin's median colour, over the skin
+    less its features and a 0.05 eye-distance rim. The photo's own (cheeks redder than the
+    forehead) is the floor; a palette that lays yellow and blue patches over the skin adds to it,
+    a brush texture in the lightness does not."""
+    lab = _cielab(img)
+    s = max(1.0, 0.03 * r.eye_d)
+    ab = np.dstack([cv2.GaussianBlur(lab[..., c], (0, 0), s) for c in (1, 2)])
+    skin = _inner(r.skin & ~r.features, r.eye_d, 0.05)
+    if skin.sum() < 16:
+        return 0.0
+    return float(np.linalg.norm(ab[skin] - np.median(ab[skin], 0), axis=1).mean())
+
+
+def feature_third_hue(styled: np.ndarray, photo: np.ndarray, network: np.ndarray, r) -> float:
+    """How far the brows' colour left both the photo's and the style's: the CIE ab distance of the
+    styled brows' mean colour from the segment between the photo's brows' mean colour and the
+    style network's own (its raw output's) there. 0 when a brow is the photo's hue, the
+    palette's, or a mix; a blue-grey sepia brow reads as a third hue."""
+    m = r.brows & r.face
+    if m.sum() < 16:
+        return 0.0
+    p, q, x = (_cielab(im)[m][:, 1:].mean(0) for im in (photo, network, styled))
+    t = float(np.clip(np.dot(x - p, q - p) / max(float(np.dot(q - p, q - p)), 1e-6), 0.0, 1.0))
+    return float(np.linalg.norm(x - (p + t * (q - p))))
+
+
 UNDER_EYE_DARK = 10.0   # CIE L below the skin's median: a dark patch
 
 
@@ -402,13 +431,22 @@ def view_looks() -> list[Row]:
     circles = _dark_circles(img, r)
     lm_c = landmarker.detect(circles, refine=True)[0].landmarks[:, :2]
     rc = face_regions(circles.shape, lm_c)
-    rows = {"distance": [], "hair": [], "mouth": [], "under_eye": []}
+    from magic_mirror_addon.caricature_texture.learned import learned_styles, run_style_network
+
+    rows = {"distance": [], "hue": [], "third": [], "hair": [], "mouth": [], "under_eye": []}
     floor = {"distance": 0.0, "hair": hair_stripes(img, r), "mouth": mouth_dark_blobs(img, r),
-             "under_eye": under_eye_dark_share(circles, rc)}
+             "under_eye": under_eye_dark_share(circles, rc), "hue": skin_hue_blotches(img, r)}
+    learned = learned_styles()
     for name in st.available_styles():
         if name == "photo":
             continue
         out = st.stylize(img, name, landmarks=lm)
+        rows["hue"].append(Row(f"look_skin_hue_blotches_{name}", skin_hue_blotches(out, r), "ab",
+                               f"photo {floor['hue']:.2f}: the skin's colour patches (mean CIE ab from its median)"))
+        if name in learned:
+            raw = run_style_network(img, learned[name][2], lm, features=False)
+            rows["third"].append(Row(f"look_brow_third_hue_{name}", feature_third_hue(out, img, raw, r), "ab",
+                                     "floor: 0 (the photo's or the network's brow colour, or a mix)"))
         out_c = st.stylize(circles, name, landmarks=lm_c)
         rows["distance"].append(Row(f"look_distance_{name}", style_distance(out, img, r), "delta-E",
                                     "floor: the photo 0; mean CIE76 over the skin of the view"))
