@@ -438,7 +438,9 @@ def test_cartoon_draws_the_mouth_in_lines_and_no_under_eye_patch(landmarker, ast
     0.116 when its ink filled the teeth's gaps); and on the astronaut with dark circles (the skin
     under her eyes at 0.75x its light, as Obama's) the under-eye skin is not one dark patch: the
     share of it 10 L darker than the skin's median at most half the photo's (measured 0.011
-    against 0.271; 0.231 when the skin's shadow floor left out the skin round the eyes)."""
+    against 0.271; 0.231 when the skin's shadow floor left out the skin round the eyes); nor on
+    her own view without dark circles (at most half the photo's: measured 0.017 against 0.227;
+    0.332 when the under-eye skin's floor was the skin's SKIN_SHADOW step, not its median's)."""
     from magic_mirror_addon.caricature_texture.regions import face_regions
     from magic_mirror_dev.bench.texture import _dark_circles, mouth_dark_blobs, under_eye_dark_share
 
@@ -449,9 +451,12 @@ def test_cartoon_draws_the_mouth_in_lines_and_no_under_eye_patch(landmarker, ast
     lc = landmarker.detect(circles, refine=True)[0].landmarks[:, :2]
     rc = face_regions(circles.shape, lc)
     under = {k: under_eye_dark_share(x, rc) for k, x in (("cartoon", st.stylize(circles, "cartoon", landmarks=lc)), ("photo", circles))}
-    print("mouth dark blobs", {k: round(v, 3) for k, v in mouth.items()}, "under-eye dark share", {k: round(v, 3) for k, v in under.items()})
+    plain = {k: under_eye_dark_share(x, r) for k, x in (("cartoon", st.stylize(img, "cartoon", landmarks=lm)), ("photo", img))}
+    print("mouth dark blobs", {k: round(v, 3) for k, v in mouth.items()}, "under-eye dark share", {k: round(v, 3) for k, v in under.items()},
+          "without dark circles", {k: round(v, 3) for k, v in plain.items()})
     assert mouth["cartoon"] <= mouth["photo"] + 0.03, mouth
     assert under["photo"] > 0.1 and under["cartoon"] <= 0.5 * under["photo"], under
+    assert plain["photo"] > 0.1 and plain["cartoon"] <= 0.5 * plain["photo"], plain
 
 
 def test_learned_styles_paint_no_hue_blotches_and_no_third_hue_on_the_brows(astronaut_view):

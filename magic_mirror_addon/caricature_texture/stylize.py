@@ -45,6 +45,7 @@ def _odd(x: float) -> int:
 
 SKIN_SHADOW = 0.3  # Cartoon: the skin's lightness steps go no darker than this quantile's
 SKIN_LIGHT = 0.8   # ... and no lighter than this one's
+SKIN_UNDER_EYE = 0.5  # ... and under the eyes no darker than this one's
 
 
 def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width: float = 1.5,
@@ -59,7 +60,8 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
     nose-to-mouth folds are shading, and inked they read as scars), thinned on the mouth and the
     nostrils; the skin's steps (round the features too) stay between its SKIN_SHADOW and
     SKIN_LIGHT quantiles (deeper steps drew the shadow beside the nose as dark streaks and Obama's
-    under-eye skin as one dark patch, lighter ones pale blotches) and the hair is one flat tone
+    under-eye skin as one dark patch, lighter ones pale blotches), under the eyes no darker than
+    its SKIN_UNDER_EYE (median) step (its ordinary shading read as dark circles), and the hair is one flat tone
     (``flat_hair``: quantized, it striped the scalp)."""
     s = _scale(img)
     small = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if s > 1.5 else img
@@ -85,6 +87,12 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
         # the floor holds on the skin round the features too (the lids' and the mouth's
         # surroundings): there the dark steps drew the under-eye skin as one dark patch
         q = np.where(regions.skin, np.maximum(q, base), q).astype(np.uint8)
+        # under the eyes the floor is the skin's median step: its ordinary shading, one step
+        # below the median there, read as dark circles on faces without them
+        under = _under_eyes(regions)
+        if under.any():
+            mid = np.uint8(np.clip(np.floor((np.quantile(L[skin], SKIN_UNDER_EYE) - lo) / step), 0, levels - 1))
+            q = np.where(under, np.maximum(q, mid), q).astype(np.uint8)
         # and its lightest steps are highlights: pale blotches on the forehead, nose and cheeks
         top = np.uint8(np.clip(np.floor((np.quantile(L[skin], SKIN_LIGHT) - lo) / step), base, levels - 1))
         q = np.where(regions.skin, np.minimum(q, top), q).astype(np.uint8)
@@ -118,6 +126,17 @@ def cartoon(img: np.ndarray, smoothing: float = 1.0, levels: int = 6, line_width
         ink = np.clip(ink * 1.6, 0, 1) * float(np.clip(line_strength, 0, 1))
         out = out * (1.0 - 0.85 * ink[..., None])
     return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def _under_eyes(r) -> np.ndarray:
+    """The skin under the eyes: within 0.35 eye distances of the eye contours, below the eyes'
+    middle (bench texture's under-eye figure's band)."""
+    dist = cv2.distanceTransform((~r.eyes).astype(np.uint8), cv2.DIST_L2, 3)
+    ys = np.nonzero(r.eyes)[0]
+    if ys.size == 0:
+        return np.zeros(r.eyes.shape, bool)
+    below = np.arange(r.eyes.shape[0])[:, None] > np.median(ys)
+    return r.skin & (dist <= 0.35 * r.eye_d) & below
 
 
 def _nostrils(shape, landmarks: np.ndarray, eye_d: float) -> np.ndarray:
