@@ -372,8 +372,7 @@ def test_the_upper_lids_image_shows_the_blink(blink_clip):
 
 
 def test_the_tracker_reads_the_blinks_from_the_lids_image_too(blink_clip, monkeypatch):
-    """track_frames with a textured model and pipeline.BLINKS_FROM_IMAGE on (off by default: false
-    blinks on real footage, docs/method.md section 5) averages the lid refit's blink with the upper
+    """track_frames with a textured model and pipeline.BLINKS_FROM_IMAGE on (the default) averages the lid refit's blink with the upper
     lid's image read (track/lids.py): the shut frames still read shut (measured 0.72-0.87 with it,
     1.0 from the refit alone on this template clip), the open ones open, and the image read is in
     the result (it differs from the refit's alone where the eyes are shut)."""
@@ -400,3 +399,52 @@ def test_the_tracker_reads_the_blinks_from_the_lids_image_too(blink_clip, monkey
     assert with_image[[6, 7]].min() > 0.55, with_image
     assert with_image[open_].max() < 0.2, with_image
     assert np.abs(with_image[[6, 7]] - refit_only[[6, 7]]).max() > 0.05, (with_image, refit_only)
+
+
+def test_the_lids_image_reads_open_where_it_shows_no_blink_and_counts_only_with_the_refit(blink_clip, monkeypatch):
+    """track/lids.py's two guards against false blinks on real footage (lp_d18: 9 blinks read, 2 by
+    eye; docs/method.md section 5). OPEN_CHECK: a read the coarsest level does not match better than
+    the open eye is open; on a flat frame (the image shows nothing) the read stayed where the last
+    frame's left it, 0.2-0.3 (a blink after GAIN), measured without the check. GATE: the image's read
+    counts only where the lid refit shows some closing: a shut frame reads 0.33 from the image, 0 with
+    the refit's blink at 0, 0.7 with it at 0.3."""
+    import cv2
+
+    from magic_mirror_addon.face import read_image
+    from magic_mirror_addon.head import load_head
+    from magic_mirror_addon.track import lids, template_model
+    from magic_mirror_dev import subjects
+
+    rendered, truth = blink_clip
+    head = load_head()
+    model = template_model(head, texture=subjects.astronaut_texture(head, 1024))
+    reader = lids.BlinkReader(model, model.texture)
+    n = len(model.expression_names)
+    R, t, K = truth["rotation"][0], truth["translation"][0], truth["K"]
+    flat = np.full(read_image(rendered.frames[0]).shape[:2], 128.0, np.float32)
+
+    def flat_reads():
+        got = []
+        for key, side in reader.sides.items():
+            reader.last[key] = 0.8  # the last frame's read: the start Gauss-Newton takes on a flat image
+            got.append(reader.solve_side(flat, side, R, t, K, np.zeros(n), np.zeros(2)))
+        return np.array(got)
+
+    assert (flat_reads() == 0.0).all()
+    monkeypatch.setattr(lids, "OPEN_CHECK", False)
+    assert flat_reads().max() > 0.1  # the check is what keeps it open
+    monkeypatch.setattr(lids, "OPEN_CHECK", True)
+
+    names = list(model.expression_names)
+    k = [names.index("eyeBlinkLeft"), names.index("eyeBlinkRight")]
+    zero = {s: np.zeros(2) for s in reader.sides}
+    out = {}
+    for refit in (0.0, 0.3):
+        reader.reset()
+        w = np.zeros(n)
+        w[k] = refit
+        out[refit] = reader.read(read_image(rendered.frames[6]), truth["rotation"][6], truth["translation"][6], K, w,
+                                 zero)[k]
+        assert reader.reads[-1].min() > 0.2  # the image shows the shut lids either way
+    assert (out[0.0] == 0.0).all(), out
+    assert out[0.3].min() > 0.5, out

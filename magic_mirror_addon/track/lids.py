@@ -12,9 +12,10 @@ view, or the texture) by Gauss-Newton over the unit's rig field U(c): F(c) = a R
 no lid unit moves), held: the lid's patch would otherwise take part of the blink as a shift. The
 read is taken less the running median of its past reads (the take's own open eye), over GAIN (the
 share of a blink it shows: 0.3-0.45 on the held-out clips), less a dead zone DEAD (other units'
-small motion of the lid skin), and averaged with the refit's blink (SHARE: the image's weight).
-Chosen on held-out clips only (magic_mirror_dev/track_heldout.py; docs/method.md section 5).
-Off by default (pipeline.BLINKS_FROM_IMAGE): on real footage (lp_d18) it added false blinks.
+small motion of the lid skin), and averaged with the refit's blink (SHARE: the image's weight) where
+the refit shows some closing (GATE). A read the coarsest level rates no better than the open eye is
+open (OPEN_CHECK). Chosen on held-out clips (magic_mirror_dev/track_heldout.py); the check and the gate
+against false blinks on real footage (lp_d18: 9 blinks without them, 2 by eye; docs/method.md section 5).
 """
 
 from __future__ import annotations
@@ -33,6 +34,13 @@ GAIN = 0.4  # the read over this, less DEAD (rescaled, clipped to [0, 1]), is av
 DEAD = 0.1  # (the brow raises, the jaw and the smiles move the upper lid's skin: false reads of 0.1-0.2)
 SHARE = 0.8  # the image's share in that average
 BASELINE_MIN, BASELINE_FRAMES = 15, 300
+# a read whose coarsest level (the starts' and the basin's) does not match better than the open eye's is
+# open: the finer levels can hold a second minimum the coarse one does not share (lp_d18's left lid read
+# 0.73-0.86 on 20 open frames, reached from the 0.5 start or the last frame's read)
+OPEN_CHECK = True
+# the image counts only where the lid refit shows some closing (its blink above GATE): lp_d18's first
+# frames read 0.2-0.4 from the image under a pucker's onset, the lid points open (docs/method.md section 5)
+GATE = 0.0
 
 
 def blink_units(names: list[str]) -> dict[str, int]:
@@ -98,13 +106,18 @@ class BlinkReader:
                     break
                 # Gauss-Newton on the one weight, boxed: min 1/2 h (x - x0)^2 - (j.res)(x - x0) + TAU h x
                 x = float(np.clip(x + (float(j @ res) - TAU * h) / h, 0.0, 1.0))
+        if OPEN_CHECK and x > 0.0:  # the coarsest level must prefer the read to the open eye (OPEN_CHECK)
+            c0, cx = B.BrowReader._mismatch(side.levels[0], f0, r, c, Ux[:, None], Uy[:, None], T, np.array([[0.0], [x]]))
+            if cx >= c0:
+                x = 0.0
         return x
 
     def _key(self, side: B._Side) -> str:
         return next(k for k, s in self.sides.items() if s is side)
 
     def read(self, rgb: np.ndarray, R, t, K, w, shifts: dict[str, np.ndarray]) -> np.ndarray:
-        """(46,) ``w`` with the two blinks the mean of the refit's and the image's (SHARE)."""
+        """(46,) ``w`` with the two blinks the mean of the refit's and the image's (SHARE) where the
+        refit's is above GATE, the refit's alone elsewhere."""
         gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
         w = np.asarray(w, np.float64)
         for key, side in self.sides.items():
@@ -119,5 +132,5 @@ class BlinkReader:
         img = np.clip((vals / GAIN - DEAD) / (1.0 - DEAD), 0.0, 1.0)
         out = w.copy()
         ks = [self.units[s] for s in keys]
-        out[ks] = (1.0 - SHARE) * w[ks] + SHARE * img
+        out[ks] = np.where(w[ks] > GATE, (1.0 - SHARE) * w[ks] + SHARE * img, w[ks])
         return out

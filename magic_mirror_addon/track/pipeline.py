@@ -122,11 +122,10 @@ def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
 # the eyeball centres moved by where the image shows the brows' surroundings beyond the pose
 # (BrowReader.eye_offsets: the pose follows the lids when they follow a vertical gaze)
 GAZE_OFFSETS = True
-# the blinks also read from the image of the upper lids (track/lids.py), averaged with the lid refit's:
-# off: on held-out synthetic clips it read the blinks better (corr 0.62-0.89 -> 0.82-0.94), but on real
-# footage (lp_d18, its own enrollment, 216 frames) it added 7 false blinks to the 2 seen by eye
-# (docs/method.md section 5)
-BLINKS_FROM_IMAGE = False
+# the blinks also read from the image of the upper lids (track/lids.py), averaged with the lid refit's
+# where that shows some closing: on held-out synthetic clips blink corr 0.63-0.89 -> 0.75-0.94, on real
+# footage (each clip on its own enrollment) lp_d18 2 blinks and lp_d0 1, as by eye (docs/method.md section 5)
+BLINKS_FROM_IMAGE = True
 FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
 
 
