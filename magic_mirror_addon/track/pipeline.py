@@ -68,6 +68,7 @@ class TrackInfo:
     iris_runs: int = 0  # eyes the iris model ran on (GatedIris: when the mesh's lids moved)
     gaze_note: str = ""  # why no gaze was read, when it was not
     brow_ms: list[float] = field(default_factory=list)  # the brows from the image (track/brows.py), per frame
+    pucker_ms: list[float] = field(default_factory=list)  # the pucker from the image (track/mouth.py), per frame
 
 
 def enrollment_intrinsics(model: TrackModel, width: int, height: int) -> np.ndarray | None:
@@ -127,6 +128,10 @@ GAZE_OFFSETS = True
 # footage (lp_d18, its own enrollment, 216 frames) it added 7 false blinks to the 2 seen by eye
 # (docs/method.md section 5)
 BLINKS_FROM_IMAGE = False
+# mouthPucker read from the image of the lips (track/mouth.py; the landmarks do not show it): off: on the
+# held-out clips it read the puckers (corr 0.88-0.95, still face mean 0.018), but on bench track's subject
+# it read false puckers (corr 0.15, its MAE 0.105 against all-zero 0.050; docs/method.md section 5)
+PUCKER_FROM_IMAGE = False
 FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
 
 
@@ -193,7 +198,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         from .occlusion import AppearanceCheck
 
         appearance = AppearanceCheck(model, model.texture)
-    brow_reader = blink_reader = None
+    brow_reader = blink_reader = pucker_reader = None
     if brows and model.texture is not None:
         from .brows import BrowReader, enrollment_views
 
@@ -203,6 +208,10 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             from .lids import BlinkReader
 
             blink_reader = BlinkReader(model, model.texture, views)
+        if PUCKER_FROM_IMAGE:
+            from .mouth import PuckerReader
+
+            pucker_reader = PuckerReader(model, model.texture, views)
     flow_term = None
     if flow:
         if model.texture is None:
@@ -233,6 +242,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 brow_reader.reset()
             if blink_reader is not None:
                 blink_reader.reset()
+            if pucker_reader is not None:
+                pucker_reader.reset()
             res = _nan_result(index, t, last, n, "no face")
             return res
         if cut or new_track:
@@ -242,6 +253,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 brow_reader.reset()
             if blink_reader is not None:
                 blink_reader.reset()
+            if pucker_reader is not None:
+                pucker_reader.reset()
         t0 = _time.perf_counter()
         if flow_term is not None and solver.prev is not None and rgb is not None:
             sol = _solve_with_flow(solver, flow_term, face_lm, rgb, info.K)
@@ -271,7 +284,11 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             w = brow_reader.read(rgb, sol.R, sol.t, info.K, sol.w)
             if blink_reader is not None:
                 w = blink_reader.read(rgb, sol.R, sol.t, info.K, w, brow_reader.shift)
-            info.brow_ms.append(1000.0 * (_time.perf_counter() - t1))
+            t2 = _time.perf_counter()
+            info.brow_ms.append(1000.0 * (t2 - t1))
+            if pucker_reader is not None:
+                w = pucker_reader.read(rgb, sol.R, sol.t, info.K, w, brow_reader.shift)
+                info.pucker_ms.append(1000.0 * (_time.perf_counter() - t2))
             offsets = brow_reader.eye_offsets() if GAZE_OFFSETS else None
         g = (gaze(irises[0], sol, info.K, irises[1], offsets, irises[2]) if gaze is not None and irises is not None
              else np.zeros((2, 2)))
