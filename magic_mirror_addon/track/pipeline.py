@@ -128,11 +128,11 @@ GAZE_OFFSETS = True
 # footage (lp_d18, its own enrollment, 216 frames) it added 7 false blinks to the 2 seen by eye
 # (docs/method.md section 5)
 BLINKS_FROM_IMAGE = False
+FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
 # mouthPucker read from the image of the lips (track/mouth.py; the landmarks do not show it): off: on the
 # held-out clips it read the puckers (corr 0.88-0.95, still face mean 0.018), but on bench track's subject
 # it read false puckers (corr 0.15, its MAE 0.105 against all-zero 0.050; docs/method.md section 5)
 PUCKER_FROM_IMAGE = False
-FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
 
 
 def _solve_with_flow(solver: Solver, flow_term, u: np.ndarray, rgb: np.ndarray, K: np.ndarray):
