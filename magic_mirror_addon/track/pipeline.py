@@ -68,6 +68,7 @@ class TrackInfo:
     iris_runs: int = 0  # eyes the iris model ran on (GatedIris: when the mesh's lids moved)
     gaze_note: str = ""  # why no gaze was read, when it was not
     brow_ms: list[float] = field(default_factory=list)  # the brows from the image (track/brows.py), per frame
+    pucker_ms: list[float] = field(default_factory=list)  # the pucker from the image (track/mouth.py), per frame
 
 
 def enrollment_intrinsics(model: TrackModel, width: int, height: int) -> np.ndarray | None:
@@ -122,12 +123,15 @@ def _nan_result(index: int, t: float, last, n: int, event: str) -> FrameResult:
 # the eyeball centres moved by where the image shows the brows' surroundings beyond the pose
 # (BrowReader.eye_offsets: the pose follows the lids when they follow a vertical gaze)
 GAZE_OFFSETS = True
-# the blinks also read from the image of the upper lids (track/lids.py), averaged with the lid refit's:
-# off: on held-out synthetic clips it read the blinks better (corr 0.62-0.89 -> 0.82-0.94), but on real
-# footage (lp_d18, its own enrollment, 216 frames) it added 7 false blinks to the 2 seen by eye
-# (docs/method.md section 5)
-BLINKS_FROM_IMAGE = False
+# the blinks also read from the image of the upper lids (track/lids.py), averaged with the lid refit's
+# where that shows some closing: on held-out synthetic clips blink corr 0.63-0.89 -> 0.75-0.94, on real
+# footage (each clip on its own enrollment) lp_d18 2 blinks and lp_d0 1, as by eye (docs/method.md section 5)
+BLINKS_FROM_IMAGE = True
 FLOW_GUARD = 1.3  # a flow solution whose landmark residual is this much worse than without is dropped
+# mouthPucker read from the image of the lips (track/mouth.py; the landmarks do not show it): off: on the
+# held-out clips it read the puckers (corr 0.88-0.95, still face mean 0.018), but on bench track's subject
+# it read false puckers (corr 0.15, its MAE 0.105 against all-zero 0.050; docs/method.md section 5)
+PUCKER_FROM_IMAGE = False
 
 
 def _solve_with_flow(solver: Solver, flow_term, u: np.ndarray, rgb: np.ndarray, K: np.ndarray):
@@ -193,7 +197,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         from .occlusion import AppearanceCheck
 
         appearance = AppearanceCheck(model, model.texture)
-    brow_reader = blink_reader = None
+    brow_reader = blink_reader = pucker_reader = None
     if brows and model.texture is not None:
         from .brows import BrowReader, enrollment_views
 
@@ -203,6 +207,10 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             from .lids import BlinkReader
 
             blink_reader = BlinkReader(model, model.texture, views)
+        if PUCKER_FROM_IMAGE:
+            from .mouth import PuckerReader
+
+            pucker_reader = PuckerReader(model, model.texture, views)
     flow_term = None
     if flow:
         if model.texture is None:
@@ -233,6 +241,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 brow_reader.reset()
             if blink_reader is not None:
                 blink_reader.reset()
+            if pucker_reader is not None:
+                pucker_reader.reset()
             res = _nan_result(index, t, last, n, "no face")
             return res
         if cut or new_track:
@@ -242,6 +252,8 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
                 brow_reader.reset()
             if blink_reader is not None:
                 blink_reader.reset()
+            if pucker_reader is not None:
+                pucker_reader.reset()
         t0 = _time.perf_counter()
         if flow_term is not None and solver.prev is not None and rgb is not None:
             sol = _solve_with_flow(solver, flow_term, face_lm, rgb, info.K)
@@ -271,7 +283,11 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             w = brow_reader.read(rgb, sol.R, sol.t, info.K, sol.w)
             if blink_reader is not None:
                 w = blink_reader.read(rgb, sol.R, sol.t, info.K, w, brow_reader.shift)
-            info.brow_ms.append(1000.0 * (_time.perf_counter() - t1))
+            t2 = _time.perf_counter()
+            info.brow_ms.append(1000.0 * (t2 - t1))
+            if pucker_reader is not None:
+                w = pucker_reader.read(rgb, sol.R, sol.t, info.K, w, brow_reader.shift)
+                info.pucker_ms.append(1000.0 * (_time.perf_counter() - t2))
             offsets = brow_reader.eye_offsets() if GAZE_OFFSETS else None
         g = (gaze(irises[0], sol, info.K, irises[1], offsets, irises[2]) if gaze is not None and irises is not None
              else np.zeros((2, 2)))
