@@ -93,6 +93,15 @@ def enrollment_views(model) -> list:
              np.asarray(cam.t, np.float64))]
 
 
+def reference_gray(texture: np.ndarray | None) -> np.ndarray:
+    """The texture as the readers' float32 grey reference; no texture: a flat grey, the reference
+    wherever no enrollment view sees the patch."""
+    if texture is None:
+        return np.full((8, 8), 128.0, np.float32)
+    gray = texture if texture.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(texture), cv2.COLOR_RGB2GRAY)
+    return gray.astype(np.float32)
+
+
 def brow_units(names: list[str]) -> dict[str, list[int]]:
     """{side: [browDown, browInnerUp, browOuterUp] indices} (the units this reader measures)."""
     return {s: [names.index(f"browDown{s}"), names.index(f"browInnerUp{s}"), names.index(f"browOuterUp{s}")]
@@ -260,11 +269,7 @@ class BrowReader:
         self.units = brow_units(names)
         self.brow_index = np.array([k for ks in self.units.values() for k in ks])
         self.n = len(names)
-        if texture is None:
-            gray = np.full((8, 8), 128.0, np.float32)  # no texture: a flat reference wherever no view sees
-        else:
-            gray = texture if texture.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(texture), cv2.COLOR_RGB2GRAY)
-            gray = gray.astype(np.float32)
+        gray = reference_gray(texture)
         V = model.neutral.astype(np.float64)
         D = model.deltas.astype(np.float64)
         lm = model.head.landmarks(model.neutral).astype(np.float64)

@@ -54,11 +54,7 @@ class BlinkReader:
     def __init__(self, model, texture: np.ndarray | None, views=()):
         names = list(model.expression_names)
         self.units = blink_units(names)
-        if texture is None:
-            gray = np.full((8, 8), 128.0, np.float32)
-        else:
-            gray = texture if texture.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(texture), cv2.COLOR_RGB2GRAY)
-            gray = gray.astype(np.float32)
+        gray = B.reference_gray(texture)
         V = model.neutral.astype(np.float64)
         D = model.deltas.astype(np.float64)
         self.sides: dict[str, B._Side] = {}

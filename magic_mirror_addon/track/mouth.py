@@ -45,11 +45,7 @@ class PuckerReader:
     def __init__(self, model, texture: np.ndarray | None, views=()):
         names = list(model.expression_names)
         self.units = [names.index(u) for u in UNITS]
-        if texture is None:
-            gray = np.full((8, 8), 128.0, np.float32)
-        else:
-            gray = texture if texture.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(texture), cv2.COLOR_RGB2GRAY)
-            gray = gray.astype(np.float32)
+        gray = B.reference_gray(texture)
         V = model.neutral.astype(np.float64)
         D = model.deltas.astype(np.float64)
         mm = np.linalg.norm(D[self.units[0]], axis=1)
