@@ -258,6 +258,24 @@ class _Side:
         return np.where(cnt > 0, acc / np.maximum(cnt, 1), fallback).astype(np.float32)
 
 
+def sample_patch(gray, side: _Side, R, t, K, w):
+    """The side's grid sampled in the frame at the posed (R, t, w) surface, high-passed -> (patch,
+    mask of the seen cells, seen points); shared by the brow, blink and pucker readers."""
+    X = (side.a + side.b @ w[side.others]) @ R.T + t
+    ray = -X / np.linalg.norm(X, axis=1, keepdims=True)
+    vis = ((side.normals @ R.T) * ray).sum(1) > FACING
+    p = pixels(X, K).astype(np.float32)
+    H, W = side.shape
+    mx = np.full((H, W), -1.0, np.float32)
+    my = np.full((H, W), -1.0, np.float32)
+    r, c = side.rows.astype(int), side.cols.astype(int)
+    mx[r, c], my[r, c] = p[:, 0], p[:, 1]
+    mask = np.zeros((H, W), bool)
+    mask[r, c] = vis
+    patch = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return _highpass(patch, mask, HIGHPASS), mask, vis
+
+
 class BrowReader:
     """Per frame: the six brow weights from the image (``read``), given the frame's solved pose and
     weights. ``reset`` at a cut."""
@@ -294,24 +312,9 @@ class BrowReader:
         self.shifts: dict[str, list[np.ndarray]] = {s: [] for s in self.sides}
         self.reads: list[np.ndarray] = []  # the brow weights as read, for the take's rest (BASELINE_*)
 
-    def _patch(self, gray, side: _Side, R, t, K, w):
-        X = (side.a + side.b @ w[side.others]) @ R.T + t
-        ray = -X / np.linalg.norm(X, axis=1, keepdims=True)
-        vis = ((side.normals @ R.T) * ray).sum(1) > FACING
-        p = pixels(X, K).astype(np.float32)
-        H, W = side.shape
-        mx = np.full((H, W), -1.0, np.float32)
-        my = np.full((H, W), -1.0, np.float32)
-        r, c = side.rows.astype(int), side.cols.astype(int)
-        mx[r, c], my[r, c] = p[:, 0], p[:, 1]
-        mask = np.zeros((H, W), bool)
-        mask[r, c] = vis
-        patch = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        return _highpass(patch, mask, HIGHPASS), mask, vis
-
     def solve_side(self, gray, side: _Side, R, t, K, w, key: str) -> np.ndarray | None:
         """(3,) the side's (browDown, browInnerUp, browOuterUp), or None when it is not seen."""
-        f_img, mask, vis = self._patch(gray, side, R, t, K, w)
+        f_img, mask, vis = sample_patch(gray, side, R, t, K, w)
         if vis.mean() < MIN_VISIBLE:
             return None
         r, c = side.rows[vis], side.cols[vis]

@@ -66,7 +66,6 @@ class BlinkReader:
             x_range = sorted((sign * xs.min(), sign * xs.max()))
             z_range = (float(V[area, 2].min()) - BELOW, float(V[area, 2].max()) + ABOVE)
             self.sides[side] = B._Side(model, gray, [k], x_range, z_range, views, exclude=EXCLUDE)
-        self._sampler = B.BrowReader.__new__(B.BrowReader)  # its patch sampling (BrowReader._patch keeps no state)
         self.reset()
 
     def reset(self) -> None:
@@ -75,7 +74,7 @@ class BlinkReader:
 
     def solve_side(self, gray, side: B._Side, R, t, K, w, T: np.ndarray) -> float | None:
         """The side's blink as the image shows it (unboxed rest not yet taken off), or None unseen."""
-        f_img, mask, vis = self._sampler._patch(gray, side, R, t, K, w)
+        f_img, mask, vis = B.sample_patch(gray, side, R, t, K, w)
         if vis.mean() < B.MIN_VISIBLE:
             return None
         r, c = side.rows[vis], side.cols[vis]

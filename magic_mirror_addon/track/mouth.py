@@ -59,7 +59,6 @@ class PuckerReader:
             side.Ux = np.ascontiguousarray(np.concatenate([side.Ux * left, side.Ux * ~left], 1))
             side.Uy = np.ascontiguousarray(np.concatenate([side.Uy * left, side.Uy * ~left], 1))
         self.m = side.Ux.shape[1]
-        self._sampler = B.BrowReader.__new__(B.BrowReader)  # its patch sampling (no state)
         self.reset()
 
     def reset(self) -> None:
@@ -72,7 +71,7 @@ class PuckerReader:
     def solve(self, gray, R, t, K, w, T_held: np.ndarray | None) -> np.ndarray | None:
         """(len(UNITS),) the weights as the image shows them (the take's rest not yet taken off)."""
         side = self.side
-        f_img, mask, vis = self._sampler._patch(gray, side, R, t, K, w)
+        f_img, mask, vis = B.sample_patch(gray, side, R, t, K, w)
         if vis.mean() < B.MIN_VISIBLE:
             return None
         r, c = side.rows[vis], side.cols[vis]
