@@ -211,6 +211,7 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
             from .mouth import PuckerReader
 
             pucker_reader = PuckerReader(model, model.texture, views)
+    image_readers = [r for r in (brow_reader, blink_reader, pucker_reader) if r is not None]  # reset at a cut
     flow_term = None
     if flow:
         if model.texture is None:
@@ -237,23 +238,15 @@ def track_frames(frames: Iterable[np.ndarray], model: TrackModel, fps: float, *,
         if face_lm is None:
             solver.reset()
             segment.clear()
-            if brow_reader is not None:
-                brow_reader.reset()
-            if blink_reader is not None:
-                blink_reader.reset()
-            if pucker_reader is not None:
-                pucker_reader.reset()
+            for reader in image_readers:
+                reader.reset()
             res = _nan_result(index, t, last, n, "no face")
             return res
         if cut or new_track:
             solver.reset()
             segment.clear()
-            if brow_reader is not None:
-                brow_reader.reset()
-            if blink_reader is not None:
-                blink_reader.reset()
-            if pucker_reader is not None:
-                pucker_reader.reset()
+            for reader in image_readers:
+                reader.reset()
         t0 = _time.perf_counter()
         if flow_term is not None and solver.prev is not None and rgb is not None:
             sol = _solve_with_flow(solver, flow_term, face_lm, rgb, info.K)
